@@ -1,0 +1,1 @@
+"""Controllers, estimators and the models they are designed on (never MuJoCo internals)."""

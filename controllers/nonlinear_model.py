@@ -1,0 +1,126 @@
+"""Nonlinear reference model of the quadrotor-pendulum, plain numpy (no MuJoCo).
+
+Rigid-body vehicle (Z-Y-X Euler attitude, body rates from :func:`sim.rotations.euler_rate_matrix`)
+carrying a point-mass pendulum on a frictionless pivot at its centre of mass. The pendulum obeys
+Hehn & D'Andrea (2011), eqs. 13-14: given the base acceleration (x'', y'', z''), the accelerations of
+the physical offsets (r, dy) solve a coupled 2x2 linear system (:func:`pendulum_accelerations`).
+With a pendulum mass, the rod force also acts on the vehicle; the tension then follows in closed
+form from the rod constraint (:func:`derivative`).
+
+State vectors use :data:`sim.layout.STATES`; ``s = -dy`` (see the layout's conventions).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.layout import STATES
+from sim.params import QuadParams
+from sim.rotations import euler_rate_matrix, matrix_from_euler
+
+_I = {n: STATES.index(n) for n in STATES.names}
+
+
+def pendulum_accelerations(r: float, dy: float, rdot: float, dydot: float, a_base_W: np.ndarray,
+                           L: float, g: float) -> tuple[float, float]:
+    """Hehn & D'Andrea eqs. 13-14: (r'', dy'') in m/s^2 of the pendulum's centre of mass relative to
+    the pivot, along world x and y, for a pivot accelerating at ``a_base_W`` (m/s^2, world frame).
+
+    Eliminating zeta'' with zeta = sqrt(L^2 - r^2 - dy^2) couples r'' and dy'' as M [r'', dy''] = b.
+    """
+    zeta2 = L * L - r * r - dy * dy
+    zeta = math.sqrt(zeta2)
+    zdot = -(r * rdot + dy * dydot) / zeta
+    v2 = rdot * rdot + dydot * dydot + zdot * zdot
+    ax, ay, az = a_base_W
+    M = np.array([[1.0 + r * r / zeta2, r * dy / zeta2], [r * dy / zeta2, 1.0 + dy * dy / zeta2]])
+    c = (az + g) / zeta - v2 / zeta2
+    b = np.array([-ax + r * c, -ay + dy * c])
+    rdd, dydd = np.linalg.solve(M, b)
+    return float(rdd), float(dydd)
+
+
+def body_torque(params: QuadParams, thrust_N: np.ndarray) -> np.ndarray:
+    """Torque on the vehicle in the body frame, N*m, from absolute rotor thrusts (4,) in N."""
+    l, kap = params.arm_length_m, params.yaw_coefficient_m
+    t1, t2, t3, t4 = thrust_N
+    return np.array([l * (t4 - t3), l * (t2 - t1), kap * (-t1 - t2 + t3 + t4)])
+
+
+def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
+               force_W: np.ndarray | None = None, torque_W: np.ndarray | None = None) -> np.ndarray:
+    """Time derivative of the 16-state.
+
+    Args:
+        x: 16-state (see :mod:`sim.layout`).
+        thrust_N: absolute rotor thrusts (4,), N.
+        force_W, torque_W: external force (N) and torque (N*m) on the vehicle, world frame, at its
+            centre of mass (as MuJoCo's ``xfrc_applied``).
+    """
+    g, L = params.g_mps2, params.pendulum_length_m
+    M, mp = params.vehicle_mass_kg, params.pendulum_mass_kg
+    I = np.asarray(params.vehicle_inertia_kgm2)
+    alpha, beta, gamma = x[_I["alpha"]], x[_I["beta"]], x[_I["gamma"]]
+    rates = np.array([x[_I["gammadot"]], x[_I["betadot"]], x[_I["alphadot"]]])
+    R_WB = matrix_from_euler(alpha, beta, gamma)
+    E = euler_rate_matrix(beta, gamma)
+    omega_B = E @ rates
+
+    thrust_N = np.asarray(thrust_N, dtype=float)
+    F_W = R_WB[:, 2] * thrust_N.sum()
+    if force_W is not None:
+        F_W = F_W + np.asarray(force_W)
+    tau_B = body_torque(params, thrust_N)
+    if torque_W is not None:
+        tau_B = tau_B + R_WB.T @ np.asarray(torque_W)
+    omega_dot_B = (tau_B - np.cross(omega_B, I * omega_B)) / I
+
+    # Euler accelerations: d/dt (E^-1 omega) = E^-1 (omega_dot - E_dot rates)
+    cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
+    gd, bd = rates[0], rates[1]
+    dE = np.array([
+        [0.0, 0.0, -cb * bd],
+        [0.0, -sg * gd, cg * cb * gd - sg * sb * bd],
+        [0.0, -cg * gd, -sg * cb * gd - cg * sb * bd],
+    ])
+    rates_dot = np.linalg.solve(E, omega_dot_B - dE @ rates)
+
+    # Pendulum: rod tension lam (per unit mass and length) from the rod constraint, then the base
+    # acceleration, then Hehn's 2x2 system for the pendulum.
+    r, s, rd, sd = x[_I["r"]], x[_I["s"]], x[_I["rdot"]], x[_I["sdot"]]
+    dy, dyd = -s, -sd
+    zeta = math.sqrt(L * L - r * r - dy * dy)
+    zd = -(r * rd + dy * dyd) / zeta
+    dp = np.array([r, dy, zeta])
+    v2 = rd * rd + dyd * dyd + zd * zd
+    lam = (dp @ F_W / M - v2) / (L * L * (1.0 + mp / M))
+    a_W = (F_W - mp * lam * dp) / M - np.array([0.0, 0.0, g])
+    rdd, dydd = pendulum_accelerations(r, dy, rd, dyd, a_W, L, g)
+
+    xd = np.empty(16)
+    for pos, vel in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
+                     ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot")):
+        xd[_I[pos]] = x[_I[vel]]
+    xd[_I["rdot"]], xd[_I["sdot"]] = rdd, -dydd
+    xd[_I["xdot"]], xd[_I["ydot"]], xd[_I["zdot"]] = a_W
+    xd[_I["gammadot"]], xd[_I["betadot"]], xd[_I["alphadot"]] = rates_dot
+    return xd
+
+
+def linearize(params: QuadParams, x0: np.ndarray, thrust0_N: np.ndarray, eps: float = 1e-6,
+              force_W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Central finite-difference Jacobians (A (16,16), B (16,4)) of :func:`derivative` at (x0, thrust0)."""
+    n, m = 16, 4
+    A = np.empty((n, n))
+    B = np.empty((n, m))
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = eps
+        A[:, i] = (derivative(params, x0 + e, thrust0_N, force_W) - derivative(params, x0 - e, thrust0_N, force_W)) / (2 * eps)
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = eps
+        B[:, j] = (derivative(params, x0, thrust0_N + e, force_W) - derivative(params, x0, thrust0_N - e, force_W)) / (2 * eps)
+    return A, B

@@ -1,0 +1,1 @@
+"""The simulated world: parameters, MJCF plant, state layout, sensors, disturbances, runner, CLI."""

@@ -1,0 +1,37 @@
+"""The one place where the data folders (``assets/``, ``scenarios/``) are resolved.
+
+In a source checkout or an editable install they sit next to the ``sim`` package; a wheel carries
+them inside ``sim/_data`` (see ``pyproject.toml``). Set ``QUADPEND_HOME`` to use another tree.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+_PKG = Path(__file__).resolve().parent
+
+
+def _root() -> Path:
+    env = os.environ.get("QUADPEND_HOME")
+    if env:
+        return Path(env)
+    packaged = _PKG / "_data"
+    if (packaged / "assets").is_dir():
+        return packaged
+    return _PKG.parent
+
+
+def assets_dir() -> Path:
+    """Folder holding the MJCF model(s)."""
+    return _root() / "assets"
+
+
+def scenarios_dir() -> Path:
+    """Folder holding the shipped scenario YAML files."""
+    return _root() / "scenarios"
+
+
+def model_xml() -> Path:
+    """Path of the truth-plant MJCF, ``assets/quadpend.xml``."""
+    return assets_dir() / "quadpend.xml"
