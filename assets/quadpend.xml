@@ -18,7 +18,11 @@
 <mujoco model="quadpend">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="RK4" gravity="0 0 -9.81">
-    <flag contact="disable"/>
+    <!-- The model has no contacts, joint limits, springs, dampers or equalities: skipping their
+         passes is ~10 % faster and changes nothing. autoreset is off so a diverging run shows NaN
+         instead of silently restarting. -->
+    <flag contact="disable" constraint="disable" spring="disable" damper="disable"
+          frictionloss="disable" limit="disable" equality="disable" island="disable" autoreset="disable"/>
   </option>
 
   <visual>

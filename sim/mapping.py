@@ -40,19 +40,23 @@ class StateMap:
     # ---- MuJoCo -> 16-state --------------------------------------------------------------
     def to_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """16-state from ``qpos`` (nq,) and ``qvel`` (nv,) (free joint: world linear, body angular velocity;
-        ball joint: child-frame angular velocity)."""
+        ball joint: child-frame angular velocity). Scalar code: this runs every control step."""
         qf, vf, qb, vb = self.q_free, self.v_free, self.q_ball, self.v_ball
         R_WB = quat_to_matrix(qpos[qf + 3:qf + 7])
         alpha, beta, gamma = euler_from_matrix(R_WB)
-        omega_B = qvel[vf + 3:vf + 6]
-        gdot, bdot, adot = np.linalg.solve(euler_rate_matrix(beta, gamma), omega_B)
+        wx, wy, wz = qvel[vf + 3:vf + 6]
+        cg, sg = math.cos(gamma), math.sin(gamma)
+        yaw_part = sg * wy + cg * wz  # closed-form inverse of the Euler-rate matrix E
+        gdot = wx + math.tan(beta) * yaw_part
+        bdot = cg * wy - sg * wz
+        adot = yaw_part / math.cos(beta)
         R_WP = R_WB @ quat_to_matrix(qpos[qb:qb + 4])
         dp = self.L * R_WP[:, 2]  # pendulum centre of mass minus pivot, world frame
-        omega_P = R_WB @ omega_B + R_WP @ qvel[vb:vb + 3]
-        dp_dot = np.cross(omega_P, dp)
+        ox, oy, oz = R_WB @ qvel[vf + 3:vf + 6] + R_WP @ qvel[vb:vb + 3]
+        px, py, pz = dp
         x = np.empty(16)
-        x[_I["r"]], x[_I["rdot"]] = dp[0], dp_dot[0]
-        x[_I["s"]], x[_I["sdot"]] = -dp[1], -dp_dot[1]
+        x[_I["r"]], x[_I["rdot"]] = px, oy * pz - oz * py  # (omega_P x dp)_x
+        x[_I["s"]], x[_I["sdot"]] = -py, -(oz * px - ox * pz)
         x[_I["x"]], x[_I["y"]], x[_I["z"]] = qpos[qf:qf + 3]
         x[_I["xdot"]], x[_I["ydot"]], x[_I["zdot"]] = qvel[vf:vf + 3]
         x[_I["alpha"]], x[_I["beta"]], x[_I["gamma"]] = alpha, beta, gamma
@@ -91,3 +95,47 @@ class StateMap:
         """Pendulum centre of mass minus pivot in the world frame, m, from a 16-state."""
         r, s = x[_I["r"]], x[_I["s"]]
         return np.array([r, -s, math.sqrt(max(self.L**2 - r * r - s * s, 0.0))])
+
+
+def _quat_to_matrix_batch(q: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) rotation matrices of (T, 4) quaternions (w, x, y, z)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.empty((q.shape[0], 3, 3))
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - w * z)
+    R[:, 0, 2] = 2 * (x * z + w * y)
+    R[:, 1, 0] = 2 * (x * y + w * z)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - w * x)
+    R[:, 2, 0] = 2 * (x * z - w * y)
+    R[:, 2, 1] = 2 * (y * z + w * x)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def states_from_mujoco(smap: StateMap, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    """Vectorised :meth:`StateMap.to_state`: (T, nq), (T, nv) -> (T, 16)."""
+    qf, vf, qb, vb = smap.q_free, smap.v_free, smap.q_ball, smap.v_ball
+    R_WB = _quat_to_matrix_batch(qpos[:, qf + 3:qf + 7])
+    beta = -np.arcsin(np.clip(R_WB[:, 2, 0], -1.0, 1.0))
+    gamma = np.arctan2(R_WB[:, 2, 1], R_WB[:, 2, 2])
+    alpha = np.arctan2(R_WB[:, 1, 0], R_WB[:, 0, 0])
+    w = qvel[:, vf + 3:vf + 6]
+    cg, sg, cb, tb = np.cos(gamma), np.sin(gamma), np.cos(beta), np.tan(beta)
+    yaw_part = sg * w[:, 1] + cg * w[:, 2]
+    gdot = w[:, 0] + tb * yaw_part  # closed-form inverse of the Euler-rate matrix E
+    bdot = cg * w[:, 1] - sg * w[:, 2]
+    adot = yaw_part / cb
+    R_WP = R_WB @ _quat_to_matrix_batch(qpos[:, qb:qb + 4])
+    dp = smap.L * R_WP[:, :, 2]
+    omega_P = np.einsum("tij,tj->ti", R_WB, w) + np.einsum("tij,tj->ti", R_WP, qvel[:, vb:vb + 3])
+    dp_dot = np.cross(omega_P, dp)
+    X = np.empty((qpos.shape[0], 16))
+    X[:, _I["r"]], X[:, _I["rdot"]] = dp[:, 0], dp_dot[:, 0]
+    X[:, _I["s"]], X[:, _I["sdot"]] = -dp[:, 1], -dp_dot[:, 1]
+    X[:, _I["x"]], X[:, _I["y"]], X[:, _I["z"]] = qpos[:, qf].T, qpos[:, qf + 1].T, qpos[:, qf + 2].T
+    X[:, _I["xdot"]], X[:, _I["ydot"]], X[:, _I["zdot"]] = qvel[:, vf].T, qvel[:, vf + 1].T, qvel[:, vf + 2].T
+    X[:, _I["alpha"]], X[:, _I["beta"]], X[:, _I["gamma"]] = alpha, beta, gamma
+    X[:, _I["alphadot"]], X[:, _I["betadot"]], X[:, _I["gammadot"]] = adot, bdot, gdot
+    return X

@@ -244,3 +244,11 @@ def test_wind_force_enters_pendulum_with_opposite_sign(physical):
     # s = -dy, so a +y force pushes s positive
     assert f[S("ydot")] == pytest.approx(F / M, rel=0.06) and f[S("sdot")] == pytest.approx(F / M, rel=0.06)
     np.testing.assert_allclose(nlm.derivative(physical, np.zeros(16), th, force_W=[F, F, 0.0]), f, atol=1e-6)
+
+
+def test_batch_state_map_matches_single(physical, rng):
+    from sim.mapping import states_from_mujoco
+    smap = StateMap(compile_model(physical), physical.pendulum_length_m)
+    X = _random_states(rng, 50)
+    Q, V = zip(*(smap.to_mujoco(x) for x in X))
+    np.testing.assert_allclose(states_from_mujoco(smap, np.array(Q), np.array(V)), X, atol=1e-12)

@@ -1,0 +1,50 @@
+"""What a controller factory is given to design on: the model, timing, limits and sensor channels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from controllers.linear_model import LinearModel, discretize, hover_model
+from sim.layout import Layout
+from sim.params import QuadParams
+
+
+@dataclass(frozen=True)
+class DesignContext:
+    """Everything a controller may know about the plant and the scenario (never MuJoCo state).
+
+    Attributes:
+        params: physical parameters the controller's model follows.
+        ctrl_dt_s: control period, s.
+        u_lower_N, u_upper_N: (4,) admissible thrust deviations from hover, N (the scenario's band).
+        channels: names of the measured channels.
+        state_bounds: |x_i| <= bound by state name (the scenario's constraint set).
+    """
+
+    params: QuadParams
+    ctrl_dt_s: float
+    u_lower_N: np.ndarray
+    u_upper_N: np.ndarray
+    channels: tuple[str, ...]
+    state_bounds: Mapping[str, float] = field(default_factory=dict)
+
+    def discrete_model(self, coupling: bool = True) -> LinearModel:
+        """The hover model discretised by ZOH at the control period."""
+        return discretize(hover_model(self.params, coupling=coupling), self.ctrl_dt_s)
+
+
+def weight_matrix(weight: float | Mapping[str, float], layout: Layout) -> np.ndarray:
+    """Diagonal weight from a scalar (times identity) or a mapping of names, with an optional
+    ``scale`` entry for the unnamed diagonal (default 1)::
+
+        10                 -> 10 I
+        {scale: 10, r: 50} -> diag(10, ..., r = 50, ...)
+    """
+    if isinstance(weight, (int, float)):
+        return float(weight) * np.eye(layout.size)
+    named = dict(weight)
+    scale = float(named.pop("scale", 1.0))
+    return np.diag(layout.vector(named, fill=scale))

@@ -1,0 +1,59 @@
+"""LQR by the discrete algebraic Riccati equation, and the paper's "constrained" (saturated) LQR."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from controllers.base import Command, Measurement, PassThroughEstimator, ReferenceSample
+from controllers.linear_model import LinearModel
+
+
+@dataclass(frozen=True)
+class LQRGain:
+    """``u = -K x`` with ``K`` (4, 16) and ``P`` (16, 16) the DARE solution (cost ``x' P x``)."""
+
+    K: np.ndarray
+    P: np.ndarray
+
+
+def dlqr(model: LinearModel, Q: np.ndarray, R: np.ndarray) -> LQRGain:
+    """Infinite-horizon discrete LQR for ``x+ = A x + B u`` with stage cost ``x'Qx + u'Ru``."""
+    if model.dt_s is None:
+        raise ValueError("dlqr needs a discrete model (see controllers.linear_model.discretize)")
+    A, B = model.A, model.B
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    return LQRGain(K, P)
+
+
+def saturate(u: np.ndarray, lower: np.ndarray, upper: np.ndarray, mode: str) -> np.ndarray:
+    """Saturate ``u`` to [lower, upper]: ``clip`` per rotor, or ``scale`` the whole vector (keeps its
+    direction; needs lower < 0 < upper)."""
+    if mode == "clip":
+        return np.clip(u, lower, upper)
+    ratio = np.max(np.maximum(u / upper, u / lower))  # > 1 when outside the box
+    return u / ratio if ratio > 1.0 else u
+
+
+class LQRController:
+    """State feedback ``u = -K (x_hat - x_ref)``, optionally saturated to a thrust band."""
+
+    def __init__(self, gain: LQRGain, estimator: PassThroughEstimator,
+                 band_N: tuple[np.ndarray, np.ndarray] | None = None, saturation: str = "clip"):
+        self.gain = gain
+        self.estimator = estimator
+        self.band_N = band_N
+        self.saturation = saturation
+
+    def reset(self) -> None:
+        self.estimator.reset()
+
+    def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
+        x_hat = self.estimator.update(meas)
+        u = -self.gain.K @ (x_hat - ref.x_ref)
+        if self.band_N is not None:
+            u = saturate(u, self.band_N[0], self.band_N[1], self.saturation)
+        return Command(u)

@@ -1,0 +1,179 @@
+"""``quadpend`` command line: ``run`` scenarios, ``list`` the shipped ones.
+
+Exit codes: 0 success; 1 an ``expect:`` bound failed under ``--check``; 2 bad input (one line on
+stderr, no traceback); 130 interrupted (what was simulated is still written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+DEFAULT_SCENARIO = "lqr_hover"
+
+
+class UsageError(Exception):
+    """Bad input: printed as one line, exit code 2."""
+
+
+def resolve_scenario(arg: str) -> Path:
+    """A path, or the name of a shipped scenario (``lqr_hover``, ``paper/fig3_horizon_n20``)."""
+    from sim.paths import scenarios_dir
+
+    p = Path(arg)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    shipped = scenarios_dir() / f"{arg}.yaml"
+    if shipped.exists():
+        return shipped
+    raise UsageError(f"{arg}: no such file or shipped scenario (see `quadpend list`)")
+
+
+def shipped_scenarios() -> list[tuple[str, str]]:
+    """(name, description) of every shipped scenario, sorted by name."""
+    import yaml
+
+    from sim.paths import scenarios_dir
+
+    root = scenarios_dir()
+    out = []
+    for f in sorted(root.rglob("*.yaml")):
+        try:
+            desc = (yaml.safe_load(f.read_text()) or {}).get("description", "")
+        except yaml.YAMLError:
+            desc = "(invalid YAML)"
+        out.append((f.relative_to(root).with_suffix("").as_posix(), " ".join(str(desc).split())))
+    return out
+
+
+def _fmt(v, spec=".3g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _summary(rows: list[dict]) -> str:
+    head = ["scenario", "status", "settle x [s]", "peak pend [deg]", "sat %", "ctrl p95 [ms]", "RTF", "check"]
+    lines = [head]
+    for r in rows:
+        m = r["metrics"]
+        lines.append([
+            r["name"], m["status"], _fmt(m["settling_time_s"].get("x")), _fmt(m["peak_pendulum_angle_deg"]),
+            _fmt(None if m["saturated_fraction"] is None else 100 * m["saturated_fraction"], ".1f"),
+            _fmt((m["compute_ms"] or {}).get("p95")), _fmt(m["real_time_factor"], ".0f"), r["check"],
+        ])
+    widths = [max(len(str(row[i])) for row in lines) for i in range(len(head))]
+    return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(row, widths)) for row in lines)
+
+
+def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, quiet: bool) -> dict:
+    """Load, build, run, score and write one scenario. Raises ScenarioError for bad input."""
+    import yaml
+
+    from sim.metrics import check_expect, compute_metrics
+    from sim.runner import build, run
+    from sim.scenario import load_scenario
+
+    scn = load_scenario(path)
+    if seed is not None:
+        scn = scn.model_copy(update={"seed": seed})
+    setup = build(scn, str(path))
+
+    bar = None
+    def progress(k, n):
+        nonlocal bar
+        if bar is None:
+            from tqdm import tqdm
+            bar = tqdm(total=n, desc=scn.name, unit="step", delay=2.0, leave=False, disable=None if not quiet else True)
+        bar.update(1)
+
+    tr = run(setup, progress=progress)
+    if bar is not None:
+        bar.close()
+    metrics = compute_metrics(tr, scn.constraints, setup.reference.step_times())
+    failures = check_expect(metrics, scn.expect) if scn.expect else []
+    metrics = {"scenario": scn.name, "source": str(path), "seed": scn.seed, **metrics,
+               "expect": {"checked": bool(scn.expect), "failures": failures}}
+    out.mkdir(parents=True, exist_ok=True)
+    mpath = out / f"{scn.name}.metrics.json"
+    mpath.write_text(json.dumps(metrics, indent=2) + "\n")
+    rpath = None
+    if record:
+        from sim.recording import save_recording
+
+        geometry = {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m}
+        rpath = save_recording(out / f"{scn.name}.rrd", tr, yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False),
+                               metrics, geometry, live=live)
+    check = "-" if not scn.expect else ("pass" if not failures else "FAIL")
+    return {"name": scn.name, "metrics": metrics, "failures": failures, "check": check,
+            "metrics_path": mpath, "rrd_path": rpath, "interrupted": tr.status == "interrupted"}
+
+
+def cmd_run(args) -> int:
+    from sim.scenario import ScenarioError
+
+    paths = [resolve_scenario(a) for a in (args.scenarios or [DEFAULT_SCENARIO])]
+    out = Path(args.out)
+    rows, code = [], 0
+    for p in paths:
+        try:
+            row = run_one(p, out, args.seed, not args.no_record, args.live, args.quiet)
+        except ScenarioError as e:
+            raise UsageError(str(e)) from None
+        rows.append(row)
+        if not args.quiet:
+            written = ", ".join(str(x) for x in (row["rrd_path"], row["metrics_path"]) if x)
+            print(f"{row['name']}: {row['metrics']['status']} -> {written}")
+            for f in row["failures"]:
+                print(f"  expect failed: {f}")
+        if row["interrupted"]:
+            code = 130
+            break
+    print(_summary(rows))
+    if code:
+        return code
+    if args.check and any(r["failures"] for r in rows):
+        return 1
+    return 0
+
+
+def cmd_list(args) -> int:
+    rows = shipped_scenarios()
+    w = max((len(n) for n, _ in rows), default=0)
+    for name, desc in rows:
+        print(f"{name.ljust(w)}  {desc}")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run scenarios: write <name>.rrd and <name>.metrics.json, print a summary")
+    r.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                   help=f"YAML file or shipped scenario name (default: {DEFAULT_SCENARIO})")
+    r.add_argument("--out", default="runs", help="output folder (default: runs/)")
+    r.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    r.add_argument("--no-record", action="store_true", help="skip the .rrd recording")
+    r.add_argument("--check", action="store_true", help="exit 1 when an expect: bound fails")
+    r.add_argument("--live", action="store_true", help="also stream each finished run to a Rerun viewer (spawn: `rerun`)")
+    r.add_argument("--quiet", action="store_true", help="only the summary table")
+    r.set_defaults(func=cmd_run)
+    li = sub.add_parser("list", help="list the shipped scenarios")
+    li.set_defaults(func=cmd_list)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"quadpend: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("quadpend: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

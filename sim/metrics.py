@@ -1,0 +1,169 @@
+"""Metrics of a run, computed from its :class:`~sim.trajectory.Trajectory` alone, and the check of a
+scenario's ``expect:`` block against them."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+from sim.layout import STATES
+from sim.trajectory import Trajectory
+
+#: Settling band: 2 % of the initial deviation (or step size), never below this floor (m, rad, m/s).
+SETTLING_FRACTION = 0.02
+SETTLING_FLOOR = 1e-4
+
+KNOWN_METRICS = (
+    "status", "message", "sim_time_s", "settling_time_s", "overshoot_pct", "steps",
+    "peak_pendulum_angle_deg", "max_constraint_violation", "constraint_violation", "saturated_fraction",
+    "rms_tracking_error_m", "final_abs_error", "max_abs_input_N", "input_total_variation_N",
+    "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller",
+)
+
+
+def settling_time(t: np.ndarray, e: np.ndarray, scale: float) -> float | None:
+    """Time from ``t[0]`` after which ``|e|`` stays within ``max(2 % scale, floor)``; None if ``e``
+    is outside the band at the last sample (not settled)."""
+    band = max(SETTLING_FRACTION * scale, SETTLING_FLOOR)
+    outside = np.nonzero(np.abs(e) > band)[0]
+    if outside.size == 0:
+        return 0.0
+    last = outside[-1]
+    if last == e.size - 1:
+        return None
+    return float(t[last + 1] - t[0])
+
+
+def _segment_metrics(t, X, ref, e0_ref=None) -> tuple[dict, dict]:
+    """Settling time and overshoot (%) per state for one constant-reference segment.
+
+    ``e0_ref``: (16,) the deviation that defines the scale (the initial error for regulation, the
+    step size after a step); states with a zero scale use their peak deviation."""
+    settle, over = {}, {}
+    E = X - ref
+    e0 = E[0] if e0_ref is None else e0_ref
+    for i, name in enumerate(STATES.names):
+        e = E[:, i]
+        scale = abs(e0[i]) if abs(e0[i]) > SETTLING_FLOOR else float(np.max(np.abs(e)))
+        settle[name] = settling_time(t, e, scale)
+        if abs(e0[i]) > SETTLING_FLOOR:
+            beyond = -np.sign(e0[i]) * e  # the error's excursion past zero, opposite to its start
+            over[name] = float(max(0.0, beyond.max()) / abs(e0[i]) * 100.0)
+    return settle, over
+
+
+def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = None,
+                    step_times: list[tuple[float, list[str]]] | None = None) -> dict[str, Any]:
+    """All metrics of one run, JSON-serialisable (None where undefined)."""
+    m: dict[str, Any] = {"status": tr.status, "message": tr.message, "sim_time_s": tr.duration_s}
+    t, X = tr.t_s, tr.x_true
+    K = tr.tc_s.size
+    ci = tr.ctrl_index()
+    # reference at record rate by zero-order hold of the control-rate reference
+    if K:
+        kk = np.minimum((t / tr.ctrl_dt_s + 1e-9).astype(int), K - 1)
+        R = tr.x_ref[kk]
+    else:
+        R = np.zeros_like(X)
+    step_times = step_times or []
+    t_end0 = min([ts for ts, _ in step_times] + [math.inf])
+    seg = t < t_end0
+    settle, over = _segment_metrics(t[seg], X[seg], R[seg]) if seg.sum() > 1 else ({}, {})
+    m["settling_time_s"], m["overshoot_pct"] = settle, over
+    steps = []
+    bounds = [ts for ts, _ in step_times] + [math.inf]
+    for j, (ts, names) in enumerate(step_times):
+        seg = (t >= ts) & (t < bounds[j + 1])
+        if seg.sum() < 2:
+            continue
+        i0 = np.argmax(seg)
+        d_ref = R[i0] - (R[i0 - 1] if i0 > 0 else R[i0])
+        s_all, o_all = _segment_metrics(t[seg], X[seg], R[seg], e0_ref=-d_ref)
+        steps.append({"at_s": ts, "states": names,
+                      "settling_time_s": {n: s_all[n] for n in names},
+                      "overshoot_pct": {n: o_all.get(n) for n in names}})
+    m["steps"] = steps
+
+    L = tr.pendulum_length_m
+    rr = np.hypot(tr.state("r"), tr.state("s"))
+    m["peak_pendulum_angle_deg"] = float(np.degrees(np.arcsin(np.clip(rr / L, 0, 1))).max())
+    viol = {}
+    for name, b in (constraints or {}).items():
+        viol[name] = float(max(0.0, np.max(np.abs(tr.state(name))) - b))
+    m["constraint_violation"] = viol
+    m["max_constraint_violation"] = max(viol.values(), default=0.0)
+    if K:
+        # a step is saturated when any rotor sits on the band (clipped by the runner or the controller)
+        tol = 1e-9
+        sat = np.any((tr.u_applied_N <= tr.u_lower_N + tol) | (tr.u_applied_N >= tr.u_upper_N - tol), axis=1)
+        m["saturated_fraction"] = float(sat.mean())
+        pos = STATES.indices(["x", "y", "z"])
+        err = X[ci][:, pos] - tr.x_ref[:, pos]
+        m["rms_tracking_error_m"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        m["max_abs_input_N"] = float(np.max(np.abs(tr.u_applied_N)))
+        m["input_total_variation_N"] = float(np.sum(np.abs(np.diff(tr.u_applied_N, axis=0)))) if K > 1 else 0.0
+        c = tr.compute_s * 1e3
+        m["compute_ms"] = {"median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "max": float(c.max())}
+        m["deadline_misses"] = int(np.sum(tr.compute_s > tr.ctrl_dt_s))
+        m["final_abs_error"] = {n: float(abs(X[-1, i] - tr.x_ref[-1, i])) for i, n in enumerate(STATES.names)}
+    else:
+        m.update(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,
+                 input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={})
+    m["wall_time_s"] = tr.wall_s
+    m["real_time_factor"] = tr.duration_s / tr.wall_s if tr.wall_s > 0 else None
+    # controller diagnostics: counts of boolean flags and medians of scalars
+    ctrl = {}
+    for key, arr in tr.info.items():
+        if arr.ndim == 1:
+            a = arr[np.isfinite(arr)]
+            ctrl[key] = {"sum": float(a.sum()), "max": float(a.max()) if a.size else None}
+    m["controller"] = ctrl
+    return _finite(m)
+
+
+def _finite(obj):
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def lookup(metrics: Mapping[str, Any], path: str) -> Any:
+    """Value at a dotted path (``settling_time_s.x``, ``steps.0.settling_time_s.x``); KeyError if absent."""
+    node: Any = metrics
+    for part in path.split("."):
+        if isinstance(node, list):
+            node = node[int(part)]
+        elif isinstance(node, Mapping) and part in node:
+            node = node[part]
+        else:
+            raise KeyError(path)
+    return node
+
+
+def check_expect(metrics: Mapping[str, Any], expect: Mapping[str, Any]) -> list[str]:
+    """Failures of an ``expect:`` block (empty when every bound holds)."""
+    failures = []
+    for path, want in expect.items():
+        try:
+            got = lookup(metrics, path)
+        except (KeyError, IndexError, ValueError):
+            failures.append(f"{path}: no such metric in this run")
+            continue
+        if isinstance(want, (str, bool)):
+            if got != want:
+                failures.append(f"{path}: expected {want!r}, got {got!r}")
+            continue
+        if got is None:
+            failures.append(f"{path}: undefined (e.g. never settled), expected within [{want.min}, {want.max}]")
+            continue
+        if want.min is not None and got < want.min:
+            failures.append(f"{path}: {got:.6g} < min {want.min:g}")
+        if want.max is not None and got > want.max:
+            failures.append(f"{path}: {got:.6g} > max {want.max:g}")
+    return failures

@@ -1,0 +1,61 @@
+"""References: setpoint steps on x, y, z, alpha, and a circular trajectory R(t), Omega(t), z(t)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.base import ReferenceSample
+from sim import schedule
+from sim.layout import STATES
+
+_X, _Y, _Z, _A = (STATES.index(n) for n in ("x", "y", "z", "alpha"))
+_XD, _YD, _ZD = (STATES.index(n) for n in ("xdot", "ydot", "zdot"))
+
+
+class Reference:
+    """Piecewise-constant setpoints, optionally superposed on a circle.
+
+    Args:
+        setpoints: list of (at_s, {name: value}) with names among x, y, z, alpha.
+        circle: optional (radius, omega, altitude) schedules and start time; the phase is
+            theta(t) = integral of Omega from start_s, integrated on a 1 ms grid.
+        duration_s: horizon over which the circle phase is tabulated.
+    """
+
+    def __init__(self, setpoints: list[tuple[float, dict[str, float]]], circle=None, duration_s: float = 0.0):
+        self.setpoints = sorted(setpoints, key=lambda p: p[0])
+        self.circle = circle
+        if circle is not None:
+            t = np.arange(0.0, duration_s + 1.0, 1e-3)
+            om = schedule.evaluate(circle.omega_radps, t) * (t >= circle.start_s)
+            self._t_tab = t
+            self._theta_tab = np.concatenate([[0.0], np.cumsum(0.5 * (om[1:] + om[:-1]) * np.diff(t))])
+
+    def step_times(self) -> list[tuple[float, list[str]]]:
+        """(time, changed state names) of each setpoint step."""
+        return [(t, list(v)) for t, v in self.setpoints if t > 0]
+
+    def at(self, t_s: float) -> ReferenceSample:
+        x_ref = np.zeros(16)
+        for t0, vals in self.setpoints:
+            if t0 <= t_s:
+                for name, v in vals.items():
+                    x_ref[STATES.index(name)] = v
+        extras = {}
+        if self.circle is not None and t_s >= self.circle.start_s:
+            c = self.circle
+            R = schedule.evaluate(c.radius_m, t_s)
+            Om = schedule.evaluate(c.omega_radps, t_s)
+            Rd = schedule.rate(c.radius_m, t_s)
+            th = float(np.interp(t_s, self._t_tab, self._theta_tab))
+            ct, st = math.cos(th), math.sin(th)
+            x_ref[_X] += R * ct
+            x_ref[_Y] += R * st
+            x_ref[_Z] += schedule.evaluate(c.altitude_m, t_s)
+            x_ref[_XD] += Rd * ct - R * Om * st
+            x_ref[_YD] += Rd * st + R * Om * ct
+            x_ref[_ZD] += schedule.rate(c.altitude_m, t_s)
+            extras = {"radius_m": R, "omega_radps": Om, "theta_rad": th}
+        return ReferenceSample(t_s, x_ref, extras)

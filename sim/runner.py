@@ -1,0 +1,255 @@
+"""Closed loop: a scenario becomes a plant, sensors, disturbances, a reference and a controller;
+the controller runs every ``ctrl_dt_s`` and its command is held (ZOH) over the physics substeps."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from controllers import registry
+from controllers.base import Controller
+from controllers.design import DesignContext
+from sim.disturbances import DisturbanceSum, Gusts, StepDisturbance, WindWindows
+from sim.layout import STATES
+from sim.mapping import states_from_mujoco
+from sim.params import ParameterError, QuadParams, make_params
+from sim.plant import Plant
+from sim.references import Reference
+from sim.scenario import Gust, Scenario, ScenarioError, Step, Wind
+from sim.sensors import SensorSuite
+from sim.trajectory import Trajectory
+
+
+@dataclass
+class Setup:
+    """Everything built from one scenario, ready to :func:`run`."""
+
+    scenario: Scenario
+    source: str
+    params: QuadParams
+    plant: Plant
+    sensors: SensorSuite
+    disturbances: DisturbanceSum
+    reference: Reference
+    controller: Controller
+    context: DesignContext
+    x0: np.ndarray
+    steps_per_ctrl: int
+    steps_per_record: int
+    n_ctrl: int
+
+
+def _band(scn: Scenario, params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
+    a = scn.actuators
+    lo, hi = params.input_lower_N, params.input_upper_N
+    if a.band_N is not None:
+        lo, hi = -a.band_N, a.band_N
+    lo = a.lower_N if a.lower_N is not None else lo
+    hi = a.upper_N if a.upper_N is not None else hi
+    # never beyond the physical limits
+    return np.full(4, max(lo, params.input_lower_N)), np.full(4, min(hi, params.input_upper_N))
+
+
+def _sensors(scn: Scenario, rng: np.random.Generator) -> SensorSuite:
+    s = scn.sensors
+    names = s.channel_names()
+    if isinstance(s.noise_std, dict):
+        std = np.array([s.noise_std.get(n, 0.0) for n in names])
+    else:
+        std = np.full(len(names), float(s.noise_std))
+    bias = np.array([s.bias.get(n, 0.0) for n in names])
+    return SensorSuite(names, std, bias, s.dropout_prob, rng)
+
+
+def _disturbances(scn: Scenario, rngs: list[np.random.Generator]) -> DisturbanceSum:
+    parts = []
+    for d, rng in zip(scn.disturbances, rngs):
+        if isinstance(d, Wind):
+            parts.append(WindWindows(d.force_N.array(), d.torque_Nm.array(), d.windows))
+        elif isinstance(d, Step):
+            parts.append(StepDisturbance(d.force_N.array(), d.torque_Nm.array(), d.at_s, d.until_s))
+        elif isinstance(d, Gust):
+            parts.append(Gusts(d.std_N.array(), d.tau_s, d.mean_N.array(), d.start_s, d.stop_s, rng))
+    return DisturbanceSum(parts)
+
+
+def build(scn: Scenario, source: str = "<scenario>") -> Setup:
+    """Assemble a scenario; raises :class:`ScenarioError` naming the field when it cannot be built."""
+    try:
+        params = make_params(scn.model.preset, **scn.model.overrides)
+        if scn.timing.physics_dt_s:
+            params = params.replace(timestep_s=scn.timing.physics_dt_s)
+    except ParameterError as e:
+        field = "model.preset" if "preset" in str(e) else "model.overrides"
+        raise ScenarioError(source, field, str(e)) from None
+    try:
+        spc = scn.steps_per_ctrl(params.timestep_s)
+    except ValueError as e:
+        raise ScenarioError(source, "timing.ctrl_dt_s", str(e)) from None
+    try:
+        spr = scn.steps_per_record(params.timestep_s)
+    except ValueError as e:
+        raise ScenarioError(source, "recording.rate_hz", str(e)) from None
+
+    # One generator from the seed; each random component gets its own child stream, spawned in a
+    # fixed order, so adding a gust does not change the sensor noise.
+    root = np.random.default_rng(scn.seed)
+    sensor_rng, *dist_rngs = root.spawn(1 + len(scn.disturbances))
+
+    x0 = STATES.vector(scn.x0)
+    plant = Plant(params)
+    try:
+        plant.map.to_mujoco(x0)
+    except ValueError as e:
+        raise ScenarioError(source, "x0", str(e)) from None
+    lo, hi = _band(scn, params)
+    if not (np.all(lo < 0) and np.all(hi > 0)):
+        raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
+    sensors = _sensors(scn, sensor_rng)
+    ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints))
+    try:
+        controller = registry.build(scn.controller, ctx)
+    except ValueError as e:
+        raise ScenarioError(source, "controller", str(e)) from None
+    refs = scn.references
+    setpoints = [(sp.at_s, {k: v for k, v in sp.model_dump().items() if k != "at_s" and v is not None})
+                 for sp in refs.setpoints]
+    reference = Reference(setpoints, refs.circle, scn.timing.duration_s)
+    n_ctrl = max(1, round(scn.timing.duration_s / scn.timing.ctrl_dt_s))
+    return Setup(scn, source, params, plant, sensors, _disturbances(scn, dist_rngs), reference, controller,
+                 ctx, x0, spc, spr, n_ctrl)
+
+
+def run(setup: Setup, progress=None) -> Trajectory:
+    """Run the closed loop. Never raises for a failing run: the status says what happened
+    (``ok``, ``fell``, ``diverged``, ``error``, ``interrupted``) and the arrays hold what was simulated.
+
+    Args:
+        progress: optional callable ``progress(k, n_ctrl)`` called after each control step.
+    """
+    scn, plant, params = setup.scenario, setup.plant, setup.params
+    spc, spr, K = setup.steps_per_ctrl, setup.steps_per_record, setup.n_ctrl
+    rpc = spc // spr
+    T = K * rpc + 1
+    nq, nv = plant.model.nq, plant.model.nv
+    ny = len(setup.sensors.names)
+    dt_ctrl = scn.timing.ctrl_dt_s
+    dt_rec = spr * plant.dt_s
+
+    qpos = np.empty((T, nq))
+    qvel = np.empty((T, nv))
+    force = np.zeros((T, 3))
+    torque = np.zeros((T, 3))
+    tc = np.arange(K) * dt_ctrl
+    Y = np.full((K, ny), np.nan)
+    valid = np.zeros((K, ny), bool)
+    x_ref = np.full((K, 16), np.nan)
+    x_hat = np.full((K, 16), np.nan)
+    u_cmd = np.full((K, 4), np.nan)
+    u_app = np.full((K, 4), np.nan)
+    thrust = np.full((K, 4), np.nan)
+    compute = np.full(K, np.nan)
+    infos: list[dict] = []
+
+    hover = params.hover_thrust_N
+    lo, hi = setup.context.u_lower_N, setup.context.u_upper_N
+    cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
+    bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
+    pend_id = plant.model.body("pendulum").id
+    data = plant.data
+    latency = deque([np.zeros(4)] * scn.timing.latency_steps)
+    dist = setup.disturbances
+
+    plant.reset(setup.x0)
+    setup.sensors.reset()
+    dist.reset()
+    setup.controller.reset()
+    qpos[0], qvel[0] = data.qpos, data.qvel
+    n_rec, k_done = 1, 0
+    status, message = "ok", ""
+    wall0 = time.perf_counter()
+    try:
+        for k in range(K):
+            t = k * dt_ctrl
+            x = plant.state()
+            if not np.all(np.isfinite(x)):
+                status, message = "diverged", f"non-finite state at t = {t:.2f} s"
+                break
+            out = [STATES.names[i] for i, b in bounds if abs(x[i]) > b]
+            if out:
+                status, message = "diverged", f"{out[0]} beyond its bound at t = {t:.2f} s"
+                break
+            meas = setup.sensors.measure(t, x)
+            ref = setup.reference.at(t)
+            c0 = time.perf_counter()
+            try:
+                cmd = setup.controller.step(meas, ref)
+            except Exception as e:  # a controller bug ends the run, and the run keeps its data
+                status, message = "error", f"controller raised {type(e).__name__} at t = {t:.2f} s: {e}"
+                break
+            compute[k] = time.perf_counter() - c0
+            u = np.asarray(cmd.u_N, float)
+            if u.shape != (4,) or not np.all(np.isfinite(u)):
+                status, message = "error", f"controller returned a non-finite or mis-shaped command at t = {t:.2f} s"
+                break
+            Y[k], valid[k], x_ref[k], u_cmd[k] = meas.y, meas.valid, ref.x_ref, u
+            xh = cmd.info.get("x_hat")
+            if xh is not None:
+                x_hat[k] = xh
+            infos.append(cmd.info)
+            latency.append(u)
+            ua = np.clip(latency.popleft(), lo, hi)
+            u_app[k] = ua
+            thrust[k] = hover + ua
+            plant.set_thrust(thrust[k])
+            for j in range(rpc):
+                if dist.active:
+                    F, Tq = dist.wrench(t + j * dt_rec)
+                    plant.set_wrench(F, Tq)
+                    force[n_rec - 1], torque[n_rec - 1] = F, Tq
+                plant.step(spr)
+                qpos[n_rec], qvel[n_rec] = data.qpos, data.qvel
+                n_rec += 1
+            k_done = k + 1
+            if progress is not None:
+                progress(k_done, K)
+            if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number or not np.all(np.isfinite(data.qacc)):
+                status, message = "diverged", f"MuJoCo reported bad accelerations at t = {data.time:.2f} s"
+                break
+            if data.xmat[pend_id, 8] < cos_fall:
+                status, message = "fell", f"pendulum beyond {scn.termination.max_pendulum_angle_deg:g} deg at t = {data.time:.2f} s"
+                break
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted at t = {k_done * dt_ctrl:.2f} s"
+    wall = time.perf_counter() - wall0
+
+    qpos, qvel = qpos[:n_rec], qvel[:n_rec]
+    x_true = states_from_mujoco(plant.map, qpos, qvel)
+    sl = slice(0, k_done)
+    return Trajectory(
+        name=scn.name, ctrl_dt_s=dt_ctrl, steps_per_record=spr, pendulum_length_m=params.pendulum_length_m,
+        u_lower_N=lo, u_upper_N=hi, t_s=np.arange(n_rec) * dt_rec, x_true=x_true, qpos=qpos, qvel=qvel,
+        force_W=force[:n_rec], torque_W=torque[:n_rec], tc_s=tc[sl], meas_names=setup.sensors.names,
+        y=Y[sl], valid=valid[sl], x_ref=x_ref[sl], x_hat=x_hat[sl], u_cmd_N=u_cmd[sl], u_applied_N=u_app[sl],
+        thrust_N=thrust[sl], compute_s=compute[sl], info=_stack_info(infos[:k_done], k_done),
+        status=status, message=message, wall_s=wall,
+    )
+
+
+def _stack_info(infos: list[dict], K: int) -> dict[str, np.ndarray]:
+    keys = {k for d in infos for k in d if k != "x_hat"}
+    out = {}
+    for key in sorted(keys):
+        vals = [d.get(key) for d in infos]
+        shape = next(np.shape(v) for v in vals if v is not None)
+        arr = np.full((K,) + shape, np.nan)
+        for i, v in enumerate(vals):
+            if v is not None:
+                arr[i] = v
+        out[key] = arr
+    return out

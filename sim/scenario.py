@@ -1,0 +1,368 @@
+"""Scenario files: YAML loaded with ``safe_load`` into a strict pydantic v2 schema, keyed by names.
+
+Errors name the file, the line and the field: ``scenarios/x.yaml:7: controller.kdd: Extra inputs
+are not permitted``. See the README's "Scenario schema" for every section.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional, Union
+
+import yaml
+from pydantic import (BaseModel, ConfigDict, Field, NonNegativeInt, PositiveFloat, ValidationError,
+                      field_validator, model_validator)
+
+from controllers import registry
+from sim.layout import STATES
+from sim.schedule import Schedule
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be loaded or built; ``str()`` is one line naming file, line and field."""
+
+    def __init__(self, source: str, field: str, message: str, line: int | None = None):
+        self.source, self.field, self.message, self.line = source, field, message, line
+        where = f"{source}:{line}" if line else source
+        super().__init__(f"{where}: {field}: {message}" if field else f"{where}: {message}")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_state_names(d: dict, what: str = "state") -> dict:
+    for k in d:
+        if k not in STATES:
+            raise ValueError(f"unknown {what} {k!r}; known: {', '.join(STATES.names)}")
+    return d
+
+
+class Vec3(_Strict):
+    """A world-frame vector by axis name (missing axes are 0)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+
+    def array(self):
+        import numpy as np
+        return np.array([self.x, self.y, self.z])
+
+
+class ModelSection(_Strict):
+    preset: str = Field("paper", description="parameter preset: paper or physical")
+    overrides: dict[str, float] = Field(default_factory=dict, description="QuadParams fields to change")
+
+
+class Timing(_Strict):
+    duration_s: PositiveFloat = 10.0
+    ctrl_dt_s: PositiveFloat = 0.1
+    physics_dt_s: Optional[PositiveFloat] = Field(None, description="override the MJCF timestep")
+    latency_steps: NonNegativeInt = Field(0, description="controller latency in control steps")
+
+
+class Actuators(_Strict):
+    """Thrust band the runner clips to, as deviations from hover in N per rotor. Default: the preset's
+    physical limits. ``band_N: b`` is shorthand for lower = -b, upper = +b."""
+
+    band_N: Optional[PositiveFloat] = None
+    lower_N: Optional[float] = None
+    upper_N: Optional[float] = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.band_N is not None and (self.lower_N is not None or self.upper_N is not None):
+            raise ValueError("give band_N or lower_N/upper_N, not both")
+        if self.lower_N is not None and self.lower_N >= 0:
+            raise ValueError("lower_N must be negative (a deviation below hover)")
+        if self.upper_N is not None and self.upper_N <= 0:
+            raise ValueError("upper_N must be positive (a deviation above hover)")
+        return self
+
+
+SENSOR_EXTRA_CHANNELS = ("omega_x", "omega_y", "omega_z")
+
+
+class Sensors(_Strict):
+    """Measured channels (16-state names, or body rates omega_x/y/z in rad/s), with white noise
+    (standard deviation per channel, SI units), constant bias and per-sample dropout probability."""
+
+    channels: Union[Literal["full_state"], list[str]] = "full_state"
+    noise_std: Union[float, dict[str, float]] = 0.0
+    bias: dict[str, float] = Field(default_factory=dict)
+    dropout_prob: float = Field(0.0, ge=0.0, lt=1.0)
+
+    def channel_names(self) -> tuple[str, ...]:
+        return STATES.names if self.channels == "full_state" else tuple(self.channels)
+
+    @model_validator(mode="after")
+    def _names(self):
+        names = self.channel_names()
+        known = STATES.names + SENSOR_EXTRA_CHANNELS
+        for n in names:
+            if n not in known:
+                raise ValueError(f"unknown channel {n!r}; known: {', '.join(known)}")
+        if len(set(names)) != len(names):
+            raise ValueError("channels must not repeat")
+        named = list(self.bias) + (list(self.noise_std) if isinstance(self.noise_std, dict) else [])
+        for n in named:
+            if n not in names:
+                raise ValueError(f"noise/bias for {n!r}, which is not a measured channel")
+        stds = self.noise_std.values() if isinstance(self.noise_std, dict) else [self.noise_std]
+        if any(s < 0 for s in stds):
+            raise ValueError("noise_std must be >= 0")
+        return self
+
+
+class Wind(_Strict):
+    """Constant force (and torque) on the vehicle during time windows [t0, t1) s."""
+
+    type: Literal["wind"]
+    force_N: Vec3 = Vec3()
+    torque_Nm: Vec3 = Vec3()
+    windows: list[tuple[float, float]]
+
+    @field_validator("windows")
+    @classmethod
+    def _w(cls, ws):
+        for a, b in ws:
+            if not b > a:
+                raise ValueError(f"window [{a}, {b}] must have t1 > t0")
+        return ws
+
+
+class Step(_Strict):
+    """A force/torque step from ``at_s`` (until ``until_s`` if given)."""
+
+    type: Literal["step"]
+    at_s: float
+    until_s: Optional[float] = None
+    force_N: Vec3 = Vec3()
+    torque_Nm: Vec3 = Vec3()
+
+
+class Gust(_Strict):
+    """Seeded gusts: first-order filtered white noise (Ornstein-Uhlenbeck) per axis, stationary
+    standard deviation ``std_N`` and correlation time ``tau_s``, around ``mean_N``."""
+
+    type: Literal["gust"]
+    std_N: Vec3
+    tau_s: PositiveFloat = 0.5
+    mean_N: Vec3 = Vec3()
+    start_s: float = 0.0
+    stop_s: Optional[float] = None
+
+
+Disturbance = Annotated[Union[Wind, Step, Gust], Field(discriminator="type")]
+
+
+class Setpoint(_Strict):
+    """From ``at_s`` on, hold these position/yaw targets (others keep their previous value)."""
+
+    at_s: float = Field(ge=0.0)
+    x: Optional[float] = None
+    y: Optional[float] = None
+    z: Optional[float] = None
+    alpha: Optional[float] = None
+
+
+class Circle(_Strict):
+    """Circular reference: radius R(t) m, angular rate Omega(t) rad/s, altitude z(t) m."""
+
+    radius_m: Schedule
+    omega_radps: Schedule
+    altitude_m: Schedule = 0.0
+    start_s: float = 0.0
+
+
+class References(_Strict):
+    setpoints: list[Setpoint] = Field(default_factory=list)
+    circle: Optional[Circle] = None
+
+
+class Recording(_Strict):
+    enabled: bool = True
+    rate_hz: PositiveFloat = Field(50.0, description="rate of the recorded true state and 3D scene")
+
+
+class Termination(_Strict):
+    """The run ends early: ``fell`` when the pendulum tilts beyond the angle, ``diverged`` on NaN or
+    when a named state leaves its bound."""
+
+    max_pendulum_angle_deg: float = Field(50.0, gt=0.0, le=180.0)
+    max_abs: dict[str, float] = Field(default_factory=lambda: {
+        "x": 100.0, "y": 100.0, "z": 100.0, "beta": 1.4, "gamma": 1.4})
+
+    @field_validator("max_abs")
+    @classmethod
+    def _n(cls, d):
+        return _check_state_names(d)
+
+
+class Bound(_Strict):
+    min: Optional[float] = None
+    max: Optional[float] = None
+
+
+ExpectValue = Union[Bound, str, bool]
+
+
+class Scenario(_Strict):
+    name: str = ""
+    description: str = ""
+    seed: int = 0
+    model: ModelSection = ModelSection()
+    timing: Timing = Timing()
+    x0: dict[str, float] = Field(default_factory=dict, description="initial 16-state by name")
+    controller: Any = Field(default_factory=lambda: registry.LQRConfig())
+    actuators: Actuators = Actuators()
+    constraints: dict[str, float] = Field(default_factory=dict, description="|x_i| <= bound, by state name")
+    sensors: Sensors = Sensors()
+    disturbances: list[Disturbance] = Field(default_factory=list)
+    references: References = References()
+    recording: Recording = Recording()
+    termination: Termination = Termination()
+    expect: dict[str, ExpectValue] = Field(default_factory=dict)
+
+    @field_validator("x0", "constraints")
+    @classmethod
+    def _states(cls, d):
+        return _check_state_names(d)
+
+    @field_validator("constraints")
+    @classmethod
+    def _positive(cls, d):
+        for k, v in d.items():
+            if not v > 0:
+                raise ValueError(f"bound for {k!r} must be positive, got {v}")
+        return d
+
+    @field_validator("controller", mode="before")
+    @classmethod
+    def _controller(cls, v):
+        if isinstance(v, registry.ControllerConfig):
+            return v
+        if not isinstance(v, dict) or "type" not in v:
+            raise ValueError(f"controller needs a 'type'; available: {', '.join(sorted(registry.REGISTRY))}")
+        try:
+            entry = registry.get(v["type"])
+        except registry.UnknownControllerError as e:
+            raise ValueError(str(e)) from None
+        return entry.config.model_validate(v)
+
+    @field_validator("expect")
+    @classmethod
+    def _expect(cls, d):
+        from sim.metrics import KNOWN_METRICS
+        for k in d:
+            head = k.split(".")[0]
+            if head not in KNOWN_METRICS:
+                raise ValueError(f"unknown metric {k!r}; known: {', '.join(KNOWN_METRICS)}")
+        return d
+
+    # ---- derived timing -------------------------------------------------------------------
+    def physics_dt(self, default_s: float) -> float:
+        return self.timing.physics_dt_s or default_s
+
+    def steps_per_ctrl(self, physics_dt_s: float) -> int:
+        n = self.timing.ctrl_dt_s / physics_dt_s
+        if abs(n - round(n)) > 1e-9 or round(n) < 1:
+            raise ValueError(f"ctrl_dt_s = {self.timing.ctrl_dt_s} must be a multiple of the physics step {physics_dt_s}")
+        return round(n)
+
+    def steps_per_record(self, physics_dt_s: float) -> int:
+        n_ctrl = self.steps_per_ctrl(physics_dt_s)
+        n = max(1, round(1.0 / (self.recording.rate_hz * physics_dt_s)))
+        if n_ctrl % n:
+            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz} must divide the physics rate into a divisor of the control period")
+        return n
+
+    def with_overrides(self, **changes: Any) -> "Scenario":
+        data = self.model_dump(mode="python")
+        data.update(changes)
+        return Scenario.model_validate(data)
+
+
+# ---- loading --------------------------------------------------------------------------------
+def _line_map(text: str) -> dict[tuple, int]:
+    """1-based line of every mapping key / sequence item, keyed by its path."""
+    lines: dict[tuple, int] = {}
+
+    def walk(node, path):
+        lines.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                p = path + (k.value,)
+                lines[p] = k.start_mark.line + 1
+                walk(v, p)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                walk(v, path + (i,))
+
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return lines
+    if root is not None:
+        walk(root, ())
+    return lines
+
+
+def _clean_loc(loc: tuple, data: Any) -> tuple:
+    """Keep the parts of a pydantic error location that exist in the data (dropping union and tag
+    labels such as ``wind`` or ``function-after[...]``); a last part that is missing is the field."""
+    out, node = [], data
+    for i, part in enumerate(loc):
+        present = (isinstance(node, dict) and part in node) or (
+            isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node))
+        if present:
+            out.append(part)
+            node = node[part]
+        elif i == len(loc) - 1 and isinstance(node, dict) and isinstance(part, str):
+            out.append(part)
+    return tuple(out)
+
+
+def _fmt(path: tuple) -> str:
+    s = ""
+    for p in path:
+        s += f"[{p}]" if isinstance(p, int) else (f".{p}" if s else str(p))
+    return s
+
+
+def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None = None) -> Scenario:
+    """Validate a mapping into a :class:`Scenario`; errors become one-line :class:`ScenarioError`."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, "", "a scenario must be a YAML mapping")
+    try:
+        scn = Scenario.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        path = _clean_loc(tuple(err["loc"]), data)
+        line = _line_map(text).get(path) if text else None
+        msg = err["msg"].removeprefix("Value error, ")
+        raise ScenarioError(source, _fmt(path), msg, line) from None
+    if not scn.name:
+        scn = scn.model_copy(update={"name": Path(source).stem if source != "<scenario>" else "scenario"})
+    return scn
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate one scenario file."""
+    p = Path(path)
+    src = str(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(src, "", "file not found") from None
+    except OSError as e:
+        raise ScenarioError(src, "", f"cannot read: {e.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}",
+                            mark.line + 1 if mark else None) from None
+    return scenario_from_dict(data if data is not None else {}, src, text)
+

@@ -1,0 +1,81 @@
+"""Time schedules for scalar scenario quantities: a constant, a linear ramp or piecewise steps."""
+
+from __future__ import annotations
+
+from typing import Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, model_validator
+
+
+class Ramp(BaseModel):
+    """Linear from ``start`` at ``t0_s`` to ``end`` at ``t1_s``, constant outside."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    start: float
+    end: float
+    t0_s: float = 0.0
+    t1_s: float
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.t1_s > self.t0_s:
+            raise ValueError(f"ramp needs t1_s > t0_s, got t0_s={self.t0_s}, t1_s={self.t1_s}")
+        return self
+
+
+class RampSchedule(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    ramp: Ramp
+
+
+class StepsSchedule(BaseModel):
+    """Piecewise constant: ``steps: [[t_s, value], ...]``; before the first time, the first value."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    steps: list[tuple[float, float]]
+
+    @model_validator(mode="after")
+    def _sorted(self):
+        ts = [t for t, _ in self.steps]
+        if not ts:
+            raise ValueError("steps must not be empty")
+        if any(b <= a for a, b in zip(ts, ts[1:])):
+            raise ValueError("steps times must be strictly increasing")
+        return self
+
+
+Schedule = Union[float, RampSchedule, StepsSchedule]
+
+
+def evaluate(s: Schedule, t_s: float | np.ndarray) -> float | np.ndarray:
+    """Value of a schedule at time(s) ``t_s``."""
+    t = np.asarray(t_s, dtype=float)
+    if isinstance(s, (int, float)):
+        out = np.full(t.shape, float(s))
+    elif isinstance(s, RampSchedule):
+        r = s.ramp
+        out = r.start + (r.end - r.start) * np.clip((t - r.t0_s) / (r.t1_s - r.t0_s), 0.0, 1.0)
+    else:
+        ts = np.array([p[0] for p in s.steps])
+        vs = np.array([p[1] for p in s.steps])
+        out = vs[np.clip(np.searchsorted(ts, t, side="right") - 1, 0, None)]
+    return float(out) if out.ndim == 0 else out
+
+
+def rate(s: Schedule, t_s: float) -> float:
+    """Time derivative of a schedule at ``t_s`` (0 for steps except at the jumps)."""
+    if isinstance(s, RampSchedule):
+        r = s.ramp
+        return (r.end - r.start) / (r.t1_s - r.t0_s) if r.t0_s <= t_s < r.t1_s else 0.0
+    return 0.0
+
+
+def value_range(s: Schedule) -> tuple[float, float]:
+    """(min, max) the schedule takes."""
+    if isinstance(s, (int, float)):
+        return float(s), float(s)
+    if isinstance(s, RampSchedule):
+        return min(s.ramp.start, s.ramp.end), max(s.ramp.start, s.ramp.end)
+    vs = [v for _, v in s.steps]
+    return min(vs), max(vs)

@@ -1,0 +1,67 @@
+"""The in-memory result of one run: arrays by name. Metrics and recordings are computed from it
+alone, so a run can be re-scored without re-running it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim.layout import STATES
+
+
+@dataclass
+class Trajectory:
+    """One closed-loop run.
+
+    Record-rate arrays (``T`` samples, index 0 is the initial state at t = 0):
+        t_s (T,) s; x_true (T, 16) true 16-state; qpos (T, nq), qvel (T, nv) MuJoCo coordinates;
+        force_W, torque_W (T, 3): disturbance wrench applied from each sample to the next, N / N*m.
+    Control-rate arrays (``K`` steps):
+        tc_s (K,) s; y (K, ny) measurements with names ``meas_names``, ``valid`` (K, ny);
+        x_ref (K, 16) reference; x_hat (K, 16) the controller's state estimate (NaN if it reports none);
+        u_cmd_N (K, 4) command (deviation); u_applied_N (K, 4) deviation actually applied after latency
+        and clipping; thrust_N (K, 4) absolute thrust; compute_s (K,) controller wall time;
+        info: per-step diagnostics reported by the controller, name -> (K,) or (K, m).
+    """
+
+    name: str
+    ctrl_dt_s: float
+    steps_per_record: int
+    pendulum_length_m: float
+    u_lower_N: np.ndarray
+    u_upper_N: np.ndarray
+    t_s: np.ndarray
+    x_true: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    force_W: np.ndarray
+    torque_W: np.ndarray
+    tc_s: np.ndarray
+    meas_names: tuple[str, ...]
+    y: np.ndarray
+    valid: np.ndarray
+    x_ref: np.ndarray
+    x_hat: np.ndarray
+    u_cmd_N: np.ndarray
+    u_applied_N: np.ndarray
+    thrust_N: np.ndarray
+    compute_s: np.ndarray
+    info: dict[str, np.ndarray] = field(default_factory=dict)
+    status: str = "ok"
+    message: str = ""
+    wall_s: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated time covered, s."""
+        return float(self.t_s[-1]) if self.t_s.size else 0.0
+
+    def state(self, name: str) -> np.ndarray:
+        """Record-rate true series of one named state."""
+        return self.x_true[:, STATES.index(name)]
+
+    def ctrl_index(self) -> np.ndarray:
+        """Indices into the record-rate arrays of the control instants."""
+        rpc = round(self.ctrl_dt_s / (self.t_s[1] - self.t_s[0])) if self.t_s.size > 1 else 1
+        return np.minimum(np.arange(self.tc_s.size) * rpc, self.t_s.size - 1)

@@ -1,0 +1,269 @@
+"""The closed-loop runner, sensors, disturbances, references, LQR and metrics (issue 3)."""
+
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from controllers import registry
+from controllers.design import weight_matrix
+from controllers.linear_model import discretize, hover_model
+from controllers.lqr import dlqr, saturate
+from helpers import REPO, write_yaml
+from sim.disturbances import Gusts
+from sim.layout import INPUTS, STATES
+from sim.metrics import compute_metrics
+from sim.runner import build, run
+from sim.scenario import scenario_from_dict
+from sim.sensors import SensorSuite
+
+S = STATES.index
+
+
+def _run(d: dict):
+    scn = scenario_from_dict(d)
+    setup = build(scn)
+    tr = run(setup)
+    return scn, setup, tr, compute_metrics(tr, scn.constraints, setup.reference.step_times())
+
+
+# ---- LQR -----------------------------------------------------------------------------------
+def test_lqr_cost_equals_x0_P_x0(paper):
+    """On the linear model the closed-loop LQR cost is x0' P x0 (dm_control's analytic test)."""
+    dm = discretize(hover_model(paper), 0.1)
+    Q, R = 10 * np.eye(16), 0.1 * np.eye(4)
+    g = dlqr(dm, Q, R)
+    x0 = STATES.vector({"r": 0.01, "x": 0.2, "alpha": 0.1})
+    x, cost = x0.copy(), 0.0
+    for _ in range(3000):
+        u = -g.K @ x
+        cost += x @ Q @ x + u @ R @ u
+        x = dm.A @ x + dm.B @ u
+    assert cost == pytest.approx(x0 @ g.P @ x0, rel=1e-9)
+
+
+def test_lqr_on_mujoco_matches_the_linear_prediction(paper):
+    """From the paper's small offset the MuJoCo loop follows the linear closed loop to ~1e-4."""
+    _, setup, tr, m = _run({"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 10}})
+    assert m["status"] == "ok" and m["max_abs_input_N"] < 0.1
+    dm = setup.context.discrete_model()
+    K = setup.controller.gain.K
+    x = setup.x0.copy()
+    worst = 0.0
+    for k, i in enumerate(tr.ctrl_index()):
+        worst = max(worst, np.abs(tr.x_true[i] - x).max())
+        x = dm.A @ x + dm.B @ (-K @ x)
+    assert worst < 1e-3, worst
+    assert np.abs(tr.x_true[-1]).max() < 1e-3
+
+
+def test_weights_by_name_and_scale():
+    W = weight_matrix({"scale": 2.0, "r": 50.0}, STATES)
+    assert W[S("r"), S("r")] == 50 and W[S("x"), S("x")] == 2 and np.count_nonzero(W - np.diag(np.diag(W))) == 0
+    assert np.array_equal(weight_matrix(0.1, INPUTS), 0.1 * np.eye(4))
+
+
+def test_unknown_controller_lists_the_registry():
+    with pytest.raises(KeyError, match="available: lqr, saturated_lqr"):
+        registry.get("pid")
+
+
+def test_saturation_modes():
+    lo, hi = -np.full(4, 0.1), np.full(4, 0.1)
+    u = np.array([0.3, -0.05, 0.0, 0.15])
+    assert np.allclose(saturate(u, lo, hi, "clip"), [0.1, -0.05, 0.0, 0.1])
+    s = saturate(u, lo, hi, "scale")
+    assert np.allclose(s, u / 3) and np.abs(s).max() == pytest.approx(0.1)
+
+
+# ---- runner: ZOH, clipping, latency, termination --------------------------------------------
+def test_command_is_clipped_and_both_are_logged():
+    _, setup, tr, m = _run({"x0": {"r": 0.04}, "timing": {"duration_s": 3}})
+    over = np.abs(tr.u_cmd_N) > 0.1 + 1e-12
+    assert over.any(), "this start state must ask for more than the band"
+    assert np.all(np.abs(tr.u_applied_N) <= 0.1 + 1e-12)
+    np.testing.assert_allclose(tr.u_applied_N, np.clip(tr.u_cmd_N, -0.1, 0.1))
+    np.testing.assert_allclose(tr.thrust_N, setup.params.hover_thrust_N + tr.u_applied_N)
+    assert m["saturated_fraction"] > 0
+
+
+def test_zero_order_hold_over_substeps():
+    """Between control instants the thrust is constant: MuJoCo's ctrl equals the held command."""
+    scn = scenario_from_dict({"x0": {"r": 0.02}, "timing": {"duration_s": 0.3}})
+    setup = build(scn)
+    seen = []
+    orig = setup.plant.step
+
+    def spy(n):
+        seen.append((setup.plant.time_s, setup.plant.data.ctrl.copy(), n))
+        orig(n)
+
+    setup.plant.step = spy
+    tr = run(setup)
+    assert [n for _, _, n in seen] == [setup.steps_per_record] * len(seen)
+    rpc = setup.steps_per_ctrl // setup.steps_per_record
+    for j, (t, ctrl, _) in enumerate(seen):
+        np.testing.assert_array_equal(ctrl, tr.thrust_N[j // rpc])
+
+
+def test_latency_delays_the_command():
+    """One control period (0.1 s) of latency is enough to topple the paper's LQR on the plant: the
+    pendulum's unstable pole (~4.2 rad/s) leaves no phase margin for it. Without latency it balances."""
+    _, _, tr0, m0 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5}})
+    _, _, tr1, m1 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5, "latency_steps": 1}})
+    assert np.all(tr1.u_applied_N[0] == 0)
+    np.testing.assert_allclose(tr1.u_applied_N[1:], np.clip(tr1.u_cmd_N[:-1], -0.1, 0.1))
+    assert m0["status"] == "ok" and m1["status"] == "fell"
+
+
+def test_fall_ends_the_run_with_status():
+    _, _, tr, m = _run({"x0": {"r": 0.05}, "timing": {"duration_s": 10}, "controller": {"type": "saturated_lqr"}})
+    assert m["status"] == "fell" and "pendulum beyond 50 deg" in m["message"]
+    assert tr.duration_s < 5 and m["peak_pendulum_angle_deg"] > 50
+
+
+def test_divergence_ends_the_run_with_status():
+    _, _, tr, m = _run({"x0": {"beta": 0.3}, "timing": {"duration_s": 10},
+                        "controller": {"type": "saturated_lqr", "saturation": "scale"}})
+    assert m["status"] == "diverged" and "beta beyond its bound" in m["message"]
+
+
+def test_bad_controller_output_is_an_error_status():
+    scn = scenario_from_dict({"x0": {"r": 0.01}, "timing": {"duration_s": 1}})
+    setup = build(scn)
+    setup.controller.gain = type(setup.controller.gain)(setup.controller.gain.K * np.nan, setup.controller.gain.P)
+    tr = run(setup)
+    assert tr.status == "error" and "non-finite" in tr.message and tr.tc_s.size == 0
+
+
+# ---- determinism ---------------------------------------------------------------------------
+NOISY = {"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 3}, "seed": 3,
+         "sensors": {"noise_std": 0.001, "dropout_prob": 0.05},
+         "disturbances": [{"type": "gust", "std_N": {"x": 0.02, "y": 0.02}, "tau_s": 0.3}]}
+VOLATILE = {"wall_time_s", "real_time_factor", "compute_ms", "deadline_misses"}
+
+
+def _stable(m):
+    return {k: v for k, v in m.items() if k not in VOLATILE}
+
+
+def test_same_seed_same_metrics_and_trajectory():
+    _, _, a, ma = _run(NOISY)
+    _, _, b, mb = _run(NOISY)
+    assert _stable(ma) == _stable(mb)
+    assert np.array_equal(a.x_true, b.x_true) and np.array_equal(a.y, b.y)
+
+
+def test_different_seed_different_noise():
+    _, _, a, ma = _run(NOISY)
+    _, _, b, mb = _run({**NOISY, "seed": 4})
+    assert not np.allclose(a.y, b.y) and not np.allclose(a.force_W, b.force_W)
+    assert _stable(ma) != _stable(mb)
+
+
+def test_adding_a_disturbance_keeps_the_sensor_noise_stream():
+    _, _, a, _ = _run({**NOISY, "disturbances": []})
+    _, _, b, _ = _run(NOISY)
+    clean_a = a.y[0] - a.x_true[0]
+    clean_b = b.y[0] - b.x_true[0]
+    np.testing.assert_array_equal(clean_a, clean_b)  # the first sample precedes any wind effect
+
+
+# ---- sensors, disturbances, references ------------------------------------------------------
+def test_sensor_noise_bias_and_dropout_statistics():
+    names = ("x", "beta", "omega_y")
+    rng = np.random.default_rng(0)
+    sens = SensorSuite(names, np.array([0.01, 0.0, 0.002]), np.array([0.0, 0.05, 0.0]), 0.1, rng)
+    x = STATES.vector({"x": 1.0, "beta": 0.1, "betadot": 0.3})
+    Y, V = [], []
+    for k in range(20000):
+        mm = sens.measure(k * 0.1, x)
+        Y.append(mm.y)
+        V.append(mm.valid)
+    Y, V = np.array(Y), np.array(V)
+    assert 1 - V.mean() == pytest.approx(0.1, abs=0.01)
+    fresh = V[:, 0]
+    assert Y[fresh, 0].std() == pytest.approx(0.01, rel=0.03) and Y[fresh, 0].mean() == pytest.approx(1.0, abs=5e-4)
+    assert np.all(Y[:, 1] == pytest.approx(0.15))  # noiseless channel: value + bias
+    # gyro measures the body rate: omega_y = cos(gamma) betadot + ... = 0.3 at gamma = 0
+    assert Y[V[:, 2], 2].mean() == pytest.approx(0.3, abs=1e-4)
+    held = np.nonzero(~V[1:, 0])[0] + 1
+    assert np.all(Y[held, 0] == Y[held - 1, 0])
+
+
+def test_gusts_have_the_stated_statistics():
+    g = Gusts(np.array([0.1, 0.0, 0.05]), 0.5, np.array([0.2, 0, 0]), 0.0, None, np.random.default_rng(1))
+    F = np.array([g.wrench(k * 0.02)[0] for k in range(100000)])
+    assert F[:, 0].mean() == pytest.approx(0.2, abs=0.01) and F[:, 0].std() == pytest.approx(0.1, rel=0.05)
+    assert np.all(F[:, 1] == 0) and F[:, 2].std() == pytest.approx(0.05, rel=0.05)
+    lag = round(0.5 / 0.02)  # autocorrelation e^-1 at one correlation time
+    c = np.corrcoef(F[:-lag, 0], F[lag:, 0])[0, 1]
+    assert c == pytest.approx(math.exp(-1), abs=0.03)
+
+
+def test_wind_windows_reach_the_plant_and_push_it():
+    _, _, tr, _ = _run({"timing": {"duration_s": 3},
+                        "disturbances": [{"type": "wind", "force_N": {"x": 0.05}, "windows": [[1.0, 2.0]]}]})
+    on = (tr.t_s >= 1.0) & (tr.t_s < 2.0)
+    assert np.all(tr.force_W[on, 0] == 0.05) and np.all(tr.force_W[~on & (tr.t_s < 2.99), 0] == 0)
+    i1 = np.searchsorted(tr.t_s, 1.3)
+    assert tr.state("xdot")[i1] > 0 and tr.state("rdot")[i1] < 0  # wind: +F/M on x'', -F/M on r''
+
+
+def test_setpoint_step_is_tracked_and_scored():
+    _, _, tr, m = _run({"timing": {"duration_s": 12}, "references": {"setpoints": [{"at_s": 2.0, "x": 0.5, "alpha": 0.1}]}})
+    assert m["status"] == "ok"
+    assert tr.state("x")[-1] == pytest.approx(0.5, abs=2e-3) and tr.state("alpha")[-1] == pytest.approx(0.1, abs=1e-3)
+    (step,) = m["steps"]
+    assert step["at_s"] == 2.0 and set(step["states"]) == {"x", "alpha"}
+    assert 0 < step["settling_time_s"]["x"] < 8
+
+
+def test_circle_reference():
+    scn = scenario_from_dict({"timing": {"duration_s": 4},
+                              "references": {"circle": {"radius_m": 1.0, "omega_radps": {"ramp": {"start": 0.0, "end": 1.0, "t1_s": 2.0}},
+                                                        "altitude_m": 0.5}}})
+    ref = build(scn).reference
+    for t in (0.0, 1.0, 3.0):
+        r = ref.at(t)
+        assert np.hypot(r.x_ref[S("x")], r.x_ref[S("y")]) == pytest.approx(1.0)
+        assert r.x_ref[S("z")] == 0.5
+    assert ref.at(3.0).extras["theta_rad"] == pytest.approx(1.0 + 1.0, abs=1e-6)  # 1 rad during the ramp, then 1 rad/s
+    r = ref.at(3.0)
+    assert np.hypot(r.x_ref[S("xdot")], r.x_ref[S("ydot")]) == pytest.approx(1.0)
+
+
+# ---- CLI robustness ------------------------------------------------------------------------
+def test_diverging_run_keeps_recording_and_metrics(tmp_path):
+    from helpers import cli
+    import json
+    path = write_yaml(tmp_path, {"name": "div", "x0": {"beta": 0.3}, "timing": {"duration_s": 10},
+                                 "controller": {"type": "saturated_lqr", "saturation": "scale"}})
+    r = cli("run", str(path), "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "div.metrics.json").read_text())
+    assert m["status"] == "diverged"
+    from rerun.chunk import RrdReader
+    assert "/world/vehicle" in RrdReader(str(tmp_path / "div.rrd")).store().schema().entity_paths()
+
+
+def test_ctrl_c_keeps_what_was_recorded(tmp_path):
+    import json
+    path = write_yaml(tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 20000}})
+    p = subprocess.Popen([sys.executable, "-m", "sim.cli", "run", str(path), "--out", str(tmp_path)],
+                         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, out + err
+    assert "Traceback" not in err
+    m = json.loads((tmp_path / "long.metrics.json").read_text())
+    assert m["status"] == "interrupted" and 0 < m["sim_time_s"] < 20000
+    from rerun.chunk import RrdReader
+    rows = sum(c.num_rows for c in RrdReader(str(tmp_path / "long.rrd")).store().stream().filter(is_static=False)
+               if c.entity_path == "/states/true/x")
+    assert rows == round(m["sim_time_s"] * 50) + 1

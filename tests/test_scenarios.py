@@ -1,0 +1,96 @@
+"""Shipped scenarios load, build and pass their expect: blocks; bad input fails with one clear line."""
+
+import json
+
+import pytest
+
+from helpers import cli, write_yaml
+from sim.cli import shipped_scenarios
+from sim.paths import scenarios_dir
+from sim.runner import build
+from sim.scenario import load_scenario
+
+SHIPPED = sorted(scenarios_dir().rglob("*.yaml"))
+SLOW = {"paper"}  # folders whose scenarios are long studies
+
+
+def _id(p):
+    return p.relative_to(scenarios_dir()).with_suffix("").as_posix()
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=_id)
+def test_shipped_scenario_loads_and_builds(path):
+    scn = load_scenario(path)
+    setup = build(scn, str(path))
+    assert setup.n_ctrl >= 1 and scn.expect, "every shipped scenario pins its results in expect:"
+    assert scn.description
+
+
+@pytest.mark.parametrize("path", [p for p in SHIPPED if p.parent.name not in SLOW], ids=_id)
+def test_shipped_scenario_passes_check(path, tmp_path):
+    r = cli("run", str(path), "--out", str(tmp_path), "--check", "--no-record")
+    assert r.returncode == 0, r.stdout + r.stderr
+    m = json.loads((tmp_path / f"{load_scenario(path).name}.metrics.json").read_text())
+    assert m["expect"]["checked"] and not m["expect"]["failures"]
+
+
+def test_list_shows_every_shipped_scenario():
+    r = cli("list")
+    assert r.returncode == 0
+    names = [n for n, _ in shipped_scenarios()]
+    assert "lqr_hover" in names
+    for n in names:
+        assert n in r.stdout
+
+
+BASE = {"x0": {"r": 0.01}, "timing": {"duration_s": 1.0}}
+
+
+@pytest.mark.parametrize("change, field, words", [
+    ({"controler": {"type": "lqr"}}, "controler", "Extra inputs are not permitted"),
+    ({"controller": {"type": "lqr", "kdd": 1}}, "controller.kdd", "Extra inputs"),
+    ({"controller": {"type": "lqr", "Q": "big"}}, "controller.Q", ""),
+    ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0}}, "timing.ctrl_dt_s", "greater than 0"),
+    ({"timing": {"duration_s": -1.0}}, "timing.duration_s", "greater than 0"),
+    ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0033}}, "timing.ctrl_dt_s", "multiple of the physics step"),
+    ({"controller": {"type": "mpcc"}}, "controller", "available: lqr, saturated_lqr"),
+    ({"x0": {"rr": 0.1}}, "x0", "unknown state 'rr'"),
+    ({"model": {"preset": "lab"}}, "model.preset", "available: paper, physical"),
+    ({"model": {"preset": "paper", "overrides": {"vehicle_mass_kg": -1}}}, "model.overrides", "vehicle_mass_kg"),
+    ({"disturbances": [{"type": "wind", "force_N": {"x": "strong"}, "windows": [[1, 2]]}]},
+     "disturbances[0].force_N.x", "valid number"),
+    ({"expect": {"settle_time.x": {"max": 1}}}, "expect", "unknown metric"),
+    ({"sensors": {"channels": ["x", "y"]}}, "controller", "needs every state measured"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, change, field, words):
+    path = write_yaml(tmp_path, {**BASE, **change})
+    r = cli("run", str(path), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2, r.stdout + r.stderr
+    err = r.stderr.strip()
+    assert "Traceback" not in r.stderr and len(err.splitlines()) == 1, err
+    assert str(path) in err and field in err and words in err, err
+
+
+def test_yaml_errors_name_the_line(tmp_path):
+    path = write_yaml(tmp_path, "x0: {r: 0.01}\ntiming:\n  duration_s: 1.0\n  ctrl_dt: 0.1\n")
+    r = cli("run", str(path))
+    assert r.returncode == 2
+    assert f"{path}:4: timing.ctrl_dt: Extra inputs are not permitted" in r.stderr
+
+
+def test_missing_file_and_broken_yaml(tmp_path):
+    r = cli("run", str(tmp_path / "nope.yaml"))
+    assert r.returncode == 2 and "nope.yaml" in r.stderr and "not found" in r.stderr
+    assert "Traceback" not in r.stderr
+    bad = write_yaml(tmp_path, "x0: {r: 0.01\n", "broken.yaml")
+    r = cli("run", str(bad))
+    assert r.returncode == 2 and "broken.yaml" in r.stderr and "invalid YAML" in r.stderr
+
+
+def test_check_fails_with_exit_1(tmp_path):
+    path = write_yaml(tmp_path, {**BASE, "expect": {"peak_pendulum_angle_deg": {"max": 0.01}}})
+    r = cli("run", str(path), "--out", str(tmp_path), "--check", "--no-record")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "expect failed: peak_pendulum_angle_deg" in r.stdout
+    r = cli("run", str(path), "--out", str(tmp_path), "--no-record")  # without --check it reports, exits 0
+    assert r.returncode == 0 and "FAIL" in r.stdout
