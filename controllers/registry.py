@@ -6,13 +6,17 @@ a factory ``build(config, DesignContext) -> Controller``. Register new controlle
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Union
+from typing import Callable, Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+import numpy as np
+
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator
 
 from controllers.base import Controller, PassThroughEstimator
 from controllers.design import DesignContext, weight_matrix
 from controllers.lqr import LQRController, dlqr
+from controllers.mpc import RegulationMPC
+from controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
 from sim.layout import INPUTS, STATES, Layout
 
 Weight = Union[float, dict[str, float]]
@@ -71,6 +75,63 @@ def _build_lqr(cfg: LQRConfig, ctx: DesignContext) -> Controller:
     return LQRController(gain, est)
 
 
+class MPCConfig(ControllerConfig):
+    """Regulation MPC (paper §II-A): cost x'Qx + u'Ru over ``horizon`` steps plus x_N' P x_N, inputs
+    within the thrust band, the scenario's ``constraints:`` on states (softened, exact penalty)."""
+
+    type: Literal["mpc"] = "mpc"
+    horizon: PositiveInt = 20
+    Q: Weight = 10.0
+    R: Weight = 0.1
+    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(
+        "dare", description="'dare' (the LQR cost-to-go) or p for P = p I")
+    terminal_scale: PositiveFloat = Field(1.0, description="beta: the terminal weight is beta * P (paper §III)")
+    solver: str = Field("daqp", description="qpsolvers backend")
+    formulation: Optional[Literal["condensed", "sparse"]] = Field(
+        None, description="default: sparse for osqp/clarabel/piqp/highs/proxqp, condensed otherwise")
+    softening: Optional[Literal["slack", "hard_first"]] = Field(
+        None, description="slack: exact-penalty slacks in every QP; hard_first: hard QP, the slack QP only "
+                          "when it is infeasible (default for sparse: ADMM converges slowly on large penalties)")
+    soft_weight: PositiveFloat = Field(1e6, description="exact-penalty weight per unit of state-constraint slack")
+    interior_shortcut: bool = Field(True, description="skip the solver when the unconstrained optimum is feasible (condensed)")
+
+    _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
+    _r = field_validator("R")(classmethod(lambda cls, v: _check_weight(v, INPUTS)))
+
+    @field_validator("solver")
+    @classmethod
+    def _solver(cls, v):
+        import qpsolvers
+        if v not in qpsolvers.available_solvers:
+            raise ValueError(f"QP solver {v!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
+        return v
+
+
+def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
+    model = ctx.discrete_model(cfg.model_coupling)
+    Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+    gain = dlqr(model, Qm, Rm)
+    P = gain.P if cfg.terminal_cost == "dare" else float(cfg.terminal_cost) * np.eye(model.n)
+    names = list(ctx.state_bounds)
+    bounds = np.array([ctx.state_bounds[n] for n in names])
+    formulation = cfg.formulation or ("sparse" if cfg.solver in SPARSE_SOLVERS else "condensed")
+    softening = cfg.softening or ("hard_first" if formulation == "sparse" else "slack")
+    cls = SparseQP if formulation == "sparse" else PredictionQP
+
+    def make(soft: bool):
+        return cls(model.A, model.B, Qm, Rm, cfg.terminal_scale * P, cfg.horizon, gain.K, ctx.u_lower_N,
+                   ctx.u_upper_N, STATES.indices(names), -bounds, bounds, soft_weight=cfg.soft_weight,
+                   solver=cfg.solver, soft=soft)
+
+    if softening == "slack" or not names:
+        qp, fallback = make(True), None
+    else:
+        qp, fallback = make(False), make(True)
+    if isinstance(qp, PredictionQP) and not cfg.interior_shortcut:
+        qp.interior_shortcut = False
+    return RegulationMPC(qp, PassThroughEstimator(ctx.channels), fallback)
+
+
 @dataclass(frozen=True)
 class Entry:
     config: type[ControllerConfig]
@@ -80,6 +141,7 @@ class Entry:
 REGISTRY: dict[str, Entry] = {
     "lqr": Entry(LQRConfig, _build_lqr),
     "saturated_lqr": Entry(SaturatedLQRConfig, _build_lqr),
+    "mpc": Entry(MPCConfig, _build_mpc),
 }
 
 
@@ -106,4 +168,4 @@ def build(cfg: ControllerConfig, ctx: DesignContext) -> Controller:
     return get(cfg.type).build(cfg, ctx)  # type: ignore[attr-defined]
 
 
-__all__ = ["REGISTRY", "register", "get", "build", "ControllerConfig", "LQRConfig", "SaturatedLQRConfig"]
+__all__ = ["REGISTRY", "register", "get", "build", "ControllerConfig", "LQRConfig", "SaturatedLQRConfig", "MPCConfig"]

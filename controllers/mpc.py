@@ -1,0 +1,48 @@
+"""Regulation MPC (paper §II-A) on the shared :class:`~controllers.qp.PredictionQP`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import Command, Measurement, PassThroughEstimator, ReferenceSample
+from controllers.qp import PredictionQP, SparseQP
+
+SLACK_ACTIVE = 1e-6  # slack above this (state units) counts as a softened constraint
+
+
+class RegulationMPC:
+    """Full-state MPC about a setpoint: minimise the paper's eq. (10)-(11) cost over ``N`` steps.
+
+    The state sent to the QP is ``x_hat - x_ref`` (a position/yaw setpoint is an equilibrium of the
+    hover model with zero input). Diagnostics per step: ``solve_ms``, ``slack_max`` (largest
+    state-constraint slack), ``slack_active`` and ``qp_failed`` (1 or 0), ``x_hat``.
+    """
+
+    def __init__(self, qp: PredictionQP | SparseQP, estimator: PassThroughEstimator,
+                 fallback: PredictionQP | SparseQP | None = None):
+        """``qp`` is solved every step; ``fallback`` (the softened problem) only when ``qp`` fails,
+        e.g. a hard-constrained ``qp`` that is infeasible ("hard first" softening)."""
+        self.qp = qp
+        self.fallback = fallback
+        self.estimator = estimator
+
+    def reset(self) -> None:
+        self.estimator.reset()
+
+    def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
+        x_hat = self.estimator.update(meas)
+        x0 = x_hat - ref.x_ref
+        sol = self.qp.solve(x0)
+        solve_s, hard_infeasible = sol.solve_s, 0.0
+        if not sol.ok and self.fallback is not None:
+            hard_infeasible = 1.0
+            sol = self.fallback.solve(x0)
+            solve_s += sol.solve_s
+        slack = float(np.max(sol.slack)) if sol.slack.size and sol.ok else 0.0
+        return Command(sol.u0, {
+            "solve_ms": solve_s * 1e3,
+            "slack_max": slack,
+            "slack_active": float(slack > SLACK_ACTIVE or hard_infeasible > 0),
+            "qp_failed": float(not sol.ok),
+            "x_hat": x_hat,
+        })

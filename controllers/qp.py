@@ -1,0 +1,362 @@
+"""The shared prediction/QP builder for every MPC variant: condensed and pre-stabilised.
+
+Inputs are parametrised as ``u_k = v_k - K x_k`` with a stabilising gain ``K`` (the LQR gain by
+default), so the prediction runs on ``A_K = A - B K``. The optimisation problem is unchanged (the map
+V <-> U is a bijection) but the condensed Hessian stays well conditioned: with the DARE terminal cost
+it is block diagonal, ``cond(H) ~ 1e3`` instead of ~1e12 for the naive condensed form on this
+unstable plant (see ``../shared/notes/solvers.md``).
+
+Decision vector ``z = [V (N m); eps (n_c); eps_f (0 or 1)]``. State box constraints on chosen states
+for k = 1..N are softened with one l-infinity slack per constrained state (``eps_i >= 0``, penalty
+``rho * eps_i + sigma/2 eps_i^2``: an exact penalty when rho exceeds the constraints' multipliers),
+the optional terminal polytope ``H_f x_N <= h_f`` with one more slack. Input constraints are hard and
+always feasible (u = 0 lies inside the band), so every QP has a solution.
+
+Everything that does not depend on the current state is built once; :meth:`PredictionQP.solve`
+only forms the vectors ``q = F x0`` and ``h = h0 + W x0`` and calls the solver through qpsolvers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+
+#: Default options per backend (accuracy matters: the first input must match a reference to 1e-5).
+SOLVER_OPTIONS: dict[str, dict] = {
+    "daqp": {},
+    # OSQP: tight tolerances instead of polishing (its polish step prints to stdout on every call);
+    # measured first-input error vs the reference: 3e-7. Warm start off (see solvers.md).
+    "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": False, "max_iter": 20000, "warm_starting": False},
+    "quadprog": {},
+    "proxqp": {"eps_abs": 1e-9},
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "piqp": {},
+    "highs": {},
+}
+SPARSE_SOLVERS = {"osqp", "clarabel", "piqp", "highs", "proxqp"}
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """Result of one MPC solve.
+
+    Attributes:
+        u0: (m,) first input (deviation from the linearisation point), N.
+        U: (N, m) the whole input sequence.
+        slack: (n_c,) state-constraint slacks (their units: those of the states), then the terminal slack.
+        ok: whether the solver returned a solution (False: ``u0`` is the saturated fallback ``-K x0``).
+        solve_s: wall time of the solve (vector updates, shortcut test and backend), s.
+        z: the decision vector (None on failure).
+    """
+
+    u0: np.ndarray
+    U: np.ndarray
+    slack: np.ndarray
+    ok: bool
+    solve_s: float
+    z: np.ndarray | None = None
+
+
+class PredictionQP:
+    """Condensed MPC QP for ``x+ = A x + B u`` with cost ``sum_{k<N} x'Qx + u'Ru + x_N' P x_N``.
+
+    Args:
+        A, B: (n, n), (n, m) discrete model.
+        Q, R, P: stage and terminal weights.
+        N: horizon (steps).
+        K: (m, n) pre-stabilising gain (``u = v - K x``).
+        u_lower, u_upper: (m,) input bounds (deviations), applied at k = 0..N-1.
+        state_idx: indices of box-constrained states; ``x_lower``, ``x_upper`` their (n_c,) bounds,
+            applied at k = 1..N (x_0 is given and cannot be changed by the inputs).
+        terminal: optional (H_f (p, n), h_f (p,)) polytope for x_N.
+        soft_weight: rho, the linear (exact) penalty per unit of slack; soft_quadratic: sigma.
+        solver: a qpsolvers backend name.
+    """
+
+    def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
+                 terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "daqp",
+                 solver_options: dict | None = None, soft: bool = True):
+        if N < 1:
+            raise ValueError(f"horizon must be >= 1, got {N}")
+        if solver not in qpsolvers.available_solvers:
+            raise ValueError(f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
+        n, m = B.shape
+        self.n, self.m, self.N, self.K = n, m, N, np.asarray(K, float)
+        self.solver = solver
+        self.options = {**SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+        AK = A - B @ self.K
+        # prediction x_k = T_k x0 + Z_k V, k = 0..N
+        T = np.zeros(((N + 1) * n, n))
+        Z = np.zeros(((N + 1) * n, N * m))
+        T[:n] = np.eye(n)
+        Ak = [np.eye(n)]
+        for k in range(1, N + 1):
+            Ak.append(AK @ Ak[-1])
+            T[k * n:(k + 1) * n] = Ak[k]
+        for k in range(1, N + 1):
+            for j in range(k):
+                Z[k * n:(k + 1) * n, j * m:(j + 1) * m] = Ak[k - 1 - j] @ B
+        Kbar = np.kron(np.eye(N), self.K)
+        Mv = np.eye(N * m) - Kbar @ Z[:N * n]  # U = Mv V + Mx x0
+        Mx = -Kbar @ T[:N * n]
+        Qbar = sp.block_diag([Q] * N + [P]).toarray()
+        Rbar = np.kron(np.eye(N), R)
+        Hv = Z.T @ Qbar @ Z + Mv.T @ Rbar @ Mv
+        Fv = Z.T @ Qbar @ T + Mv.T @ Rbar @ Mx
+        self._T, self._Z, self._Mv, self._Mx = T, Z, Mv, Mx
+
+        self.state_idx = np.asarray(state_idx, dtype=int)
+        self.soft = soft
+        n_con = self.state_idx.size  # constrained states
+        nc = n_con if soft else 0  # their slacks
+        nt = 0 if terminal is None or not soft else 1
+        nz = N * m + nc + nt
+        self.nv, self.nc, self.nt = N * m, nc, nt
+        H = np.zeros((nz, nz))
+        H[:N * m, :N * m] = 2 * (Hv + Hv.T) / 2
+        H[N * m:, N * m:] = soft_quadratic * np.eye(nc + nt)
+        self.H = H
+        self._F = np.vstack([2 * Fv, np.zeros((nc + nt, n))])
+        self._q_const = np.concatenate([np.zeros(N * m), np.full(nc + nt, float(soft_weight))])
+
+        # inequalities G z <= h0 + W x0 (bounds enter h0 and are replaceable per call)
+        rows_G, rows_W = [], []
+        zeros_s = np.zeros((N * m, nc + nt))
+        rows_G += [np.hstack([Mv, zeros_s]), np.hstack([-Mv, zeros_s])]
+        rows_W += [-Mx, Mx]
+        self.n_con = n_con
+        if n_con:
+            sel = np.concatenate([(k * n + self.state_idx) for k in range(1, N + 1)])
+            Zs, Ts = Z[sel], T[sel]
+            E = np.kron(np.ones((N, 1)), np.eye(nc))  # the slack of state i relaxes all its rows
+            S = np.hstack([E, np.zeros((N * n_con, nt))]) if soft else np.zeros((N * n_con, 0))
+            rows_G += [np.hstack([Zs, -S]), np.hstack([-Zs, -S])]
+            rows_W += [-Ts, Ts]
+        self._hf = None
+        if terminal is not None:
+            Hf, hf = (np.asarray(a, float) for a in terminal)
+            ZN, TN = Z[N * n:], T[N * n:]
+            cols = [Hf @ ZN, np.zeros((Hf.shape[0], nc))] + ([-np.ones((Hf.shape[0], 1))] if soft else [])
+            rows_G.append(np.hstack(cols))
+            rows_W.append(-Hf @ TN)
+            self._hf = hf
+        self.G = np.vstack(rows_G)
+        self._W = np.vstack(rows_W)
+        self.lb = np.concatenate([np.full(N * m, -np.inf), np.zeros(nc + nt)])
+
+        # Whitening: with H = L L' (L block diagonal: chol(Hv), sqrt(sigma) I) and z = L^-T w, the QP
+        # becomes min 1/2 |w|^2 + (L^-1 q)' w  s.t.  (G L^-T) w <= h,  w_slack >= 0. The identity
+        # Hessian spares the solver its per-call factorisation and constraint transform (DAQP: 4x).
+        Lv = np.linalg.cholesky(H[:N * m, :N * m])
+        Linv_v = np.linalg.solve(Lv, np.eye(N * m))
+        s_inv = 1.0 / np.sqrt(soft_quadratic)
+        self._LinvT = sp.block_diag([Linv_v.T, s_inv * np.eye(nc + nt)]).toarray() if nc + nt else Linv_v.T
+        Linv = self._LinvT.T
+        self._Fw = Linv @ self._F
+        self._qw_const = Linv @ self._q_const
+        self._Gw = self.G @ self._LinvT
+        self._Iw = np.eye(nz)
+        self._Gws = sp.csc_matrix(self._Gw) if solver in SPARSE_SOLVERS else None
+        self._Iws = sp.identity(nz, format="csc") if solver in SPARSE_SOLVERS else None
+        self.set_bounds(u_lower, u_upper, x_lower, x_upper)
+
+    # ---- per-call data -------------------------------------------------------------------
+    def set_bounds(self, u_lower, u_upper, x_lower=None, x_upper=None) -> None:
+        """Replace the input bounds (m,) and state bounds (n_c,) used by later solves."""
+        N = self.N
+        self.u_lower, self.u_upper = np.asarray(u_lower, float), np.asarray(u_upper, float)
+        parts = [np.tile(self.u_upper, N), -np.tile(self.u_lower, N)]
+        if self.n_con:
+            self.x_lower = np.asarray(x_lower, float)
+            self.x_upper = np.asarray(x_upper, float)
+            parts += [np.tile(self.x_upper, N), -np.tile(self.x_lower, N)]
+        if self._hf is not None:
+            parts.append(self._hf)
+        self._h0 = np.concatenate(parts)
+
+    def problem(self, x0: np.ndarray) -> qpsolvers.Problem:
+        """The original (not whitened) QP in ``z`` for initial state ``x0`` (n,), as a qpsolvers Problem."""
+        q = self._F @ x0 + self._q_const
+        h = self._h0 + self._W @ x0
+        return qpsolvers.Problem(self.H, q, self.G, h, lb=self.lb)
+
+    def whitened_problem(self, x0: np.ndarray) -> qpsolvers.Problem:
+        """The whitened QP in ``w`` (``z = L^-T w``) that :meth:`solve` hands to the backend."""
+        q = self._Fw @ x0 + self._qw_const
+        h = self._h0 + self._W @ x0
+        if self._Gws is not None:
+            return qpsolvers.Problem(self._Iws, q, self._Gws, h, lb=self.lb)
+        return qpsolvers.Problem(self._Iw, q, self._Gw, h, lb=self.lb)
+
+    def inputs(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """(N, m) input sequence for decision vector ``z``."""
+        return (self._Mv @ z[:self.nv] + self._Mx @ x0).reshape(self.N, self.m)
+
+    def states(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """(N+1, n) predicted states."""
+        return (self._T @ x0 + self._Z @ z[:self.nv]).reshape(self.N + 1, self.n)
+
+    interior_shortcut = True
+
+    def solve(self, x0: np.ndarray, interior_shortcut: bool | None = None) -> QPSolution:
+        """Solve for ``x0``; never raises for a solver failure (returns ``ok=False`` and a fallback).
+
+        ``interior_shortcut``: first test the unconstrained minimiser (slacks at 0) for feasibility;
+        when it is feasible it is the exact optimum of the convex QP and the backend is not called.
+        """
+        x0 = np.asarray(x0, float)
+        if interior_shortcut is None:
+            interior_shortcut = self.interior_shortcut
+        t0 = time.perf_counter()
+        q = self._Fw @ x0 + self._qw_const
+        h = self._h0 + self._W @ x0
+        w = None
+        if interior_shortcut:
+            w_try = -q
+            w_try[self.nv:] = 0.0
+            if np.all(self._Gw @ w_try <= h + 1e-12):
+                w = w_try
+        if w is None:
+            if self._Gws is not None:
+                prob = qpsolvers.Problem(self._Iws, q, self._Gws, h, lb=self.lb)
+            else:
+                prob = qpsolvers.Problem(self._Iw, q, self._Gw, h, lb=self.lb)
+            try:
+                sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
+                w = sol.x if sol.found else None
+            except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
+                w = None
+        dt = time.perf_counter() - t0
+        if w is None or not np.all(np.isfinite(w)):
+            u0 = np.clip(-self.K @ x0, self.u_lower, self.u_upper)
+            return QPSolution(u0, np.tile(u0, (self.N, 1)), np.full(self.nc + self.nt, np.nan), False, dt)
+        z = self._LinvT @ w
+        U = self.inputs(z, x0)
+        return QPSolution(U[0], U, z[self.nv:], True, dt, z)
+
+    def residuals(self, z: np.ndarray, x0: np.ndarray) -> float:
+        """Largest violation of ``G z <= h`` and ``z >= lb`` (0 when feasible)."""
+        h = self._h0 + self._W @ x0
+        return float(max(np.max(self.G @ z - h, initial=0.0), np.max(self.lb - z, initial=0.0)))
+
+
+class SparseQP:
+    """The same MPC problem as :class:`PredictionQP`, in the sparse (non-condensed) form that suits
+    operator-splitting and interior-point backends (OSQP, Clarabel, ...), and that serves the tests
+    as an independent formulation.
+
+    Variables ``y = [u_0..u_{N-1} (N m); x_1..x_N (N n); eps (n_c); eps_f]`` with the dynamics as
+    equality constraints ``x_{k+1} = A x_k + B u_k`` (x_0 given). Same arguments as PredictionQP
+    (``K`` is only used for the failure fallback).
+    """
+
+    def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
+                 terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "osqp",
+                 solver_options: dict | None = None, soft: bool = True):
+        if N < 1:
+            raise ValueError(f"horizon must be >= 1, got {N}")
+        if solver not in qpsolvers.available_solvers:
+            raise ValueError(f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
+        n, m = B.shape
+        self.n, self.m, self.N, self.K, self.A = n, m, N, np.asarray(K, float), np.asarray(A, float)
+        self.solver = solver
+        self.options = {**SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+        self.state_idx = np.asarray(state_idx, dtype=int)
+        n_con = self.state_idx.size
+        nc = n_con if soft else 0
+        nt = 1 if (terminal is not None and soft) else 0
+        self.nu, self.nxv, self.nc, self.nt, self.n_con, self.soft = N * m, N * n, nc, nt, n_con, soft
+        ny = N * m + N * n + nc + nt
+        iu = lambda k: slice(k * m, (k + 1) * m)  # noqa: E731
+        ix = lambda k: slice(N * m + (k - 1) * n, N * m + k * n)  # x_k, k = 1..N  # noqa: E731
+        self._ix = ix
+        Hd = sp.block_diag([R] * N + [Q] * (N - 1) + [P], format="csc")
+        self.H = sp.block_diag([2 * Hd[:N * m + N * n, :N * m + N * n], soft_quadratic * sp.identity(nc + nt)],
+                               format="csc") if nc + nt else (2 * Hd).tocsc()
+        self._q = np.concatenate([np.zeros(N * m + N * n), np.full(nc + nt, float(soft_weight))])
+        # equality: x_1 - B u_0 = A x0 ; x_{k+1} - A x_k - B u_k = 0
+        Aeq = sp.lil_matrix((N * n, ny))
+        for k in range(N):
+            r = slice(k * n, (k + 1) * n)
+            Aeq[r, ix(k + 1)] = np.eye(n)
+            Aeq[r, iu(k)] = -B
+            if k > 0:
+                Aeq[r, ix(k)] = -A
+        self.Aeq = Aeq.tocsc()
+        # inequalities: soft state bounds, terminal polytope
+        rows = []
+        if n_con and soft:
+            for k in range(1, N + 1):
+                for j, i in enumerate(self.state_idx):
+                    rows.append((N * m + (k - 1) * n + i, j, +1.0))
+        G = sp.lil_matrix((2 * len(rows) + (0 if terminal is None else np.asarray(terminal[0]).shape[0]), ny))
+        for r, (col, j, _) in enumerate(rows):
+            G[2 * r, col] = 1.0
+            G[2 * r + 1, col] = -1.0
+            G[2 * r, N * m + N * n + j] = -1.0
+            G[2 * r + 1, N * m + N * n + j] = -1.0
+        self._n_soft_rows = 2 * len(rows)
+        self._hf = None
+        if terminal is not None:
+            Hf, hf = (np.asarray(a, float) for a in terminal)
+            r0 = 2 * len(rows)
+            G[r0:, ix(N)] = Hf
+            if nt:
+                G[r0:, ny - 1] = -1.0
+            self._hf = hf
+        self.G = G.tocsc() if G.shape[0] else None
+        if solver not in SPARSE_SOLVERS:  # dense backends (quadprog, daqp) take arrays
+            self.H, self.Aeq = self.H.toarray(), self.Aeq.toarray()
+            self.G = None if self.G is None else self.G.toarray()
+        self._rows = rows
+        self.set_bounds(u_lower, u_upper, x_lower, x_upper)
+
+    def set_bounds(self, u_lower, u_upper, x_lower=None, x_upper=None) -> None:
+        N, m, n = self.N, self.m, self.n
+        self.u_lower, self.u_upper = np.asarray(u_lower, float), np.asarray(u_upper, float)
+        ny = self.H.shape[0]
+        lb, ub = np.full(ny, -np.inf), np.full(ny, np.inf)
+        lb[:N * m], ub[:N * m] = np.tile(self.u_lower, N), np.tile(self.u_upper, N)
+        lb[N * m + N * n:] = 0.0
+        h = []
+        if self.n_con:
+            xl, xu = np.asarray(x_lower, float), np.asarray(x_upper, float)
+            if self.soft:
+                for _, j, _ in self._rows:
+                    h += [xu[j], -xl[j]]
+            else:
+                for k in range(1, N + 1):
+                    cols = N * m + (k - 1) * n + self.state_idx
+                    lb[cols], ub[cols] = xl, xu
+        if self._hf is not None:
+            h += list(self._hf)
+        self.lb, self.ub = lb, ub
+        self._h = np.array(h) if h else None
+
+    def problem(self, x0: np.ndarray) -> qpsolvers.Problem:
+        beq = np.zeros(self.N * self.n)
+        beq[:self.n] = self.A @ x0
+        return qpsolvers.Problem(self.H, self._q, self.G, self._h, self.Aeq, beq, self.lb, self.ub)
+
+    def solve(self, x0: np.ndarray) -> QPSolution:
+        x0 = np.asarray(x0, float)
+        prob = self.problem(x0)
+        t0 = time.perf_counter()
+        try:
+            sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
+            y = sol.x if sol.found else None
+        except Exception:  # noqa: BLE001
+            y = None
+        dt = time.perf_counter() - t0
+        if y is None or not np.all(np.isfinite(y)):
+            u0 = np.clip(-self.K @ x0, self.u_lower, self.u_upper)
+            return QPSolution(u0, np.tile(u0, (self.N, 1)), np.full(self.nc + self.nt, np.nan), False, dt)
+        U = y[:self.nu].reshape(self.N, self.m)
+        return QPSolution(U[0], U, y[self.nu + self.nxv:], True, dt, y)
+
+    def states(self, y: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        return np.vstack([x0, y[self.nu:self.nu + self.nxv].reshape(self.N, self.n)])
