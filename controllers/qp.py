@@ -19,6 +19,7 @@ only forms the vectors ``q = F x0`` and ``h = h0 + W x0`` and calls the solver t
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -226,7 +227,9 @@ class PredictionQP:
             else:
                 prob = qpsolvers.Problem(self._Iw, q, self._Gw, h, lb=self.lb)
             try:
-                sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
                 w = sol.x if sol.found else None
             except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
                 w = None
@@ -347,9 +350,11 @@ class SparseQP:
         prob = self.problem(x0)
         t0 = time.perf_counter()
         try:
-            sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
+            with warnings.catch_warnings():  # an unsolved step is reported in the result, not on stderr
+                warnings.simplefilter("ignore")
+                sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
             y = sol.x if sol.found else None
-        except Exception:  # noqa: BLE001
+        except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
             y = None
         dt = time.perf_counter() - t0
         if y is None or not np.all(np.isfinite(y)):

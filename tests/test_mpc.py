@@ -1,0 +1,157 @@
+"""Regulation MPC and the shared QP builder (issue 4): accuracy against an independent reference,
+LQR equivalence, constraint residuals, softening, and the closed loop on MuJoCo."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from controllers.linear_model import discretize, hover_model
+from controllers.lqr import dlqr
+from controllers.qp import PredictionQP, SparseQP
+from sim.layout import STATES
+from sim.metrics import compute_metrics
+from sim.runner import build, run
+from sim.scenario import scenario_from_dict
+
+PAPER_BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
+PAPER_X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
+SPREAD = STATES.vector({**PAPER_BOUNDS, "x": 1, "y": 1, "z": 1, "alpha": 0.5, "rdot": 0.5, "sdot": 0.5,
+                        "betadot": 1, "gammadot": 1, "alphadot": 1})
+U_TOL = 1e-5  # first-input agreement required of every backend
+
+
+@pytest.fixture(scope="module")
+def design(paper):
+    dm = discretize(hover_model(paper), 0.1)
+    Q, R = 10 * np.eye(16), 0.1 * np.eye(4)
+    g = dlqr(dm, Q, R)
+    b = np.array(list(PAPER_BOUNDS.values()))
+    kw = dict(state_idx=STATES.indices(PAPER_BOUNDS), x_lower=-b, x_upper=b)
+    args = (dm.A, dm.B, Q, R, g.P, 20, g.K, -0.1 * np.ones(4), 0.1 * np.ones(4))
+    return dm, g, args, kw
+
+
+@pytest.fixture(scope="module")
+def states_and_reference(design):
+    """200 random states inside the constraint set (0.1 x the constraint box and comparable spreads
+    for the free states: every QP feasible, input constraints active in ~95 % of them), and their
+    high-accuracy reference solution: the sparse formulation solved by quadprog (Goldfarb-Idnani)."""
+    _, _, args, kw = design
+    rng = np.random.default_rng(2024)
+    X = rng.uniform(-1, 1, (200, 16)) * SPREAD * 0.1
+    ref = SparseQP(*args, solver="quadprog", **kw)
+    U = np.array([ref.solve(x).u0 for x in X])
+    return X, U
+
+
+# (backend, formulation, softened): the configurations the MPC controller uses. OSQP runs on the
+# sparse form, hard constraints first (its ADMM needs ~1e4 iterations for exact-penalty slacks).
+BACKENDS = [("daqp", "condensed", True), ("daqp", "condensed", False), ("osqp", "sparse", False)]
+
+
+@pytest.mark.parametrize("solver, form, soft", BACKENDS, ids=lambda v: str(v))
+def test_first_input_matches_reference(design, states_and_reference, solver, form, soft):
+    _, _, args, kw = design
+    X, U_ref = states_and_reference
+    cls = PredictionQP if form == "condensed" else SparseQP
+    qp = cls(*args, solver=solver, soft=soft, **kw)
+    worst = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for x, u_ref in zip(X, U_ref):
+            sol = qp.solve(x, interior_shortcut=False) if cls is PredictionQP else qp.solve(x)
+            assert sol.ok
+            worst = max(worst, np.abs(sol.u0 - u_ref).max())
+    assert worst <= U_TOL, worst
+    assert np.mean([np.abs(u).max() >= 0.1 - 1e-9 for u in U_ref]) > 0.5  # the set exercises the bounds
+
+
+def test_constraint_residuals(design, states_and_reference):
+    _, _, args, kw = design
+    qp = PredictionQP(*args, **kw)
+    for x in states_and_reference[0][:50]:
+        sol = qp.solve(x, interior_shortcut=False)
+        assert qp.residuals(sol.z, x) <= 1e-9
+        U = qp.inputs(sol.z, x)
+        assert np.all(np.abs(U) <= 0.1 + 1e-9)
+        Xp = qp.states(sol.z, x)
+        assert np.all(np.abs(Xp[1:, STATES.indices(PAPER_BOUNDS)]) <= np.array(list(PAPER_BOUNDS.values())) + 1e-9)
+
+
+def test_soft_constraints_when_infeasible(design):
+    """Outside the feasible set the softened QP still solves, its slack is the (least) violation, and
+    it agrees with the independent sparse reference."""
+    _, _, args, kw = design
+    rng = np.random.default_rng(7)
+    qp = PredictionQP(*args, **kw)
+    hard = PredictionQP(*args, soft=False, **kw)
+    ref = SparseQP(*args, solver="quadprog", **kw)
+    n_inf = 0
+    for x in rng.uniform(-1, 1, (25, 16)) * SPREAD * 0.3:
+        sol = qp.solve(x, interior_shortcut=False)
+        assert sol.ok
+        if not hard.solve(x, interior_shortcut=False).ok:
+            n_inf += 1
+            assert sol.slack.max() > 1e-6
+        assert np.abs(sol.u0 - ref.solve(x).u0).max() <= U_TOL
+    assert n_inf >= 2
+
+
+def test_unconstrained_mpc_is_lqr(design):
+    """With no active constraint the DARE terminal cost makes MPC reproduce u = -K x."""
+    _, g, args, kw = design
+    rng = np.random.default_rng(3)
+    for solver, cls, soft in (("daqp", PredictionQP, True), ("osqp", SparseQP, False)):
+        qp = cls(*args, solver=solver, soft=soft, **kw)
+        for x in rng.uniform(-1, 1, (20, 16)) * SPREAD * 0.005:
+            sol = qp.solve(x, interior_shortcut=False) if cls is PredictionQP else qp.solve(x)
+            assert np.abs(sol.u0 - (-g.K @ x)).max() <= 1e-6
+
+
+def test_interior_shortcut_is_exact(design, states_and_reference):
+    _, _, args, kw = design
+    qp = PredictionQP(*args, **kw)
+    for x in np.vstack([states_and_reference[0][:30], states_and_reference[0][:30] * 0.01]):
+        a, b = qp.solve(x, interior_shortcut=True), qp.solve(x, interior_shortcut=False)
+        assert np.abs(a.u0 - b.u0).max() <= 1e-9
+
+
+def test_prestabilised_hessian_is_well_conditioned(design):
+    dm, g, args, kw = design
+    qp = PredictionQP(*args, **kw)
+    assert np.linalg.cond(qp.H[:qp.nv, :qp.nv]) < 1e5
+    # the naive condensed Hessian (K = 0) is what solvers.md warns about
+    naive = PredictionQP(*args[:6], np.zeros_like(g.K), *args[7:], **kw)
+    assert np.linalg.cond(naive.H[:naive.nv, :naive.nv]) > 1e10
+
+
+# ---- closed loop on MuJoCo -----------------------------------------------------------------
+def _run(controller, x0, duration=15.0):
+    scn = scenario_from_dict({"x0": x0, "timing": {"duration_s": duration}, "controller": controller,
+                              "constraints": PAPER_BOUNDS})
+    setup = build(scn)
+    tr = run(setup)
+    return tr, compute_metrics(tr, scn.constraints)
+
+
+def test_mpc_balances_the_paper_start_state_where_saturated_lqr_falls():
+    tr, m = _run({"type": "mpc"}, PAPER_X0)
+    assert m["status"] == "ok" and m["max_abs_input_N"] <= 0.1 + 1e-12
+    assert m["saturated_fraction"] > 0  # the band is used
+    assert m["final_abs_error"]["x"] < 1e-3 and m["controller"]["qp_failed"]["sum"] == 0
+    _, m_lqr = _run({"type": "saturated_lqr"}, PAPER_X0)
+    assert m_lqr["status"] == "fell"
+
+
+def test_infeasible_start_never_crashes_the_loop():
+    tr, m = _run({"type": "mpc"}, {"r": 0.3, "xdot": 4.5}, duration=3.0)
+    assert m["status"] in ("ok", "fell", "diverged")
+    assert m["controller"]["slack_active"]["sum"] >= 1 and m["controller"]["qp_failed"]["sum"] == 0
+    assert np.any(tr.info["slack_active"] > 0)
+
+
+def test_mpc_equals_lqr_inside_the_terminal_set():
+    tr_m, _ = _run({"type": "mpc"}, {"r": 0.01, "x": 0.2}, duration=8)
+    tr_l, _ = _run({"type": "lqr"}, {"r": 0.01, "x": 0.2}, duration=8)
+    assert np.abs(tr_m.u_applied_N - tr_l.u_applied_N).max() <= 1e-9
