@@ -155,3 +155,23 @@ def test_mpc_equals_lqr_inside_the_terminal_set():
     tr_m, _ = _run({"type": "mpc"}, {"r": 0.01, "x": 0.2}, duration=8)
     tr_l, _ = _run({"type": "lqr"}, {"r": 0.01, "x": 0.2}, duration=8)
     assert np.abs(tr_m.u_applied_N - tr_l.u_applied_N).max() <= 1e-9
+
+
+def test_fig4_start_is_outside_and_fig5_start_inside_the_terminal_set(design):
+    """X_f is the LQR's maximal constraint-admissible set. Fig 4's start is outside it: the LQR input
+    there already leaves the band. Fig 5's start is inside: its LQR trajectory on the linear model
+    meets no constraint over 60 s and has converged (a sufficient certificate)."""
+    from sim.scenario import load_scenario
+    from sim.paths import scenarios_dir
+
+    dm, g, _, _ = design
+    out = STATES.vector(load_scenario(scenarios_dir() / "paper/fig4_mpc_outside_xf.yaml").x0)
+    assert np.abs(g.K @ out).max() > 0.1
+    x = STATES.vector(load_scenario(scenarios_dir() / "paper/fig5_mpc_inside_xf.yaml").x0)
+    idx = STATES.indices(PAPER_BOUNDS)
+    bounds = np.array(list(PAPER_BOUNDS.values()))
+    for _ in range(600):
+        u = -g.K @ x
+        assert np.abs(u).max() <= 0.1 and np.all(np.abs(x[idx]) <= bounds)
+        x = dm.A @ x + dm.B @ u
+    assert np.abs(x).max() < 1e-8

@@ -11,7 +11,7 @@ from sim.runner import build
 from sim.scenario import load_scenario
 
 SHIPPED = sorted(scenarios_dir().rglob("*.yaml"))
-SLOW = {"paper"}  # folders whose scenarios are long studies
+SLOW: set[str] = set()  # folders whose scenarios are long studies (none so far: the paper's run in ~0.1 s)
 
 
 def _id(p):
