@@ -31,7 +31,8 @@ SOLVER_OPTIONS: dict[str, dict] = {
     "daqp": {},
     # OSQP: tight tolerances instead of polishing (its polish step prints to stdout on every call);
     # measured first-input error vs the reference: 3e-7. Warm start off (see solvers.md).
-    "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": False, "max_iter": 20000, "warm_starting": False},
+    "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": False, "max_iter": 20000, "warm_starting": False,
+             "rho": 1.0},  # rho = 1 (default 0.1): 3.8 -> 2.6 ms median in the closed loop
     "quadprog": {},
     "proxqp": {"eps_abs": 1e-9},
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},

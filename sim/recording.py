@@ -135,6 +135,13 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
         for key, arr in tr.info.items():
             if arr.ndim == 1:
                 _scalars(rec, rr, f"controller/{key}", tc, arr)
+        # mark the steps whose QP had to soften its state constraints or failed
+        for key, what in (("slack_active", "state constraints softened"), ("qp_failed", "QP failed: saturated LQR fallback")):
+            arr = tr.info.get(key)
+            if arr is not None and arr.ndim == 1:
+                for k in np.nonzero(arr > 0)[0]:
+                    rec.set_time(TIMELINE, duration=float(tc[k]))
+                    rec.log("events", rr.TextLog(f"{what} at t = {tc[k]:.2f} s", level="WARN"))
     if np.any(tr.force_W) or np.any(tr.torque_W):
         _scalars(rec, rr, "disturbance/force", t, tr.force_W, ["Fx", "Fy", "Fz"])
         _scalars(rec, rr, "disturbance/torque", t, tr.torque_W, ["Tx", "Ty", "Tz"])

@@ -144,11 +144,17 @@ def test_mpc_balances_the_paper_start_state_where_saturated_lqr_falls():
     assert m_lqr["status"] == "fell"
 
 
-def test_infeasible_start_never_crashes_the_loop():
+def test_infeasible_start_never_crashes_the_loop(tmp_path):
     tr, m = _run({"type": "mpc"}, {"r": 0.3, "xdot": 4.5}, duration=3.0)
     assert m["status"] in ("ok", "fell", "diverged")
     assert m["controller"]["slack_active"]["sum"] >= 1 and m["controller"]["qp_failed"]["sum"] == 0
     assert np.any(tr.info["slack_active"] > 0)
+    # the softened steps are marked in the recording
+    from rerun.chunk import RrdReader
+    from sim.recording import save_recording
+    p = save_recording(tmp_path / "inf.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
+    rows = sum(c.num_rows for c in RrdReader(str(p)).store().stream().filter(is_static=False) if c.entity_path == "/events")
+    assert rows == int(m["controller"]["slack_active"]["sum"]) + 1  # one per softened step, plus the end
 
 
 def test_mpc_equals_lqr_inside_the_terminal_set():
