@@ -28,6 +28,7 @@ class LinearModel:
     A: np.ndarray  # (16, 16)
     B: np.ndarray  # (16, 4), per newton of thrust deviation
     dt_s: float | None = None  # None: continuous time
+    Ac: np.ndarray | None = None  # the continuous A a discrete model came from (for other ZOH inputs)
 
     @property
     def n(self) -> int:
@@ -77,7 +78,7 @@ def discretize(model: LinearModel, dt_s: float) -> LinearModel:
     M[:n, :n] = model.A
     M[:n, n:] = model.B
     E = scipy.linalg.expm(M * dt_s)
-    return LinearModel(E[:n, :n], E[:n, n:], float(dt_s))
+    return LinearModel(E[:n, :n], E[:n, n:], float(dt_s), model.A)
 
 
 def controllability_rank(model: LinearModel, tol: float | None = None) -> int:

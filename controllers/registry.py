@@ -20,6 +20,7 @@ from controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
 from sim.layout import INPUTS, STATES, Layout
 
 Weight = Union[float, dict[str, float]]
+AUGMENTED = Layout(STATES.names + ("d_x", "d_y"), "state or disturbance")
 
 
 def _check_weight(w: Weight, layout: Layout) -> Weight:
@@ -132,6 +133,82 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
     return RegulationMPC(qp, PassThroughEstimator(ctx.channels), fallback)
 
 
+class OutputMPCConfig(ControllerConfig):
+    """Output MPC (paper §II-B): Kalman filter with disturbance states, optimal target selection and
+    tracking MPC. Measured channels come from ``sensors.channels``."""
+
+    type: Literal["output_mpc"] = "output_mpc"
+    horizon: PositiveInt = 20
+    Q: Weight = 10.0
+    R: Weight = 1.0
+    terminal_cost: Union[Literal["dare"], PositiveFloat] = "dare"
+    terminal_scale: PositiveFloat = 1.0
+    tracked: list[str] = Field(default_factory=lambda: ["x", "y", "z", "alpha"],
+                               description="outputs the target selector puts on the reference")
+    disturbance_model: Literal["wind_force", "position_offset", "none"] = Field(
+        "wind_force", description="wind_force: d = (Fx, Fy) in N on the vehicle (physical); "
+                                  "position_offset: the paper's offset on x, y; none: no disturbance states")
+    kalman_Q: Weight = Field(1.0, description="process noise covariance (diagonal) over states and d_x, d_y")
+    kalman_R: Weight = Field(1.0, description="measurement noise covariance (diagonal) by channel")
+    solver: str = "daqp"
+    soft_weight: PositiveFloat = 1e6
+
+    _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
+    _r = field_validator("R")(classmethod(lambda cls, v: _check_weight(v, INPUTS)))
+    _kq = field_validator("kalman_Q")(classmethod(lambda cls, v: _check_weight(v, AUGMENTED)))
+
+    @field_validator("tracked")
+    @classmethod
+    def _tracked(cls, v):
+        for n in v:
+            if n not in STATES:
+                raise ValueError(f"unknown state {n!r}; known: {', '.join(STATES.names)}")
+        return v
+
+
+def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
+    from controllers.disturbance_model import AugmentedModel, disturbance_input, disturbance_output, output_matrix
+    from controllers.estimators import KalmanEstimator
+    from controllers.output_mpc import OutputMPC
+    from controllers.targets import TargetSelector
+
+    model = ctx.discrete_model(cfg.model_coupling)
+    C = output_matrix(ctx.channels)
+    if cfg.disturbance_model == "none":
+        Bd, Cd = np.zeros((model.n, 0)), np.zeros((C.shape[0], 0))
+    else:
+        Bd = disturbance_input(ctx.params, model, cfg.disturbance_model)
+        Cd = disturbance_output(ctx.channels, cfg.disturbance_model)
+    nd = Bd.shape[1]
+    aug = AugmentedModel(model.A, model.B, Bd, C, Cd, ctx.channels)
+    if isinstance(cfg.kalman_R, dict):
+        unknown = [k for k in cfg.kalman_R if k != "scale" and k not in ctx.channels]
+        if unknown:
+            raise ValueError(f"kalman_R names {unknown}, which are not measured channels ({', '.join(ctx.channels)})")
+    aug_names = STATES.names + AUGMENTED.names[16:16 + nd]
+    Qkf = weight_matrix(cfg.kalman_Q, Layout(aug_names, "state")) if isinstance(cfg.kalman_Q, dict) else \
+        float(cfg.kalman_Q) * np.eye(16 + nd)
+    Rkf = weight_matrix(cfg.kalman_R, Layout(ctx.channels, "channel"))
+    est = KalmanEstimator(aug, Qkf, Rkf)
+
+    Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+    gain = dlqr(model, Qm, Rm)
+    P = gain.P if cfg.terminal_cost == "dare" else float(cfg.terminal_cost) * np.eye(model.n)
+    names = list(ctx.state_bounds)
+    b = np.array([ctx.state_bounds[n] for n in names])
+    idx = STATES.indices(names)
+    qp = PredictionQP(model.A, model.B, Qm, Rm, cfg.terminal_scale * P, cfg.horizon, gain.K, ctx.u_lower_N,
+                      ctx.u_upper_N, idx, -b, b, soft_weight=cfg.soft_weight, solver=cfg.solver)
+    H = np.zeros((len(cfg.tracked), model.n))
+    for i, n in enumerate(cfg.tracked):
+        H[i, STATES.index(n)] = 1.0
+    # tracked outputs' disturbance offsets: the rows of C_d of the tracked channels (0 if unmeasured)
+    Hd = np.array([Cd[ctx.channels.index(n)] if n in ctx.channels else np.zeros(nd) for n in cfg.tracked]).reshape(len(cfg.tracked), nd)
+    ots = TargetSelector(model.A, model.B, Bd, H, Hd, ctx.u_lower_N, ctx.u_upper_N, idx, -b, b)
+    unit = "N" if cfg.disturbance_model == "wind_force" else "m"
+    return OutputMPC(est, ots, qp, STATES.indices(cfg.tracked), ctx.u_lower_N, ctx.u_upper_N, -b, b, unit)
+
+
 @dataclass(frozen=True)
 class Entry:
     config: type[ControllerConfig]
@@ -142,6 +219,7 @@ REGISTRY: dict[str, Entry] = {
     "lqr": Entry(LQRConfig, _build_lqr),
     "saturated_lqr": Entry(SaturatedLQRConfig, _build_lqr),
     "mpc": Entry(MPCConfig, _build_mpc),
+    "output_mpc": Entry(OutputMPCConfig, _build_output_mpc),
 }
 
 
@@ -168,4 +246,4 @@ def build(cfg: ControllerConfig, ctx: DesignContext) -> Controller:
     return get(cfg.type).build(cfg, ctx)  # type: ignore[attr-defined]
 
 
-__all__ = ["REGISTRY", "register", "get", "build", "ControllerConfig", "LQRConfig", "SaturatedLQRConfig", "MPCConfig"]
+__all__ = ["REGISTRY", "register", "get", "build", "ControllerConfig", "LQRConfig", "SaturatedLQRConfig", "MPCConfig", "OutputMPCConfig"]

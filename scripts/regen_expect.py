@@ -8,7 +8,7 @@ must be the last top-level section of the file, as in every shipped scenario).
     python scripts/regen_expect.py scenarios/paper/*.yaml            # report
     python scripts/regen_expect.py scenarios/paper/fig4_*.yaml --write
 
-Policy: a ``max`` becomes measured * (1 + REL) + ABS, a ``min`` measured * (1 - REL) - ABS (for a
+Policy: bounds in ``FIXED`` (limits such as the thrust band) are kept; a ``max`` becomes measured * (1 + REL) + ABS, a ``min`` measured * (1 - REL) - ABS (for a
 metric at exactly 0 the bound stays 0), where ABS depends on the metric family.
 """
 
@@ -21,14 +21,18 @@ from pathlib import Path
 
 import yaml
 
-from sim.metrics import check_expect, compute_metrics, lookup
-from sim.runner import build, run
+from sim.metrics import check_expect, lookup
+from sim.runner import build, run, score
 from sim.scenario import load_scenario
 
 REL = 0.10
 ABS = {"settling_time_s": 0.2, "steps": 0.2, "peak_pendulum_angle_deg": 0.5, "saturated_fraction": 0.005,
        "final_abs_error": 1e-3, "rms_tracking_error_m": 5e-3, "input_total_variation_N": 0.05,
        "overshoot_pct": 1.0, "max_abs_input_N": 1e-6}
+
+
+#: Bounds that state a limit rather than a measurement (the thrust band, "never"): kept as written.
+FIXED = {"max_abs_input_N", "max_constraint_violation", "controller.qp_failed.sum", "controller.ots_infeasible.sum"}
 
 
 def _abs(path: str) -> float:
@@ -39,7 +43,7 @@ def regenerate(path: Path) -> tuple[dict, list[str]]:
     scn = load_scenario(path)
     setup = build(scn, str(path))
     tr = run(setup)
-    m = compute_metrics(tr, scn.constraints, setup.reference.step_times())
+    m = score(setup, tr)
     new, notes = {}, []
     for key, want in scn.expect.items():
         try:
@@ -50,6 +54,8 @@ def regenerate(path: Path) -> tuple[dict, list[str]]:
             continue
         if isinstance(want, (str, bool)):
             new[key] = got
+        elif key in FIXED:
+            new[key] = want.model_dump(exclude_none=True)
         elif got is None:
             new[key] = want.model_dump(exclude_none=True)
             notes.append(f"{key}: undefined in this run, kept")
@@ -82,7 +88,7 @@ def main(argv=None) -> int:
             scn = load_scenario(p)  # the rewritten file must load and pass
             setup = build(scn, str(p))
             tr = run(setup)
-            fails = check_expect(compute_metrics(tr, scn.constraints, setup.reference.step_times()), scn.expect)
+            fails = check_expect(score(setup, tr), scn.expect)
             if fails:
                 print("  rewritten file fails its own check: " + "; ".join(fails), file=sys.stderr)
                 return 1

@@ -70,8 +70,8 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, q
     """Load, build, run, score and write one scenario. Raises ScenarioError for bad input."""
     import yaml
 
-    from sim.metrics import check_expect, compute_metrics
-    from sim.runner import build, run
+    from sim.metrics import check_expect
+    from sim.runner import build, run, score
     from sim.scenario import load_scenario
 
     scn = load_scenario(path)
@@ -90,7 +90,7 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, q
     tr = run(setup, progress=progress)
     if bar is not None:
         bar.close()
-    metrics = compute_metrics(tr, scn.constraints, setup.reference.step_times())
+    metrics = score(setup, tr)
     failures = check_expect(metrics, scn.expect) if scn.expect else []
     metrics = {"scenario": scn.name, "source": str(path), "seed": scn.seed, **metrics,
                "expect": {"checked": bool(scn.expect), "failures": failures}}

@@ -19,8 +19,13 @@ KNOWN_METRICS = (
     "status", "message", "sim_time_s", "settling_time_s", "overshoot_pct", "steps",
     "peak_pendulum_angle_deg", "max_constraint_violation", "constraint_violation", "saturated_fraction",
     "rms_tracking_error_m", "final_abs_error", "max_abs_input_N", "input_total_variation_N",
-    "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller",
+    "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller", "wind_windows",
 )
+
+#: Position error (max of |x - x_ref|, |y - y_ref|) below which a wind window counts as rejected, m.
+WIND_RECOVERY_TOL_M = 0.01
+#: A disturbance estimate has settled when it stays within this fraction of the true force step.
+D_HAT_TOL = 0.1
 
 
 def settling_time(t: np.ndarray, e: np.ndarray, scale: float) -> float | None:
@@ -54,9 +59,54 @@ def _segment_metrics(t, X, ref, e0_ref=None) -> tuple[dict, dict]:
     return settle, over
 
 
+def _time_to_stay(t: np.ndarray, ok: np.ndarray) -> float | None:
+    """Time from ``t[0]`` after which ``ok`` holds to the end; None if it fails at the last sample."""
+    bad = np.nonzero(~ok)[0]
+    if bad.size == 0:
+        return 0.0
+    if bad[-1] == ok.size - 1:
+        return None
+    return float(t[bad[-1] + 1] - t[0])
+
+
+def _wind_windows(tr: Trajectory, windows: list[tuple[float, float, np.ndarray]]) -> list[dict]:
+    """Per constant-wind window: peak and end position error, the time until the error stays below
+    1 cm, and (when the controller reports ``d_hat_N``) the times until the estimate first comes
+    within 10 % of the true force (``d_hat_reach_s``) and stays there (``d_hat_settling_s``)."""
+    out = []
+    ix, iy = STATES.index("x"), STATES.index("y")
+    K = tr.tc_s.size
+    for t0, t1, F in windows:
+        sel = (tr.t_s >= t0) & (tr.t_s < t1)
+        if sel.sum() < 2 or not K:
+            continue
+        kk = np.minimum((tr.t_s[sel] / tr.ctrl_dt_s + 1e-9).astype(int), K - 1)
+        err = np.maximum(np.abs(tr.x_true[sel, ix] - tr.x_ref[kk, ix]), np.abs(tr.x_true[sel, iy] - tr.x_ref[kk, iy]))
+        row = {"t0_s": t0, "t1_s": t1, "peak_error_m": float(err.max()), "end_error_m": float(err[-1]),
+               "recovery_time_s": _time_to_stay(tr.t_s[sel], err < WIND_RECOVERY_TOL_M),
+               "d_hat_reach_s": None, "d_hat_settling_s": None}
+        d = tr.info.get("d_hat_N")
+        if d is not None and d.ndim == 2 and d.shape[1] >= 2:
+            cs = (tr.tc_s >= t0) & (tr.tc_s < t1)
+            Fxy = F[:2]
+            ok = np.all(np.abs(d[cs, :2] - Fxy) <= D_HAT_TOL * np.abs(Fxy).max() + 1e-12, axis=1)
+            row["d_hat_settling_s"] = _time_to_stay(tr.tc_s[cs], ok)
+            first = np.nonzero(ok)[0]
+            row["d_hat_reach_s"] = float(tr.tc_s[cs][first[0]] - t0) if first.size else None
+        out.append(row)
+    return out
+
+
 def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = None,
-                    step_times: list[tuple[float, list[str]]] | None = None) -> dict[str, Any]:
-    """All metrics of one run, JSON-serialisable (None where undefined)."""
+                    step_times: list[tuple[float, list[str]]] | None = None,
+                    wind_windows: list[tuple[float, float, np.ndarray]] | None = None) -> dict[str, Any]:
+    """All metrics of one run, JSON-serialisable (None where undefined).
+
+    Args:
+        constraints: state bounds by name (for the violation metrics).
+        step_times: (time, names) of the reference steps (see :meth:`Reference.step_times`).
+        wind_windows: (t0, t1, force_W (3,)) of constant-wind windows (see :func:`sim.runner.wind_windows`).
+    """
     m: dict[str, Any] = {"status": tr.status, "message": tr.message, "sim_time_s": tr.duration_s}
     t, X = tr.t_s, tr.x_true
     K = tr.tc_s.size
@@ -120,6 +170,7 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
             a = arr[np.isfinite(arr)]
             ctrl[key] = {"sum": float(a.sum()), "max": float(a.max()) if a.size else None}
     m["controller"] = ctrl
+    m["wind_windows"] = _wind_windows(tr, wind_windows or [])
     return _finite(m)
 
 

@@ -135,6 +135,14 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
         for key, arr in tr.info.items():
             if arr.ndim == 1:
                 _scalars(rec, rr, f"controller/{key}", tc, arr)
+            elif arr.ndim == 2 and arr.shape[1] == 16:  # a state vector, e.g. the OTS target
+                for i, name in enumerate(STATES.names):
+                    _scalars(rec, rr, f"states/{key.removeprefix('x_')}/{name}", tc, arr[:, i])
+            elif arr.ndim == 2 and arr.shape[1] == 4:  # an input vector, e.g. the OTS input target
+                _scalars(rec, rr, f"inputs/{key}", tc, arr, [f"{n} {key}" for n in INPUTS.names])
+            elif arr.ndim == 2 and arr.shape[1]:
+                names = ["d_x", "d_y"] if key.startswith("d_hat") and arr.shape[1] == 2 else None
+                _scalars(rec, rr, f"disturbance/{key}" if key.startswith("d_hat") else f"controller/{key}", tc, arr, names)
         # mark the steps whose QP had to soften its state constraints or failed
         for key, what in (("slack_active", "state constraints softened"), ("qp_failed", "QP failed: saturated LQR fallback")):
             arr = tr.info.get(key)

@@ -78,6 +78,19 @@ def _disturbances(scn: Scenario, rngs: list[np.random.Generator]) -> Disturbance
     return DisturbanceSum(parts)
 
 
+def wind_windows(scn: Scenario) -> list[tuple[float, float, np.ndarray]]:
+    """(t0, t1, force_W) of every constant-wind window of a scenario (for the wind metrics)."""
+    return [(a, b, d.force_N.array()) for d in scn.disturbances if isinstance(d, Wind) for a, b in d.windows]
+
+
+def score(setup: "Setup", tr: Trajectory) -> dict:
+    """The metrics of a run of ``setup`` (constraints, reference steps and wind windows from its scenario)."""
+    from sim.metrics import compute_metrics
+
+    scn = setup.scenario
+    return compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn))
+
+
 def build(scn: Scenario, source: str = "<scenario>") -> Setup:
     """Assemble a scenario; raises :class:`ScenarioError` naming the field when it cannot be built."""
     try:

@@ -1,0 +1,36 @@
+name: fig11_output_mpc_paper_kf
+description: >
+  Figs 11-13 with the paper's Kalman tuning Q_KF = R_KF = I: output MPC with a Kalman filter, wind-force disturbance states and optimal target
+  selection: 0.1 N of wind on x and y during [1, 2] s and [10, 15] s, a 1 m step on x at 5 s.
+seed: 0
+model: {preset: paper}
+timing: {duration_s: 20.0}
+constraints: {r: 0.25, s: 0.25, beta: 0.5, gamma: 0.5, xdot: 4.0, ydot: 4.0, zdot: 4.0}
+# Motion capture (positions, attitude, pendulum) and a gyro. The paper's set (r, s, x, y, z, yaw and
+# the pitch/roll rates) cannot tell a wind force from a steady tilt (rank check, eq. 16), so the
+# mocap attitude beta, gamma is measured too.
+sensors:
+  channels: [r, s, x, y, z, alpha, beta, gamma, betadot, gammadot]
+  noise_std: {r: 0.0002, s: 0.0002, x: 0.0002, y: 0.0002, z: 0.0002,
+              alpha: 0.0004, beta: 0.0004, gamma: 0.0004, betadot: 0.001, gammadot: 0.001}
+controller:
+  type: output_mpc
+  horizon: 20
+  Q: {scale: 10.0, x: 300.0, y: 300.0}   # the paper's 10 I, with the tracked positions weighted up
+  R: 1.0
+  disturbance_model: wind_force
+  # physical Kalman tuning: measurement variances from the sensors; small process noise on the
+  # states, 1e-3 N^2 per step on the wind (the paper's Q_KF = R_KF = I is in fig11_output_mpc_paper_kf)
+  kalman_Q: 1.0   # the paper: Q_KF = I, R_KF = I
+  kalman_R: 1.0
+# 0.1 N is 2 % of the weight: the OTS target tilts the vehicle by 0.02 rad into the wind. The 1 m
+# step drives the rotors onto the +-0.1 N band, so the input constraints shape the response.
+disturbances:
+  - {type: wind, force_N: {x: 0.1, y: 0.1}, windows: [[1.0, 2.0], [10.0, 15.0]]}
+references:
+  setpoints: [{at_s: 5.0, x: 1.0}]
+expect:
+  status: ok
+  wind_windows.1.end_error_m: {max: 0.007301}
+  wind_windows.1.d_hat_reach_s: {max: 2.420001}
+  final_abs_error.x: {max: 0.002885}

@@ -1,0 +1,196 @@
+"""Output MPC: disturbance model checks, Kalman gain, target selection, offset-free tracking (issue 5)."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from controllers.disturbance_model import (AugmentedModel, ModelCheckError, disturbance_input,
+                                           disturbance_output, output_matrix)
+from controllers.estimators import kalman_gain
+from controllers.linear_model import discretize, hover_model
+from controllers.targets import TargetSelector
+from helpers import cli, write_yaml
+from sim.layout import STATES
+from sim.paths import scenarios_dir
+from sim.runner import build, run, score
+from sim.scenario import load_scenario
+
+MOCAP = ("r", "s", "x", "y", "z", "alpha", "beta", "gamma", "betadot", "gammadot")
+PAPER_SENSORS = ("r", "s", "x", "y", "z", "betadot", "gammadot", "alpha")
+
+
+@pytest.fixture(scope="module")
+def dm(paper):
+    return discretize(hover_model(paper), 0.1)
+
+
+def _aug(paper, dm, channels, kind="wind_force"):
+    Bd = disturbance_input(paper, dm, kind)
+    return AugmentedModel(dm.A, dm.B, Bd, output_matrix(channels), disturbance_output(channels, kind), channels)
+
+
+def test_wind_force_model_is_observable_with_mocap_attitude(paper, dm):
+    _aug(paper, dm, MOCAP).check()
+
+
+def test_rank_check_fails_for_the_paper_sensors_with_a_force(paper, dm):
+    """A wind force and a steady tilt are indistinguishable without an attitude measurement."""
+    with pytest.raises(ModelCheckError, match=r"rank .* = 16 < n \+ n_d = 18.*(beta|d_x)"):
+        _aug(paper, dm, PAPER_SENSORS).check()
+
+
+def test_position_offset_model_fails_the_rank_check(paper, dm):
+    """Positions are pure integrators of the hover model: an offset on them is a shifted position."""
+    with pytest.raises(ModelCheckError, match="not observable"):
+        _aug(paper, dm, MOCAP, "position_offset").check()
+
+
+def test_unobservable_channels_are_rejected(paper, dm):
+    with pytest.raises(ModelCheckError, match=r"\(A, C\) is not observable"):
+        _aug(paper, dm, ("r", "s", "y", "z", "alpha", "beta", "gamma")).check()
+
+
+def test_wind_force_enters_x_and_r_with_opposite_signs(paper, dm):
+    Bd = disturbance_input(paper, dm, "wind_force")
+    S = STATES.index
+    assert Bd[S("xdot"), 0] > 0 and Bd[S("rdot"), 0] < 0
+    assert Bd[S("xdot"), 0] == pytest.approx(0.1 / paper.vehicle_mass_kg, rel=0.05)
+    assert Bd[S("ydot"), 1] > 0 and Bd[S("sdot"), 1] > 0  # s = -dy
+
+
+def test_kalman_gain_matches_the_riccati_recursion(paper, dm):
+    aug = _aug(paper, dm, MOCAP)
+    Aa, Ca = aug.Aa, aug.Ca
+    Q, R = np.diag(np.r_[np.full(16, 1e-3), 1e-2, 1e-2]), 1e-4 * np.eye(len(MOCAP))
+    L, P = kalman_gain(Aa, Ca, Q, R)
+    # independent: iterate the filter's covariance recursion until it converges
+    Pk = np.eye(18)
+    for _ in range(20000):
+        S = Ca @ Pk @ Ca.T + R
+        Lk = Pk @ Ca.T @ np.linalg.inv(S)
+        Pn = Aa @ (Pk - Lk @ Ca @ Pk) @ Aa.T + Q
+        if np.abs(Pn - Pk).max() < 1e-14 * max(1.0, np.abs(Pk).max()):
+            break
+        Pk = Pn
+    np.testing.assert_allclose(L, Pk @ Ca.T @ np.linalg.inv(Ca @ Pk @ Ca.T + R), atol=1e-8)
+    np.testing.assert_allclose(P, scipy.linalg.solve_discrete_are(Aa.T, Ca.T, Q, R), rtol=1e-10)
+    assert np.all(np.abs(np.linalg.eigvals(Aa - Aa @ L @ Ca)) < 1)  # the estimator is stable
+
+
+def _ots(paper, dm, u_band=0.1, bound_beta=0.5):
+    Bd = disturbance_input(paper, dm, "wind_force")
+    tracked = ["x", "y", "z", "alpha"]
+    H = np.zeros((4, 16))
+    for i, n in enumerate(tracked):
+        H[i, STATES.index(n)] = 1
+    return TargetSelector(dm.A, dm.B, Bd, H, np.zeros((4, 2)), -u_band * np.ones(4), u_band * np.ones(4),
+                          STATES.indices(["beta", "gamma"]), -bound_beta * np.ones(2), bound_beta * np.ones(2)), Bd, H
+
+
+def test_ots_matches_an_independent_solve(paper, dm):
+    ots, Bd, H = _ots(paper, dm)
+    d, y_ref = np.array([0.1, -0.05]), np.array([1.0, 0.5, 0.2, 0.1])
+    t = ots.solve(d, y_ref)
+    assert t.feasible
+    # the steady-state equations are square here: solve them directly
+    Msq = np.block([[np.eye(16) - dm.A, -dm.B], [H, np.zeros((4, 4))]])
+    sol = np.linalg.lstsq(Msq, np.r_[Bd @ d, y_ref], rcond=None)[0]
+    np.testing.assert_allclose(np.r_[t.x_r, t.u_r], sol, atol=1e-9)
+    # the tilt leans into the wind, the pendulum stays above the pivot (r = 0 at steady state)
+    assert t.x_r[STATES.index("beta")] < 0 and t.x_r[STATES.index("gamma")] < 0
+    assert abs(t.x_r[STATES.index("r")]) < 1e-9
+
+
+def test_ots_falls_back_to_the_closest_feasible_target(paper, dm):
+    """With a tilt bound that the wind's equilibrium violates, the target is the closest feasible one
+    (quadprog on the same relaxed problem as an independent solve), flagged infeasible."""
+    ots, Bd, H = _ots(paper, dm, bound_beta=0.01)
+    d, y_ref = np.array([0.2, 0.0]), np.zeros(4)
+    t = ots.solve(d, y_ref)
+    assert not t.feasible
+    assert abs(t.x_r[STATES.index("beta")]) <= 0.01 + 1e-9
+    assert t.x_r[STATES.index("beta")] == pytest.approx(-0.01, abs=1e-9)  # leans as far as allowed
+    # independent: the penalised least-squares problem with the active bound beta = -0.01 eliminated
+    n, m = 16, 4
+    W = ots.miss_weight
+    A_all = np.vstack([ots.Aeq_dyn, ots.Aeq_out])
+    b_all = np.r_[Bd @ d, y_ref]
+    free = [i for i in range(n + m) if i != STATES.index("beta")]
+    z = np.zeros(n + m)
+    z[STATES.index("beta")] = -0.01
+    Pf = ots.P[np.ix_(free, free)] + W * A_all[:, free].T @ A_all[:, free]
+    rhs = W * A_all[:, free].T @ (b_all - A_all @ z)
+    z[free] = np.linalg.solve(Pf, rhs)
+    assert np.all(np.abs(z[n:]) <= 0.1 + 1e-9)  # no other bound active
+    np.testing.assert_allclose(np.r_[t.x_r, t.u_r], z, atol=1e-6)
+
+
+# ---- closed loop on MuJoCo -----------------------------------------------------------------
+def _run(name):
+    path = scenarios_dir() / f"paper/{name}.yaml"
+    setup = build(load_scenario(path), str(path))
+    tr = run(setup)
+    return tr, score(setup, tr)
+
+
+@pytest.fixture(scope="module")
+def fig11():
+    return _run("fig11_output_mpc")
+
+
+def test_offset_free_under_wind_with_noise(fig11):
+    tr, m = fig11
+    assert m["status"] == "ok"
+    w1, w2 = m["wind_windows"]
+    # the 5 s window: the error returns below 1 cm while the wind still blows
+    assert w2["recovery_time_s"] is not None and w2["end_error_m"] < 0.01
+    # the x step is tracked to 1 cm, and y held
+    assert m["final_abs_error"]["x"] < 0.01 and m["final_abs_error"]["y"] < 0.01
+    # the 1 s window is too short for this plant to return below 1 cm (documented finding)
+    assert w1["recovery_time_s"] is None and w1["end_error_m"] > 0.01
+    assert np.std(tr.y[:, tr.meas_names.index("x")] - tr.x_true[tr.ctrl_index(), STATES.index("x")]) > 1e-4
+
+
+def test_disturbance_estimate_is_much_faster_than_the_loop(fig11):
+    _, m = fig11
+    w2 = m["wind_windows"][1]
+    assert w2["d_hat_reach_s"] <= 0.5
+    assert w2["recovery_time_s"] / w2["d_hat_reach_s"] >= 3.0
+
+
+def test_without_the_disturbance_model_a_steady_offset_remains(fig11):
+    _, m = _run("fig11_output_mpc_no_disturbance_model")
+    w2 = m["wind_windows"][1]
+    assert w2["end_error_m"] > 0.1 > 10 * fig11[1]["wind_windows"][1]["end_error_m"]
+
+
+def test_unobservable_sensor_set_exits_2(tmp_path):
+    path = write_yaml(tmp_path, {"controller": {"type": "output_mpc"}, "sensors": {"channels": list(PAPER_SENSORS)}})
+    r = cli("run", str(path))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "controller: the disturbance is not observable" in r.stderr and "measure one of them" in r.stderr
+
+
+def test_recording_shows_estimates_targets_and_disturbance(fig11, tmp_path):
+    from rerun.chunk import RrdReader
+    from sim.recording import save_recording
+    tr, m = fig11
+    p = save_recording(tmp_path / "f11.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
+    paths = set(RrdReader(str(p)).store().schema().entity_paths())
+    for e in ["/states/est/x", "/states/target/x", "/states/target/beta", "/disturbance/d_hat_N",
+              "/disturbance/force", "/inputs/u_target", "/meas/x", "/states/true/x"]:
+        assert e in paths, e
+
+
+def test_unreachable_target_is_flagged_and_the_loop_goes_on():
+    from sim.scenario import scenario_from_dict
+    scn = scenario_from_dict({
+        "timing": {"duration_s": 4}, "constraints": {"beta": 0.01, "gamma": 0.01, "r": 0.25, "s": 0.25},
+        "controller": {"type": "output_mpc", "kalman_Q": {"scale": 1e-6, "d_x": 1e-3, "d_y": 1e-3}, "kalman_R": 1e-6},
+        "sensors": {"channels": list(MOCAP)},
+        "disturbances": [{"type": "wind", "force_N": {"x": 0.1}, "windows": [[1.0, 10.0]]}]})
+    setup = build(scn)
+    tr = run(setup)
+    m = score(setup, tr)
+    assert m["status"] in ("ok", "fell") and tr.status != "error"
+    assert m["controller"]["ots_infeasible"]["sum"] > 0
