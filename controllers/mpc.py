@@ -25,6 +25,7 @@ class RegulationMPC:
         self.qp = qp
         self.fallback = fallback
         self.estimator = estimator
+        self.terminal_set = None  # X_f when the terminal constraint is on (for the x0_in_xf metric)
 
     def reset(self) -> None:
         self.estimator.reset()

@@ -95,6 +95,8 @@ class MPCConfig(ControllerConfig):
                           "when it is infeasible (default for sparse: ADMM converges slowly on large penalties)")
     soft_weight: PositiveFloat = Field(1e6, description="exact-penalty weight per unit of state-constraint slack")
     interior_shortcut: bool = Field(True, description="skip the solver when the unconstrained optimum is feasible (condensed)")
+    terminal_constraint: Literal["none", "xf"] = Field(
+        "none", description="xf: x_N in X_f (Algorithm 1, cached), softened like the state constraints")
 
     _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
     _r = field_validator("R")(classmethod(lambda cls, v: _check_weight(v, INPUTS)))
@@ -115,14 +117,24 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
     P = gain.P if cfg.terminal_cost == "dare" else float(cfg.terminal_cost) * np.eye(model.n)
     names = list(ctx.state_bounds)
     bounds = np.array([ctx.state_bounds[n] for n in names])
+    terminal = xf = None
+    if cfg.terminal_constraint == "xf":
+        from controllers.sets import terminal_set_for
+        if not np.allclose(ctx.u_lower_N, -ctx.u_upper_N):
+            raise ValueError("terminal_constraint: xf needs a symmetric thrust band")
+        if not names:
+            raise ValueError("terminal_constraint: xf needs state constraints (the scenario's constraints:)")
+        xf = terminal_set_for(model.A - model.B @ gain.K, gain.K, ctx.u_upper_N, STATES.indices(names), bounds,
+                              list(STATES.names))
+        terminal = (xf.H, xf.h)
     formulation = cfg.formulation or ("sparse" if cfg.solver in SPARSE_SOLVERS else "condensed")
     softening = cfg.softening or ("hard_first" if formulation == "sparse" else "slack")
     cls = SparseQP if formulation == "sparse" else PredictionQP
 
     def make(soft: bool):
         return cls(model.A, model.B, Qm, Rm, cfg.terminal_scale * P, cfg.horizon, gain.K, ctx.u_lower_N,
-                   ctx.u_upper_N, STATES.indices(names), -bounds, bounds, soft_weight=cfg.soft_weight,
-                   solver=cfg.solver, soft=soft)
+                   ctx.u_upper_N, STATES.indices(names), -bounds, bounds, terminal=terminal,
+                   soft_weight=cfg.soft_weight, solver=cfg.solver, soft=soft)
 
     if softening == "slack" or not names:
         qp, fallback = make(True), None
@@ -130,7 +142,9 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
         qp, fallback = make(False), make(True)
     if isinstance(qp, PredictionQP) and not cfg.interior_shortcut:
         qp.interior_shortcut = False
-    return RegulationMPC(qp, PassThroughEstimator(ctx.channels), fallback)
+    mpc = RegulationMPC(qp, PassThroughEstimator(ctx.channels), fallback)
+    mpc.terminal_set = xf
+    return mpc
 
 
 class OutputMPCConfig(ControllerConfig):

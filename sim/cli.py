@@ -145,6 +145,98 @@ def cmd_list(args) -> int:
     return 0
 
 
+def _analysis_setup(arg: str):
+    from sim.runner import build
+    from sim.scenario import ScenarioError, load_scenario
+
+    path = resolve_scenario(arg)
+    try:
+        scn = load_scenario(path)
+        setup = build(scn, str(path))
+    except ScenarioError as e:
+        raise UsageError(str(e)) from None
+    return path, scn, setup
+
+
+def _design(scn, setup):
+    from sim.analysis import Design
+
+    if not scn.constraints:
+        raise UsageError(f"{scn.name}: X_f needs state constraints (the scenario's constraints: section)")
+    return Design.from_context(scn.controller, setup.context)
+
+
+def cmd_analyze_xf(args) -> int:
+    import numpy as np
+
+    from controllers.sets import SetError
+    from sim.layout import STATES
+
+    _, scn, setup = _analysis_setup(args.scenario)
+    design = _design(scn, setup)
+    try:
+        xf = design.terminal_set(use_cache=not args.no_cache)
+    except (SetError, ValueError) as e:
+        raise UsageError(f"{scn.name}: {e}") from None
+    checks = design.checks(xf, np.random.default_rng(scn.seed))
+    x0 = STATES.vector(scn.x0)
+    out = {"scenario": scn.name, **xf.summary(), "x0_in_xf": xf.contains(x0), "checks": checks}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{scn.name}: X_f after k* = {xf.k_star} steps: {xf.n_before} inequalities, {xf.n_after} after "
+              f"redundancy removal ({xf.seconds:.2f} s{', cached' if xf.info.get('cached') else ''})")
+        print(f"  x0 in X_f: {'yes' if out['x0_in_xf'] else 'no'}")
+        print(f"  a-posteriori worst margins over {checks['n_points']} points (<= 0 holds): invariance "
+              f"{checks['invariance']:.2e}, constraints {checks['constraints']:.2e}, Lyapunov decrease "
+              f"{checks['lyapunov']:.2e} (relative {checks['lyapunov_relative']:.2e})")
+    return 0
+
+
+def cmd_analyze_xn(args) -> int:
+    import numpy as np
+
+    from controllers.sets import SetError
+    from sim import analysis
+    from sim.layout import STATES
+
+    _, scn, setup = _analysis_setup(args.scenario)
+    names = tuple(s.strip() for s in args.slice.split(","))
+    if len(names) != 2:
+        raise UsageError(f"--slice needs two state names, e.g. r,rdot; got {args.slice!r}")
+    for n in names:
+        if n not in STATES:
+            raise UsageError(f"--slice: unknown state {n!r}; known: {', '.join(STATES.names)}")
+    design = _design(scn, setup)
+    try:
+        xf = design.terminal_set()
+    except (SetError, ValueError) as e:
+        raise UsageError(f"{scn.name}: {e}") from None
+    from tqdm import tqdm
+
+    x_base = np.zeros(16)
+    with tqdm(total=args.grid, desc="X_N grid", unit="row", delay=2.0, leave=False) as bar:
+        sl = analysis.slice_xn(design, xf, names, x_base, args.grid, exact=args.exact,
+                               progress=lambda k, n: bar.update(1))
+    if args.basin:
+        with tqdm(total=args.grid, desc="MuJoCo basin", unit="row", delay=2.0, leave=False) as bar:
+            sl.basin = analysis.basin(setup, names, sl.a, sl.b, x_base, progress=lambda k, n: bar.update(1))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"{scn.name}.xn_{names[0]}_{names[1]}"
+    np.savez(f"{stem}.npz", a=sl.a, b=sl.b, feasible=sl.feasible,
+             polygon=sl.polygon if sl.polygon is not None else np.zeros((0, 2)),
+             basin=sl.basin if sl.basin is not None else np.zeros((0, 0), bool))
+    analysis.plot_slice(sl, Path(f"{stem}.png"), f"{scn.name}: X_N slice ({names[0]}, {names[1]}), N = {design.N}")
+    analysis.log_slice(sl, Path(f"{stem}.rrd"), scn.name)
+    print(f"{scn.name}: {sl.feasible.mean():.1%} of the {args.grid}x{args.grid} grid feasible"
+          + (f"; exact slice: {len(sl.polygon)} vertices, {analysis.grid_disagreements(sl)} grid points disagree away from its edges"
+             if sl.polygon is not None else "")
+          + (f"; balanced on MuJoCo: {sl.basin.mean():.1%}" if sl.basin is not None else ""))
+    print(f"  wrote {stem}.npz, {stem}.png, {stem}.rrd")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -160,6 +252,21 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     li = sub.add_parser("list", help="list the shipped scenarios")
     li.set_defaults(func=cmd_list)
+    an = sub.add_parser("analyze", help="stability analysis: terminal set X_f, region of attraction X_N")
+    asub = an.add_subparsers(dest="what", required=True)
+    xf = asub.add_parser("xf", help="X_f (Algorithm 1), its a-posteriori checks, and whether x0 is inside")
+    xf.add_argument("scenario")
+    xf.add_argument("--json", action="store_true")
+    xf.add_argument("--no-cache", action="store_true", help="recompute instead of reusing the cached set")
+    xf.set_defaults(func=cmd_analyze_xf)
+    xn = asub.add_parser("xn", help="a 2-D slice of X_N (Algorithm 2): grid, exact polygon, MuJoCo basin")
+    xn.add_argument("scenario")
+    xn.add_argument("--slice", required=True, help="two state names, e.g. r,rdot")
+    xn.add_argument("--grid", type=int, default=50)
+    xn.add_argument("--exact", action="store_true", help="also the exact slice (LP support points, 64 directions)")
+    xn.add_argument("--basin", action="store_true", help="also run the closed loop on MuJoCo from every grid point")
+    xn.add_argument("--out", default="runs")
+    xn.set_defaults(func=cmd_analyze_xn)
     return ap
 
 

@@ -19,7 +19,7 @@ KNOWN_METRICS = (
     "status", "message", "sim_time_s", "settling_time_s", "overshoot_pct", "steps",
     "peak_pendulum_angle_deg", "max_constraint_violation", "constraint_violation", "saturated_fraction",
     "rms_tracking_error_m", "final_abs_error", "max_abs_input_N", "input_total_variation_N",
-    "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller", "wind_windows",
+    "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller", "wind_windows", "x0_in_xf",
 )
 
 #: Position error (max of |x - x_ref|, |y - y_ref|) below which a wind window counts as rejected, m.

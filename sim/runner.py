@@ -88,7 +88,11 @@ def score(setup: "Setup", tr: Trajectory) -> dict:
     from sim.metrics import compute_metrics
 
     scn = setup.scenario
-    return compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn))
+    m = compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn))
+    xf = getattr(setup.controller, "terminal_set", None)
+    if xf is not None:
+        m["x0_in_xf"] = xf.contains(setup.x0)
+    return m
 
 
 def build(scn: Scenario, source: str = "<scenario>") -> Setup:

@@ -17,3 +17,10 @@ def physical():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_set_cache(tmp_path_factory):
+    """Computed X_f sets go to a per-session folder (subprocesses inherit the variable)."""
+    import os
+    os.environ["QUADPEND_CACHE"] = str(tmp_path_factory.mktemp("cache"))

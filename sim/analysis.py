@@ -1,0 +1,206 @@
+"""Stability analysis of a scenario's MPC design: X_f (Algorithm 1) with a-posteriori checks, and
+2-D slices of X_N (Algorithm 2: grid, exact polygon, empirical basin on the MuJoCo plant)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.design import DesignContext, weight_matrix
+from controllers.lqr import dlqr
+from controllers.qp import PredictionQP
+from controllers.region import FeasibleSet, point_in_polygon
+from controllers.sets import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
+from sim.layout import INPUTS, STATES
+
+
+@dataclass
+class Design:
+    """The linear design an MPC config implies: model, weights, LQR gain, constraint set."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    N: int
+    u_lower: np.ndarray
+    u_upper: np.ndarray
+    state_names: list[str]
+    state_bounds: np.ndarray
+
+    @classmethod
+    def from_context(cls, cfg, ctx: DesignContext) -> "Design":
+        model = ctx.discrete_model(cfg.model_coupling)
+        Q, R = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+        g = dlqr(model, Q, R)
+        P = g.P if getattr(cfg, "terminal_cost", "dare") == "dare" else float(cfg.terminal_cost) * np.eye(16)
+        names = list(ctx.state_bounds)
+        return cls(model.A, model.B, Q, R, getattr(cfg, "terminal_scale", 1.0) * P, g.K,
+                   getattr(cfg, "horizon", 20), ctx.u_lower_N, ctx.u_upper_N, names,
+                   np.array([ctx.state_bounds[n] for n in names]))
+
+    @property
+    def A_K(self) -> np.ndarray:
+        return self.A - self.B @ self.K
+
+    def constraint_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """C (s, 16), b (s,) of ``|C x| <= b`` for u = -K x and the constrained states."""
+        if not np.allclose(self.u_lower, -self.u_upper):
+            raise ValueError("X_f needs a symmetric thrust band (|u_i| <= u_max)")
+        E = np.eye(16)[STATES.indices(self.state_names)]
+        return np.vstack([self.K, E]), np.concatenate([self.u_upper, self.state_bounds])
+
+    def terminal_set(self, use_cache: bool = True) -> TerminalSet:
+        self.constraint_rows()  # checks the band is symmetric
+        return terminal_set_for(self.A_K, self.K, self.u_upper, STATES.indices(self.state_names),
+                                self.state_bounds, list(STATES.names), use_cache)
+
+    def feasible_set(self, xf: TerminalSet) -> FeasibleSet:
+        idx = STATES.indices(self.state_names)
+        qp = PredictionQP(self.A, self.B, self.Q, self.R, self.P, self.N, self.K, self.u_lower, self.u_upper,
+                          idx, -self.state_bounds, self.state_bounds, terminal=(xf.H, xf.h), soft=False)
+        return FeasibleSet.from_qp(qp, idx, self.state_bounds)
+
+    def checks(self, xf: TerminalSet, rng: np.random.Generator, n: int = 400) -> dict:
+        C, b = self.constraint_rows()
+        pts = sample_set(xf, rng, n // 2, n // 2)
+        return aposteriori_checks(xf, self.A_K, self.K, self.P, self.Q, self.R, C, b, pts)
+
+
+@dataclass
+class Slice:
+    """A 2-D slice of X_N through ``x_base`` along states ``names``."""
+
+    names: tuple[str, str]
+    a: np.ndarray  # (na,) grid values of names[0]
+    b: np.ndarray  # (nb,)
+    feasible: np.ndarray  # (na, nb) bool, grid classification
+    polygon: np.ndarray | None = None  # (k, 2) exact slice vertices
+    basin: np.ndarray | None = None  # (na, nb) bool, balanced on MuJoCo (NaN where not run)
+
+
+def grid_axes(design: Design, names: tuple[str, str], poly: np.ndarray | None, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Grid ranges: 20 % beyond the exact polygon, else the state bounds (or +-1)."""
+    axes = []
+    for k, name in enumerate(names):
+        if poly is not None and len(poly):
+            lo, hi = poly[:, k].min(), poly[:, k].max()
+            pad = 0.2 * (hi - lo)
+            axes.append(np.linspace(lo - pad, hi + pad, n))
+        else:
+            bnd = dict(zip(design.state_names, design.state_bounds)).get(name, 1.0)
+            axes.append(np.linspace(-1.2 * bnd, 1.2 * bnd, n))
+    return axes[0], axes[1]
+
+
+def slice_xn(design: Design, xf: TerminalSet, names: tuple[str, str], x_base: np.ndarray, grid: int = 50,
+             exact: bool = True, progress=None) -> Slice:
+    fs = design.feasible_set(xf)
+    i, j = STATES.index(names[0]), STATES.index(names[1])
+    poly = fs.slice_polygon(x_base, i, j, 64) if exact else None
+    a, b = grid_axes(design, names, poly, grid)
+    feas = np.zeros((a.size, b.size), bool)
+    for ia, va in enumerate(a):
+        for ib, vb in enumerate(b):
+            x = x_base.copy()
+            x[i], x[j] = va, vb
+            feas[ia, ib] = fs.feasible_qp(x)
+        if progress:
+            progress(ia + 1, a.size)
+    return Slice(names, a, b, feas, poly)
+
+
+def grid_disagreements(sl: Slice, margin_frac: float = 0.02) -> int:
+    """Grid points whose classification contradicts the polygon, away from its boundary."""
+    if sl.polygon is None or not len(sl.polygon):
+        return 0
+    span = max(np.ptp(sl.polygon[:, 0]), np.ptp(sl.polygon[:, 1]))
+    bad = 0
+    for ia, va in enumerate(sl.a):
+        for ib, vb in enumerate(sl.b):
+            p = np.array([va, vb])
+            inside = point_in_polygon(sl.polygon, p, margin=margin_frac * span)
+            outside = not point_in_polygon(sl.polygon, p, margin=-margin_frac * span)
+            if (inside and not sl.feasible[ia, ib]) or (outside and sl.feasible[ia, ib]):
+                bad += 1
+    return bad
+
+
+def basin(setup, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.ndarray, progress=None) -> np.ndarray:
+    """Empirical basin on the MuJoCo plant: run the scenario's closed loop from every grid point and
+    record whether it balanced (status ``ok`` and the pendulum back within 1 cm at the end)."""
+    from sim.runner import run
+
+    i, j = STATES.index(names[0]), STATES.index(names[1])
+    out = np.zeros((a.size, b.size), bool)
+    ir, is_ = STATES.index("r"), STATES.index("s")
+    for ia, va in enumerate(a):
+        for ib, vb in enumerate(b):
+            x = x_base.copy()
+            x[i], x[j] = va, vb
+            try:
+                setup.plant.map.to_mujoco(x)
+            except ValueError:
+                continue  # beyond the pendulum's reach
+            setup.x0 = x
+            tr = run(setup)
+            out[ia, ib] = tr.status == "ok" and max(abs(tr.x_true[-1, ir]), abs(tr.x_true[-1, is_])) < 0.01
+        if progress:
+            progress(ia + 1, a.size)
+    return out
+
+
+def plot_slice(sl: Slice, path: Path, title: str) -> Path:
+    """PNG of the slice: grid classification, exact polygon and the MuJoCo basin (paper Fig 1)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5.5), dpi=110)
+    A, B = np.meshgrid(sl.a, sl.b, indexing="ij")
+    ax.scatter(A[sl.feasible], B[sl.feasible], s=10, c="tab:green", label="MPC feasible (grid)")
+    ax.scatter(A[~sl.feasible], B[~sl.feasible], s=10, c="tab:red", alpha=0.5, label="infeasible (grid)")
+    if sl.basin is not None:
+        ax.scatter(A[sl.basin], B[sl.basin], s=40, facecolors="none", edgecolors="k", linewidths=0.8,
+                   label="balanced on MuJoCo")
+    if sl.polygon is not None and len(sl.polygon):
+        P = np.vstack([sl.polygon, sl.polygon[:1]])
+        ax.plot(P[:, 0], P[:, 1], "b-", lw=2, label="exact slice of X_N (LP)")
+    from sim.layout import STATE_UNITS
+    ax.set_xlabel(f"{sl.names[0]} [{STATE_UNITS[sl.names[0]]}]")
+    ax.set_ylabel(f"{sl.names[1]} [{STATE_UNITS[sl.names[1]]}]")
+    ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def log_slice(sl: Slice, path: Path, name: str) -> Path:
+    """The slice as a Rerun recording (2-D points and the polygon)."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("quadpend", recording_id=f"{name}-xn")
+    rec.set_log_time_enabled(False)
+    try:
+        rec.save(str(path))
+        A, B = np.meshgrid(sl.a, sl.b, indexing="ij")
+        pts = np.c_[A.ravel(), B.ravel()]
+        colors = np.where(sl.feasible.ravel()[:, None], [[40, 170, 60]], [[210, 50, 50]])
+        rec.log("xn/grid", rr.Points2D(pts, colors=colors, radii=0.003 * max(np.ptp(sl.a), np.ptp(sl.b))), static=True)
+        if sl.polygon is not None and len(sl.polygon):
+            rec.log("xn/exact", rr.LineStrips2D([np.vstack([sl.polygon, sl.polygon[:1]])], colors=[[40, 80, 230]]), static=True)
+        if sl.basin is not None:
+            rec.log("xn/basin", rr.Points2D(pts[sl.basin.ravel()], colors=[[0, 0, 0]],
+                                            radii=0.006 * max(np.ptp(sl.a), np.ptp(sl.b))), static=True)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    return path
