@@ -237,6 +237,56 @@ def cmd_analyze_xn(args) -> int:
     return 0
 
 
+def resolve_sweep(arg: str) -> Path:
+    from sim.paths import sweeps_dir
+
+    p = Path(arg)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    shipped = sweeps_dir() / f"{arg}.yaml"
+    if shipped.exists():
+        return shipped
+    raise UsageError(f"{arg}: no such file or shipped sweep (see sweeps/)")
+
+
+def cmd_sweep(args) -> int:
+    from sim import sweep
+    from sim.scenario import ScenarioError
+
+    path = resolve_sweep(args.spec)
+    try:
+        spec, runs = sweep.load_spec(path)
+    except ScenarioError as e:
+        raise UsageError(str(e)) from None
+    out = Path(args.out) / spec.name
+    results = sweep.Results(out)
+    done = results.done_ids()
+    todo = sum(r.run_id not in done for r in runs)
+    record_dir = None
+    if args.record:
+        record_dir = str((out / "recordings").resolve())
+        Path(record_dir).mkdir(parents=True, exist_ok=True)
+    where = args.scheduler or ("serial" if args.workers == 0 else f"local cluster, {args.workers or 'all'} workers")
+    print(f"{spec.name}: {len(runs)} runs, {len(runs) - todo} already done, {todo} to run ({where})")
+    from tqdm import tqdm
+
+    code = 0
+    with tqdm(total=todo, desc=spec.name, unit="run", disable=None if not args.quiet else True) as bar:
+        try:
+            sweep.execute(runs, results, spec.batch_size, args.scheduler, args.workers, record_dir,
+                          progress=bar.update)
+        except sweep.SweepError as e:
+            raise UsageError(str(e)) from None
+        except KeyboardInterrupt:
+            code = 130
+    ids = {r.run_id for r in runs}
+    rows = [r for r in results.rows if r["run_id"] in ids]
+    axes = [a for a in list(spec.grid) + list(spec.zip)]
+    print(sweep.summary(rows, axes))
+    print(f"results: {results.path} ({len(rows)} rows)")
+    return code
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -252,6 +302,14 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     li = sub.add_parser("list", help="list the shipped scenarios")
     li.set_defaults(func=cmd_list)
+    sw = sub.add_parser("sweep", help="run a sweep spec (grid/zip/random/repeat) on dask; resumable")
+    sw.add_argument("spec", help="sweep YAML or the name of a shipped sweep (sweeps/)")
+    sw.add_argument("--out", default="runs/sweeps", help="results go to OUT/<sweep name>/")
+    sw.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of an existing dask scheduler")
+    sw.add_argument("--workers", type=int, default=None, help="local workers (default: one per core; 0: serial)")
+    sw.add_argument("--record", action="store_true", help="keep a .rrd per run")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
     an = sub.add_parser("analyze", help="stability analysis: terminal set X_f, region of attraction X_N")
     asub = an.add_subparsers(dest="what", required=True)
     xf = asub.add_parser("xf", help="X_f (Algorithm 1), its a-posteriori checks, and whether x0 is inside")

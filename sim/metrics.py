@@ -28,10 +28,11 @@ WIND_RECOVERY_TOL_M = 0.01
 D_HAT_TOL = 0.1
 
 
-def settling_time(t: np.ndarray, e: np.ndarray, scale: float) -> float | None:
-    """Time from ``t[0]`` after which ``|e|`` stays within ``max(2 % scale, floor)``; None if ``e``
-    is outside the band at the last sample (not settled)."""
-    band = max(SETTLING_FRACTION * scale, SETTLING_FLOOR)
+def settling_time(t: np.ndarray, e: np.ndarray, scale: float, fraction: float = SETTLING_FRACTION,
+                  floor: float = SETTLING_FLOOR) -> float | None:
+    """Time from ``t[0]`` after which ``|e|`` stays within ``max(fraction * scale, floor)``; None if
+    ``e`` is outside the band at the last sample (not settled)."""
+    band = max(fraction * scale, floor)
     outside = np.nonzero(np.abs(e) > band)[0]
     if outside.size == 0:
         return 0.0
@@ -41,7 +42,7 @@ def settling_time(t: np.ndarray, e: np.ndarray, scale: float) -> float | None:
     return float(t[last + 1] - t[0])
 
 
-def _segment_metrics(t, X, ref, e0_ref=None) -> tuple[dict, dict]:
+def _segment_metrics(t, X, ref, e0_ref=None, fraction=SETTLING_FRACTION, floor=SETTLING_FLOOR) -> tuple[dict, dict]:
     """Settling time and overshoot (%) per state for one constant-reference segment.
 
     ``e0_ref``: (16,) the deviation that defines the scale (the initial error for regulation, the
@@ -52,7 +53,7 @@ def _segment_metrics(t, X, ref, e0_ref=None) -> tuple[dict, dict]:
     for i, name in enumerate(STATES.names):
         e = E[:, i]
         scale = abs(e0[i]) if abs(e0[i]) > SETTLING_FLOOR else float(np.max(np.abs(e)))
-        settle[name] = settling_time(t, e, scale)
+        settle[name] = settling_time(t, e, scale, fraction, floor)
         if abs(e0[i]) > SETTLING_FLOOR:
             beyond = -np.sign(e0[i]) * e  # the error's excursion past zero, opposite to its start
             over[name] = float(max(0.0, beyond.max()) / abs(e0[i]) * 100.0)
@@ -99,7 +100,8 @@ def _wind_windows(tr: Trajectory, windows: list[tuple[float, float, np.ndarray]]
 
 def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = None,
                     step_times: list[tuple[float, list[str]]] | None = None,
-                    wind_windows: list[tuple[float, float, np.ndarray]] | None = None) -> dict[str, Any]:
+                    wind_windows: list[tuple[float, float, np.ndarray]] | None = None,
+                    settling_fraction: float = SETTLING_FRACTION, settling_floor: float = SETTLING_FLOOR) -> dict[str, Any]:
     """All metrics of one run, JSON-serialisable (None where undefined).
 
     Args:
@@ -120,7 +122,8 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
     step_times = step_times or []
     t_end0 = min([ts for ts, _ in step_times] + [math.inf])
     seg = t < t_end0
-    settle, over = _segment_metrics(t[seg], X[seg], R[seg]) if seg.sum() > 1 else ({}, {})
+    band = dict(fraction=settling_fraction, floor=settling_floor)
+    settle, over = _segment_metrics(t[seg], X[seg], R[seg], **band) if seg.sum() > 1 else ({}, {})
     m["settling_time_s"], m["overshoot_pct"] = settle, over
     steps = []
     bounds = [ts for ts, _ in step_times] + [math.inf]
@@ -130,7 +133,7 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
             continue
         i0 = np.argmax(seg)
         d_ref = R[i0] - (R[i0 - 1] if i0 > 0 else R[i0])
-        s_all, o_all = _segment_metrics(t[seg], X[seg], R[seg], e0_ref=-d_ref)
+        s_all, o_all = _segment_metrics(t[seg], X[seg], R[seg], e0_ref=-d_ref, **band)
         steps.append({"at_s": ts, "states": names,
                       "settling_time_s": {n: s_all[n] for n in names},
                       "overshoot_pct": {n: o_all.get(n) for n in names}})

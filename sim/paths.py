@@ -1,4 +1,4 @@
-"""The one place where the data folders (``assets/``, ``scenarios/``) are resolved.
+"""The one place where the data folders (``assets/``, ``scenarios/``, ``sweeps/``) are resolved.
 
 In a source checkout or an editable install they sit next to the ``sim`` package; a wheel carries
 them inside ``sim/_data`` (see ``pyproject.toml``). Set ``QUADPEND_HOME`` to use another tree.
@@ -30,6 +30,11 @@ def assets_dir() -> Path:
 def scenarios_dir() -> Path:
     """Folder holding the shipped scenario YAML files."""
     return _root() / "scenarios"
+
+
+def sweeps_dir() -> Path:
+    """Folder holding the shipped sweep specs."""
+    return _root() / "sweeps"
 
 
 def model_xml() -> Path:

@@ -88,7 +88,8 @@ def score(setup: "Setup", tr: Trajectory) -> dict:
     from sim.metrics import compute_metrics
 
     scn = setup.scenario
-    m = compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn))
+    m = compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn),
+                        scn.metrics.settling_fraction, scn.metrics.settling_floor)
     xf = getattr(setup.controller, "terminal_set", None)
     if xf is not None:
         m["x0_in_xf"] = xf.contains(setup.x0)

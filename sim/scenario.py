@@ -200,6 +200,14 @@ class Termination(_Strict):
         return _check_state_names(d)
 
 
+class MetricsSection(_Strict):
+    """How metrics are scored: the settling band is max(fraction x initial deviation, floor), in the
+    state's units. Widen the floor above the noise level for runs with sensor noise."""
+
+    settling_fraction: float = Field(0.02, gt=0.0, lt=1.0)
+    settling_floor: float = Field(1e-4, gt=0.0)
+
+
 class Bound(_Strict):
     min: Optional[float] = None
     max: Optional[float] = None
@@ -223,6 +231,7 @@ class Scenario(_Strict):
     references: References = References()
     recording: Recording = Recording()
     termination: Termination = Termination()
+    metrics: MetricsSection = MetricsSection()
     expect: dict[str, ExpectValue] = Field(default_factory=dict)
 
     @field_validator("x0", "constraints")

@@ -1,0 +1,432 @@
+"""Sweeps and Monte Carlo: a base scenario plus axes over any scenario field, run on dask.distributed.
+
+Spec (YAML)::
+
+    name: horizon_study
+    description: one line
+    base: paper/fig4_mpc_outside_xf      # a shipped scenario name or a path (relative to the spec)
+    grid:                                # Cartesian product
+      controller.horizon: [3, 5, 10, 20]
+      controller.terminal_cost: [dare, 1.0]
+    zip:                                 # advanced together (equal lengths), crossed with the grid
+      x0.r: [0.01, 0.02]
+      x0.x: [0.2, 0.1]
+    random:                              # seeded samples, crossed with the grid
+      n: 100
+      seed: 0
+      axes: {x0.r: {uniform: [-0.05, 0.05]}, x0.rdot: {normal: [0.0, 0.1]}}
+    repeat: 3                            # Monte Carlo: seed = base seed + 0..K-1
+
+Paths address scenario fields with dots and list indices (``disturbances[0].force_N.x``). Every
+resolved run is validated by the scenario schema; an unknown path is an error that names it.
+Each run is keyed by a hash of its resolved scenario, so re-running a sweep skips finished runs.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import re
+import time
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, field_validator, model_validator
+
+from sim.scenario import ScenarioError, _fmt, scenario_from_dict
+
+_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def parse_path(path: str) -> list[str | int]:
+    """``disturbances[0].force_N.x`` -> ``["disturbances", 0, "force_N", "x"]``."""
+    return [int(idx) if idx else name for name, idx in _PART.findall(path)]
+
+
+def set_path(data: dict, path: str, value: Any) -> None:
+    """Set ``value`` at a dotted path in nested dicts/lists (creating dict keys; list items must exist)."""
+    parts = parse_path(path)
+    node = data
+    for k, part in enumerate(parts[:-1]):
+        nxt = parts[k + 1]
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                raise KeyError(f"{path}: no item [{part}]")
+            node = node[part]
+        else:
+            if not isinstance(node, dict):
+                raise KeyError(f"{path}: {part!r} is not a mapping")
+            if part not in node or node[part] is None:
+                node[part] = [] if isinstance(nxt, int) else {}
+            node = node[part]
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise KeyError(f"{path}: no item [{last}]")
+        node[last] = value
+    else:
+        if not isinstance(node, dict):
+            raise KeyError(f"{path}: not a mapping")
+        node[last] = value
+
+
+class RandomAxis(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    uniform: Optional[tuple[float, float]] = None
+    normal: Optional[tuple[float, float]] = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.uniform is None) == (self.normal is None):
+            raise ValueError("give exactly one of uniform: [low, high] or normal: [mean, std]")
+        return self
+
+
+class RandomSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    n: PositiveInt
+    seed: int = 0
+    axes: dict[str, RandomAxis]
+    vary_seed: bool = Field(False, description="each sample also gets its own scenario seed (sensor noise, gusts)")
+
+
+class SweepSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = ""
+    description: str = ""
+    base: Union[str, dict]
+    grid: dict[str, list[Any]] = Field(default_factory=dict)
+    zip: dict[str, list[Any]] = Field(default_factory=dict)
+    random: Optional[RandomSpec] = None
+    repeat: PositiveInt = 1
+    batch_size: Optional[PositiveInt] = Field(None, description="runs per dask task (default: automatic)")
+
+    @field_validator("grid")
+    @classmethod
+    def _nonempty(cls, g):
+        for k, v in g.items():
+            if not v:
+                raise ValueError(f"axis {k!r} is empty")
+        return g
+
+    @field_validator("zip")
+    @classmethod
+    def _same_length(cls, z):
+        lengths = {k: len(v) for k, v in z.items()}
+        if len(set(lengths.values())) > 1:
+            raise ValueError("zip axes must have equal lengths, got " + ", ".join(f"{k}: {n}" for k, n in lengths.items()))
+        for k, v in z.items():
+            if not v:
+                raise ValueError(f"axis {k!r} is empty")
+        return z
+
+
+class Run(BaseModel):
+    """One resolved run: its axis values, its scenario (as data) and its hash."""
+
+    run_id: str
+    axes: dict[str, Any]
+    scenario: dict
+
+
+def _hash(d: dict) -> str:
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
+    """Read a sweep spec and expand it into validated runs; errors are one-line ScenarioErrors."""
+    from sim.cli import resolve_scenario
+
+    src = str(path)
+    p = Path(path)
+    try:
+        text = p.read_text()
+        data = yaml.safe_load(text) or {}
+    except FileNotFoundError:
+        raise ScenarioError(src, "", "file not found") from None
+    except yaml.YAMLError as e:
+        raise ScenarioError(src, "", f"invalid YAML: {e}") from None
+    try:
+        spec = SweepSpec.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        raise ScenarioError(src, _fmt(tuple(err["loc"])), err["msg"].removeprefix("Value error, ")) from None
+    if isinstance(spec.base, str):
+        base_path = Path(spec.base)
+        if not base_path.is_absolute() and (p.parent / base_path).exists():
+            base_path = p.parent / base_path
+        try:
+            bp = resolve_scenario(str(base_path) if base_path.exists() else spec.base)
+        except Exception as e:  # UsageError
+            raise ScenarioError(src, "base", str(e)) from None
+        from sim.scenario import load_scenario
+        base_scn = load_scenario(bp)
+    else:
+        base_scn = scenario_from_dict(spec.base, f"{src}: base")
+    base = base_scn.model_dump(mode="json")
+    if not spec.name:
+        spec.name = p.stem
+    return spec, expand(spec, base, src)
+
+
+def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
+    """Every (grid x zip x random x repeat) combination, validated."""
+    grid_keys = list(spec.grid)
+    grid = list(itertools.product(*spec.grid.values())) if grid_keys else [()]
+    zkeys = list(spec.zip)
+    zrows = list(zip(*spec.zip.values())) if zkeys else [()]
+    rand = [{}]
+    if spec.random:
+        rng = np.random.default_rng(spec.random.seed)
+        rand = []
+        for i in range(spec.random.n):
+            row = {"seed": int(spec.random.seed * 100000 + i)} if spec.random.vary_seed else {}
+            for k, ax in spec.random.axes.items():
+                row[k] = float(rng.uniform(*ax.uniform)) if ax.uniform else float(rng.normal(*ax.normal))
+            rand.append(row)
+    runs, seen = [], set()
+    for g in grid:
+        for z in zrows:
+            for r in rand:
+                for rep in range(spec.repeat):
+                    axes = {**dict(zip(grid_keys, g)), **dict(zip(zkeys, z)), **r}
+                    if spec.repeat > 1:
+                        axes["repeat"] = rep
+                    d = copy.deepcopy(base)
+                    for k, v in axes.items():
+                        if k == "repeat":
+                            continue
+                        try:
+                            set_path(d, k, v)
+                        except KeyError as e:
+                            raise ScenarioError(src, k, f"unknown path ({e.args[0]})") from None
+                    if spec.repeat > 1:
+                        d["seed"] = int(base.get("seed", 0)) + rep
+                    try:
+                        scn = scenario_from_dict(d, src)
+                    except ScenarioError as e:
+                        raise ScenarioError(src, e.field or "", f"{e.message} (from axis values {axes})") from None
+                    resolved = scn.model_dump(mode="json")
+                    rid = _hash(resolved)
+                    if rid in seen:
+                        continue
+                    seen.add(rid)
+                    runs.append(Run(run_id=rid, axes=axes, scenario=resolved))
+    if not runs:
+        raise ScenarioError(src, "", "the sweep has no runs")
+    return runs
+
+
+# ---- execution -----------------------------------------------------------------------------------
+def _flatten(prefix: str, obj: Any, out: dict) -> None:
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _flatten(f"{prefix}.{k}" if prefix else k, v, out)
+    elif isinstance(obj, list):
+        out[prefix] = json.dumps(obj)
+    else:
+        out[prefix] = obj
+
+
+def run_batch(batch: list[dict], record_dir: str | None = None) -> list[dict]:
+    """Run several resolved scenarios (one dask task). Never raises: a failing run is a row with
+    status ``error`` and its message. Workers reuse compiled models (cached per process)."""
+    from sim.runner import build, run, score
+
+    rows = []
+    for item in batch:
+        t0 = time.perf_counter()
+        row = {"run_id": item["run_id"], **{f"axis:{k}": v if not isinstance(v, (dict, list)) else
+                                            json.dumps(v, sort_keys=True) for k, v in item["axes"].items()}}
+        try:
+            scn = scenario_from_dict(item["scenario"], f"run {item['run_id']}")
+            setup = build(scn)
+            tr = run(setup)
+            m = score(setup, tr)
+            if record_dir:
+                import yaml as _y
+                from sim.recording import save_recording
+                save_recording(Path(record_dir) / f"{item['run_id']}.rrd", tr, _y.safe_dump(item["scenario"]), m,
+                               {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m})
+            flat: dict = {}
+            _flatten("", m, flat)
+            row.update(flat)
+        except Exception as e:  # noqa: BLE001 - one bad run must not abort the sweep
+            row.update(status="error", message=f"{type(e).__name__}: {e}")
+        row["run_wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+    return rows
+
+
+class Results:
+    """The results table of a sweep: ``results.parquet`` (pyarrow) or ``results.csv``, rewritten
+    atomically after every finished batch, read back to resume."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        try:
+            import pyarrow  # noqa: F401
+            self.path = self.folder / "results.parquet"
+        except ImportError:
+            self.path = self.folder / "results.csv"
+        self.rows: list[dict] = self._read()
+
+    def _read(self) -> list[dict]:
+        if not self.path.exists():
+            return []
+        if self.path.suffix == ".parquet":
+            import pyarrow.parquet as pq
+            return pq.read_table(self.path).to_pylist()
+        import csv
+        with self.path.open() as f:
+            return [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+    def done_ids(self) -> set[str]:
+        return {r["run_id"] for r in self.rows}
+
+    def add(self, rows: list[dict]) -> None:
+        self.rows.extend(rows)
+        self.write()
+
+    def write(self) -> None:
+        cols = sorted({k for r in self.rows for k in r}, key=lambda k: (not k.startswith(("run_id", "axis:")), k))
+        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
+        if self.path.suffix == ".parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+            columns = {}
+            for c in cols:
+                vals = [r.get(c) for r in self.rows]
+                t = _type(vals)
+                if t == pa.string():  # mixed columns (e.g. 'dare' and 1.0) are stored as text
+                    vals = [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in vals]
+                columns[c] = pa.array(vals, type=t)
+            table = pa.table(columns)
+            pq.write_table(table, tmp)
+        else:
+            import csv
+            with tmp.open("w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=cols)
+                w.writeheader()
+                for r in self.rows:
+                    w.writerow({c: "" if r.get(c) is None else r.get(c) for c in cols})
+        tmp.replace(self.path)
+
+
+def _type(vals):
+    import pyarrow as pa
+    kinds = {type(v) for v in vals if v is not None}
+    if kinds <= {bool}:
+        return pa.bool_()
+    if kinds <= {int}:
+        return pa.int64()
+    if kinds <= {int, float}:
+        return pa.float64()
+    return pa.string()
+
+
+def _parse(v: str):
+    if v == "":
+        return None
+    for conv in (int, float):
+        try:
+            return conv(v)
+        except ValueError:
+            pass
+    if v in ("True", "False"):
+        return v == "True"
+    return v
+
+
+def default_batch_size(n_runs: int, n_workers: int) -> int:
+    """Small runs are batched (the per-task overhead is ~2 ms): ~4 tasks per worker, at most 25 runs."""
+    return max(1, min(25, math.ceil(n_runs / (4 * max(1, n_workers)))))
+
+
+class SweepError(RuntimeError):
+    """The sweep cannot run (e.g. an unreachable scheduler); the message names the cause."""
+
+
+def execute(runs: list[Run], results: Results, batch_size: int | None = None, scheduler: str | None = None,
+            workers: int | None = None, record_dir: str | None = None, progress=None) -> int:
+    """Run the runs not yet in ``results`` on dask (a local cluster unless ``scheduler`` is given;
+    ``workers=0`` runs serially in this process). Rows are saved as each batch finishes, so an
+    interruption loses nothing finished. Returns the number of runs executed."""
+    import os
+
+    done = results.done_ids()
+    todo = [r for r in runs if r.run_id not in done]
+    if not todo:
+        return 0
+    items = [r.model_dump() for r in todo]
+    if workers == 0 and not scheduler:
+        bs = batch_size or default_batch_size(len(items), 1)
+        for i in range(0, len(items), bs):
+            rows = run_batch(items[i:i + bs], record_dir)
+            results.add(rows)
+            if progress:
+                progress(len(rows))
+        return len(items)
+
+    import logging
+
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="5s")
+        except (OSError, TimeoutError) as e:
+            raise SweepError(f"cannot reach the dask scheduler at {scheduler}: {e}") from None
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    else:
+        n_workers = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    bs = batch_size or default_batch_size(len(items), n_workers)
+    batches = [items[i:i + bs] for i in range(0, len(items), bs)]
+    try:
+        futures = [client.submit(run_batch, b, record_dir, pure=False) for b in batches]
+        for fut in as_completed(futures):
+            rows = fut.result()
+            results.add(rows)
+            if progress:
+                progress(len(rows))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return len(items)
+
+
+def summary(rows: list[dict], axes: list[str]) -> str:
+    """A terminal table: per combination of the grid/zip axes, runs, success rate, medians."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r.get(f"axis:{a}") for a in axes), []).append(r)
+    head = [*axes, "runs", "ok %", "fell", "error", "median settle x [s]", "median peak pend [deg]"]
+    lines = [head]
+
+    def med(vals):
+        v = [x for x in vals if isinstance(x, (int, float)) and x is not None]
+        return f"{np.median(v):.3g}" if v else "-"
+
+    def order(k):
+        return tuple((0, float(x), "") if isinstance(x, (int, float)) else (1, 0.0, str(x)) for x in k)
+
+    for key in sorted(groups, key=order):
+        g = groups[key]
+        st = [r.get("status") for r in g]
+        lines.append([*[str(k) for k in key], str(len(g)), f"{100 * st.count('ok') / len(g):.0f}", str(st.count("fell")),
+                      str(st.count("error")), med(r.get("settling_time_s.x") for r in g),
+                      med(r.get("peak_pendulum_angle_deg") for r in g)])
+    widths = [max(len(str(row[i])) for row in lines) for i in range(len(head))]
+    return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(row, widths)) for row in lines)
