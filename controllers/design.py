@@ -30,6 +30,8 @@ class DesignContext:
     u_upper_N: np.ndarray
     channels: tuple[str, ...]
     state_bounds: Mapping[str, float] = field(default_factory=dict)
+    circle: object | None = None  # the scenario's circle reference (schedules), if any
+    max_pendulum_angle_deg: float = 50.0
 
     def discrete_model(self, coupling: bool = True) -> LinearModel:
         """The hover model discretised by ZOH at the control period."""

@@ -223,6 +223,43 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
     return OutputMPC(est, ots, qp, STATES.indices(cfg.tracked), ctx.u_lower_N, ctx.u_upper_N, -b, b, unit)
 
 
+class AdaptiveMPCConfig(ControllerConfig):
+    """Adaptive MPC on the scenario's circle reference (paper §II-C): the prediction model is the
+    C-frame linearisation about the current (R, Omega), rotor thrusts as inputs, cached on a grid."""
+
+    type: Literal["adaptive_mpc"] = "adaptive_mpc"
+    horizon: PositiveInt = 20
+    Q: Weight = 15.0
+    R: Weight = 0.8
+    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(20.0, description="the paper: P = 20 I")
+    adaptive: bool = Field(True, description="false: keep the model of the initial (R, Omega)")
+    quantum_R_m: PositiveFloat = 0.01
+    quantum_omega_radps: PositiveFloat = 0.005
+    solver: str = "daqp"
+
+    _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
+    _r = field_validator("R")(classmethod(lambda cls, v: _check_weight(v, INPUTS)))
+
+
+def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
+    from controllers.adaptive_mpc import AdaptiveCircleMPC
+    from sim import schedule
+
+    if ctx.circle is None:
+        raise ValueError("adaptive_mpc needs a circle reference (references.circle)")
+    c = ctx.circle
+    t0 = max(0.0, c.start_s)
+    initial = (float(schedule.evaluate(c.radius_m, 0.0)), float(schedule.evaluate(c.omega_radps, t0)) if c.start_s <= 0 else 0.0)
+    Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+    if cfg.terminal_cost == "dare":
+        raise ValueError("adaptive_mpc uses P = p I (the DARE per (R, Omega) is not cached); give terminal_cost: p")
+    ctrl = AdaptiveCircleMPC(ctx.params, ctx.ctrl_dt_s, Qm, Rm, float(cfg.terminal_cost) * np.eye(16), cfg.horizon,
+                             PassThroughEstimator(ctx.channels), cfg.adaptive,
+                             (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver)
+    ctrl.design(*initial)  # build the first model now: errors surface at build time
+    return ctrl
+
+
 @dataclass(frozen=True)
 class Entry:
     config: type[ControllerConfig]
@@ -234,6 +271,7 @@ REGISTRY: dict[str, Entry] = {
     "saturated_lqr": Entry(SaturatedLQRConfig, _build_lqr),
     "mpc": Entry(MPCConfig, _build_mpc),
     "output_mpc": Entry(OutputMPCConfig, _build_output_mpc),
+    "adaptive_mpc": Entry(AdaptiveMPCConfig, _build_adaptive),
 }
 
 
@@ -260,4 +298,4 @@ def build(cfg: ControllerConfig, ctx: DesignContext) -> Controller:
     return get(cfg.type).build(cfg, ctx)  # type: ignore[attr-defined]
 
 
-__all__ = ["REGISTRY", "register", "get", "build", "ControllerConfig", "LQRConfig", "SaturatedLQRConfig", "MPCConfig", "OutputMPCConfig"]
+__all__ = ["REGISTRY", "register", "get", "build", "ControllerConfig", "LQRConfig", "SaturatedLQRConfig", "MPCConfig", "OutputMPCConfig", "AdaptiveMPCConfig"]

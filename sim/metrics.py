@@ -171,7 +171,9 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
     for key, arr in tr.info.items():
         if arr.ndim == 1:
             a = arr[np.isfinite(arr)]
-            ctrl[key] = {"sum": float(a.sum()), "max": float(a.max()) if a.size else None}
+            ctrl[key] = {"sum": float(a.sum()), "max": float(a.max()) if a.size else None,
+                         "rms": float(np.sqrt(np.mean(a**2))) if a.size else None,
+                         "median": float(np.median(a)) if a.size else None}
     m["controller"] = ctrl
     m["wind_windows"] = _wind_windows(tr, wind_windows or [])
     return _finite(m)

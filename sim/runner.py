@@ -96,6 +96,29 @@ def score(setup: "Setup", tr: Trajectory) -> dict:
     return m
 
 
+def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray) -> np.ndarray:
+    """Reject circles without an equilibrium (pendulum or thrust limits) anywhere on the schedule;
+    return the initial state (on the nominal circle if ``start_on_circle``)."""
+    from controllers.circle import C_to_world, CircleError, nominal
+    from sim import schedule
+
+    c = scn.references.circle
+    t = np.linspace(0.0, scn.timing.duration_s, 41)
+    Rs, Oms = schedule.evaluate(c.radius_m, t), schedule.evaluate(c.omega_radps, t) * (t >= c.start_s)
+    try:
+        for R, Om in sorted({(float(R), float(Om)) for R, Om in zip(Rs, Oms)}, key=lambda p: (p[1], p[0])):
+            nominal(params, R, Om, 0.0, scn.termination.max_pendulum_angle_deg)
+    except CircleError as e:
+        raise ScenarioError(source, "references.circle", str(e)) from None
+    if not c.start_on_circle:
+        return x0
+    Om0 = float(Oms[0]) if c.start_s <= 0 else 0.0
+    nom = nominal(params, float(Rs[0]), Om0, 0.0, scn.termination.max_pendulum_angle_deg)
+    xc = nom.x + x0
+    xc[STATES.index("z")] += float(schedule.evaluate(c.altitude_m, 0.0))
+    return C_to_world(xc, 0.0, Om0)
+
+
 def build(scn: Scenario, source: str = "<scenario>") -> Setup:
     """Assemble a scenario; raises :class:`ScenarioError` naming the field when it cannot be built."""
     try:
@@ -120,6 +143,9 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
     sensor_rng, *dist_rngs = root.spawn(1 + len(scn.disturbances))
 
     x0 = STATES.vector(scn.x0)
+    circle = scn.references.circle
+    if circle is not None:
+        x0 = _check_circle(scn, params, source, x0)
     plant = Plant(params)
     try:
         plant.map.to_mujoco(x0)
@@ -129,7 +155,8 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
     if not (np.all(lo < 0) and np.all(hi > 0)):
         raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
     sensors = _sensors(scn, sensor_rng)
-    ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints))
+    ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints), circle,
+                        scn.termination.max_pendulum_angle_deg)
     try:
         controller = registry.build(scn.controller, ctx)
     except ValueError as e:

@@ -174,6 +174,16 @@ class Circle(_Strict):
     omega_radps: Schedule
     altitude_m: Schedule = 0.0
     start_s: float = 0.0
+    start_on_circle: bool = Field(False, description="start on the nominal circle at t = 0; x0 then gives "
+                                                      "offsets in the rotating frame C")
+
+    @model_validator(mode="after")
+    def _radius(self):
+        from sim.schedule import value_range
+        lo, _ = value_range(self.radius_m)
+        if lo < 0:
+            raise ValueError(f"radius_m must be >= 0, the schedule reaches {lo} m")
+        return self
 
 
 class References(_Strict):

@@ -53,7 +53,7 @@ BASE = {"x0": {"r": 0.01}, "timing": {"duration_s": 1.0}}
     ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0}}, "timing.ctrl_dt_s", "greater than 0"),
     ({"timing": {"duration_s": -1.0}}, "timing.duration_s", "greater than 0"),
     ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0033}}, "timing.ctrl_dt_s", "multiple of the physics step"),
-    ({"controller": {"type": "mpcc"}}, "controller", "available: lqr, mpc, output_mpc, saturated_lqr"),
+    ({"controller": {"type": "mpcc"}}, "controller", "available: adaptive_mpc, lqr, mpc, output_mpc, saturated_lqr"),
     ({"x0": {"rr": 0.1}}, "x0", "unknown state 'rr'"),
     ({"model": {"preset": "lab"}}, "model.preset", "available: paper, physical"),
     ({"model": {"preset": "paper", "overrides": {"vehicle_mass_kg": -1}}}, "model.overrides", "vehicle_mass_kg"),

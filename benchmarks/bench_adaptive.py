@@ -1,0 +1,44 @@
+"""Adaptive MPC cost per control step (issue 6): re-linearisation (cache misses) plus the solve, over
+the 40 s Fig 14 ramp, median and p95; and the cost of one cache miss. Goal: <= 1 ms median.
+
+    python benchmarks/bench_adaptive.py [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+
+import numpy as np
+
+from sim.paths import scenarios_dir
+from sim.runner import build, run
+from sim.scenario import load_scenario
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+    path = scenarios_dir() / "paper/fig14_adaptive_circle.yaml"
+    med, p95, miss, hit_rate = [], [], [], []
+    for _ in range(a.repeats):
+        setup = build(load_scenario(path), str(path))  # a fresh cache each time
+        tr = run(setup)
+        assert tr.status == "ok", tr.message
+        step = tr.info["relin_ms"] + tr.info["solve_ms"]
+        med.append(float(np.median(step)))
+        p95.append(float(np.percentile(step, 95)))
+        misses = tr.info["relin_ms"][tr.info["cache_hit"] == 0]
+        miss.append(float(np.median(misses)))
+        hit_rate.append(float(np.mean(tr.info["cache_hit"])))
+    m = statistics.median(med)
+    print(f"Fig 14 ramp (Omega 0.5 -> 1.2 rad/s, 400 steps), medians of {a.repeats} runs:")
+    print(f"  per step, re-linearisation + solve: median {m:.3f} ms, p95 {statistics.median(p95):.1f} ms "
+          f"(goal median <= 1 ms: {'ok' if m <= 1 else 'MISS'})")
+    print(f"  cache hit rate {statistics.median(hit_rate):.0%}; one miss (nominal + linearise + ZOH + LQR + QP build): "
+          f"{statistics.median(miss):.1f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,24 @@
+name: fig14_nonadaptive_circle
+description: >
+  Fig 14 baseline, the same MPC linearised once at the initial (R, Omega) = (2 m, 0.5 rad/s), on a circle of radius 2 m at 1 m altitude while Omega ramps from 0.5 to
+  1.2 rad/s (5-35 s); starts on the circle with the pendulum pushed 3 cm out of its nominal lean.
+seed: 0
+model: {preset: paper}
+timing: {duration_s: 40.0}
+x0: {r: 0.03}          # offset from the nominal circle, in frame C
+references:
+  circle:
+    radius_m: 2.0
+    omega_radps: {ramp: {start: 0.5, end: 1.2, t0_s: 5.0, t1_s: 35.0}}
+    altitude_m: 1.0
+    start_on_circle: true
+controller:
+  type: adaptive_mpc
+  horizon: 20
+  Q: 15.0
+  R: 0.8
+  terminal_cost: 20.0
+  adaptive: false
+expect:
+  status: fell
+  controller.radial_error_m.rms: {min: 1.347959}
