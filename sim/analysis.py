@@ -130,27 +130,32 @@ def grid_disagreements(sl: Slice, margin_frac: float = 0.02) -> int:
     return bad
 
 
-def basin(setup, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.ndarray, progress=None) -> np.ndarray:
-    """Empirical basin on the MuJoCo plant: run the scenario's closed loop from every grid point and
-    record whether it balanced (status ``ok`` and the pendulum back within 1 cm at the end)."""
-    from sim.runner import run
+BALANCED_TOL_M = 0.01  # a basin run balanced: status ok and |r|, |s| back below 1 cm at the end
 
-    i, j = STATES.index(names[0]), STATES.index(names[1])
+
+def basin(scn, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.ndarray, out_dir: Path,
+          scheduler: str | None = None, workers: int | None = None, progress=None) -> np.ndarray:
+    """Empirical basin on the MuJoCo plant, through the sweep engine (dask; ``workers=0`` serial):
+    the scenario's closed loop from every grid point; True where it balanced. Resumable: the runs
+    are kept in ``out_dir``/results.*."""
+    from sim import sweep
+
+    base = scn.model_dump(mode="json")
+    base["x0"] = {n: float(v) for n, v in zip(STATES.names, x_base) if v != 0.0}
+    spec = sweep.SweepSpec(name="basin", base=base, grid={f"x0.{names[0]}": [float(v) for v in a],
+                                                          f"x0.{names[1]}": [float(v) for v in b]})
+    runs = sweep.expand(spec, base)
+    results = sweep.Results(out_dir)
+    sweep.execute(runs, results, None, scheduler, workers, progress=progress)
+    by_id = {r["run_id"]: r for r in results.rows}
     out = np.zeros((a.size, b.size), bool)
-    ir, is_ = STATES.index("r"), STATES.index("s")
-    for ia, va in enumerate(a):
-        for ib, vb in enumerate(b):
-            x = x_base.copy()
-            x[i], x[j] = va, vb
-            try:
-                setup.plant.map.to_mujoco(x)
-            except ValueError:
-                continue  # beyond the pendulum's reach
-            setup.x0 = x
-            tr = run(setup)
-            out[ia, ib] = tr.status == "ok" and max(abs(tr.x_true[-1, ir]), abs(tr.x_true[-1, is_])) < 0.01
-        if progress:
-            progress(ia + 1, a.size)
+    ia = {float(v): k for k, v in enumerate(a)}
+    ib = {float(v): k for k, v in enumerate(b)}
+    for run_ in runs:
+        row = by_id.get(run_.run_id, {})
+        ok = row.get("status") == "ok" and max(abs(row.get("final_abs_error.r") or 1.0),
+                                                abs(row.get("final_abs_error.s") or 1.0)) < BALANCED_TOL_M
+        out[ia[run_.axes[f"x0.{names[0]}"]], ib[run_.axes[f"x0.{names[1]}"]]] = ok
     return out
 
 

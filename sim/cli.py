@@ -218,12 +218,17 @@ def cmd_analyze_xn(args) -> int:
     with tqdm(total=args.grid, desc="X_N grid", unit="row", delay=2.0, leave=False) as bar:
         sl = analysis.slice_xn(design, xf, names, x_base, args.grid, exact=args.exact,
                                progress=lambda k, n: bar.update(1))
-    if args.basin:
-        with tqdm(total=args.grid, desc="MuJoCo basin", unit="row", delay=2.0, leave=False) as bar:
-            sl.basin = analysis.basin(setup, names, sl.a, sl.b, x_base, progress=lambda k, n: bar.update(1))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = out / f"{scn.name}.xn_{names[0]}_{names[1]}"
+    if args.basin:
+        from sim.sweep import SweepError
+        with tqdm(total=args.grid ** 2, desc="MuJoCo basin", unit="run", delay=2.0, leave=False) as bar:
+            try:
+                sl.basin = analysis.basin(scn, names, sl.a, sl.b, x_base, Path(f"{stem}.basin"), args.scheduler,
+                                          args.workers, progress=bar.update)
+            except SweepError as e:
+                raise UsageError(str(e)) from None
     np.savez(f"{stem}.npz", a=sl.a, b=sl.b, feasible=sl.feasible,
              polygon=sl.polygon if sl.polygon is not None else np.zeros((0, 2)),
              basin=sl.basin if sl.basin is not None else np.zeros((0, 0), bool))
@@ -324,6 +329,8 @@ def parser() -> argparse.ArgumentParser:
     xn.add_argument("--exact", action="store_true", help="also the exact slice (LP support points, 64 directions)")
     xn.add_argument("--basin", action="store_true", help="also run the closed loop on MuJoCo from every grid point")
     xn.add_argument("--out", default="runs")
+    xn.add_argument("--scheduler", default=None, help="basin runs on an existing dask cluster")
+    xn.add_argument("--workers", type=int, default=None, help="basin: local workers (default: one per core; 0: serial)")
     xn.set_defaults(func=cmd_analyze_xn)
     return ap
 

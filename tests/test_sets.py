@@ -183,3 +183,19 @@ def test_cli_analyze_needs_constraints(tmp_path):
     p = write_yaml(tmp_path, {"controller": {"type": "mpc"}})
     r = cli("analyze", "xf", str(p))
     assert r.returncode == 2 and "needs state constraints" in r.stderr
+
+
+def test_basin_runs_through_the_sweep_engine(tmp_path):
+    """The MuJoCo basin of an X_N slice runs as a sweep (2 dask workers) and matches a serial run."""
+    r = cli("analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", "4", "--exact", "--basin",
+            "--workers", "2", "--out", str(tmp_path / "dask"), timeout=600)
+    assert r.returncode == 0, r.stderr
+    r2 = cli("analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", "4", "--exact", "--basin",
+             "--workers", "0", "--out", str(tmp_path / "serial"), timeout=600)
+    assert r2.returncode == 0, r2.stderr
+    a = np.load(tmp_path / "dask" / "fig4_mpc_outside_xf.xn_r_rdot.npz")
+    b = np.load(tmp_path / "serial" / "fig4_mpc_outside_xf.xn_r_rdot.npz")
+    assert a["basin"].shape == (4, 4) and np.array_equal(a["basin"], b["basin"])
+    assert a["basin"].any() and not a["basin"].all()
+    # every feasible grid point (certified by the linear analysis) balanced on the plant
+    assert np.all(a["basin"][a["feasible"]])
