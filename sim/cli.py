@@ -302,7 +302,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     r.add_argument("--no-record", action="store_true", help="skip the .rrd recording")
     r.add_argument("--check", action="store_true", help="exit 1 when an expect: bound fails")
-    r.add_argument("--live", action="store_true", help="also stream each finished run to a Rerun viewer (spawn: `rerun`)")
+    r.add_argument("--live", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", default=None, metavar="URL",
+                   help="also stream each finished run to a running Rerun viewer or server (start one with "
+                        "`rerun`; default URL rerun+http://127.0.0.1:9876/proxy)")
     r.add_argument("--quiet", action="store_true", help="only the summary table")
     r.set_defaults(func=cmd_run)
     li = sub.add_parser("list", help="list the shipped scenarios")

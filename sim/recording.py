@@ -162,8 +162,9 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
 
 
 def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
-                   geometry: Mapping[str, float], live: bool = False) -> Path:
-    """Write ``path`` (.rrd, with the default blueprint); ``live`` also streams to a viewer."""
+                   geometry: Mapping[str, float], live: str | None = None) -> Path:
+    """Write ``path`` (.rrd, with the default blueprint); ``live`` (a gRPC URL) also streams the run
+    to a running viewer or ``rerun`` server."""
     import rerun as rr
 
     path = Path(path)
@@ -172,7 +173,7 @@ def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics
     rec.set_log_time_enabled(False)  # no wall-clock timeline: recordings stay deterministic
     try:
         if live:
-            rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(), default_blueprint=blueprint())
+            rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(live), default_blueprint=blueprint())
         else:
             rec.save(str(path), default_blueprint=blueprint())
         log_run(rec, tr, scenario_yaml, metrics, geometry)

@@ -95,3 +95,30 @@ def test_logging_is_strict_clean(tmp_path):
         assert p.stat().st_size > 10_000
     finally:
         rr.set_strict_mode(False)
+
+
+def test_live_streams_to_a_running_rerun_server(tmp_path):
+    """--live sends the run to a gRPC endpoint: here a real `rerun --save` server on loopback."""
+    import socket
+    import time as _t
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    got = tmp_path / "received.rrd"
+    srv = subprocess.Popen([exe, "--save", str(got), "--bind", "127.0.0.1", "--port", str(port)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _t.sleep(2.0)
+        path = write_yaml(tmp_path, {"name": "live", "x0": {"r": 0.01}, "timing": {"duration_s": 2}})
+        r = cli("run", str(path), "--out", str(tmp_path), "--live", f"rerun+http://127.0.0.1:{port}/proxy")
+        assert r.returncode == 0, r.stderr
+        for _ in range(50):
+            if got.exists() and got.stat().st_size > 10_000:
+                break
+            _t.sleep(0.2)
+    finally:
+        srv.terminate()
+        srv.wait(timeout=20)
+    assert (tmp_path / "live.rrd").stat().st_size > 10_000
+    assert got.exists() and got.stat().st_size > 10_000
