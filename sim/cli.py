@@ -292,6 +292,17 @@ def cmd_sweep(args) -> int:
     return code
 
 
+def cmd_report(args) -> int:
+    from sim.report import build_report
+
+    rep = build_report(args.out, quick=args.quick, progress=None if args.quiet else print)
+    print(f"wrote {len(rep.figures)} figures, {len(rep.claims)} claims and {len(rep.runs)} recordings to {args.out}/ "
+          f"(report.md)")
+    held = sum(c["verdict"] == "holds" for c in rep.claims)
+    print(f"claims: {held} hold, {len(rep.claims) - held} differ")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -317,6 +328,11 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--record", action="store_true", help="keep a .rrd per run")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(func=cmd_sweep)
+    rp = sub.add_parser("report", help="re-run the paper's studies, regenerate Figs 1-15 and a claim table")
+    rp.add_argument("--out", default="runs/report")
+    rp.add_argument("--quick", action="store_true", help="coarse X_N grid, serial: a few minutes on 2 cores")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=cmd_report)
     an = sub.add_parser("analyze", help="stability analysis: terminal set X_f, region of attraction X_N")
     asub = an.add_subparsers(dest="what", required=True)
     xf = asub.add_parser("xf", help="X_f (Algorithm 1), its a-posteriori checks, and whether x0 is inside")
