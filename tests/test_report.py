@@ -52,3 +52,14 @@ def test_figures_are_computed_from_the_runs(report, tmp_path):
     assert not np.allclose(a["MPC:x"], b["MPC:x"])
     assert np.allclose(a["sat. LQR:x"], b["sat. LQR:x"])  # the unchanged scenario gives the same data
     assert b["MPC:x"][0] == pytest.approx(0.3)
+
+
+def test_readme_figures_are_the_report_outputs():
+    """The README shows the files `quadpend report --out docs/report` writes (and they are committed)."""
+    import re
+    from helpers import REPO
+    readme = (REPO / "README.md").read_text()
+    figs = re.findall(r"\]\((docs/report/fig\d\d\.png)\)", readme)
+    assert len(figs) >= 6 and "quadpend report --out docs/report" in readme
+    for f in figs:
+        assert (REPO / f).stat().st_size > 5_000, f
