@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from controllers.linear_model import LinearModel
+from controllers.linear_model import LinearModel, observability_matrix
 from sim.layout import STATES, Layout
 from sim.params import QuadParams
 
@@ -77,14 +77,7 @@ def _zoh_input(model: LinearModel, Bc: np.ndarray) -> np.ndarray:
 
 
 def observability_rank(A: np.ndarray, C: np.ndarray) -> int:
-    n = A.shape[0]
-    blocks, CA = [], C
-    for _ in range(n):
-        blocks.append(CA)
-        CA = CA @ A
-    O = np.vstack(blocks)
-    O = O / np.maximum(np.linalg.norm(O, axis=1, keepdims=True), 1e-300)
-    return int(np.linalg.matrix_rank(O))
+    return int(np.linalg.matrix_rank(observability_matrix(A, C)))
 
 
 @dataclass(frozen=True)

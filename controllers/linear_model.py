@@ -91,3 +91,13 @@ def controllability_rank(model: LinearModel, tol: float | None = None) -> int:
     W = np.hstack(blocks)
     W = W / np.maximum(np.linalg.norm(W, axis=0), 1e-300)
     return int(np.linalg.matrix_rank(W, tol=tol))
+
+
+def observability_matrix(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``[C; CA; ...; CA^(n-1)]`` with rows normalised (for rank tests)."""
+    blocks, CA = [], C
+    for _ in range(A.shape[0]):
+        blocks.append(CA)
+        CA = CA @ A
+    O = np.vstack(blocks)
+    return O / np.maximum(np.linalg.norm(O, axis=1, keepdims=True), 1e-300)

@@ -63,6 +63,26 @@ class QPSolution:
     z: np.ndarray | None = None
 
 
+def solve_safely(prob: qpsolvers.Problem, solver: str, options: dict) -> np.ndarray | None:
+    """The backend's solution, or None when it fails, crashes or returns non-finite values (a failed
+    step is reported in the result, never raised, so the control loop goes on)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol = qpsolvers.solve_problem(prob, solver=solver, **options)
+    except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
+        return None
+    if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+        return None
+    return sol.x
+
+
+def fallback_solution(K: np.ndarray, x0: np.ndarray, u_lower, u_upper, N: int, n_slack: int, dt: float) -> QPSolution:
+    """The saturated LQR input ``clip(-K x0)``, flagged ``ok=False``."""
+    u0 = np.clip(-K @ x0, u_lower, u_upper)
+    return QPSolution(u0, np.tile(u0, (N, 1)), np.full(n_slack, np.nan), False, dt)
+
+
 class PredictionQP:
     """Condensed MPC QP for ``x+ = A x + B u`` with cost ``sum_{k<N} x'Qx + u'Ru + x_N' P x_N``.
 
@@ -227,17 +247,10 @@ class PredictionQP:
                 prob = qpsolvers.Problem(self._Iws, q, self._Gws, h, lb=self.lb)
             else:
                 prob = qpsolvers.Problem(self._Iw, q, self._Gw, h, lb=self.lb)
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
-                w = sol.x if sol.found else None
-            except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
-                w = None
+            w = solve_safely(prob, self.solver, self.options)
         dt = time.perf_counter() - t0
-        if w is None or not np.all(np.isfinite(w)):
-            u0 = np.clip(-self.K @ x0, self.u_lower, self.u_upper)
-            return QPSolution(u0, np.tile(u0, (self.N, 1)), np.full(self.nc + self.nt, np.nan), False, dt)
+        if w is None:
+            return fallback_solution(self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt, dt)
         z = self._LinvT @ w
         U = self.inputs(z, x0)
         return QPSolution(U[0], U, z[self.nv:], True, dt, z)
@@ -350,17 +363,10 @@ class SparseQP:
         x0 = np.asarray(x0, float)
         prob = self.problem(x0)
         t0 = time.perf_counter()
-        try:
-            with warnings.catch_warnings():  # an unsolved step is reported in the result, not on stderr
-                warnings.simplefilter("ignore")
-                sol = qpsolvers.solve_problem(prob, solver=self.solver, **self.options)
-            y = sol.x if sol.found else None
-        except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
-            y = None
+        y = solve_safely(prob, self.solver, self.options)
         dt = time.perf_counter() - t0
-        if y is None or not np.all(np.isfinite(y)):
-            u0 = np.clip(-self.K @ x0, self.u_lower, self.u_upper)
-            return QPSolution(u0, np.tile(u0, (self.N, 1)), np.full(self.nc + self.nt, np.nan), False, dt)
+        if y is None:
+            return fallback_solution(self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt, dt)
         U = y[:self.nu].reshape(self.N, self.m)
         return QPSolution(U[0], U, y[self.nu + self.nxv:], True, dt, y)
 

@@ -63,14 +63,9 @@ def _lp_max(c: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[float, np.ndar
 
 def _observable(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """Orthonormal basis of the unobservable subspace of (A, C) (empty if observable)."""
-    n = A.shape[0]
-    blocks, CA = [], C
-    for _ in range(n):
-        blocks.append(CA)
-        CA = CA @ A
-    O = np.vstack(blocks)
-    O = O / np.maximum(np.linalg.norm(O, axis=1, keepdims=True), 1e-300)
-    u, s, vt = np.linalg.svd(O)
+    from controllers.linear_model import observability_matrix
+
+    u, s, vt = np.linalg.svd(observability_matrix(A, C))
     rank = int(np.sum(s > s.max() * 1e-10))
     return vt[rank:].T
 

@@ -18,17 +18,21 @@ class UsageError(Exception):
     """Bad input: printed as one line, exit code 2."""
 
 
+def _resolve(arg: str, folder: Path, what: str) -> Path:
+    p = Path(arg)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    shipped = folder / f"{arg}.yaml"
+    if shipped.exists():
+        return shipped
+    raise UsageError(f"{arg}: no such file or shipped {what}")
+
+
 def resolve_scenario(arg: str) -> Path:
     """A path, or the name of a shipped scenario (``lqr_hover``, ``paper/fig3_horizon_n20``)."""
     from sim.paths import scenarios_dir
 
-    p = Path(arg)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    shipped = scenarios_dir() / f"{arg}.yaml"
-    if shipped.exists():
-        return shipped
-    raise UsageError(f"{arg}: no such file or shipped scenario (see `quadpend list`)")
+    return _resolve(arg, scenarios_dir(), "scenario (see `quadpend list`)")
 
 
 def shipped_scenarios() -> list[tuple[str, str]]:
@@ -243,15 +247,10 @@ def cmd_analyze_xn(args) -> int:
 
 
 def resolve_sweep(arg: str) -> Path:
+    """A path, or the name of a shipped sweep spec (``horizon_study``)."""
     from sim.paths import sweeps_dir
 
-    p = Path(arg)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    shipped = sweeps_dir() / f"{arg}.yaml"
-    if shipped.exists():
-        return shipped
-    raise UsageError(f"{arg}: no such file or shipped sweep (see sweeps/)")
+    return _resolve(arg, sweeps_dir(), "sweep (see sweeps/)")
 
 
 def cmd_sweep(args) -> int:

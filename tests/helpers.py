@@ -23,3 +23,15 @@ def cli(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     return subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=kw.get("cwd", REPO))
+
+
+def run_paper(name: str):
+    """Build and run a shipped paper scenario in process: (trajectory, metrics)."""
+    from sim.paths import scenarios_dir
+    from sim.runner import build, run, score
+    from sim.scenario import load_scenario
+
+    path = scenarios_dir() / f"paper/{name}.yaml"
+    setup = build(load_scenario(path), str(path))
+    tr = run(setup)
+    return tr, score(setup, tr)

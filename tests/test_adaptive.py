@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from helpers import run_paper
+
 from controllers.circle import (C_to_world, CircleError, linearize_C, nominal, pendulum_offset_exact,
                                 pendulum_offset_one_step, world_to_C, zoh, derivative_C)
 from controllers.linear_model import hover_model
@@ -99,11 +101,7 @@ def test_adaptive_mpc_needs_a_circle():
         build(scenario_from_dict({"controller": {"type": "adaptive_mpc"}}))
 
 
-def _run(name):
-    path = scenarios_dir() / f"paper/{name}.yaml"
-    setup = build(load_scenario(path), str(path))
-    tr = run(setup)
-    return tr, score(setup, tr)
+_run = run_paper
 
 
 @pytest.fixture(scope="module")

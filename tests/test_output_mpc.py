@@ -9,7 +9,7 @@ from controllers.disturbance_model import (AugmentedModel, ModelCheckError, dist
 from controllers.estimators import kalman_gain
 from controllers.linear_model import discretize, hover_model
 from controllers.targets import TargetSelector
-from helpers import cli, write_yaml
+from helpers import cli, run_paper, write_yaml
 from sim.layout import STATES
 from sim.paths import scenarios_dir
 from sim.runner import build, run, score
@@ -126,11 +126,7 @@ def test_ots_falls_back_to_the_closest_feasible_target(paper, dm):
 
 
 # ---- closed loop on MuJoCo -----------------------------------------------------------------
-def _run(name):
-    path = scenarios_dir() / f"paper/{name}.yaml"
-    setup = build(load_scenario(path), str(path))
-    tr = run(setup)
-    return tr, score(setup, tr)
+_run = run_paper
 
 
 @pytest.fixture(scope="module")
