@@ -48,7 +48,9 @@ def shipped_scenarios() -> list[tuple[str, str]]:
             desc = (yaml.safe_load(f.read_text()) or {}).get("description", "")
         except yaml.YAMLError:
             desc = "(invalid YAML)"
-        out.append((f.relative_to(root).with_suffix("").as_posix(), " ".join(str(desc).split())))
+        text = " ".join(str(desc).split())
+        first = text.split(". ")[0].rstrip(".")
+        out.append((f.relative_to(root).with_suffix("").as_posix(), first if len(first) <= 110 else first[:107] + "..."))
     return out
 
 
