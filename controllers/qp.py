@@ -83,6 +83,19 @@ def fallback_solution(K: np.ndarray, x0: np.ndarray, u_lower, u_upper, N: int, n
     return QPSolution(u0, np.tile(u0, (N, 1)), np.full(n_slack, np.nan), False, dt)
 
 
+def _init_common(qp, B, N: int, K, solver: str, solver_options: dict | None) -> tuple[int, int]:
+    """Checks and fields shared by both formulations; returns (n, m)."""
+    if N < 1:
+        raise ValueError(f"horizon must be >= 1, got {N}")
+    if solver not in qpsolvers.available_solvers:
+        raise ValueError(f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
+    n, m = B.shape
+    qp.n, qp.m, qp.N, qp.K = n, m, N, np.asarray(K, float)
+    qp.solver = solver
+    qp.options = {**SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+    return n, m
+
+
 class PredictionQP:
     """Condensed MPC QP for ``x+ = A x + B u`` with cost ``sum_{k<N} x'Qx + u'Ru + x_N' P x_N``.
 
@@ -102,14 +115,7 @@ class PredictionQP:
     def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
                  terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "daqp",
                  solver_options: dict | None = None, soft: bool = True):
-        if N < 1:
-            raise ValueError(f"horizon must be >= 1, got {N}")
-        if solver not in qpsolvers.available_solvers:
-            raise ValueError(f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
-        n, m = B.shape
-        self.n, self.m, self.N, self.K = n, m, N, np.asarray(K, float)
-        self.solver = solver
-        self.options = {**SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+        n, m = _init_common(self, B, N, K, solver, solver_options)
         AK = A - B @ self.K
         # prediction x_k = T_k x0 + Z_k V, k = 0..N
         T = np.zeros(((N + 1) * n, n))
@@ -274,14 +280,8 @@ class SparseQP:
     def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
                  terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "osqp",
                  solver_options: dict | None = None, soft: bool = True):
-        if N < 1:
-            raise ValueError(f"horizon must be >= 1, got {N}")
-        if solver not in qpsolvers.available_solvers:
-            raise ValueError(f"QP solver {solver!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
-        n, m = B.shape
-        self.n, self.m, self.N, self.K, self.A = n, m, N, np.asarray(K, float), np.asarray(A, float)
-        self.solver = solver
-        self.options = {**SOLVER_OPTIONS.get(solver, {}), **(solver_options or {})}
+        n, m = _init_common(self, B, N, K, solver, solver_options)
+        self.A = np.asarray(A, float)
         self.state_idx = np.asarray(state_idx, dtype=int)
         n_con = self.state_idx.size
         nc = n_con if soft else 0
