@@ -80,7 +80,6 @@ def maximal_admissible_set(A_K: np.ndarray, C: np.ndarray, b: np.ndarray, names:
         names: the state names, to say which directions are unconstrained when the set is unbounded.
     """
     t0 = time.perf_counter()
-    n = A_K.shape[0]
     if np.max(np.abs(np.linalg.eigvals(A_K))) >= 1:
         raise SetError("the closed loop A - B K is not stable: no admissible invariant set")
     if np.any(b <= 0):

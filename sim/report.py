@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from sim.layout import INPUTS, STATE_UNITS, STATES
+from sim.layout import STATE_UNITS, STATES
 from sim.paths import scenarios_dir
 
 FIG_SIZE = (8.0, 5.0)
@@ -159,7 +159,7 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
         ax.grid(alpha=0.3)
         return {"dV": dV, "minus_ell": -np.array(ell)}
 
-    d2 = rep.figure(2, "Lyapunov decrease from a point on a facet of X_f", fig2)
+    rep.figure(2, "Lyapunov decrease from a point on a facet of X_f", fig2)
     rep.claim("Fig 2", "V_f(f(x,u)) - V_f(x) <= -l(x,u) in X_f",
               f"worst margin over {checks['n_points']} points {checks['lyapunov_relative']:.1e} (relative); "
               f"invariance {checks['invariance']:.1e}", checks["lyapunov_relative"] <= 1e-9 and checks["invariance"] <= 1e-9)

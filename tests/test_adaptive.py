@@ -5,15 +5,14 @@ import pytest
 
 from helpers import run_paper
 
-from controllers.circle import (C_to_world, CircleError, linearize_C, nominal, pendulum_offset_exact,
+from controllers.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
                                 pendulum_offset_one_step, world_to_C, zoh, derivative_C)
 from controllers.linear_model import hover_model
 from sim.layout import STATES
 from sim.linearize import MujocoDerivative
 from sim.params import make_params
-from sim.paths import scenarios_dir
-from sim.runner import build, run, score
-from sim.scenario import ScenarioError, load_scenario, scenario_from_dict
+from sim.runner import build
+from sim.scenario import ScenarioError, scenario_from_dict
 
 
 @pytest.mark.parametrize("preset", ["paper", "physical"])

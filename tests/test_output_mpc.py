@@ -11,9 +11,7 @@ from controllers.linear_model import discretize, hover_model
 from controllers.targets import TargetSelector
 from helpers import cli, run_paper, write_yaml
 from sim.layout import STATES
-from sim.paths import scenarios_dir
 from sim.runner import build, run, score
-from sim.scenario import load_scenario
 
 MOCAP = ("r", "s", "x", "y", "z", "alpha", "beta", "gamma", "betadot", "gammadot")
 PAPER_SENSORS = ("r", "s", "x", "y", "z", "betadot", "gammadot", "alpha")

@@ -47,7 +47,7 @@ def test_report_has_one_row_per_claim(report):
 def test_figures_are_computed_from_the_runs(report, tmp_path):
     """Change one scenario parameter: the figure's data (and the claim's numbers) change with it."""
     out, _ = report
-    rep = build_report(tmp_path, quick=True, overrides={"fig5_mpc_inside_xf": {"x0.x": 0.3}}, progress=None)
+    build_report(tmp_path, quick=True, overrides={"fig5_mpc_inside_xf": {"x0.x": 0.3}}, progress=None)
     a, b = np.load(out / "fig05.npz"), np.load(tmp_path / "fig05.npz")
     assert not np.allclose(a["MPC:x"], b["MPC:x"])
     assert np.allclose(a["sat. LQR:x"], b["sat. LQR:x"])  # the unchanged scenario gives the same data
