@@ -38,6 +38,21 @@ def main() -> None:
           f"(goal median <= 1 ms: {'ok' if m <= 1 else 'MISS'})")
     print(f"  cache hit rate {statistics.median(hit_rate):.0%}; one miss (nominal + linearise + ZOH + LQR + QP build): "
           f"{statistics.median(miss):.1f} ms")
+    # with every design of the schedule built at start-up (controller.precompute: true)
+    import time
+
+    from sim.scenario import scenario_from_dict
+
+    d = load_scenario(path).model_dump(mode="json")
+    d["controller"]["precompute"] = True
+    scn = scenario_from_dict(d)
+    t0 = time.perf_counter()
+    setup = build(scn)
+    t_build = time.perf_counter() - t0
+    tr = run(setup)
+    step = tr.info["relin_ms"] + tr.info["solve_ms"]
+    print(f"  precompute: true -> {len(setup.controller.cache)} designs built in {t_build:.1f} s; per step median "
+          f"{np.median(step):.3f} ms, p95 {np.percentile(step, 95):.3f} ms, max {step.max():.3f} ms")
 
 
 if __name__ == "__main__":

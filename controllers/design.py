@@ -32,6 +32,7 @@ class DesignContext:
     state_bounds: Mapping[str, float] = field(default_factory=dict)
     circle: object | None = None  # the scenario's circle reference (schedules), if any
     max_pendulum_angle_deg: float = 50.0
+    duration_s: float = 0.0  # the run's length (for designs precomputed over a schedule)
 
     def discrete_model(self, coupling: bool = True) -> LinearModel:
         """The hover model discretised by ZOH at the control period."""

@@ -235,6 +235,8 @@ class AdaptiveMPCConfig(ControllerConfig):
     adaptive: bool = Field(True, description="false: keep the model of the initial (R, Omega)")
     quantum_R_m: PositiveFloat = 0.01
     quantum_omega_radps: PositiveFloat = 0.005
+    precompute: bool = Field(False, description="build every (R, Omega) design the schedule visits at start-up, "
+                                                "so no control step pays for a re-linearisation")
     solver: str = "daqp"
 
     _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
@@ -257,6 +259,12 @@ def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
                              PassThroughEstimator(ctx.channels), cfg.adaptive,
                              (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver)
     ctrl.design(*initial)  # build the first model now: errors surface at build time
+    if cfg.precompute and cfg.adaptive:
+        t = np.arange(0.0, ctx.duration_s + ctx.ctrl_dt_s, ctx.ctrl_dt_s)
+        Rs = schedule.evaluate(c.radius_m, t)
+        Oms = schedule.evaluate(c.omega_radps, t) * (t >= c.start_s)
+        for R_, Om_ in zip(np.atleast_1d(Rs), np.atleast_1d(Oms)):
+            ctrl.design(float(R_), float(Om_))
     return ctrl
 
 

@@ -156,7 +156,7 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
         raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
     sensors = _sensors(scn, sensor_rng)
     ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints), circle,
-                        scn.termination.max_pendulum_angle_deg)
+                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s)
     try:
         controller = registry.build(scn.controller, ctx)
     except ValueError as e:

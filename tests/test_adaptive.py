@@ -11,7 +11,7 @@ from controllers.linear_model import hover_model
 from sim.layout import STATES
 from sim.linearize import MujocoDerivative
 from sim.params import make_params
-from sim.runner import build
+from sim.runner import build, run
 from sim.scenario import ScenarioError, scenario_from_dict
 
 
@@ -137,3 +137,15 @@ def test_recording_shows_the_circle(adaptive, tmp_path):
     for e in ["/world/reference", "/world/trails/vehicle", "/world/trails/tip", "/controller/euler_C",
               "/controller/p_nominal_m", "/controller/p_actual_m"]:
         assert e in paths, e
+
+
+def test_precomputed_designs_leave_no_cache_miss_in_the_loop():
+    scn = scenario_from_dict({"timing": {"duration_s": 3},
+                              "references": {"circle": {"radius_m": 1.0, "omega_radps": {"ramp": {"start": 0.5, "end": 0.6, "t1_s": 3.0}},
+                                                        "altitude_m": 1.0, "start_on_circle": True}},
+                              "controller": {"type": "adaptive_mpc", "precompute": True}})
+    setup = build(scn)
+    n_designs = len(setup.controller.cache)
+    tr = run(setup)
+    assert tr.status == "ok" and np.all(tr.info["cache_hit"] == 1) and np.all(tr.info["relin_ms"] == 0)
+    assert n_designs == len(setup.controller.cache) >= 15  # 0.1 rad/s at 0.005 rad/s per design

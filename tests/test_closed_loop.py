@@ -256,7 +256,7 @@ def test_ctrl_c_keeps_what_was_recorded(tmp_path):
     path = write_yaml(tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 20000}})
     p = subprocess.Popen([sys.executable, "-m", "sim.cli", "run", str(path), "--out", str(tmp_path)],
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
+    time.sleep(6.0)  # past start-up (imports, model compile): the run loop is going
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, out + err
