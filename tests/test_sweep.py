@@ -90,3 +90,13 @@ def test_unreachable_scheduler_names_the_address(tmp_path):
 def test_shipped_sweeps_expand(spec):
     s, runs = sweep.load_spec(spec)
     assert runs and s.description
+
+
+def test_record_keeps_a_recording_per_run(tmp_path):
+    p = write_yaml(tmp_path, {"name": "rec", "base": {"timing": {"duration_s": 1.0}, "x0": {"r": 0.01}},
+                              "grid": {"x0.x": [0.1, 0.2]}}, "rec.yaml")
+    r = cli("sweep", str(p), "--out", str(tmp_path / "o"), "--workers", "0", "--record")
+    assert r.returncode == 0, r.stderr
+    rows = sweep.Results(tmp_path / "o" / "rec").rows
+    files = sorted((tmp_path / "o" / "rec" / "recordings").glob("*.rrd"))
+    assert len(files) == 2 and {f.stem for f in files} == {row["run_id"] for row in rows}
