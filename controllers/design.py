@@ -38,6 +38,24 @@ class DesignContext:
         """The hover model discretised by ZOH at the control period."""
         return discretize(hover_model(self.params, coupling=coupling), self.ctrl_dt_s)
 
+    def constrained_states(self) -> tuple[list[str], np.ndarray]:
+        """Names and bounds (|x_i| <= b_i) of the scenario's constrained states."""
+        names = list(self.state_bounds)
+        return names, np.array([self.state_bounds[n] for n in names], dtype=float)
+
+
+def cost_design(cfg, model: LinearModel):
+    """(Q, R, LQR gain, terminal weight) of a controller config: the DARE P, or p I for
+    ``terminal_cost: p``, times ``terminal_scale`` (configs without these fields get the DARE P)."""
+    from controllers.lqr import dlqr
+    from sim.layout import INPUTS, STATES
+
+    Q, R = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+    gain = dlqr(model, Q, R)
+    tc = getattr(cfg, "terminal_cost", "dare")
+    P = gain.P if tc == "dare" else float(tc) * np.eye(model.n)
+    return Q, R, gain, getattr(cfg, "terminal_scale", 1.0) * P
+
 
 def weight_matrix(weight: float | Mapping[str, float], layout: Layout) -> np.ndarray:
     """Diagonal weight from a scalar (times identity) or a mapping of names, with an optional

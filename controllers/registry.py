@@ -13,8 +13,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator
 
 from controllers.base import Controller, PassThroughEstimator
-from controllers.design import DesignContext, weight_matrix
-from controllers.lqr import LQRController, dlqr
+from controllers.design import DesignContext, cost_design, weight_matrix
+from controllers.lqr import LQRController
 from controllers.mpc import RegulationMPC
 from controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
 from sim.layout import INPUTS, STATES, Layout
@@ -69,7 +69,7 @@ class SaturatedLQRConfig(LQRConfig):
 
 def _build_lqr(cfg: LQRConfig, ctx: DesignContext) -> Controller:
     model = ctx.discrete_model(cfg.model_coupling)
-    gain = dlqr(model, weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS))
+    gain = cost_design(cfg, model)[2]
     est = PassThroughEstimator(ctx.channels)
     if isinstance(cfg, SaturatedLQRConfig):
         return LQRController(gain, est, (ctx.u_lower_N, ctx.u_upper_N), cfg.saturation)
@@ -112,11 +112,8 @@ class MPCConfig(ControllerConfig):
 
 def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
     model = ctx.discrete_model(cfg.model_coupling)
-    Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
-    gain = dlqr(model, Qm, Rm)
-    P = gain.P if cfg.terminal_cost == "dare" else float(cfg.terminal_cost) * np.eye(model.n)
-    names = list(ctx.state_bounds)
-    bounds = np.array([ctx.state_bounds[n] for n in names])
+    Qm, Rm, gain, P = cost_design(cfg, model)
+    names, bounds = ctx.constrained_states()
     terminal = xf = None
     if cfg.terminal_constraint == "xf":
         from controllers.sets import terminal_set_for
@@ -132,7 +129,7 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
     cls = SparseQP if formulation == "sparse" else PredictionQP
 
     def make(soft: bool):
-        return cls(model.A, model.B, Qm, Rm, cfg.terminal_scale * P, cfg.horizon, gain.K, ctx.u_lower_N,
+        return cls(model.A, model.B, Qm, Rm, P, cfg.horizon, gain.K, ctx.u_lower_N,
                    ctx.u_upper_N, STATES.indices(names), -bounds, bounds, terminal=terminal,
                    soft_weight=cfg.soft_weight, solver=cfg.solver, soft=soft)
 
@@ -205,13 +202,10 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
     Rkf = weight_matrix(cfg.kalman_R, Layout(ctx.channels, "channel"))
     est = KalmanEstimator(aug, Qkf, Rkf)
 
-    Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
-    gain = dlqr(model, Qm, Rm)
-    P = gain.P if cfg.terminal_cost == "dare" else float(cfg.terminal_cost) * np.eye(model.n)
-    names = list(ctx.state_bounds)
-    b = np.array([ctx.state_bounds[n] for n in names])
+    Qm, Rm, gain, P = cost_design(cfg, model)
+    names, b = ctx.constrained_states()
     idx = STATES.indices(names)
-    qp = PredictionQP(model.A, model.B, Qm, Rm, cfg.terminal_scale * P, cfg.horizon, gain.K, ctx.u_lower_N,
+    qp = PredictionQP(model.A, model.B, Qm, Rm, P, cfg.horizon, gain.K, ctx.u_lower_N,
                       ctx.u_upper_N, idx, -b, b, soft_weight=cfg.soft_weight, solver=cfg.solver)
     H = np.zeros((len(cfg.tracked), model.n))
     for i, n in enumerate(cfg.tracked):

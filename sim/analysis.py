@@ -8,12 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.design import DesignContext, weight_matrix
-from controllers.lqr import dlqr
+from controllers.design import DesignContext, cost_design
 from controllers.qp import PredictionQP
 from controllers.region import FeasibleSet, point_in_polygon
 from controllers.sets import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
-from sim.layout import INPUTS, STATES
+from sim.layout import STATES
 
 
 @dataclass
@@ -35,13 +34,10 @@ class Design:
     @classmethod
     def from_context(cls, cfg, ctx: DesignContext) -> "Design":
         model = ctx.discrete_model(cfg.model_coupling)
-        Q, R = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
-        g = dlqr(model, Q, R)
-        P = g.P if getattr(cfg, "terminal_cost", "dare") == "dare" else float(cfg.terminal_cost) * np.eye(16)
-        names = list(ctx.state_bounds)
-        return cls(model.A, model.B, Q, R, getattr(cfg, "terminal_scale", 1.0) * P, g.K,
-                   getattr(cfg, "horizon", 20), ctx.u_lower_N, ctx.u_upper_N, names,
-                   np.array([ctx.state_bounds[n] for n in names]))
+        Q, R, g, P = cost_design(cfg, model)
+        names, bounds = ctx.constrained_states()
+        return cls(model.A, model.B, Q, R, P, g.K, getattr(cfg, "horizon", 20), ctx.u_lower_N, ctx.u_upper_N,
+                   names, bounds)
 
     @property
     def A_K(self) -> np.ndarray:

@@ -100,12 +100,9 @@ def test_adaptive_mpc_needs_a_circle():
         build(scenario_from_dict({"controller": {"type": "adaptive_mpc"}}))
 
 
-_run = run_paper
-
-
 @pytest.fixture(scope="module")
 def adaptive():
-    return _run("fig14_adaptive_circle")
+    return run_paper("fig14_adaptive_circle")
 
 
 def test_adaptive_mpc_flies_the_ramp(adaptive):
@@ -124,7 +121,7 @@ def test_adaptive_mpc_flies_the_ramp(adaptive):
 
 def test_adaptive_beats_the_fixed_linearisation(adaptive):
     _, m_a = adaptive
-    _, m_f = _run("fig14_nonadaptive_circle")
+    _, m_f = run_paper("fig14_nonadaptive_circle")
     assert m_a["controller"]["radial_error_m"]["rms"] < 0.5 * m_f["controller"]["radial_error_m"]["rms"]
 
 

@@ -124,12 +124,9 @@ def test_ots_falls_back_to_the_closest_feasible_target(paper, dm):
 
 
 # ---- closed loop on MuJoCo -----------------------------------------------------------------
-_run = run_paper
-
-
 @pytest.fixture(scope="module")
 def fig11():
-    return _run("fig11_output_mpc")
+    return run_paper("fig11_output_mpc")
 
 
 def test_offset_free_under_wind_with_noise(fig11):
@@ -153,7 +150,7 @@ def test_disturbance_estimate_is_much_faster_than_the_loop(fig11):
 
 
 def test_without_the_disturbance_model_a_steady_offset_remains(fig11):
-    _, m = _run("fig11_output_mpc_no_disturbance_model")
+    _, m = run_paper("fig11_output_mpc_no_disturbance_model")
     w2 = m["wind_windows"][1]
     assert w2["end_error_m"] > 0.1 > 10 * fig11[1]["wind_windows"][1]["end_error_m"]
 
