@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_closed_loop import physics_only
 from sim.metrics import compute_metrics
 from sim.recording import save_recording
 from sim.runner import build, run
@@ -26,10 +27,13 @@ X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x"
 BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
 STEPS = 150
 
+# Each backend as the controller runs it (the exact interior shortcut first: the backend is called
+# only when the unconstrained optimum violates a constraint) and with the backend called every step.
 CASES = {
     "daqp, condensed (default)": {"type": "mpc"},
-    "daqp, condensed, no interior shortcut": {"type": "mpc", "interior_shortcut": False},
+    "daqp, condensed, solver every step": {"type": "mpc", "interior_shortcut": False},
     "osqp, sparse, hard first": {"type": "mpc", "solver": "osqp"},
+    "osqp, sparse, solver every step": {"type": "mpc", "solver": "osqp", "interior_shortcut": False},
 }
 
 
@@ -42,7 +46,7 @@ def closed_loop(ctrl):
     setup = build(scenario(ctrl, STEPS * 0.1))
     tr = run(setup)
     assert tr.status == "ok", tr.message
-    return tr, tr.info["solve_ms"]
+    return tr, tr.info["solve_ms"], tr.info["qp_interior"] > 0.5
 
 
 def cvxpy_rebuild(states: np.ndarray, setup) -> np.ndarray:
@@ -75,36 +79,46 @@ def cvxpy_rebuild(states: np.ndarray, setup) -> np.ndarray:
 
 
 def main() -> None:
-    rows = {}
-    states = None
+    rows, constrained = {}, {}
+    states = interior = None
     for name, ctrl in CASES.items():
-        tr, ms = closed_loop(ctrl)
+        tr, ms, inside = closed_loop(ctrl)
         rows[name] = ms
-        if states is None:
+        if interior is None:
+            interior = inside
             states = tr.x_hat - tr.x_ref
             setup = build(scenario(ctrl, 1.0))
+        constrained[name] = ms[~interior]  # the steps whose QP has an active constraint
     try:
         rows["cvxpy rebuilt every step (baseline)"] = cvxpy_rebuild(states, setup)
     except ImportError:
         print("cvxpy not installed (pip install -e '.[bench]'): no rebuild baseline")
     base = rows.get("cvxpy rebuilt every step (baseline)")
-    print(f"MPC N = 20, {STEPS}-step closed loop on MuJoCo from the paper's start state; per-step solve time")
-    print(f"{'backend':40s} {'median [ms]':>12s} {'p95 [ms]':>10s} {'speed-up vs rebuild':>20s}")
+    print(f"MPC N = 20, {STEPS}-step closed loop on MuJoCo from the paper's start state; per-step solve time "
+          f"({int((~interior).sum())} of {interior.size} steps have an active constraint)")
+    print(f"{'backend':40s} {'median [ms]':>12s} {'p95 [ms]':>10s} {'speed-up vs rebuild':>20s} "
+          f"{'constrained steps: median [ms]':>31s}")
     for name, ms in rows.items():
         med, p95 = float(np.median(ms)), float(np.percentile(ms, 95))
         sp = "" if base is None else f"{np.median(base) / med:19.0f}x"
-        print(f"{name:40s} {med:12.3f} {p95:10.3f} {sp:>20s}")
+        con = constrained.get(name)
+        cs = f"{np.median(con):31.3f}" if con is not None and con.size else ""
+        print(f"{name:40s} {med:12.3f} {p95:10.3f} {sp:>20s} {cs}")
 
-    walls = []
+    # the 20 s episode, interleaved with its baseline (MuJoCo alone stepping the same physics) so a
+    # busy machine shows up in both
+    setup = build(scenario({"type": "mpc"}, 20.0))
+    walls, base_walls = [], []
     with tempfile.TemporaryDirectory() as d:
-        setup = build(scenario({"type": "mpc"}, 20.0))
-        for _ in range(5):
+        for _ in range(7):
+            base_walls.append(physics_only(setup))
             t0 = time.perf_counter()
             tr = run(setup)
             save_recording(Path(d) / "b.rrd", tr, "bench", compute_metrics(tr), {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
             walls.append(time.perf_counter() - t0)
-    med = statistics.median(walls)
-    print(f"20 s regulation-MPC episode with recording: {med*1e3:.0f} ms median of 5 -> {20/med:.0f}x real time")
+    med, bmed = statistics.median(walls), statistics.median(base_walls)
+    print(f"20 s regulation-MPC episode with recording: {med*1e3:.0f} ms median of 7 -> {20/med:.0f}x real time "
+          f"(goal 100x); physics alone {bmed*1e3:.0f} ms ({20/bmed:.0f}x): the episode costs {med/bmed:.2f}x the physics")
 
 
 if __name__ == "__main__":

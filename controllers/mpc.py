@@ -15,7 +15,8 @@ class RegulationMPC:
 
     The state sent to the QP is ``x_hat - x_ref`` (a position/yaw setpoint is an equilibrium of the
     hover model with zero input). Diagnostics per step: ``solve_ms``, ``slack_max`` (largest
-    state-constraint slack), ``slack_active`` and ``qp_failed`` (1 or 0), ``x_hat``.
+    state-constraint slack), ``slack_active``, ``qp_failed`` and ``qp_interior`` (1 or 0; 1: the
+    unconstrained optimum was feasible, so the backend was not called), ``x_hat``.
     """
 
     def __init__(self, qp: PredictionQP | SparseQP, estimator: PassThroughEstimator,
@@ -45,5 +46,6 @@ class RegulationMPC:
             "slack_max": slack,
             "slack_active": float(slack > SLACK_ACTIVE or hard_infeasible > 0),
             "qp_failed": float(not sol.ok),
+            "qp_interior": float(sol.interior),
             "x_hat": x_hat,
         })

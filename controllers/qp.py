@@ -18,13 +18,18 @@ only forms the vectors ``q = F x0`` and ``h = h0 + W x0`` and calls the solver t
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
 from dataclasses import dataclass
 
-import numpy as np
-import qpsolvers
-import scipy.sparse as sp
+# osqp's Python wrapper probes for its CUDA and MKL algebras (two failed imports, ~0.35 ms) in every
+# OSQP() that qpsolvers creates, unless this variable names the algebra. A user's own choice wins.
+os.environ.setdefault("OSQP_ALGEBRA_BACKEND", "builtin")
+
+import numpy as np  # noqa: E402
+import qpsolvers  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
 
 #: Default options per backend (accuracy matters: the first input must match a reference to 1e-5).
 SOLVER_OPTIONS: dict[str, dict] = {
@@ -53,6 +58,8 @@ class QPSolution:
         ok: whether the solver returned a solution (False: ``u0`` is the saturated fallback ``-K x0``).
         solve_s: wall time of the solve (vector updates, shortcut test and backend), s.
         z: the decision vector (None on failure).
+        interior: True when the unconstrained optimum was feasible, hence the solution, and the
+            backend was not called (the interior shortcut).
     """
 
     u0: np.ndarray
@@ -61,6 +68,7 @@ class QPSolution:
     ok: bool
     solve_s: float
     z: np.ndarray | None = None
+    interior: bool = False
 
 
 def solve_safely(prob: qpsolvers.Problem, solver: str, options: dict) -> np.ndarray | None:
@@ -248,6 +256,7 @@ class PredictionQP:
             w_try[self.nv:] = 0.0
             if np.all(self._Gw @ w_try <= h + 1e-12):
                 w = w_try
+        interior = w is not None
         if w is None:
             if self._Gws is not None:
                 prob = qpsolvers.Problem(self._Iws, q, self._Gws, h, lb=self.lb)
@@ -259,12 +268,22 @@ class PredictionQP:
             return fallback_solution(self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt, dt)
         z = self._LinvT @ w
         U = self.inputs(z, x0)
-        return QPSolution(U[0], U, z[self.nv:], True, dt, z)
+        return QPSolution(U[0], U, z[self.nv:], True, dt, z, interior)
 
     def residuals(self, z: np.ndarray, x0: np.ndarray) -> float:
         """Largest violation of ``G z <= h`` and ``z >= lb`` (0 when feasible)."""
         h = self._h0 + self._W @ x0
         return float(max(np.max(self.G @ z - h, initial=0.0), np.max(self.lb - z, initial=0.0)))
+
+
+def _sparse(M, rel: float = 1e-14) -> sp.csc_matrix:
+    """``M`` as CSC without explicit zeros or round-off entries (|m| < rel * max|M|): a dense block
+    stored whole (or a discretised B with 1e-18 cross terms) would triple the solver's KKT system."""
+    M = sp.csc_matrix(M, dtype=float, copy=True)
+    if M.nnz:
+        M.data[np.abs(M.data) < rel * np.abs(M.data).max()] = 0.0
+    M.eliminate_zeros()
+    return M
 
 
 class SparseQP:
@@ -275,61 +294,70 @@ class SparseQP:
     Variables ``y = [u_0..u_{N-1} (N m); x_1..x_N (N n); eps (n_c); eps_f]`` with the dynamics as
     equality constraints ``x_{k+1} = A x_k + B u_k`` (x_0 given). Same arguments as PredictionQP
     (``K`` is only used for the failure fallback).
+
+    Like :class:`PredictionQP` it first tries the unconstrained optimum, here the finite-horizon
+    Riccati feedback ``u_k = -K_k x_k`` (exact for any terminal weight ``P``), and calls the backend
+    only when that violates a constraint.
     """
+
+    interior_shortcut = True
 
     def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
                  terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "osqp",
                  solver_options: dict | None = None, soft: bool = True):
         n, m = _init_common(self, B, N, K, solver, solver_options)
-        self.A = np.asarray(A, float)
+        self.A, self.B = np.asarray(A, float), np.asarray(B, float)
         self.state_idx = np.asarray(state_idx, dtype=int)
         n_con = self.state_idx.size
         nc = n_con if soft else 0
         nt = 1 if (terminal is not None and soft) else 0
         self.nu, self.nxv, self.nc, self.nt, self.n_con, self.soft = N * m, N * n, nc, nt, n_con, soft
         ny = N * m + N * n + nc + nt
-        iu = lambda k: slice(k * m, (k + 1) * m)  # noqa: E731
-        ix = lambda k: slice(N * m + (k - 1) * n, N * m + k * n)  # x_k, k = 1..N  # noqa: E731
-        self._ix = ix
-        Hd = sp.block_diag([R] * N + [Q] * (N - 1) + [P], format="csc")
-        self.H = sp.block_diag([2 * Hd[:N * m + N * n, :N * m + N * n], soft_quadratic * sp.identity(nc + nt)],
-                               format="csc") if nc + nt else (2 * Hd).tocsc()
+        Qs, Rs, Ps, As, Bs = (_sparse(M) for M in (Q, R, P, A, B))
+        blocks = [2 * Rs] * N + [2 * Qs] * (N - 1) + [2 * Ps] + ([soft_quadratic * sp.identity(nc + nt)] if nc + nt else [])
+        H = sp.block_diag(blocks, format="csc")
+        # OSQP reads only the upper triangle (given a full P it converts on every call)
+        self.H = sp.triu(H, format="csc") if solver == "osqp" else H
         self._q = np.concatenate([np.zeros(N * m + N * n), np.full(nc + nt, float(soft_weight))])
         # equality: x_1 - B u_0 = A x0 ; x_{k+1} - A x_k - B u_k = 0
-        Aeq = sp.lil_matrix((N * n, ny))
-        for k in range(N):
-            r = slice(k * n, (k + 1) * n)
-            Aeq[r, ix(k + 1)] = np.eye(n)
-            Aeq[r, iu(k)] = -B
-            if k > 0:
-                Aeq[r, ix(k)] = -A
-        self.Aeq = Aeq.tocsc()
-        # inequalities: soft state bounds, terminal polytope
-        rows = []
+        eye_N = sp.identity(N, format="csc")
+        Aeq = sp.hstack([sp.kron(eye_N, -Bs), sp.identity(N * n) - sp.kron(sp.eye(N, k=-1), As),
+                         sp.csc_matrix((N * n, nc + nt))], format="csc")
+        self.Aeq = _sparse(Aeq)
+        # inequalities: soft state bounds (two rows per bound, relaxed by the state's slack), terminal polytope
+        rows_G = []
         if n_con and soft:
-            for k in range(1, N + 1):
-                for j, i in enumerate(self.state_idx):
-                    rows.append((N * m + (k - 1) * n + i, j, +1.0))
-        G = sp.lil_matrix((2 * len(rows) + (0 if terminal is None else np.asarray(terminal[0]).shape[0]), ny))
-        for r, (col, j, _) in enumerate(rows):
-            G[2 * r, col] = 1.0
-            G[2 * r + 1, col] = -1.0
-            G[2 * r, N * m + N * n + j] = -1.0
-            G[2 * r + 1, N * m + N * n + j] = -1.0
-        self._n_soft_rows = 2 * len(rows)
+            sel = sp.csc_matrix((np.ones(n_con), (np.arange(n_con), self.state_idx)), shape=(n_con, n))
+            Sx = sp.kron(eye_N, sel)  # (N n_con, N n): x_k[idx], k = 1..N
+            Es = sp.kron(np.ones((N, 1)), sp.identity(n_con))
+            zu, zt = sp.csc_matrix((N * n_con, N * m)), sp.csc_matrix((N * n_con, nt))
+            rows_G += [sp.hstack([zu, Sx, -Es, zt]), sp.hstack([zu, -Sx, -Es, zt])]
         self._hf = None
         if terminal is not None:
             Hf, hf = (np.asarray(a, float) for a in terminal)
-            r0 = 2 * len(rows)
-            G[r0:, ix(N)] = Hf
+            cols = [sp.csc_matrix((Hf.shape[0], N * m + (N - 1) * n)), _sparse(Hf), sp.csc_matrix((Hf.shape[0], nc))]
             if nt:
-                G[r0:, ny - 1] = -1.0
-            self._hf = hf
-        self.G = G.tocsc() if G.shape[0] else None
+                cols.append(-np.ones((Hf.shape[0], 1)))
+            rows_G.append(sp.hstack(cols))
+            self._Hf, self._hf = Hf, hf
+        self.G = sp.vstack(rows_G, format="csc") if rows_G else None
         if solver not in SPARSE_SOLVERS:  # dense backends (quadprog, daqp) take arrays
             self.H, self.Aeq = self.H.toarray(), self.Aeq.toarray()
             self.G = None if self.G is None else self.G.toarray()
-        self._rows = rows
+        # The unconstrained optimum is linear in x0: finite-horizon Riccati feedback u_k = -K_k x_k.
+        # Its inputs and states as matrices of x0, for the interior shortcut.
+        Pk, gains = np.asarray(P, float), []
+        for _ in range(N):
+            Kk = np.linalg.solve(R + self.B.T @ Pk @ self.B, self.B.T @ Pk @ self.A)
+            Pk = Q + self.A.T @ Pk @ (self.A - self.B @ Kk)
+            Pk = (Pk + Pk.T) / 2
+            gains.append(Kk)
+        Phi, Mu, Mx = np.eye(n), [], []
+        for Kk in gains[::-1]:  # K_0 .. K_{N-1}
+            Mu.append(-Kk @ Phi)
+            Phi = (self.A - self.B @ Kk) @ Phi
+            Mx.append(Phi)
+        self._Mu, self._Mx = np.vstack(Mu), np.vstack(Mx)  # (N m, n), (N n, n)
         self.set_bounds(u_lower, u_upper, x_lower, x_upper)
 
     def set_bounds(self, u_lower, u_upper, x_lower=None, x_upper=None) -> None:
@@ -340,30 +368,50 @@ class SparseQP:
         lb[:N * m], ub[:N * m] = np.tile(self.u_lower, N), np.tile(self.u_upper, N)
         lb[N * m + N * n:] = 0.0
         h = []
+        self.x_lower = self.x_upper = None
         if self.n_con:
             xl, xu = np.asarray(x_lower, float), np.asarray(x_upper, float)
+            self.x_lower, self.x_upper = xl, xu
             if self.soft:
-                for _, j, _ in self._rows:
-                    h += [xu[j], -xl[j]]
+                h += [np.tile(xu, N), np.tile(-xl, N)]
             else:
                 for k in range(1, N + 1):
                     cols = N * m + (k - 1) * n + self.state_idx
                     lb[cols], ub[cols] = xl, xu
         if self._hf is not None:
-            h += list(self._hf)
+            h.append(self._hf)
         self.lb, self.ub = lb, ub
-        self._h = np.array(h) if h else None
+        self._h = np.concatenate(h) if h else None
 
     def problem(self, x0: np.ndarray) -> qpsolvers.Problem:
         beq = np.zeros(self.N * self.n)
         beq[:self.n] = self.A @ x0
         return qpsolvers.Problem(self.H, self._q, self.G, self._h, self.Aeq, beq, self.lb, self.ub)
 
-    def solve(self, x0: np.ndarray) -> QPSolution:
+    def unconstrained(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The minimiser without constraints: inputs (N, m) and states x_1..x_N (N, n)."""
+        return (self._Mu @ x0).reshape(self.N, self.m), (self._Mx @ x0).reshape(self.N, self.n)
+
+    def _feasible(self, U: np.ndarray, X: np.ndarray, tol: float = 1e-12) -> bool:
+        if np.any(U > self.u_upper + tol) or np.any(U < self.u_lower - tol):
+            return False
+        if self.n_con:
+            Xc = X[:, self.state_idx]
+            if np.any(Xc > self.x_upper + tol) or np.any(Xc < self.x_lower - tol):
+                return False
+        return self._hf is None or bool(np.all(self._Hf @ X[-1] <= self._hf + tol))
+
+    def solve(self, x0: np.ndarray, interior_shortcut: bool | None = None) -> QPSolution:
         x0 = np.asarray(x0, float)
-        prob = self.problem(x0)
+        if interior_shortcut is None:
+            interior_shortcut = self.interior_shortcut
         t0 = time.perf_counter()
-        y = solve_safely(prob, self.solver, self.options)
+        if interior_shortcut:
+            U, X = self.unconstrained(x0)
+            if self._feasible(U, X):
+                y = np.concatenate([U.ravel(), X.ravel(), np.zeros(self.nc + self.nt)])
+                return QPSolution(U[0], U, y[self.nu + self.nxv:], True, time.perf_counter() - t0, y, True)
+        y = solve_safely(self.problem(x0), self.solver, self.options)
         dt = time.perf_counter() - t0
         if y is None:
             return fallback_solution(self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt, dt)

@@ -94,7 +94,8 @@ class MPCConfig(ControllerConfig):
         None, description="slack: exact-penalty slacks in every QP; hard_first: hard QP, the slack QP only "
                           "when it is infeasible (default for sparse: ADMM converges slowly on large penalties)")
     soft_weight: PositiveFloat = Field(1e6, description="exact-penalty weight per unit of state-constraint slack")
-    interior_shortcut: bool = Field(True, description="skip the solver when the unconstrained optimum is feasible (condensed)")
+    interior_shortcut: bool = Field(True, description="skip the solver when the unconstrained optimum is feasible "
+                                                       "(exact: it is then the QP's solution)")
     terminal_constraint: Literal["none", "xf"] = Field(
         "none", description="xf: x_N in X_f (Algorithm 1, cached), softened like the state constraints")
 
@@ -137,7 +138,7 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
         qp, fallback = make(True), None
     else:
         qp, fallback = make(False), make(True)
-    if isinstance(qp, PredictionQP) and not cfg.interior_shortcut:
+    if not cfg.interior_shortcut:
         qp.interior_shortcut = False
     mpc = RegulationMPC(qp, PassThroughEstimator(ctx.channels), fallback)
     mpc.terminal_set = xf

@@ -60,7 +60,7 @@ def test_first_input_matches_reference(design, states_and_reference, solver, for
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for x, u_ref in zip(X, U_ref):
-            sol = qp.solve(x, interior_shortcut=False) if cls is PredictionQP else qp.solve(x)
+            sol = qp.solve(x, interior_shortcut=False)  # the backend itself, on every state
             assert sol.ok
             worst = max(worst, np.abs(sol.u0 - u_ref).max())
     assert worst <= U_TOL, worst
@@ -105,7 +105,7 @@ def test_unconstrained_mpc_is_lqr(design):
     for solver, cls, soft in (("daqp", PredictionQP, True), ("osqp", SparseQP, False)):
         qp = cls(*args, solver=solver, soft=soft, **kw)
         for x in rng.uniform(-1, 1, (20, 16)) * SPREAD * 0.005:
-            sol = qp.solve(x, interior_shortcut=False) if cls is PredictionQP else qp.solve(x)
+            sol = qp.solve(x, interior_shortcut=False)
             assert np.abs(sol.u0 - (-g.K @ x)).max() <= 1e-6
 
 
@@ -115,6 +115,23 @@ def test_interior_shortcut_is_exact(design, states_and_reference):
     for x in np.vstack([states_and_reference[0][:30], states_and_reference[0][:30] * 0.01]):
         a, b = qp.solve(x, interior_shortcut=True), qp.solve(x, interior_shortcut=False)
         assert np.abs(a.u0 - b.u0).max() <= 1e-9
+
+
+@pytest.mark.parametrize("terminal", ["dare", "identity"])
+def test_sparse_interior_shortcut_is_exact(design, states_and_reference, terminal):
+    """The sparse form's shortcut (finite-horizon Riccati feedback, so also for P = p I, where the
+    unconstrained MPC is not the LQR) returns the QP's solution; it takes over only inside."""
+    _, _, args, kw = design
+    args = args if terminal == "dare" else args[:4] + (np.eye(16),) + args[5:]
+    qp = SparseQP(*args, solver="quadprog", **kw)
+    X = states_and_reference[0][:30]
+    hits = 0
+    for x in np.vstack([X, X * 0.01]):
+        a, b = qp.solve(x, interior_shortcut=True), qp.solve(x, interior_shortcut=False)
+        assert np.abs(a.u0 - b.u0).max() <= 1e-9
+        U, _ = qp.unconstrained(x)
+        hits += bool(np.all(np.abs(U) <= 0.1) and np.abs(a.u0 - U[0]).max() == 0.0)
+    assert 20 <= hits < 60  # the scaled-down half is interior, most of the first half is not
 
 
 def test_prestabilised_hessian_is_well_conditioned(design):
