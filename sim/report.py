@@ -292,14 +292,21 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
 
     rep.figure(13, "OTS targets x_ref", fig13, nrows=3)
     w = o.metrics["wind_windows"]
+    on = rep.run("fig11_output_mpc_realistic_noise")
+    wn = on.metrics["wind_windows"]
+    step_settle = o.metrics["steps"][0]["settling_time_s"]["x"]
     rep.claim("Fig 11", "output MPC rejects the wind and tracks the x step",
-              f"5 s window: back below 1 cm after {w[1]['recovery_time_s']:.2f} s, ends at {1e3 * w[1]['end_error_m']:.1f} mm; "
-              f"1 s window ends at {1e2 * w[0]['end_error_m']:.1f} cm; step ends within {1e3 * o.metrics['final_abs_error']['x']:.1f} mm; "
-              f"without the wind model {o0.metrics['wind_windows'][1]['end_error_m']:.2f} m remain",
-              w[1]["end_error_m"] < 0.01 and o.metrics["final_abs_error"]["x"] < 0.01)
+              f"1 s gust: peak {1e2 * w[0]['peak_error_m']:.1f} cm, back below 1 cm after {w[0]['recovery_time_s']:.2f} s; "
+              f"5 s wind: after {w[1]['recovery_time_s']:.2f} s, ends at {1e3 * w[1]['end_error_m']:.1f} mm; "
+              f"step ends within {1e3 * o.metrics['final_abs_error']['x']:.2f} mm; without the wind model "
+              f"{o0.metrics['wind_windows'][1]['end_error_m']:.2f} m remain. With 10x the sensor noise (0.2 mm) the "
+              f"robust tuning leaves {1e2 * wn[0]['end_error_m']:.1f} cm when the 1 s gust stops",
+              all(x["recovery_time_s"] is not None and x["end_error_m"] < 0.01 for x in w)
+              and o.metrics["final_abs_error"]["x"] < 0.01)
     rep.claim("Fig 12", "disturbance estimate settles in ~0.2 s vs ~3 s for the loop",
-              f"d_hat within 10 % after {w[1]['d_hat_reach_s']:.1f} s vs {w[1]['recovery_time_s']:.2f} s for the loop",
-              w[1]["recovery_time_s"] / w[1]["d_hat_reach_s"] >= 3)
+              f"d_hat within 10 % after {w[1]['d_hat_reach_s']:.1f} s vs {w[1]['recovery_time_s']:.2f} s for the position "
+              f"to return below 1 cm and {step_settle:.1f} s for the x step to settle",
+              w[1]["d_hat_reach_s"] <= 0.3 + 1e-9 and step_settle / w[1]["d_hat_reach_s"] >= 5)
     rep.claim("§II-B", "the paper's sensors make the augmented system observable (rank 18)",
               "rank 16 with the physical wind-force model: attitude beta, gamma must be measured", False)
 

@@ -15,7 +15,7 @@ from controllers import registry
 from controllers.base import Controller
 from controllers.design import DesignContext
 from sim.disturbances import DisturbanceSum, Gusts, StepDisturbance, WindWindows
-from sim.layout import STATES
+from sim.layout import STATES, UnknownNameError
 from sim.mapping import states_from_mujoco
 from sim.params import ParameterError, QuadParams, make_params
 from sim.plant import Plant
@@ -159,7 +159,7 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
                         scn.termination.max_pendulum_angle_deg, scn.timing.duration_s)
     try:
         controller = registry.build(scn.controller, ctx)
-    except ValueError as e:
+    except (ValueError, UnknownNameError) as e:  # UnknownNameError: e.g. kalman_Q naming d_x without disturbance states
         raise ScenarioError(source, "controller", str(e)) from None
     refs = scn.references
     setpoints = [(sp.at_s, {k: v for k, v in sp.model_dump().items() if k != "at_s" and v is not None})

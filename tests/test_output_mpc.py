@@ -132,21 +132,34 @@ def fig11():
 def test_offset_free_under_wind_with_noise(fig11):
     tr, m = fig11
     assert m["status"] == "ok"
-    w1, w2 = m["wind_windows"]
-    # the 5 s window: the error returns below 1 cm while the wind still blows
-    assert w2["recovery_time_s"] is not None and w2["end_error_m"] < 0.01
+    for (t0, t1), w in zip([(1, 2), (10, 15)], m["wind_windows"]):
+        # the error leaves the 1 cm band and returns below it while the wind still blows
+        assert w["peak_error_m"] > 0.01
+        assert w["recovery_time_s"] is not None and w["recovery_time_s"] < t1 - t0 and w["end_error_m"] < 0.01
     # the x step is tracked to 1 cm, and y held
     assert m["final_abs_error"]["x"] < 0.01 and m["final_abs_error"]["y"] < 0.01
-    # the 1 s window is too short for this plant to return below 1 cm (documented finding)
-    assert w1["recovery_time_s"] is None and w1["end_error_m"] > 0.01
-    assert np.std(tr.y[:, tr.meas_names.index("x")] - tr.x_true[tr.ctrl_index(), STATES.index("x")]) > 1e-4
+    assert m["saturated_fraction"] > 0.1  # the thrust band is active
+    assert np.std(tr.y[:, tr.meas_names.index("x")] - tr.x_true[tr.ctrl_index(), STATES.index("x")]) > 1e-5
+
+
+def test_with_ten_times_the_noise_the_short_gust_outlasts_the_robust_tuning():
+    """Documented finding: at 0.2 mm / 0.4 mrad the tuning that survives the noise returns below
+    1 cm in the 5 s window but not within the 1 s gust."""
+    _, m = run_paper("fig11_output_mpc_realistic_noise")
+    short, long_ = m["wind_windows"]
+    assert m["status"] == "ok"
+    assert short["recovery_time_s"] is None and short["end_error_m"] > 0.01
+    assert long_["recovery_time_s"] is not None and 1.0 < long_["recovery_time_s"] < 5.0 and long_["end_error_m"] < 0.01
+    assert long_["recovery_time_s"] / long_["d_hat_reach_s"] >= 3.0
 
 
 def test_disturbance_estimate_is_much_faster_than_the_loop(fig11):
     _, m = fig11
     w2 = m["wind_windows"][1]
-    assert w2["d_hat_reach_s"] <= 0.5
-    assert w2["recovery_time_s"] / w2["d_hat_reach_s"] >= 3.0
+    step_settle = m["steps"][0]["settling_time_s"]["x"]
+    assert w2["d_hat_reach_s"] <= 0.3 + 1e-9
+    assert step_settle / w2["d_hat_reach_s"] >= 5.0  # the loop's own time scale
+    assert w2["recovery_time_s"] / w2["d_hat_reach_s"] >= 2.0  # even the fast wind recovery
 
 
 def test_without_the_disturbance_model_a_steady_offset_remains(fig11):
@@ -185,3 +198,29 @@ def test_unreachable_target_is_flagged_and_the_loop_goes_on():
     m = score(setup, tr)
     assert m["status"] in ("ok", "fell") and tr.status != "error"
     assert m["controller"]["ots_infeasible"]["sum"] > 0
+
+
+def test_gust_rejection_bound(paper, fig11):
+    """The plant does not rule out rejecting the 0.1 N gust within 1 s: a clairvoyant controller
+    that knows the force after 3 periods returns x, y to 0 by 0.8 s inside the band; what it cannot
+    avoid is the early error, which grows with the detection delay. No causal controller (delay >= 1)
+    beats the bound: the MuJoCo peak is above it."""
+    from sim.gust_bound import gust_rejection_bound as bound
+    F = (0.1, 0.1)
+    assert bound(paper, F, 3, 8, 10) <= 1e-6
+    assert bound(paper, F, 3, 7, 10) > 1e-3  # ... but not by 0.7 s
+    peaks = [bound(paper, F, d, max(d, 1), 10) for d in range(5)]
+    assert all(a < b for a, b in zip(peaks, peaks[1:]))
+    assert 0.015 < peaks[3] < 0.025
+    assert fig11[1]["wind_windows"][0]["peak_error_m"] >= peaks[1]
+    with pytest.raises(ValueError):
+        bound(paper, F, 3, 2, 10)
+
+
+def test_weight_on_a_missing_disturbance_state_exits_2(tmp_path):
+    path = write_yaml(tmp_path, {"controller": {"type": "output_mpc", "disturbance_model": "none",
+                                                "kalman_Q": {"scale": 1e-6, "d_x": 1e-3}},
+                                 "sensors": {"channels": list(MOCAP)}})
+    r = cli("run", str(path))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "controller: unknown state 'd_x'" in r.stderr

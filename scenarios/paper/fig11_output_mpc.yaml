@@ -2,30 +2,37 @@ name: fig11_output_mpc
 description: >
   Figs 11-13, output MPC with a Kalman filter, wind-force disturbance states and optimal target
   selection: 0.1 N of wind on x and y during [1, 2] s and [10, 15] s, a 1 m step on x at 5 s.
+  Lab-grade motion capture and a fast tuning: the error returns below 1 cm within both windows.
 seed: 0
 model: {preset: paper}
 timing: {duration_s: 20.0}
 constraints: {r: 0.25, s: 0.25, beta: 0.5, gamma: 0.5, xdot: 4.0, ydot: 4.0, zdot: 4.0}
 # Motion capture (positions, attitude, pendulum) and a gyro. The paper's set (r, s, x, y, z, yaw and
 # the pitch/roll rates) cannot tell a wind force from a steady tilt (rank check, eq. 16), so the
-# mocap attitude beta, gamma is measured too.
+# mocap attitude beta, gamma is measured too. Noise: lab-grade mocap (20 um, 0.04 mrad per 10 Hz
+# sample, e.g. a 200 Hz system averaged over each control period). Rejecting a 1 s gust needs
+# it: with 10x the noise (fig11_output_mpc_realistic_noise) no tuning we found both survives the
+# noise and returns below 1 cm within 1 s (README, "Output MPC").
 sensors:
   channels: [r, s, x, y, z, alpha, beta, gamma, betadot, gammadot]
-  noise_std: {r: 0.0002, s: 0.0002, x: 0.0002, y: 0.0002, z: 0.0002,
-              alpha: 0.0004, beta: 0.0004, gamma: 0.0004, betadot: 0.001, gammadot: 0.001}
+  noise_std: {r: 2.0e-5, s: 2.0e-5, x: 2.0e-5, y: 2.0e-5, z: 2.0e-5,
+              alpha: 4.0e-5, beta: 4.0e-5, gamma: 4.0e-5, betadot: 1.0e-4, gammadot: 1.0e-4}
 controller:
   type: output_mpc
   horizon: 20
-  Q: {scale: 10.0, x: 300.0, y: 300.0}   # the paper's 10 I, with the tracked positions weighted up
+  # fast tuning (random search over 400 weightings, robust over seeds 0-9): positions and their
+  # rates weighted up, pendulum and tilt down; R = I as in the paper
+  Q: {scale: 0.12, x: 2700.0, y: 2700.0, xdot: 200.0, ydot: 200.0, r: 3.0, s: 3.0, beta: 0.2, gamma: 0.2}
   R: 1.0
   disturbance_model: wind_force
-  # physical Kalman tuning: measurement variances from the sensors; small process noise on the
-  # states, 1e-3 N^2 per step on the wind (the paper's Q_KF = R_KF = I is in fig11_output_mpc_paper_kf)
-  kalman_Q: {scale: 1.0e-6, d_x: 1.0e-3, d_y: 1.0e-3}
-  kalman_R: {r: 4.0e-8, s: 4.0e-8, x: 4.0e-8, y: 4.0e-8, z: 4.0e-8,
-             alpha: 1.6e-7, beta: 1.6e-7, gamma: 1.6e-7, betadot: 1.0e-6, gammadot: 1.0e-6}
-# 0.1 N is 2 % of the weight: the OTS target tilts the vehicle by 0.02 rad into the wind. The 1 m
-# step drives the rotors onto the +-0.1 N band, so the input constraints shape the response.
+  # physical Kalman tuning: measurement variances from the sensors, 1.6e-3 N^2 per step on the wind
+  # (the paper's Q_KF = R_KF = I is in fig11_output_mpc_paper_kf)
+  kalman_Q: {scale: 2.0e-8, d_x: 1.6e-3, d_y: 1.6e-3}
+  kalman_R: {r: 4.0e-10, s: 4.0e-10, x: 4.0e-10, y: 4.0e-10, z: 4.0e-10,
+             alpha: 1.6e-9, beta: 1.6e-9, gamma: 1.6e-9, betadot: 1.0e-8, gammadot: 1.0e-8}
+# 0.1 N is 2 % of the weight: the OTS target tilts the vehicle by 0.02 rad into the wind. Rejecting
+# it within 1 s and the 1 m step drive the rotors onto the +-0.1 N band (about a quarter of the
+# steps), so the input constraints shape the response.
 disturbances:
   - {type: wind, force_N: {x: 0.1, y: 0.1}, windows: [[1.0, 2.0], [10.0, 15.0]]}
 references:
@@ -33,13 +40,14 @@ references:
 expect:
   status: ok
   max_abs_input_N: {max: 0.100001}
-  saturated_fraction: {min: 0.0085}
-  wind_windows.0.peak_error_m: {max: 0.063055}
-  wind_windows.1.peak_error_m: {max: 0.068825}
-  wind_windows.1.end_error_m: {max: 0.002766}
-  wind_windows.1.recovery_time_s: {max: 2.024001}
-  wind_windows.1.d_hat_reach_s: {max: 0.440001}
-  wind_windows.1.d_hat_settling_s: {max: 1.650001}
-  final_abs_error.x: {max: 0.00356}
-  final_abs_error.y: {max: 0.003424}
+  saturated_fraction: {min: 0.265}
+  wind_windows.0.peak_error_m: {min: 0.011908, max: 0.014556}
+  wind_windows.0.end_error_m: {max: 0.003729}
+  wind_windows.0.recovery_time_s: {max: 0.792001}
+  wind_windows.1.peak_error_m: {max: 0.014987}
+  wind_windows.1.end_error_m: {max: 0.000243}
+  wind_windows.1.recovery_time_s: {max: 0.792001}
+  wind_windows.1.d_hat_reach_s: {max: 0.330001}
+  final_abs_error.x: {max: 0.001083}
+  final_abs_error.y: {max: 0.001018}
   controller.ots_infeasible.sum: {max: 0.0}
