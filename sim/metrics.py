@@ -18,7 +18,7 @@ SETTLING_FLOOR = 1e-4
 KNOWN_METRICS = (
     "status", "message", "sim_time_s", "settling_time_s", "overshoot_pct", "steps",
     "peak_pendulum_angle_deg", "max_constraint_violation", "constraint_violation", "saturated_fraction",
-    "rms_tracking_error_m", "final_abs_error", "max_abs_input_N", "input_total_variation_N",
+    "rms_tracking_error_m", "final_abs_error", "max_abs_error", "max_abs_input_N", "input_total_variation_N",
     "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller", "wind_windows", "x0_in_xf",
 )
 
@@ -161,9 +161,13 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
         m["compute_ms"] = {"median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "max": float(c.max())}
         m["deadline_misses"] = int(np.sum(tr.compute_s > tr.ctrl_dt_s))
         m["final_abs_error"] = {n: float(abs(X[-1, i] - tr.x_ref[-1, i])) for i, n in enumerate(STATES.names)}
+        # largest deviation from the reference at the control instants (e.g. the altitude lost in a step)
+        dev = np.max(np.abs(X[ci] - tr.x_ref), axis=0)
+        m["max_abs_error"] = {n: float(dev[i]) for i, n in enumerate(STATES.names)}
     else:
         m.update(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,
-                 input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={})
+                 input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={},
+                 max_abs_error={})
     m["wall_time_s"] = tr.wall_s
     m["real_time_factor"] = tr.duration_s / tr.wall_s if tr.wall_s > 0 else None
     # controller diagnostics: counts of boolean flags and medians of scalars

@@ -142,6 +142,22 @@ def test_offset_free_under_wind_with_noise(fig11):
     assert np.std(tr.y[:, tr.meas_names.index("x")] - tr.x_true[tr.ctrl_index(), STATES.index("x")]) > 1e-5
 
 
+@pytest.mark.parametrize("seed", range(1, 10))
+def test_gust_rejection_holds_for_other_noise_seeds(seed):
+    """The fast tuning is not tuned to one noise realisation: the acceptance holds for seeds 1-9."""
+    from sim.paths import scenarios_dir
+    from sim.scenario import load_scenario
+    scn = load_scenario(scenarios_dir() / "paper/fig11_output_mpc.yaml").model_copy(update={"seed": seed})
+    setup = build(scn)
+    tr = run(setup)
+    m = score(setup, tr)
+    assert m["status"] == "ok"
+    for (t0, t1), w in zip([(1, 2), (10, 15)], m["wind_windows"]):
+        assert w["peak_error_m"] > 0.01
+        assert w["recovery_time_s"] is not None and w["recovery_time_s"] < t1 - t0 and w["end_error_m"] < 0.01
+    assert m["final_abs_error"]["x"] < 0.01 and m["max_abs_error"]["z"] < 0.2
+
+
 def test_with_ten_times_the_noise_the_short_gust_outlasts_the_robust_tuning():
     """Documented finding: at 0.2 mm / 0.4 mrad the tuning that survives the noise returns below
     1 cm in the 5 s window but not within the 1 s gust."""

@@ -20,19 +20,20 @@ sensors:
 controller:
   type: output_mpc
   horizon: 20
-  # fast tuning (random search over 400 weightings, robust over seeds 0-9): positions and their
-  # rates weighted up, pendulum and tilt down; R = I as in the paper
-  Q: {scale: 0.12, x: 2700.0, y: 2700.0, xdot: 200.0, ydot: 200.0, r: 3.0, s: 3.0, beta: 0.2, gamma: 0.2}
-  R: 1.0
+  # fast tuning (random searches over ~1000 weightings, kept only if robust over seeds 0-9 and the
+  # altitude stays within 20 cm in the 1 m step): positions and their rates weighted up
+  Q: {scale: 1.6, x: 2300.0, y: 2300.0, xdot: 700.0, ydot: 700.0, r: 15.0, s: 15.0, beta: 1.8, gamma: 1.8,
+      z: 650.0, alpha: 20.0}
+  R: 1.3
   disturbance_model: wind_force
-  # physical Kalman tuning: measurement variances from the sensors, 1.6e-3 N^2 per step on the wind
+  # physical Kalman tuning: measurement variances from the sensors, 2.5e-3 N^2 per step on the wind
   # (the paper's Q_KF = R_KF = I is in fig11_output_mpc_paper_kf)
-  kalman_Q: {scale: 2.0e-8, d_x: 1.6e-3, d_y: 1.6e-3}
+  kalman_Q: {scale: 3.6e-8, d_x: 2.5e-3, d_y: 2.5e-3}
   kalman_R: {r: 4.0e-10, s: 4.0e-10, x: 4.0e-10, y: 4.0e-10, z: 4.0e-10,
              alpha: 1.6e-9, beta: 1.6e-9, gamma: 1.6e-9, betadot: 1.0e-8, gammadot: 1.0e-8}
 # 0.1 N is 2 % of the weight: the OTS target tilts the vehicle by 0.02 rad into the wind. Rejecting
-# it within 1 s and the 1 m step drive the rotors onto the +-0.1 N band (about a quarter of the
-# steps), so the input constraints shape the response.
+# it within 1 s and the 1 m step drive the rotors onto the +-0.1 N band (in ~13 % of the steps), so
+# the input constraints shape the response.
 disturbances:
   - {type: wind, force_N: {x: 0.1, y: 0.1}, windows: [[1.0, 2.0], [10.0, 15.0]]}
 references:
@@ -40,14 +41,16 @@ references:
 expect:
   status: ok
   max_abs_input_N: {max: 0.100001}
-  saturated_fraction: {min: 0.265}
-  wind_windows.0.peak_error_m: {min: 0.011908, max: 0.014556}
-  wind_windows.0.end_error_m: {max: 0.003729}
-  wind_windows.0.recovery_time_s: {max: 0.792001}
-  wind_windows.1.peak_error_m: {max: 0.014987}
-  wind_windows.1.end_error_m: {max: 0.000243}
-  wind_windows.1.recovery_time_s: {max: 0.792001}
+  saturated_fraction: {min: 0.121}
+  wind_windows.0.peak_error_m: {min: 0.011614, max: 0.014198}
+  wind_windows.0.end_error_m: {max: 0.008534}
+  wind_windows.0.recovery_time_s: {max: 0.924001}
+  wind_windows.1.peak_error_m: {max: 0.017328}
+  wind_windows.1.end_error_m: {max: 0.000208}
+  wind_windows.1.recovery_time_s: {max: 1.012001}
   wind_windows.1.d_hat_reach_s: {max: 0.330001}
-  final_abs_error.x: {max: 0.001083}
-  final_abs_error.y: {max: 0.001018}
+  final_abs_error.x: {max: 0.001113}
+  final_abs_error.y: {max: 0.001056}
+  peak_pendulum_angle_deg: {max: 11.446875}
+  max_abs_error.z: {max: 0.171624}
   controller.ots_infeasible.sum: {max: 0.0}

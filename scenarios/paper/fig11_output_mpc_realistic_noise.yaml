@@ -45,3 +45,4 @@ expect:
   final_abs_error.x: {max: 0.00356}
   final_abs_error.y: {max: 0.003424}
   controller.ots_infeasible.sum: {max: 0.0}
+  max_abs_error.z: {max: 0.172184}
