@@ -224,9 +224,14 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
 
 # ---- execution -----------------------------------------------------------------------------------
 def _flatten(prefix: str, obj: Any, out: dict) -> None:
+    """Nested metrics as dotted columns, the same paths as ``expect:`` (lists of records indexed:
+    ``wind_windows.0.end_error_m``); other lists as JSON text."""
     if isinstance(obj, dict):
         for k, v in obj.items():
             _flatten(f"{prefix}.{k}" if prefix else k, v, out)
+    elif isinstance(obj, list) and obj and all(isinstance(v, dict) for v in obj):
+        for i, v in enumerate(obj):
+            _flatten(f"{prefix}.{i}", v, out)
     elif isinstance(obj, list):
         out[prefix] = json.dumps(obj)
     else:
