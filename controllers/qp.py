@@ -37,7 +37,7 @@ SOLVER_OPTIONS: dict[str, dict] = {
     # OSQP: tight tolerances instead of polishing (its polish step prints to stdout on every call);
     # measured first-input error vs the reference: 3e-7. Warm start off (see solvers.md).
     "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": False, "max_iter": 20000, "warm_starting": False,
-             "rho": 1.0},  # rho = 1 (default 0.1): 3.8 -> 2.6 ms median in the closed loop
+             "rho": 1.0},  # rho = 1 (default 0.1): ~1.5x fewer ADMM iterations on constrained QPs
     "quadprog": {},
     "proxqp": {"eps_abs": 1e-9},
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
@@ -323,7 +323,7 @@ class SparseQP:
         eye_N = sp.identity(N, format="csc")
         Aeq = sp.hstack([sp.kron(eye_N, -Bs), sp.identity(N * n) - sp.kron(sp.eye(N, k=-1), As),
                          sp.csc_matrix((N * n, nc + nt))], format="csc")
-        self.Aeq = _sparse(Aeq)
+        self.Aeq = _sparse(Aeq)  # kron(I, B) comes back as dense BSR blocks: drop their stored zeros
         # inequalities: soft state bounds (two rows per bound, relaxed by the state's slack), terminal polytope
         rows_G = []
         if n_con and soft:

@@ -25,13 +25,17 @@ def cli(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
                           timeout=timeout, env=env, cwd=kw.get("cwd", REPO))
 
 
-def run_paper(name: str):
-    """Build and run a shipped paper scenario in process: (trajectory, metrics)."""
+def run_paper(name: str, seed: int | None = None):
+    """Build and run a shipped paper scenario in process (with another noise ``seed`` if given):
+    (trajectory, metrics)."""
     from sim.paths import scenarios_dir
     from sim.runner import build, run, score
     from sim.scenario import load_scenario
 
     path = scenarios_dir() / f"paper/{name}.yaml"
-    setup = build(load_scenario(path), str(path))
+    scn = load_scenario(path)
+    if seed is not None:
+        scn = scn.model_copy(update={"seed": seed})
+    setup = build(scn, str(path))
     tr = run(setup)
     return tr, score(setup, tr)

@@ -145,12 +145,7 @@ def test_offset_free_under_wind_with_noise(fig11):
 @pytest.mark.parametrize("seed", range(1, 10))
 def test_gust_rejection_holds_for_other_noise_seeds(seed):
     """The fast tuning is not tuned to one noise realisation: the acceptance holds for seeds 1-9."""
-    from sim.paths import scenarios_dir
-    from sim.scenario import load_scenario
-    scn = load_scenario(scenarios_dir() / "paper/fig11_output_mpc.yaml").model_copy(update={"seed": seed})
-    setup = build(scn)
-    tr = run(setup)
-    m = score(setup, tr)
+    _, m = run_paper("fig11_output_mpc", seed)
     assert m["status"] == "ok"
     for (t0, t1), w in zip([(1, 2), (10, 15)], m["wind_windows"]):
         assert w["peak_error_m"] > 0.01
