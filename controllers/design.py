@@ -7,8 +7,9 @@ from typing import Mapping
 
 import numpy as np
 
+from controllers.actuation import CommandPipeline, with_motor_lag
 from controllers.linear_model import LinearModel, discretize, hover_model
-from sim.layout import Layout
+from sim.layout import Layout, STATES
 from sim.params import QuadParams
 
 
@@ -22,6 +23,8 @@ class DesignContext:
         u_lower_N, u_upper_N: (4,) admissible thrust deviations from hover, N (the scenario's band).
         channels: names of the measured channels.
         state_bounds: |x_i| <= bound by state name (the scenario's constraint set).
+        latency_steps: whole control periods between computing a command and its reaching the
+            motors (the scenario's ``timing.latency_steps``).
     """
 
     params: QuadParams
@@ -33,10 +36,29 @@ class DesignContext:
     circle: object | None = None  # the scenario's circle reference (schedules), if any
     max_pendulum_angle_deg: float = 50.0
     duration_s: float = 0.0  # the run's length (for designs precomputed over a schedule)
+    latency_steps: int = 0
 
-    def discrete_model(self, coupling: bool = True) -> LinearModel:
-        """The hover model discretised by ZOH at the control period."""
-        return discretize(hover_model(self.params, coupling=coupling), self.ctrl_dt_s)
+    def motor_lag(self, requested: bool | None) -> bool:
+        """Whether to design on the motor-lag model: ``requested``, or by default whenever the plant
+        has a lag (``params.motor_tau_s > 0``)."""
+        has_lag = self.params.motor_tau_s > 0
+        if requested and not has_lag:
+            raise ValueError("model_motor_lag: true, but the plant has no motor lag (set model.overrides.motor_tau_s)")
+        return has_lag if requested is None else bool(requested)
+
+    def discrete_model(self, coupling: bool = True, motor_lag: bool = False) -> LinearModel:
+        """The hover model discretised by ZOH at the control period; with ``motor_lag`` its state is
+        the 16-state plus the rotor thrusts ``f1..f4`` (see :mod:`controllers.actuation`)."""
+        model = hover_model(self.params, coupling=coupling)
+        if motor_lag:
+            model = with_motor_lag(model, self.params.motor_tau_s)
+        return discretize(model, self.ctrl_dt_s)
+
+    def pipeline(self, model: LinearModel, compensate: bool = True, n_plant: int = 16) -> CommandPipeline:
+        """The controller's copy of its commands in flight on ``model`` (latency 0 when not
+        ``compensate``: the loop then ignores the delay, as a design blind to it would)."""
+        return CommandPipeline(model.A, model.B, self.latency_steps if compensate else 0,
+                               self.u_lower_N, self.u_upper_N, n_plant)
 
     def constrained_states(self) -> tuple[list[str], np.ndarray]:
         """Names and bounds (|x_i| <= b_i) of the scenario's constrained states."""
@@ -48,13 +70,22 @@ def cost_design(cfg, model: LinearModel):
     """(Q, R, LQR gain, terminal weight) of a controller config: the DARE P, or p I for
     ``terminal_cost: p``, times ``terminal_scale`` (configs without these fields get the DARE P)."""
     from controllers.lqr import dlqr
-    from sim.layout import INPUTS, STATES
+    from sim.layout import INPUTS
 
-    Q, R = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+    Q, R = pad_states(weight_matrix(cfg.Q, STATES), model.n), weight_matrix(cfg.R, INPUTS)
     gain = dlqr(model, Q, R)
     tc = getattr(cfg, "terminal_cost", "dare")
-    P = gain.P if tc == "dare" else float(tc) * np.eye(model.n)
+    P = gain.P if tc == "dare" else pad_states(float(tc) * np.eye(STATES.size), model.n)
     return Q, R, gain, getattr(cfg, "terminal_scale", 1.0) * P
+
+
+def pad_states(W: np.ndarray, n: int) -> np.ndarray:
+    """A 16-state weight ``W`` on an ``n``-state model (motor thrusts appended): zero weight on the
+    extra states, so the cost is the same physical cost with and without the lag model."""
+    out = np.zeros((n, n))
+    k = W.shape[0]
+    out[:k, :k] = W
+    return out
 
 
 def weight_matrix(weight: float | Mapping[str, float], layout: Layout) -> np.ndarray:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from controllers.actuation import MOTOR_STATES
 from controllers.linear_model import LinearModel, observability_matrix
 from sim.layout import STATES, Layout
 from sim.params import QuadParams
@@ -28,11 +29,11 @@ class ModelCheckError(ValueError):
     """The estimator's model fails an observability condition; the message says which and why."""
 
 
-def output_matrix(channels: tuple[str, ...]) -> np.ndarray:
-    """C (ny, 16) of the hover model for named channels. Body rates omega_x/y/z linearise to the
-    Euler rates gammadot/betadot/alphadot at hover."""
+def output_matrix(channels: tuple[str, ...], n: int = 16) -> np.ndarray:
+    """C (ny, n) of the hover model for named channels (``n`` > 16: motor-thrust states appended,
+    unmeasured). Body rates omega_x/y/z linearise to the Euler rates gammadot/betadot/alphadot at hover."""
     gyro = {"omega_x": "gammadot", "omega_y": "betadot", "omega_z": "alphadot"}
-    C = np.zeros((len(channels), 16))
+    C = np.zeros((len(channels), n))
     for i, ch in enumerate(channels):
         C[i, STATES.index(gyro.get(ch, ch))] = 1.0
     return C
@@ -50,14 +51,15 @@ def disturbance_output(channels: tuple[str, ...], kind: str) -> np.ndarray:
 
 
 def disturbance_input(params: QuadParams, model: LinearModel, kind: str) -> np.ndarray:
-    """Discrete B_d (16, 2) for ``kind`` at the model's sampling time."""
+    """Discrete B_d (n, 2) for ``kind`` at the model's sampling time (n = model.n: 16, or 20 with the
+    motor-thrust states, on which the wind does not act)."""
     S = STATES.index
     if kind == "position_offset":
-        return np.zeros((16, 2))
+        return np.zeros((model.n, 2))
     if kind != "wind_force":
         raise ValueError(f"unknown disturbance model {kind!r}; known: wind_force, position_offset")
     M = params.vehicle_mass_kg
-    Bc = np.zeros((16, 2))
+    Bc = np.zeros((model.n, 2))
     Bc[S("xdot"), 0], Bc[S("rdot"), 0] = 1.0 / M, -1.0 / M
     Bc[S("ydot"), 1], Bc[S("sdot"), 1] = 1.0 / M, 1.0 / M
     return _zoh_input(model, Bc)
@@ -118,7 +120,7 @@ class AugmentedModel:
         if r < n + nd:
             # name what the outputs cannot see: the largest entries of a null vector of M
             v = scipy.linalg.null_space(M)[:, 0]
-            names = list(STATES.names) + list(DISTURBANCES.names[:nd])
+            names = list(STATES.names) + list(MOTOR_STATES[:n - STATES.size]) + list(DISTURBANCES.names[:nd])
             big = [names[i] for i in np.argsort(-np.abs(v)) if abs(v[i]) > 0.05 * np.abs(v).max()][:4]
             raise ModelCheckError(
                 f"the disturbance is not observable with channels {', '.join(self.channels)}: "

@@ -11,6 +11,7 @@ import scipy.linalg
 
 from controllers.base import Measurement
 from controllers.disturbance_model import AugmentedModel
+from controllers.frames import ALPHA, STATE_PAIRS, pair_indices, rotate_pairs, wrap_angle
 
 
 def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -23,10 +24,18 @@ def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray
 
 
 class KalmanEstimator:
-    """Steady-state Kalman filter ("current" form) on the augmented model.
+    """Steady-state Kalman filter ("current" form) on the augmented model, in the yaw frame.
 
-    Each step: predict ``xa- = Aa xa + Ba u_prev``, correct ``xa = xa- + L (y - Ca xa-)``. A dropped-out
-    channel contributes no innovation. The first update starts from the measured states (others 0).
+    Each step: predict ``xa- = Aa xa + Ba u`` with ``u`` the input the plant applied over the last
+    period, correct ``xa = xa- + L (y - Ca xa-)``. A dropped-out channel contributes no innovation.
+    The first update starts from the measured states (others 0).
+
+    The model is the yaw-0 hover model, valid in the frame turned by the current heading
+    (:mod:`controllers.frames`): the filter's planar states (x, y, their rates, r, s and their rates,
+    and a planar disturbance d_x, d_y) are kept in the frame of the predicted yaw ``psi`` (the
+    filter's own yaw estimate); each step the prior is turned by the change of ``psi`` and the
+    measured planar pairs are turned from the world frame into it. ``psi`` after an update is
+    :attr:`psi` (rad); the yaw state itself stays absolute.
     """
 
     def __init__(self, aug: AugmentedModel, Qkf: np.ndarray, Rkf: np.ndarray):
@@ -37,22 +46,39 @@ class KalmanEstimator:
         self.n = aug.A.shape[0]
         self.nd = aug.Bd.shape[1]
         self._direct = [(i, int(np.argmax(row))) for i, row in enumerate(aug.C) if np.count_nonzero(row) == 1]
+        self._state_pairs = list(STATE_PAIRS) + ([(self.n, self.n + 1, 1)] if self.nd == 2 else [])
+        self._meas_pairs = pair_indices(aug.channels)
+        self._angles = [i for i, ch in enumerate(aug.channels) if ch == "alpha"]
         self.reset()
 
     def reset(self) -> None:
         self._xa: np.ndarray | None = None
+        self.psi = 0.0
 
     def update(self, meas: Measurement, u_prev_N: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(x_hat (n,), d_hat (n_d,)) in the yaw frame of :attr:`psi`."""
         y = meas.y
         if self._xa is None:
             prior = np.zeros(self.n + self.nd)
             for i, j in self._direct:
                 prior[j] = y[i]
+            psi = float(prior[ALPHA])
+            prior = rotate_pairs(prior, psi, self._state_pairs)
         else:
             u = np.zeros(self.Ba.shape[1]) if u_prev_N is None else u_prev_N
             prior = self.Aa @ self._xa + self.Ba @ u
-        innov = y - self.Ca @ prior
-        if not np.all(meas.valid):
-            innov = np.where(meas.valid, innov, 0.0)
+            psi = float(prior[ALPHA])
+            prior = rotate_pairs(prior, psi - self.psi, self._state_pairs)
+        self.psi = psi
+        y_Y = rotate_pairs(y, psi, self._meas_pairs)
+        innov = y_Y - self.Ca @ prior
+        for i in self._angles:  # a measured yaw jumps by 2 pi where it crosses +-pi; the filter's does not
+            innov[i] = wrap_angle(innov[i])
+        valid = meas.valid
+        if not np.all(valid):
+            valid = valid.copy()
+            for i, j, _ in self._meas_pairs:  # a turned pair mixes both channels: both or neither
+                valid[i] = valid[j] = valid[i] and valid[j]
+            innov = np.where(valid, innov, 0.0)
         self._xa = prior + self.L @ innov
         return self._xa[:self.n].copy(), self._xa[self.n:].copy()

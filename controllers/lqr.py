@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from controllers.base import Command, Measurement, PassThroughEstimator, ReferenceSample
+from controllers.base import Command, Measurement, ReferenceSample
+from controllers.feedback import HoverFeedback
 from controllers.linear_model import LinearModel
 
 
@@ -39,21 +40,23 @@ def saturate(u: np.ndarray, lower: np.ndarray, upper: np.ndarray, mode: str) -> 
 
 
 class LQRController:
-    """State feedback ``u = -K (x_hat - x_ref)``, optionally saturated to a thrust band."""
+    """State feedback ``u = -K e`` on the error ``e`` of :class:`~controllers.feedback.HoverFeedback`
+    (yaw frame, motor thrusts when modelled, predicted through the latency), optionally saturated."""
 
-    def __init__(self, gain: LQRGain, estimator: PassThroughEstimator,
+    def __init__(self, gain: LQRGain, front: HoverFeedback,
                  band_N: tuple[np.ndarray, np.ndarray] | None = None, saturation: str = "clip"):
         self.gain = gain
-        self.estimator = estimator
+        self.front = front
         self.band_N = band_N
         self.saturation = saturation
 
     def reset(self) -> None:
-        self.estimator.reset()
+        self.front.reset()
 
     def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
-        x_hat = self.estimator.update(meas)
-        u = -self.gain.K @ (x_hat - ref.x_ref)
+        _, e = self.front.error(meas, ref)
+        u = -self.gain.K @ e
         if self.band_N is not None:
             u = saturate(u, self.band_N[0], self.band_N[1], self.saturation)
+        self.front.commit(u)
         return Command(u)

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.actuation import CommandPipeline
 from controllers.base import Command, Measurement, ReferenceSample
 from controllers.estimators import KalmanEstimator
+from controllers.frames import ALPHA, rotate_pairs, wrap_angle
 from controllers.mpc import SLACK_ACTIVE
 from controllers.qp import PredictionQP
 from controllers.targets import TargetSelector
@@ -20,34 +22,51 @@ from controllers.targets import TargetSelector
 class OutputMPC:
     """Offset-free tracking MPC on estimated states. Diagnostics: ``x_hat`` (16,), ``d_hat`` (n_d,),
     ``x_target`` (16,), ``u_target`` (4,), ``ots_infeasible``, ``solve_ms``, ``slack_max``,
-    ``slack_active``, ``qp_failed``."""
+    ``slack_active``, ``qp_failed`` (estimates and targets reported in the world frame).
+
+    The filter, the target selection and the QP work in the yaw frame of the filter's heading (see
+    :class:`~controllers.estimators.KalmanEstimator`); the reference is turned into it and its yaw
+    taken the short way round. With latency, the filter is told the input the plant applied and the
+    estimate is predicted through the commands in flight (``pipeline``, on the augmented model, the
+    disturbance held constant) before target selection and the QP.
+    """
 
     def __init__(self, estimator: KalmanEstimator, targets: TargetSelector, qp: PredictionQP,
                  tracked_idx: list[int], u_lower: np.ndarray, u_upper: np.ndarray,
-                 x_lower: np.ndarray, x_upper: np.ndarray, d_unit: str):
+                 x_lower: np.ndarray, x_upper: np.ndarray, d_unit: str, pipeline: CommandPipeline):
         self.estimator, self.targets, self.qp = estimator, targets, qp
         self.tracked_idx = np.asarray(tracked_idx, int)
         self.u_lower, self.u_upper = u_lower, u_upper
         self.x_lower, self.x_upper = x_lower, x_upper
         self.d_key = f"d_hat_{d_unit}"
+        self.pipeline = pipeline
+        self.n = estimator.n
         self.reset()
 
     def reset(self) -> None:
         self.estimator.reset()
-        self._u_prev = np.zeros(len(self.u_lower))
+        self.pipeline.reset()
 
     def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
-        x_hat, d_hat = self.estimator.update(meas, self._u_prev)
-        tgt = self.targets.solve(d_hat, ref.x_ref[self.tracked_idx])
+        est = self.estimator
+        x_now, d_now = est.update(meas, self.pipeline.applied)
+        psi = est.psi
+        xa = self.pipeline.predict(np.concatenate([x_now, d_now]))
+        x_hat, d_hat = xa[:self.n], xa[self.n:]
+        r = rotate_pairs(ref.x_ref, psi)
+        r[ALPHA] = x_hat[ALPHA] + wrap_angle(ref.x_ref[ALPHA] - x_hat[ALPHA])
+        tgt = self.targets.solve(d_hat, r[self.tracked_idx])
         idx = self.qp.state_idx
         self.qp.set_bounds(self.u_lower - tgt.u_r, self.u_upper - tgt.u_r,
                            self.x_lower - tgt.x_r[idx], self.x_upper - tgt.x_r[idx])
         sol = self.qp.solve(x_hat - tgt.x_r)
         u = np.clip(tgt.u_r + sol.u0, self.u_lower, self.u_upper)
-        self._u_prev = u
+        self.pipeline.push(u)
         slack = float(np.max(sol.slack)) if sol.slack.size and sol.ok else 0.0
+        d_world = rotate_pairs(d_now, -psi, [(0, 1, 1)]) if d_now.size == 2 else d_now
         return Command(u, {
-            "x_hat": x_hat, self.d_key: d_hat, "x_target": tgt.x_r, "u_target": tgt.u_r,
+            "x_hat": rotate_pairs(x_now[:16], -psi), self.d_key: d_world,
+            "x_target": rotate_pairs(tgt.x_r[:16], -psi), "u_target": tgt.u_r,
             "ots_infeasible": float(not tgt.feasible), "solve_ms": sol.solve_s * 1e3,
             "slack_max": slack, "slack_active": float(slack > SLACK_ACTIVE), "qp_failed": float(not sol.ok),
         })

@@ -1,66 +1,114 @@
 """Disturbances: forces (N) and torques (N*m) on the vehicle body, world frame, at its centre of mass
-(MuJoCo's ``xfrc_applied``). Each model answers ``wrench(t_s)``; a scenario sums a list of them."""
+(MuJoCo's ``xfrc_applied``), evaluated on **physics steps** with integer step counters, so the physics
+never depends on how (or how often) a run is recorded.
+
+Every model follows :class:`Disturbance`: ``bind(dt_s)`` once with the physics step, ``reset()`` per
+run, then ``segment(n)`` for physics step ``n`` returns the wrench held over step ``n`` and the first
+step at which it may change (a constant window reports its next edge, so the runner steps MuJoCo in
+whole chunks; a random process reports ``n + 1``). Times convert to steps as ``ceil(t / dt)``: a
+window ``[t0, t1)`` acts on exactly the physics steps whose start time lies inside it.
+"""
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
+_ZERO = np.zeros(3)
+_NEVER = 1 << 62  # a step index no run reaches
+
+
+def time_to_step(t_s: float, dt_s: float) -> int:
+    """The first physics step whose start time ``n * dt_s`` is >= ``t_s`` (robust to float sums:
+    1.0 / 0.002 is step 500, not 501)."""
+    if math.isinf(t_s):
+        return _NEVER if t_s > 0 else 0
+    return max(0, math.ceil(t_s / dt_s - 1e-9))
+
+
+class Disturbance(Protocol):
+    def bind(self, dt_s: float) -> None:
+        """Fix the physics step, s (called once before any run)."""
+
+    def reset(self) -> None:
+        """Start a new run (random processes restart from their stationary distribution)."""
+
+    def segment(self, n: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """(force_W (3,) N, torque_W (3,) N*m) held over physics step ``n``, and the first step > n at
+        which they may change."""
+
 
 class WindWindows:
-    """Constant force/torque while ``t0 <= t < t1`` for any of the windows."""
+    """Constant force/torque on the physics steps inside any window ``[t0, t1)`` (s)."""
 
     def __init__(self, force_W: np.ndarray, torque_W: np.ndarray, windows: list[tuple[float, float]]):
-        self.force_W, self.torque_W, self.windows = np.asarray(force_W, float), np.asarray(torque_W, float), windows
+        self.force_W, self.torque_W = np.asarray(force_W, float), np.asarray(torque_W, float)
+        self.windows = list(windows)
+        self._steps: list[tuple[int, int]] = []
+
+    def bind(self, dt_s: float) -> None:
+        self._steps = sorted((time_to_step(a, dt_s), time_to_step(b, dt_s)) for a, b in self.windows)
 
     def reset(self) -> None:
         pass
 
-    def wrench(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        on = any(a <= t_s < b for a, b in self.windows)
-        return (self.force_W, self.torque_W) if on else (np.zeros(3), np.zeros(3))
+    def segment(self, n: int) -> tuple[np.ndarray, np.ndarray, int]:
+        nxt = _NEVER
+        on = False
+        for a, b in self._steps:
+            if a <= n < b:
+                on = True
+                nxt = min(nxt, b)
+            elif a > n:
+                nxt = min(nxt, a)
+        return (self.force_W, self.torque_W, nxt) if on else (_ZERO, _ZERO, nxt)
 
 
-class StepDisturbance:
+class StepDisturbance(WindWindows):
     """A force/torque that switches on at ``at_s`` (and off at ``until_s``)."""
 
     def __init__(self, force_W: np.ndarray, torque_W: np.ndarray, at_s: float, until_s: float | None):
-        self.inner = WindWindows(force_W, torque_W, [(at_s, math.inf if until_s is None else until_s)])
-
-    def reset(self) -> None:
-        pass
-
-    def wrench(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        return self.inner.wrench(t_s)
+        super().__init__(force_W, torque_W, [(at_s, math.inf if until_s is None else until_s)])
 
 
 class Gusts:
     """Ornstein-Uhlenbeck gusts per axis: stationary std ``std_N``, correlation time ``tau_s``.
 
-    The process is advanced exactly at each call's time (calls must be in increasing time), so the
-    sequence depends only on the generator and the sampling times.
+    Advanced exactly once per physics step (``f+ = a f + std sqrt(1 - a^2) w``, ``a = exp(-dt/tau)``),
+    so the sequence depends only on the generator and the physics step, and is drawn whether or
+    not the gust is on (switching it on later does not shift the stream).
     """
 
     def __init__(self, std_N: np.ndarray, tau_s: float, mean_N: np.ndarray, start_s: float,
                  stop_s: float | None, rng: np.random.Generator):
         self.std_N, self.tau_s, self.mean_N = np.asarray(std_N, float), float(tau_s), np.asarray(mean_N, float)
         self.start_s, self.stop_s, self.rng = start_s, (math.inf if stop_s is None else stop_s), rng
+        self._a = 0.0
+        self._on = (0, _NEVER)
         self.reset()
 
+    def bind(self, dt_s: float) -> None:
+        self._a = math.exp(-dt_s / self.tau_s)
+        self._on = (time_to_step(self.start_s, dt_s), time_to_step(self.stop_s, dt_s))
+
     def reset(self) -> None:
-        self._t: float | None = None
+        self._n: int | None = None
         self._f = np.zeros(3)
 
-    def wrench(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        if self._t is None:
+    def segment(self, n: int) -> tuple[np.ndarray, np.ndarray, int]:
+        if self._n is None:
             self._f = self.std_N * self.rng.standard_normal(3)  # start in the stationary distribution
-        else:
-            a = math.exp(-(t_s - self._t) / self.tau_s)
-            self._f = a * self._f + self.std_N * math.sqrt(1 - a * a) * self.rng.standard_normal(3)
-        self._t = t_s
-        on = self.start_s <= t_s < self.stop_s
-        return (self.mean_N + self._f if on else np.zeros(3)), np.zeros(3)
+            self._n = 0
+        if n < self._n:
+            raise ValueError("gusts are advanced forward in physics steps only")
+        a, w = self._a, self.std_N * math.sqrt(1.0 - self._a * self._a)
+        while self._n < n:
+            self._f = a * self._f + w * self.rng.standard_normal(3)
+            self._n += 1
+        on = self._on[0] <= n < self._on[1]
+        return (self.mean_N + self._f if on else _ZERO), _ZERO, n + 1
 
 
 class DisturbanceSum:
@@ -68,6 +116,10 @@ class DisturbanceSum:
 
     def __init__(self, parts: list):
         self.parts = parts
+
+    def bind(self, dt_s: float) -> None:
+        for p in self.parts:
+            p.bind(dt_s)
 
     def reset(self) -> None:
         for p in self.parts:
@@ -77,10 +129,11 @@ class DisturbanceSum:
     def active(self) -> bool:
         return bool(self.parts)
 
-    def wrench(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        F, T = np.zeros(3), np.zeros(3)
+    def segment(self, n: int) -> tuple[np.ndarray, np.ndarray, int]:
+        F, T, nxt = np.zeros(3), np.zeros(3), _NEVER
         for p in self.parts:
-            f, t = p.wrench(t_s)
+            f, t, k = p.segment(n)
             F += f
             T += t
-        return F, T
+            nxt = min(nxt, k)
+        return F, T, nxt

@@ -1,5 +1,14 @@
-"""Metrics of a run, computed from its :class:`~sim.trajectory.Trajectory` alone, and the check of a
-scenario's ``expect:`` block against them."""
+"""Metrics of a run, computed from its :class:`~sim.trajectory.Trajectory` (plus the circle schedule
+of a circle run), and the check of a scenario's ``expect:`` block against them.
+
+Errors are taken only for the states the reference defines. A setpoint/hover reference defines all
+16 (the setpoints, and the hover equilibrium 0 for the rest). A circle reference defines only
+``x, y, z`` and their rates (:data:`CIRCLE_STATES`): yaw, tilts, pendulum offsets and body rates have
+a non-zero, time-varying nominal that is not in ``x_ref``, so they get no ``final_abs_error`` /
+``max_abs_error`` / settling entries; the circle is scored by the ``circle`` block instead (see
+:func:`circle_metrics`). The yaw error ``alpha - alpha_ref`` is wrapped to (-pi, pi] wherever it is
+used (:func:`wrap_angle`).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +20,15 @@ import numpy as np
 from sim.layout import STATES
 from sim.trajectory import Trajectory
 
+#: The states a circle reference defines (:class:`sim.references.Reference`); the only ones scored
+#: against ``x_ref`` on a circle.
+CIRCLE_STATES = ("x", "xdot", "y", "ydot", "z", "zdot")
+#: Standard gravity, used for the circle's nominal pendulum lean when no parameters are given (the
+#: value of both presets).
+G_DEFAULT_MPS2 = 9.81
+_ALPHA = STATES.index("alpha")
+STATE_NAMES_ALL: tuple[str, ...] = tuple(STATES.names)
+
 #: Settling band: 2 % of the initial deviation (or step size), never below this floor (m, rad, m/s).
 SETTLING_FRACTION = 0.02
 SETTLING_FLOOR = 1e-4
@@ -20,12 +38,33 @@ KNOWN_METRICS = (
     "peak_pendulum_angle_deg", "max_constraint_violation", "constraint_violation", "saturated_fraction",
     "rms_tracking_error_m", "final_abs_error", "max_abs_error", "max_abs_input_N", "input_total_variation_N",
     "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller", "wind_windows", "x0_in_xf",
+    "circle",
 )
 
 #: Position error (max of |x - x_ref|, |y - y_ref|) below which a wind window counts as rejected, m.
 WIND_RECOVERY_TOL_M = 0.01
 #: A disturbance estimate has settled when it stays within this fraction of the true force step.
 D_HAT_TOL = 0.1
+
+
+def wrap_angle(a):
+    """Angle(s) wrapped to (-pi, pi] (a float for a scalar, else an array)."""
+    w = np.remainder(np.asarray(a, dtype=float), 2 * np.pi)  # [0, 2 pi]; 2 pi itself by rounding
+    w = np.where(w > np.pi, w - 2 * np.pi, w)                # exact (Sterbenz), so never below -pi
+    return float(w) if w.ndim == 0 else w
+
+
+def state_error(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+    """``x - x_ref`` over the last axis (16 states) with the yaw entry wrapped to (-pi, pi]."""
+    e = np.asarray(x, dtype=float) - np.asarray(x_ref, dtype=float)
+    e[..., _ALPHA] = wrap_angle(e[..., _ALPHA])
+    return e
+
+
+def reference_states(circle=None) -> tuple[str, ...]:
+    """Names of the states the reference defines: all 16 for setpoints/hover, :data:`CIRCLE_STATES`
+    on a circle."""
+    return STATE_NAMES_ALL if circle is None else CIRCLE_STATES
 
 
 def settling_time(t: np.ndarray, e: np.ndarray, scale: float, fraction: float = SETTLING_FRACTION,
@@ -42,15 +81,18 @@ def settling_time(t: np.ndarray, e: np.ndarray, scale: float, fraction: float = 
     return float(t[last + 1] - t[0])
 
 
-def _segment_metrics(t, X, ref, e0_ref=None, fraction=SETTLING_FRACTION, floor=SETTLING_FLOOR) -> tuple[dict, dict]:
-    """Settling time and overshoot (%) per state for one constant-reference segment.
+def _segment_metrics(t, X, ref, e0_ref=None, fraction=SETTLING_FRACTION, floor=SETTLING_FLOOR,
+                     names=None) -> tuple[dict, dict]:
+    """Settling time and overshoot (%) per state (``names``, default all) for one constant-reference
+    segment; the yaw error is wrapped.
 
     ``e0_ref``: (16,) the deviation that defines the scale (the initial error for regulation, the
     step size after a step); states with a zero scale use their peak deviation."""
     settle, over = {}, {}
-    E = X - ref
+    E = state_error(X, ref)
     e0 = E[0] if e0_ref is None else e0_ref
-    for i, name in enumerate(STATES.names):
+    for name in names or STATES.names:
+        i = STATES.index(name)
         e = E[:, i]
         scale = abs(e0[i]) if abs(e0[i]) > SETTLING_FLOOR else float(np.max(np.abs(e)))
         settle[name] = settling_time(t, e, scale, fraction, floor)
@@ -98,23 +140,95 @@ def _wind_windows(tr: Trajectory, windows: list[tuple[float, float, np.ndarray]]
     return out
 
 
+def circle_metrics(tr: Trajectory, circle, g_mps2: float = G_DEFAULT_MPS2) -> dict[str, Any]:
+    """Errors of a circle run at the control instants from the circle's start (``circle.start_s``).
+
+    * radial error: distance of the vehicle from the circle's centre minus R(t), m. The centre is the
+      setpoint position (``x_ref`` minus the circle's own part), so a circle offset by setpoints works.
+    * altitude error: ``z - z_ref`` (setpoint z plus the altitude schedule), m.
+    * pendulum lean error: the pendulum offset rotated into frame C (the frame of the reference
+      phase theta, as in :func:`controllers.circle.world_to_C`; ``r_C`` radially outwards, ``s_C``
+      minus tangential) minus the nominal lean of the reference circle (R(t), Omega(t)):
+      ``hypot(r_C - p0, s_C - 0)``, m. ``p0`` is :func:`controllers.circle.pendulum_offset_exact`,
+      the exact relative equilibrium of a pendulum whose pivot (the vehicle's centre of mass) flies
+      the circle; it equals the r of :func:`controllers.circle.nominal` (and its s is 0) to 1e-15 on
+      both presets, because the pendulum's equilibrium depends only on the pivot's motion, and costs
+      microseconds instead of ~20 ms per (R, Omega). Being measured in frame C, a lag along the circle
+      also shows up here (as a tangential lean of about p0 times the phase lag).
+
+    Each as ``rms_*``, ``max_*`` (largest magnitude) and ``final_*`` (signed, last control instant).
+    """
+    from controllers.circle import pendulum_offset_exact
+    from sim.references import Reference
+
+    keys = [f"{agg}_{q}" for q in ("radial_error_m", "altitude_error_m", "pendulum_lean_error_m")
+            for agg in ("rms", "max", "final")]
+    out: dict[str, Any] = dict.fromkeys(keys)
+    K = tr.tc_s.size
+    act = np.nonzero(tr.tc_s >= circle.start_s - 1e-9)[0] if K else np.zeros(0, int)
+    out["samples"] = int(act.size)
+    if not act.size:
+        return out
+    ix, iy, iz, ir, i_s = STATES.indices(["x", "y", "z", "r", "s"])
+    ref = Reference([], circle, float(tr.tc_s[-1]))  # the circle's own part of x_ref, and its phase
+    samples = [ref.at(float(t)) for t in tr.tc_s[act]]
+    own = np.array([sm.x_ref for sm in samples])
+    Rk = np.array([sm.extras["radius_m"] for sm in samples])
+    Om = np.array([sm.extras["omega_radps"] for sm in samples])
+    th = np.array([sm.extras["theta_rad"] for sm in samples])
+    X = tr.x_true[tr.ctrl_index()[act]]
+    xr = tr.x_ref[act]
+    cx, cy = xr[:, ix] - own[:, ix], xr[:, iy] - own[:, iy]
+    radial = np.hypot(X[:, ix] - cx, X[:, iy] - cy) - Rk
+    alt = X[:, iz] - xr[:, iz]
+    c, s = np.cos(th), np.sin(th)
+    r_C = c * X[:, ir] - s * X[:, i_s]
+    s_C = s * X[:, ir] + c * X[:, i_s]
+    L = tr.pendulum_length_m
+    cache: dict[tuple[float, float], float] = {}
+    for key in zip(Rk.tolist(), Om.tolist()):
+        if key not in cache:
+            cache[key] = pendulum_offset_exact(key[0], key[1], L, g_mps2)
+    p0 = np.array([cache[key] for key in zip(Rk.tolist(), Om.tolist())])
+    lean = np.hypot(r_C - p0, s_C)
+    for name, e in (("radial_error_m", radial), ("altitude_error_m", alt), ("pendulum_lean_error_m", lean)):
+        out[f"rms_{name}"] = float(np.sqrt(np.mean(e**2)))
+        out[f"max_{name}"] = float(np.max(np.abs(e)))
+        out[f"final_{name}"] = float(e[-1])
+    return out
+
+
 def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = None,
                     step_times: list[tuple[float, list[str]]] | None = None,
                     wind_windows: list[tuple[float, float, np.ndarray]] | None = None,
-                    settling_fraction: float = SETTLING_FRACTION, settling_floor: float = SETTLING_FLOOR) -> dict[str, Any]:
+                    settling_fraction: float = SETTLING_FRACTION, settling_floor: float = SETTLING_FLOOR,
+                    circle=None, params=None) -> dict[str, Any]:
     """All metrics of one run, JSON-serialisable (None where undefined).
 
     Args:
         constraints: state bounds by name (for the violation metrics).
         step_times: (time, names) of the reference steps (see :meth:`Reference.step_times`).
         wind_windows: (t0, t1, force_W (3,)) of constant-wind windows (see :func:`sim.runner.wind_windows`).
+        circle: the scenario's circle reference (:class:`sim.scenario.Circle`; ``radius_m``,
+            ``omega_radps``, ``altitude_m``, ``start_s``) if the run flies one. Then settling,
+            overshoot, steps, ``final_abs_error`` and ``max_abs_error`` cover only
+            :data:`CIRCLE_STATES`, ``final_abs_error`` is taken at the last control instant (where
+            ``x_ref`` is; the record's last sample is one control period later, and the circle's
+            reference has moved on by then), and the ``circle`` block (:func:`circle_metrics`) is added.
+        params: the run's :class:`~sim.params.QuadParams` (only its gravity is used, for the
+            circle's nominal pendulum lean; default :data:`G_DEFAULT_MPS2`).
     """
+    names = reference_states(circle)
+    sel = STATES.indices(list(names))
     m: dict[str, Any] = {"status": tr.status, "message": tr.message, "sim_time_s": tr.duration_s}
     t, X = tr.t_s, tr.x_true
     K = tr.tc_s.size
     ci = tr.ctrl_index()
-    # reference at record rate by zero-order hold of the control-rate reference
-    if K:
+    # reference at record rate by zero-order hold of the control-rate reference (exact for setpoints);
+    # a circle's reference moves between control instants, so there the segments use those instants
+    if circle is not None:
+        t, X, R = tr.tc_s, X[ci], tr.x_ref
+    elif K:
         kk = np.minimum((t / tr.ctrl_dt_s + 1e-9).astype(int), K - 1)
         R = tr.x_ref[kk]
     else:
@@ -123,21 +237,23 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
     t_end0 = min([ts for ts, _ in step_times] + [math.inf])
     seg = t < t_end0
     band = dict(fraction=settling_fraction, floor=settling_floor)
-    settle, over = _segment_metrics(t[seg], X[seg], R[seg], **band) if seg.sum() > 1 else ({}, {})
+    settle, over = _segment_metrics(t[seg], X[seg], R[seg], names=names, **band) if seg.sum() > 1 else ({}, {})
     m["settling_time_s"], m["overshoot_pct"] = settle, over
     steps = []
     bounds = [ts for ts, _ in step_times] + [math.inf]
-    for j, (ts, names) in enumerate(step_times):
+    for j, (ts, step_names) in enumerate(step_times):
         seg = (t >= ts) & (t < bounds[j + 1])
         if seg.sum() < 2:
             continue
         i0 = np.argmax(seg)
-        d_ref = R[i0] - (R[i0 - 1] if i0 > 0 else R[i0])
-        s_all, o_all = _segment_metrics(t[seg], X[seg], R[seg], e0_ref=-d_ref, **band)
-        steps.append({"at_s": ts, "states": names,
-                      "settling_time_s": {n: s_all[n] for n in names},
-                      "overshoot_pct": {n: o_all.get(n) for n in names}})
+        d_ref = state_error(R[i0], R[i0 - 1] if i0 > 0 else R[i0])  # a yaw step of +3.1 -> -3.1 is 0.08 rad
+        stepped = [n for n in step_names if n in names]
+        s_all, o_all = _segment_metrics(t[seg], X[seg], R[seg], e0_ref=-d_ref, names=stepped, **band)
+        steps.append({"at_s": ts, "states": stepped,
+                      "settling_time_s": {n: s_all[n] for n in stepped},
+                      "overshoot_pct": {n: o_all.get(n) for n in stepped}})
     m["steps"] = steps
+    t, X = tr.t_s, tr.x_true
 
     L = tr.pendulum_length_m
     rr = np.hypot(tr.state("r"), tr.state("s"))
@@ -160,10 +276,12 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
         c = tr.compute_s * 1e3
         m["compute_ms"] = {"median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "max": float(c.max())}
         m["deadline_misses"] = int(np.sum(tr.compute_s > tr.ctrl_dt_s))
-        m["final_abs_error"] = {n: float(abs(X[-1, i] - tr.x_ref[-1, i])) for i, n in enumerate(STATES.names)}
+        x_end = X[-1] if circle is None else X[ci[-1]]
+        e_end = np.abs(state_error(x_end, tr.x_ref[-1]))
+        m["final_abs_error"] = {n: float(e_end[i]) for n, i in zip(names, sel)}
         # largest deviation from the reference at the control instants (e.g. the altitude lost in a step)
-        dev = np.max(np.abs(X[ci] - tr.x_ref), axis=0)
-        m["max_abs_error"] = {n: float(dev[i]) for i, n in enumerate(STATES.names)}
+        dev = np.max(np.abs(state_error(X[ci], tr.x_ref)), axis=0)
+        m["max_abs_error"] = {n: float(dev[i]) for n, i in zip(names, sel)}
     else:
         m.update(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,
                  input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={},
@@ -180,6 +298,8 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
                          "median": float(np.median(a)) if a.size else None}
     m["controller"] = ctrl
     m["wind_windows"] = _wind_windows(tr, wind_windows or [])
+    if circle is not None:
+        m["circle"] = circle_metrics(tr, circle, params.g_mps2 if params is not None else G_DEFAULT_MPS2)
     return _finite(m)
 
 

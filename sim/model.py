@@ -19,6 +19,16 @@ ROTOR_AXES = {1: (1.0, 0.0), 2: (-1.0, 0.0), 3: (0.0, -1.0), 4: (0.0, 1.0)}
 ROTOR_YAW_SIGN = {1: -1.0, 2: -1.0, 3: 1.0, 4: 1.0}
 
 
+def motor_dyntype(integrator) -> mujoco.mjtDyn:
+    """The first-order motor filter whose time constant is exact under ``integrator``: FILTEREXACT is
+    exact for the Euler-type integrators but under RK4 a 15 ms lag behaved like 16.1 ms; FILTER
+    (act' = (ctrl - act) / tau) is integrated by RK4 like the rest of the state (15.000 ms), but under
+    Euler-type integrators behaves like 14.0 ms."""
+    if integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        return mujoco.mjtDyn.mjDYN_FILTER
+    return mujoco.mjtDyn.mjDYN_FILTEREXACT
+
+
 def build_spec(params: QuadParams) -> mujoco.MjSpec:
     """An ``MjSpec`` of the MJCF with ``params`` applied (not yet compiled)."""
     spec = mujoco.MjSpec.from_file(str(model_xml()))
@@ -38,7 +48,7 @@ def build_spec(params: QuadParams) -> mujoco.MjSpec:
         act.gear = [0.0, 0.0, 1.0, 0.0, 0.0, ROTOR_YAW_SIGN[i] * params.yaw_coefficient_m]
         act.ctrlrange = [params.thrust_min_N, params.thrust_max_N]
         if params.motor_tau_s > 0:
-            act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+            act.dyntype = motor_dyntype(spec.option.integrator)
             act.dynprm = [params.motor_tau_s] + [0.0] * (len(act.dynprm) - 1)
             act.actlimited = False
     spec.geom("arm_x").fromto = [-l, 0, 0, l, 0, 0]

@@ -99,17 +99,20 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     rec.log("world/pendulum/rod", rr.LineStrips3D([[[0, 0, 0], [0, 0, 2 * L]]], radii=0.005, colors=[[230, 200, 50]]), static=True)
     rec.log("world/pendulum/com", rr.Points3D([[0, 0, L]], radii=0.02, colors=[[240, 130, 30]]), static=True)
 
-    t = tr.t_s
-    q_wb = tr.qpos[:, 3:7]
-    q_wp = _quat_mul(q_wb, tr.qpos[:, 7:11])
-    pos = np.ascontiguousarray(tr.qpos[:, 0:3])
+    # the trajectory holds every physics step; the recording keeps every steps_per_record-th
+    every = slice(None, None, max(1, tr.steps_per_record))
+    t, qpos, x_true = tr.t_s[every], tr.qpos[every], tr.x_true[every]
+    force_W, torque_W = tr.force_W[every], tr.torque_W[every]
+    q_wb = qpos[:, 3:7]
+    q_wp = _quat_mul(q_wb, qpos[:, 7:11])
+    pos = np.ascontiguousarray(qpos[:, 0:3])
     idx = [rr.TimeColumn(TIMELINE, duration=t)]
     rec.send_columns("world/vehicle", indexes=idx,
                      columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wb)))
     rec.send_columns("world/pendulum", indexes=idx,
                      columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wp)))
-    tip = pos + 2 * L * np.column_stack([tr.x_true[:, STATES.index("r")], -tr.x_true[:, STATES.index("s")],
-                                         np.sqrt(np.maximum(L**2 - tr.x_true[:, 0] ** 2 - tr.x_true[:, 6] ** 2, 0))]) / L
+    tip = pos + 2 * L * np.column_stack([x_true[:, STATES.index("r")], -x_true[:, STATES.index("s")],
+                                         np.sqrt(np.maximum(L**2 - x_true[:, 0] ** 2 - x_true[:, 6] ** 2, 0))]) / L
     rec.log("world/trails/vehicle", rr.LineStrips3D([pos], radii=0.004, colors=[[90, 90, 255]]), static=True)
     rec.log("world/trails/tip", rr.LineStrips3D([tip], radii=0.004, colors=[[255, 80, 200]]), static=True)
     if tr.tc_s.size:
@@ -117,7 +120,7 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
         rec.log("world/reference", rr.LineStrips3D([ref_pos], radii=0.003, colors=[[60, 200, 90]]), static=True)
 
     for i, name in enumerate(STATES.names):
-        _scalars(rec, rr, f"states/true/{name}", t, tr.x_true[:, i])
+        _scalars(rec, rr, f"states/true/{name}", t, x_true[:, i])
     tc = tr.tc_s
     if tc.size:
         for name in ("x", "y", "z", "alpha"):
@@ -151,8 +154,8 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
                     rec.set_time(TIMELINE, duration=float(tc[k]))
                     rec.log("events", rr.TextLog(f"{what} at t = {tc[k]:.2f} s", level="WARN"))
     if np.any(tr.force_W) or np.any(tr.torque_W):
-        _scalars(rec, rr, "disturbance/force", t, tr.force_W, ["Fx", "Fy", "Fz"])
-        _scalars(rec, rr, "disturbance/torque", t, tr.torque_W, ["Tx", "Ty", "Tz"])
+        _scalars(rec, rr, "disturbance/force", t, force_W, ["Fx", "Fy", "Fz"])
+        _scalars(rec, rr, "disturbance/torque", t, torque_W, ["Tx", "Ty", "Tz"])
 
     rec.log("meta/scenario", rr.TextDocument(f"```yaml\n{scenario_yaml}\n```", media_type=rr.MediaType.MARKDOWN), static=True)
     rec.log("meta/metrics", rr.TextDocument(json.dumps(metrics, indent=2), media_type="text/plain"), static=True)

@@ -84,12 +84,14 @@ def wind_windows(scn: Scenario) -> list[tuple[float, float, np.ndarray]]:
 
 
 def score(setup: "Setup", tr: Trajectory) -> dict:
-    """The metrics of a run of ``setup`` (constraints, reference steps and wind windows from its scenario)."""
+    """The metrics of a run of ``setup`` (constraints, reference steps, wind windows and the circle
+    schedule from its scenario, gravity from its parameters)."""
     from sim.metrics import compute_metrics
 
     scn = setup.scenario
     m = compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn),
-                        scn.metrics.settling_fraction, scn.metrics.settling_floor)
+                        scn.metrics.settling_fraction, scn.metrics.settling_floor,
+                        circle=scn.references.circle, params=setup.params)
     xf = getattr(setup.controller, "terminal_set", None)
     if xf is not None:
         m["x0_in_xf"] = xf.contains(setup.x0)
@@ -156,7 +158,7 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
         raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
     sensors = _sensors(scn, sensor_rng)
     ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints), circle,
-                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s)
+                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s, scn.timing.latency_steps)
     try:
         controller = registry.build(scn.controller, ctx)
     except (ValueError, UnknownNameError) as e:  # UnknownNameError: e.g. kalman_Q naming d_x without disturbance states
@@ -166,7 +168,9 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
                  for sp in refs.setpoints]
     reference = Reference(setpoints, refs.circle, scn.timing.duration_s)
     n_ctrl = max(1, round(scn.timing.duration_s / scn.timing.ctrl_dt_s))
-    return Setup(scn, source, params, plant, sensors, _disturbances(scn, dist_rngs), reference, controller,
+    disturbances = _disturbances(scn, dist_rngs)
+    disturbances.bind(plant.dt_s)
+    return Setup(scn, source, params, plant, sensors, disturbances, reference, controller,
                  ctx, x0, spc, spr, n_ctrl)
 
 
@@ -179,12 +183,11 @@ def run(setup: Setup, progress=None) -> Trajectory:
     """
     scn, plant, params = setup.scenario, setup.plant, setup.params
     spc, spr, K = setup.steps_per_ctrl, setup.steps_per_record, setup.n_ctrl
-    rpc = spc // spr
-    T = K * rpc + 1
+    T = K * spc + 1  # the true state at every physics step
     nq, nv = plant.model.nq, plant.model.nv
     ny = len(setup.sensors.names)
     dt_ctrl = scn.timing.ctrl_dt_s
-    dt_rec = spr * plant.dt_s
+    dt_rec = plant.dt_s
 
     qpos = np.empty((T, nq))
     qvel = np.empty((T, nv))
@@ -209,6 +212,8 @@ def run(setup: Setup, progress=None) -> Trajectory:
     data = plant.data
     latency = deque([np.zeros(4)] * scn.timing.latency_steps)
     dist = setup.disturbances
+    F = Tq = np.zeros(3)
+    change = 0 if dist.active else 1 << 62  # next physics step at which the wrench may change
 
     plant.reset(setup.x0)
     setup.sensors.reset()
@@ -252,14 +257,17 @@ def run(setup: Setup, progress=None) -> Trajectory:
             u_app[k] = ua
             thrust[k] = hover + ua
             plant.set_thrust(thrust[k])
-            for j in range(rpc):
-                if dist.active:
-                    F, Tq = dist.wrench(t + j * dt_rec)
+            # physics steps k*spc .. (k+1)*spc - 1; disturbances are evaluated per physics step (integer
+            # counter, never per record sample) and the true state is kept at every step, so neither the
+            # physics nor the metrics depend on the recording rate (the recorder decimates)
+            for n in range(k * spc, (k + 1) * spc):
+                if n >= change:
+                    F, Tq, change = dist.segment(n)
                     plant.set_wrench(F, Tq)
-                    force[n_rec - 1], torque[n_rec - 1] = F, Tq
-                plant.step(spr)
-                qpos[n_rec], qvel[n_rec] = data.qpos, data.qvel
-                n_rec += 1
+                force[n], torque[n] = F, Tq
+                plant.step(1)
+                qpos[n + 1], qvel[n + 1] = data.qpos, data.qvel
+            n_rec = (k + 1) * spc + 1
             k_done = k + 1
             if progress is not None:
                 progress(k_done, K)

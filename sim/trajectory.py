@@ -14,9 +14,12 @@ from sim.layout import STATES
 class Trajectory:
     """One closed-loop run.
 
-    Record-rate arrays (``T`` samples, index 0 is the initial state at t = 0):
+    Physics-rate arrays (``T`` samples, one per physics step, index 0 is the initial state at t = 0;
+    independent of the recording rate, so metrics are too — a recording keeps every
+    ``steps_per_record``-th sample):
         t_s (T,) s; x_true (T, 16) true 16-state; qpos (T, nq), qvel (T, nv) MuJoCo coordinates;
-        force_W, torque_W (T, 3): disturbance wrench applied from each sample to the next, N / N*m.
+        force_W, torque_W (T, 3): disturbance wrench applied over the physics step from each sample to
+        the next, N / N*m.
     Control-rate arrays (``K`` steps):
         tc_s (K,) s; y (K, ny) measurements with names ``meas_names``, ``valid`` (K, ny);
         x_ref (K, 16) reference; x_hat (K, 16) the controller's state estimate (NaN if it reports none);

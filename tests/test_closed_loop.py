@@ -104,24 +104,29 @@ def test_zero_order_hold_over_substeps():
 
     setup.plant.step = spy
     tr = run(setup)
-    assert [n for _, _, n in seen] == [setup.steps_per_record] * len(seen)
-    rpc = setup.steps_per_ctrl // setup.steps_per_record
+    # one physics step at a time (the trajectory keeps every step), steps_per_ctrl of them per command
+    assert [n for _, _, n in seen] == [1] * len(seen) and len(seen) == setup.n_ctrl * setup.steps_per_ctrl
     for j, (t, ctrl, _) in enumerate(seen):
-        np.testing.assert_array_equal(ctrl, tr.thrust_N[j // rpc])
+        np.testing.assert_array_equal(ctrl, tr.thrust_N[j // setup.steps_per_ctrl])
 
 
 def test_latency_delays_the_command():
-    """One control period (0.1 s) of latency is enough to topple the paper's LQR on the plant: the
-    pendulum's unstable pole (~4.2 rad/s) leaves no phase margin for it. Without latency it balances."""
+    """One control period (0.1 s) of latency topples the paper's LQR when the design ignores it
+    (``compensate_latency: false``): the pendulum's unstable pole (~4.2 rad/s) leaves no phase margin.
+    Predicting the state through the command in flight (the default) balances it again."""
     _, _, tr0, m0 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5}})
-    _, _, tr1, m1 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5, "latency_steps": 1}})
+    blind = {"type": "lqr", "compensate_latency": False}
+    _, _, tr1, m1 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5, "latency_steps": 1}, "controller": blind})
     assert np.all(tr1.u_applied_N[0] == 0)
     np.testing.assert_allclose(tr1.u_applied_N[1:], np.clip(tr1.u_cmd_N[:-1], -0.1, 0.1))
     assert m0["status"] == "ok" and m1["status"] == "fell"
+    _, _, tr2, m2 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5, "latency_steps": 1}})
+    np.testing.assert_allclose(tr2.u_applied_N[1:], np.clip(tr2.u_cmd_N[:-1], -0.1, 0.1))
+    assert m2["status"] == "ok" and m2["final_abs_error"]["r"] < 1e-3
 
 
 def test_fall_ends_the_run_with_status():
-    _, _, tr, m = _run({"x0": {"r": 0.05}, "timing": {"duration_s": 10}, "controller": {"type": "saturated_lqr"}})
+    _, _, tr, m = _run({"x0": {"r": 0.08}, "timing": {"duration_s": 10}, "controller": {"type": "saturated_lqr"}})
     assert m["status"] == "fell" and "pendulum beyond 50 deg" in m["message"]
     assert tr.duration_s < 5 and m["peak_pendulum_angle_deg"] > 50
 
@@ -197,7 +202,8 @@ def test_sensor_noise_bias_and_dropout_statistics():
 
 def test_gusts_have_the_stated_statistics():
     g = Gusts(np.array([0.1, 0.0, 0.05]), 0.5, np.array([0.2, 0, 0]), 0.0, None, np.random.default_rng(1))
-    F = np.array([g.wrench(k * 0.02)[0] for k in range(100000)])
+    g.bind(0.02)  # advanced once per (here 20 ms) physics step
+    F = np.array([g.segment(k)[0] for k in range(100000)])
     assert F[:, 0].mean() == pytest.approx(0.2, abs=0.01) and F[:, 0].std() == pytest.approx(0.1, rel=0.05)
     assert np.all(F[:, 1] == 0) and F[:, 2].std() == pytest.approx(0.05, rel=0.05)
     lag = round(0.5 / 0.02)  # autocorrelation e^-1 at one correlation time

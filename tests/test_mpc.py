@@ -153,12 +153,21 @@ def _run(controller, x0, duration=15.0):
 
 
 def test_mpc_balances_the_paper_start_state_where_saturated_lqr_falls():
+    """From the paper's start both balance once the errors are in the yaw frame (the saturated LQR
+    fell in 1.3 s when they were fed in world axes with the start yaw of 0.12 rad), the MPC faster and
+    with a smaller peak; from 1.25x that start the saturated LQR falls and the MPC still balances."""
     tr, m = _run({"type": "mpc"}, PAPER_X0)
     assert m["status"] == "ok" and m["max_abs_input_N"] <= 0.1 + 1e-12
     assert m["saturated_fraction"] > 0  # the band is used
     assert m["final_abs_error"]["x"] < 1e-3 and m["controller"]["qp_failed"]["sum"] == 0
     _, m_lqr = _run({"type": "saturated_lqr"}, PAPER_X0)
-    assert m_lqr["status"] == "fell"
+    assert m_lqr["status"] == "ok"
+    assert m["settling_time_s"]["x"] < m_lqr["settling_time_s"]["x"]
+    assert m["peak_pendulum_angle_deg"] < m_lqr["peak_pendulum_angle_deg"]
+    bigger = {n: 1.25 * v for n, v in PAPER_X0.items()}
+    _, m = _run({"type": "mpc"}, bigger)
+    _, m_lqr = _run({"type": "saturated_lqr"}, bigger)
+    assert m["status"] == "ok" and m_lqr["status"] == "fell"
 
 
 def test_infeasible_start_never_crashes_the_loop(tmp_path):

@@ -38,8 +38,13 @@ def fig9():
 
 
 def test_fig7_small_state_cost_overshoots_more_and_large_cost_saturates(fig7):
-    over = [m["overshoot_pct"]["x"] for _, m in fig7]
+    # x no longer overshoots at all once the errors are turned into the yaw frame (its 12 %..3 % came
+    # from the start yaw of 0.12 rad mixing y into x); the trend shows on y and z
+    over = [m["overshoot_pct"]["y"] for _, m in fig7]
     assert all(a > b for a, b in zip(over, over[1:])), over
+    over_z = [m["overshoot_pct"]["z"] for _, m in fig7]
+    assert over_z[0] > 10 * over_z[1] and over_z[-1] < 0.01, over_z
+    assert all(m["overshoot_pct"]["x"] < 0.1 for _, m in fig7)
     settle = {q: m["settling_time_s"]["x"] for q, m in fig7}
     assert abs(settle[100.0] - settle[10.0]) <= 0.05  # beyond q ~ 1 the input band caps the gain
     assert all(m["status"] == "ok" for _, m in fig7)

@@ -12,4 +12,5 @@ expect:
   status: ok
   max_abs_input_N: {max: 0.100001}
   peak_pendulum_angle_deg: {max: 8.0}
-  final_abs_error.x: {min: 0.3}   # balanced, but with P = I the position creeps back slowly
+  # balanced, but with P = I the position creeps back slowly: x has not settled
+  final_abs_error.x: {min: 0.01}   # in 15 s (24 mm left; 0.76 m when the errors were fed in world axes)

@@ -1,0 +1,37 @@
+"""The front end every hover state-feedback controller shares: from a measurement and a setpoint to
+the error its design acts on, and back to the queue of commands in flight.
+
+Per step: the full-state measurement (``PassThroughEstimator``) minus the setpoint, turned into the
+yaw frame of the current heading with the yaw error wrapped (:func:`controllers.frames.yaw_error`),
+the modelled motor thrusts appended when the design includes the motor lag, and that state predicted
+through the commands still in flight to the instant the new command reaches the motors
+(:class:`controllers.actuation.CommandPipeline`). ``commit`` queues the command that was sent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.actuation import CommandPipeline
+from controllers.base import Measurement, PassThroughEstimator, ReferenceSample
+from controllers.frames import yaw_error
+
+
+class HoverFeedback:
+    def __init__(self, estimator: PassThroughEstimator, pipeline: CommandPipeline):
+        self.estimator = estimator
+        self.pipeline = pipeline
+
+    def reset(self) -> None:
+        self.estimator.reset()
+        self.pipeline.reset()
+
+    def error(self, meas: Measurement, ref: ReferenceSample) -> tuple[np.ndarray, np.ndarray]:
+        """(x_hat (16,) world frame, error (n,) in the yaw frame, predicted to when the command lands)."""
+        x_hat = self.estimator.update(meas)
+        e = self.pipeline.augment(yaw_error(x_hat, ref.x_ref))
+        return x_hat, self.pipeline.predict(e)
+
+    def commit(self, u_N: np.ndarray) -> None:
+        """Queue the command that was sent (deviations, N)."""
+        self.pipeline.push(u_N)

@@ -1,0 +1,76 @@
+"""The yaw-aligned frame in which every hover controller works.
+
+The hover model (:mod:`controllers.linear_model`) is linearised at yaw 0. Gravity is along world z,
+so the plant at heading ``psi`` is the plant at heading 0 rotated about z: expressing the planar
+quantities in the frame ``Y`` turned by ``psi`` (``v_Y = Rz(-psi) v_W``) makes the yaw-0 design
+exact at any heading. Pitch ``beta`` and roll ``gamma`` are already yaw-relative (``R_WB =
+Rz(alpha) Ry(beta) Rx(gamma)``) and ``z`` and ``alpha`` are unchanged; the yaw error is wrapped to
+(-pi, pi] so that a turn across +-pi takes the short way.
+
+Planar pairs of the 16-state (world frame in the layout, see :mod:`sim.layout`):
+
+* ``(x, y)`` and ``(xdot, ydot)``: vectors, rotated by ``Rz(-psi)``.
+* ``(r, s)`` and ``(rdot, sdot)``: the pendulum offset is the world vector ``(r, -s)`` (``s`` is
+  the offset along **-y**), so the pair itself turns by ``Rz(+psi)``.
+
+The wind-force disturbance ``(d_x, d_y)`` is a world vector like ``(x, y)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from sim.layout import STATES
+
+#: (first, second, sign): the pair turns by Rz(sign * -psi) into the yaw frame.
+VECTOR_PAIRS: tuple[tuple[str, str, int], ...] = (
+    ("x", "y", 1), ("xdot", "ydot", 1), ("r", "s", -1), ("rdot", "sdot", -1),
+)
+ALPHA = STATES.index("alpha")
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` (rad) wrapped to (-pi, pi]."""
+    w = math.remainder(float(a), 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def pair_indices(names: Sequence[str], pairs=VECTOR_PAIRS) -> list[tuple[int, int, int]]:
+    """(i, j, sign) of every planar pair present in ``names``; raises ValueError when only one
+    member of a pair is present (such a vector cannot be turned into the yaw frame)."""
+    names = list(names)
+    out = []
+    for a, b, sign in pairs:
+        if (a in names) != (b in names):
+            have, miss = (a, b) if a in names else (b, a)
+            raise ValueError(f"{have!r} without {miss!r}: the controllers work in the yaw-aligned frame, "
+                             f"so planar quantities are measured in pairs ({a}, {b})")
+        if a in names:
+            out.append((names.index(a), names.index(b), sign))
+    return out
+
+
+STATE_PAIRS = pair_indices(STATES.names)
+
+
+def rotate_pairs(v: np.ndarray, psi: float, pairs: list[tuple[int, int, int]] = STATE_PAIRS) -> np.ndarray:
+    """A copy of ``v`` with each planar pair expressed in the frame turned by ``psi`` (rad) from the
+    frame ``v`` is in (``psi`` > 0: world -> yaw frame; ``-psi``: back)."""
+    c, s = math.cos(psi), math.sin(psi)
+    out = np.array(v, dtype=float, copy=True)
+    for i, j, sign in pairs:
+        a, b = v[i], v[j]
+        out[i] = c * a + sign * s * b
+        out[j] = -sign * s * a + c * b
+    return out
+
+
+def yaw_error(x_hat: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+    """The 16-state error ``x_hat - x_ref`` (world frame) in the yaw frame of the current heading
+    ``x_hat[alpha]``, with the yaw error wrapped to (-pi, pi]."""
+    e = rotate_pairs(np.asarray(x_hat, float) - np.asarray(x_ref, float), float(x_hat[ALPHA]))
+    e[ALPHA] = wrap_angle(e[ALPHA])
+    return e
