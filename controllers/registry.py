@@ -14,6 +14,8 @@ from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, f
 
 from controllers.base import Controller, PassThroughEstimator
 from controllers.design import DesignContext, cost_design, weight_matrix
+from controllers.feedback import HoverFeedback
+from controllers.linear_model import LinearModel
 from controllers.lqr import LQRController
 from controllers.mpc import RegulationMPC
 from controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
@@ -40,6 +42,12 @@ class ControllerConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     model_coupling: bool = Field(True, description="design on the hover model with pendulum-mass coupling")
+    model_motor_lag: Optional[bool] = Field(
+        None, description="design on the model with the motor lag (4 rotor-thrust states, open-loop "
+                          "tracked from the commands); default: on when the plant has motor_tau_s > 0")
+    compensate_latency: bool = Field(
+        True, description="predict the state through the commands in flight (timing.latency_steps) and "
+                          "feed the estimator the applied inputs; false: a design blind to the delay")
 
 
 class LQRConfig(ControllerConfig):
@@ -67,13 +75,22 @@ class SaturatedLQRConfig(LQRConfig):
     saturation: Literal["clip", "scale"] = "clip"
 
 
+def _hover_model(cfg: ControllerConfig, ctx: DesignContext):
+    """The discrete design model of a hover controller (16 states, or 20 with the motor lag)."""
+    return ctx.discrete_model(cfg.model_coupling, ctx.motor_lag(cfg.model_motor_lag))
+
+
+def _front(cfg: ControllerConfig, ctx: DesignContext, model) -> HoverFeedback:
+    return HoverFeedback(PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency))
+
+
 def _build_lqr(cfg: LQRConfig, ctx: DesignContext) -> Controller:
-    model = ctx.discrete_model(cfg.model_coupling)
+    model = _hover_model(cfg, ctx)
     gain = cost_design(cfg, model)[2]
-    est = PassThroughEstimator(ctx.channels)
+    front = _front(cfg, ctx, model)
     if isinstance(cfg, SaturatedLQRConfig):
-        return LQRController(gain, est, (ctx.u_lower_N, ctx.u_upper_N), cfg.saturation)
-    return LQRController(gain, est)
+        return LQRController(gain, front, (ctx.u_lower_N, ctx.u_upper_N), cfg.saturation)
+    return LQRController(gain, front)
 
 
 class MPCConfig(ControllerConfig):
@@ -112,12 +129,15 @@ class MPCConfig(ControllerConfig):
 
 
 def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
-    model = ctx.discrete_model(cfg.model_coupling)
+    model = _hover_model(cfg, ctx)
     Qm, Rm, gain, P = cost_design(cfg, model)
     names, bounds = ctx.constrained_states()
     terminal = xf = None
     if cfg.terminal_constraint == "xf":
         from controllers.sets import terminal_set_for
+        if model.n != STATES.size:
+            raise ValueError("terminal_constraint: xf is computed on the 16-state model; "
+                             "set model_motor_lag: false to use it on a plant with motor lag")
         if not np.allclose(ctx.u_lower_N, -ctx.u_upper_N):
             raise ValueError("terminal_constraint: xf needs a symmetric thrust band")
         if not names:
@@ -140,7 +160,7 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
         qp, fallback = make(False), make(True)
     if not cfg.interior_shortcut:
         qp.interior_shortcut = False
-    mpc = RegulationMPC(qp, PassThroughEstimator(ctx.channels), fallback)
+    mpc = RegulationMPC(qp, _front(cfg, ctx, model), fallback)
     mpc.terminal_set = xf
     return mpc
 
@@ -184,8 +204,8 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
     from controllers.output_mpc import OutputMPC
     from controllers.targets import TargetSelector
 
-    model = ctx.discrete_model(cfg.model_coupling)
-    C = output_matrix(ctx.channels)
+    model = _hover_model(cfg, ctx)
+    C = output_matrix(ctx.channels, model.n)
     if cfg.disturbance_model == "none":
         Bd, Cd = np.zeros((model.n, 0)), np.zeros((C.shape[0], 0))
     else:
@@ -198,8 +218,13 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
         if unknown:
             raise ValueError(f"kalman_R names {unknown}, which are not measured channels ({', '.join(ctx.channels)})")
     aug_names = STATES.names + AUGMENTED.names[16:16 + nd]
-    Qkf = weight_matrix(cfg.kalman_Q, Layout(aug_names, "state")) if isinstance(cfg.kalman_Q, dict) else \
+    Qnamed = weight_matrix(cfg.kalman_Q, Layout(aug_names, "state")) if isinstance(cfg.kalman_Q, dict) else \
         float(cfg.kalman_Q) * np.eye(16 + nd)
+    # motor-thrust states (with the lag model) follow the known applied inputs: (almost) no process
+    # noise; 1e-12 N^2 keeps the Riccati solver's balancing away from an exactly zero block
+    keep = list(range(16)) + list(range(model.n, model.n + nd))
+    Qkf = np.diag(np.full(model.n + nd, 1e-12))
+    Qkf[np.ix_(keep, keep)] = Qnamed
     Rkf = weight_matrix(cfg.kalman_R, Layout(ctx.channels, "channel"))
     est = KalmanEstimator(aug, Qkf, Rkf)
 
@@ -215,7 +240,8 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
     Hd = np.array([Cd[ctx.channels.index(n)] if n in ctx.channels else np.zeros(nd) for n in cfg.tracked]).reshape(len(cfg.tracked), nd)
     ots = TargetSelector(model.A, model.B, Bd, H, Hd, ctx.u_lower_N, ctx.u_upper_N, idx, -b, b)
     unit = "N" if cfg.disturbance_model == "wind_force" else "m"
-    return OutputMPC(est, ots, qp, STATES.indices(cfg.tracked), ctx.u_lower_N, ctx.u_upper_N, -b, b, unit)
+    pipeline = ctx.pipeline(LinearModel(aug.Aa, aug.Ba, ctx.ctrl_dt_s), cfg.compensate_latency, model.n + nd)
+    return OutputMPC(est, ots, qp, STATES.indices(cfg.tracked), ctx.u_lower_N, ctx.u_upper_N, -b, b, unit, pipeline)
 
 
 class AdaptiveMPCConfig(ControllerConfig):
@@ -223,22 +249,33 @@ class AdaptiveMPCConfig(ControllerConfig):
     C-frame linearisation about the current (R, Omega), rotor thrusts as inputs, cached on a grid."""
 
     type: Literal["adaptive_mpc"] = "adaptive_mpc"
-    horizon: PositiveInt = 20
+    horizon: PositiveInt = Field(20, description="prediction horizon in control steps (see horizon_s)")
+    horizon_s: Optional[PositiveFloat] = Field(
+        None, description="prediction horizon in seconds; overrides horizon: N = ceil(horizon_s / ctrl_dt_s)")
     Q: Weight = 15.0
     R: Weight = 0.8
-    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(20.0, description="the paper: P = 20 I")
+    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(
+        "dare", description="'dare': per (R, Omega) design the DARE of its (A, B, Q, R), the LQR cost-to-go, so "
+                            "N = 20 steps suffice at 10-100 Hz; p: P = p I (the paper: 20 I, which needs a horizon "
+                            "of ~2 s: it falls at 50 Hz with N = 20)")
     adaptive: bool = Field(True, description="false: keep the model of the initial (R, Omega)")
     quantum_R_m: PositiveFloat = 0.01
     quantum_omega_radps: PositiveFloat = 0.005
     precompute: bool = Field(False, description="build every (R, Omega) design the schedule visits at start-up, "
                                                 "so no control step pays for a re-linearisation")
     solver: str = "daqp"
+    latency_predictor: Literal["linear", "nonlinear"] = Field(
+        "linear", description="advance the state through the commands in flight with the current design's "
+                              "linear model, or with the nonlinear model (RK4; holds 10 Hz + 1 step latency "
+                              "at higher Omega, costs ~7 ms per pending step at 10 Hz)")
 
     _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
     _r = field_validator("R")(classmethod(lambda cls, v: _check_weight(v, INPUTS)))
 
 
 def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
+    import math
+
     from controllers.adaptive_mpc import AdaptiveCircleMPC
     from sim import schedule
 
@@ -248,12 +285,25 @@ def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
     t0 = max(0.0, c.start_s)
     initial = (float(schedule.evaluate(c.radius_m, 0.0)), float(schedule.evaluate(c.omega_radps, t0)) if c.start_s <= 0 else 0.0)
     Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
-    if cfg.terminal_cost == "dare":
-        raise ValueError("adaptive_mpc uses P = p I (the DARE per (R, Omega) is not cached); give terminal_cost: p")
-    ctrl = AdaptiveCircleMPC(ctx.params, ctx.ctrl_dt_s, Qm, Rm, float(cfg.terminal_cost) * np.eye(16), cfg.horizon,
+    N = cfg.horizon if cfg.horizon_s is None else max(1, math.ceil(cfg.horizon_s / ctx.ctrl_dt_s - 1e-9))
+    ctrl = AdaptiveCircleMPC(ctx.params, ctx.ctrl_dt_s, Qm, Rm, cfg.terminal_cost, N,
                              PassThroughEstimator(ctx.channels), cfg.adaptive,
-                             (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver)
+                             (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver,
+                             ctx.u_lower_N, ctx.u_upper_N, ctx.motor_lag(cfg.model_motor_lag),
+                             ctx.latency_steps if cfg.compensate_latency else 0, cfg.latency_predictor)
     ctrl.design(*initial)  # build the first model now: errors surface at build time
+    if cfg.adaptive:  # every circle of the schedule must have a nominal inside the band (sampled + breakpoints)
+        t = [np.linspace(0.0, ctx.duration_s, 41)]
+        for sch in (c.radius_m, c.omega_radps):
+            if hasattr(sch, "ramp"):
+                t.append([sch.ramp.t0_s, sch.ramp.t1_s])
+            elif hasattr(sch, "steps"):
+                t.append([ts for ts, _ in sch.steps])
+        t = np.clip(np.unique(np.concatenate(t + [[c.start_s]])), 0.0, ctx.duration_s)
+        Rs = np.broadcast_to(schedule.evaluate(c.radius_m, t), t.shape)
+        Oms = np.broadcast_to(schedule.evaluate(c.omega_radps, t), t.shape) * (t >= c.start_s)
+        for key in sorted({ctrl._key(float(R_), float(O_)) for R_, O_ in zip(Rs, Oms)}):
+            ctrl.check(key[0] * cfg.quantum_R_m, key[1] * cfg.quantum_omega_radps)
     if cfg.precompute and cfg.adaptive:
         t = np.arange(0.0, ctx.duration_s + ctx.ctrl_dt_s, ctx.ctrl_dt_s)
         Rs = schedule.evaluate(c.radius_m, t)
