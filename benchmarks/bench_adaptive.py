@@ -1,5 +1,7 @@
 """Adaptive MPC cost per control step (issue 6): re-linearisation (cache misses) plus the solve, over
 the 40 s Fig 14 ramp, median and p95; and the cost of one cache miss. Goal: <= 1 ms median.
+The scenario as shipped (the paper's P = 20 I at 10 Hz), then the default DARE terminal cost at
+10 and 50 Hz (a DARE per design).
 
     python benchmarks/bench_adaptive.py [--repeats 3]
 """
@@ -53,6 +55,20 @@ def main() -> None:
     step = tr.info["relin_ms"] + tr.info["solve_ms"]
     print(f"  precompute: true -> {len(setup.controller.cache)} designs built in {t_build:.1f} s; per step median "
           f"{np.median(step):.3f} ms, p95 {np.percentile(step, 95):.3f} ms, max {step.max():.3f} ms")
+    # the default terminal cost (the DARE of each design) at 10 and 50 Hz, one run each
+    for dt in (0.1, 0.02):
+        d = load_scenario(path).model_dump(mode="json")
+        d["controller"]["terminal_cost"] = "dare"
+        d["timing"]["ctrl_dt_s"] = dt
+        setup = build(scenario_from_dict(d))
+        tr = run(setup)
+        step = tr.info["relin_ms"] + tr.info["solve_ms"]
+        misses = tr.info["relin_ms"][tr.info["cache_hit"] == 0]
+        late = tr.tc_s >= 10.0
+        rms = float(np.sqrt(np.mean(tr.info["radial_error_m"][late] ** 2)))
+        print(f"  terminal_cost: dare at {1 / dt:.0f} Hz ({len(step)} steps): {tr.status}, per step median "
+              f"{np.median(step):.3f} ms, p95 {np.percentile(step, 95):.1f} ms; one miss {np.median(misses):.1f} ms; "
+              f"radial RMS after 10 s {rms * 1e3:.1f} mm")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 the error its design acts on, and back to the queue of commands in flight.
 
 Per step: the full-state measurement (``PassThroughEstimator``) minus the setpoint, turned into the
-yaw frame of the current heading with the yaw error wrapped (:func:`controllers.frames.yaw_error`),
+yaw frame of the current heading with the yaw error wrapped and limited (:func:`controllers.frames.yaw_error`),
 the modelled motor thrusts appended when the design includes the motor lag, and that state predicted
 through the commands still in flight to the instant the new command reaches the motors
 (:class:`controllers.actuation.CommandPipeline`). ``commit`` queues the command that was sent.
@@ -18,9 +18,11 @@ from controllers.frames import yaw_error
 
 
 class HoverFeedback:
-    def __init__(self, estimator: PassThroughEstimator, pipeline: CommandPipeline):
+    def __init__(self, estimator: PassThroughEstimator, pipeline: CommandPipeline,
+                 max_yaw_error_rad: float = np.inf):
         self.estimator = estimator
         self.pipeline = pipeline
+        self.max_yaw_error_rad = max_yaw_error_rad
 
     def reset(self) -> None:
         self.estimator.reset()
@@ -29,7 +31,7 @@ class HoverFeedback:
     def error(self, meas: Measurement, ref: ReferenceSample) -> tuple[np.ndarray, np.ndarray]:
         """(x_hat (16,) world frame, error (n,) in the yaw frame, predicted to when the command lands)."""
         x_hat = self.estimator.update(meas)
-        e = self.pipeline.augment(yaw_error(x_hat, ref.x_ref))
+        e = self.pipeline.augment(yaw_error(x_hat, ref.x_ref, self.max_yaw_error_rad))
         return x_hat, self.pipeline.predict(e)
 
     def commit(self, u_N: np.ndarray) -> None:

@@ -68,9 +68,16 @@ def rotate_pairs(v: np.ndarray, psi: float, pairs: list[tuple[int, int, int]] = 
     return out
 
 
-def yaw_error(x_hat: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+def yaw_error(x_hat: np.ndarray, x_ref: np.ndarray, max_yaw_error_rad: float = math.inf) -> np.ndarray:
     """The 16-state error ``x_hat - x_ref`` (world frame) in the yaw frame of the current heading
-    ``x_hat[alpha]``, with the yaw error wrapped to (-pi, pi]."""
+    ``x_hat[alpha]``, with the yaw error wrapped to (-pi, pi] and limited (:func:`clip_yaw`)."""
     e = rotate_pairs(np.asarray(x_hat, float) - np.asarray(x_ref, float), float(x_hat[ALPHA]))
-    e[ALPHA] = wrap_angle(e[ALPHA])
+    e[ALPHA] = clip_yaw(wrap_angle(e[ALPHA]), max_yaw_error_rad)
     return e
+
+
+def clip_yaw(e_alpha: float, max_yaw_error_rad: float) -> float:
+    """A wrapped yaw error limited to +-``max_yaw_error_rad``: a large turn then proceeds at a bounded
+    yaw rate. The hover model (and the yaw frame) assume the heading changes slowly; turning by
+    2-3 rad at full authority while translating made aggressive tunings fall."""
+    return max(-max_yaw_error_rad, min(max_yaw_error_rad, e_alpha))

@@ -13,7 +13,7 @@ import numpy as np
 from controllers.actuation import CommandPipeline
 from controllers.base import Command, Measurement, ReferenceSample
 from controllers.estimators import KalmanEstimator
-from controllers.frames import ALPHA, rotate_pairs, wrap_angle
+from controllers.frames import ALPHA, clip_yaw, rotate_pairs, wrap_angle
 from controllers.mpc import SLACK_ACTIVE
 from controllers.qp import PredictionQP
 from controllers.targets import TargetSelector
@@ -26,20 +26,22 @@ class OutputMPC:
 
     The filter, the target selection and the QP work in the yaw frame of the filter's heading (see
     :class:`~controllers.estimators.KalmanEstimator`); the reference is turned into it and its yaw
-    taken the short way round. With latency, the filter is told the input the plant applied and the
+    taken the short way round, at most ``max_yaw_error_rad`` ahead of the estimate. With latency, the filter is told the input the plant applied and the
     estimate is predicted through the commands in flight (``pipeline``, on the augmented model, the
     disturbance held constant) before target selection and the QP.
     """
 
     def __init__(self, estimator: KalmanEstimator, targets: TargetSelector, qp: PredictionQP,
                  tracked_idx: list[int], u_lower: np.ndarray, u_upper: np.ndarray,
-                 x_lower: np.ndarray, x_upper: np.ndarray, d_unit: str, pipeline: CommandPipeline):
+                 x_lower: np.ndarray, x_upper: np.ndarray, d_unit: str, pipeline: CommandPipeline,
+                 max_yaw_error_rad: float = np.inf):
         self.estimator, self.targets, self.qp = estimator, targets, qp
         self.tracked_idx = np.asarray(tracked_idx, int)
         self.u_lower, self.u_upper = u_lower, u_upper
         self.x_lower, self.x_upper = x_lower, x_upper
         self.d_key = f"d_hat_{d_unit}"
         self.pipeline = pipeline
+        self.max_yaw_error_rad = max_yaw_error_rad
         self.n = estimator.n
         self.reset()
 
@@ -54,7 +56,7 @@ class OutputMPC:
         xa = self.pipeline.predict(np.concatenate([x_now, d_now]))
         x_hat, d_hat = xa[:self.n], xa[self.n:]
         r = rotate_pairs(ref.x_ref, psi)
-        r[ALPHA] = x_hat[ALPHA] + wrap_angle(ref.x_ref[ALPHA] - x_hat[ALPHA])
+        r[ALPHA] = x_hat[ALPHA] - clip_yaw(wrap_angle(x_hat[ALPHA] - ref.x_ref[ALPHA]), self.max_yaw_error_rad)
         tgt = self.targets.solve(d_hat, r[self.tracked_idx])
         idx = self.qp.state_idx
         self.qp.set_bounds(self.u_lower - tgt.u_r, self.u_upper - tgt.u_r,

@@ -10,7 +10,7 @@ from typing import Callable, Literal, Optional, Union
 
 import numpy as np
 
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, StrictBool, field_validator
 
 from controllers.base import Controller, PassThroughEstimator
 from controllers.design import DesignContext, cost_design, weight_matrix
@@ -42,12 +42,17 @@ class ControllerConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     model_coupling: bool = Field(True, description="design on the hover model with pendulum-mass coupling")
-    model_motor_lag: Optional[bool] = Field(
+    model_motor_lag: Optional[StrictBool] = Field(
         None, description="design on the model with the motor lag (4 rotor-thrust states, open-loop "
                           "tracked from the commands); default: on when the plant has motor_tau_s > 0")
-    compensate_latency: bool = Field(
+    compensate_latency: StrictBool = Field(
         True, description="predict the state through the commands in flight (timing.latency_steps) and "
                           "feed the estimator the applied inputs; false: a design blind to the delay")
+    max_yaw_error_rad: PositiveFloat = Field(
+        0.5, allow_inf_nan=False,
+        description="the yaw error the design acts on is limited to +-this (rad), so a large turn runs at a "
+                    "bounded yaw rate: the hover model assumes a slow heading change (turns of 2-3 rad while "
+                    "translating made aggressive tunings fall)")
 
 
 class LQRConfig(ControllerConfig):
@@ -81,7 +86,8 @@ def _hover_model(cfg: ControllerConfig, ctx: DesignContext):
 
 
 def _front(cfg: ControllerConfig, ctx: DesignContext, model) -> HoverFeedback:
-    return HoverFeedback(PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency))
+    return HoverFeedback(PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency),
+                         cfg.max_yaw_error_rad)
 
 
 def _build_lqr(cfg: LQRConfig, ctx: DesignContext) -> Controller:
@@ -241,7 +247,8 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
     ots = TargetSelector(model.A, model.B, Bd, H, Hd, ctx.u_lower_N, ctx.u_upper_N, idx, -b, b)
     unit = "N" if cfg.disturbance_model == "wind_force" else "m"
     pipeline = ctx.pipeline(LinearModel(aug.Aa, aug.Ba, ctx.ctrl_dt_s), cfg.compensate_latency, model.n + nd)
-    return OutputMPC(est, ots, qp, STATES.indices(cfg.tracked), ctx.u_lower_N, ctx.u_upper_N, -b, b, unit, pipeline)
+    return OutputMPC(est, ots, qp, STATES.indices(cfg.tracked), ctx.u_lower_N, ctx.u_upper_N, -b, b, unit, pipeline,
+                     cfg.max_yaw_error_rad)
 
 
 class AdaptiveMPCConfig(ControllerConfig):
@@ -266,8 +273,9 @@ class AdaptiveMPCConfig(ControllerConfig):
     solver: str = "daqp"
     latency_predictor: Literal["linear", "nonlinear"] = Field(
         "linear", description="advance the state through the commands in flight with the current design's "
-                              "linear model, or with the nonlinear model (RK4; holds 10 Hz + 1 step latency "
-                              "at higher Omega, costs ~7 ms per pending step at 10 Hz)")
+                              "linear model, or with the nonlinear model (RK4; at 10 Hz with one period of "
+                              "latency the linear one falls from Omega ~ 3.3-3.7 rad/s, the nonlinear one "
+                              "holds up to 4.17 rad/s; ~4 ms per step at 10 Hz instead of 0.2 ms)")
 
     _q = field_validator("Q")(classmethod(lambda cls, v: _check_weight(v, STATES)))
     _r = field_validator("R")(classmethod(lambda cls, v: _check_weight(v, INPUTS)))

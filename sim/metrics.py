@@ -72,7 +72,7 @@ def settling_time(t: np.ndarray, e: np.ndarray, scale: float, fraction: float = 
     """Time from ``t[0]`` after which ``|e|`` stays within ``max(fraction * scale, floor)``; None if
     ``e`` is outside the band at the last sample (not settled)."""
     band = max(fraction * scale, floor)
-    outside = np.nonzero(np.abs(e) > band)[0]
+    outside = np.nonzero(~(np.abs(e) <= band))[0]  # NaN (a diverged run) is outside the band
     if outside.size == 0:
         return 0.0
     last = outside[-1]

@@ -128,8 +128,17 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
         if scn.timing.physics_dt_s:
             params = params.replace(timestep_s=scn.timing.physics_dt_s)
     except ParameterError as e:
-        field = "model.preset" if "preset" in str(e) else "model.overrides"
+        named = [k for k in scn.model.overrides if str(e).startswith(k)]
+        field = "model.preset" if "preset" in str(e) else (f"model.overrides.{named[0]}" if named else "model.overrides")
         raise ScenarioError(source, field, str(e)) from None
+    if 0 < params.motor_tau_s < params.timestep_s:
+        # RK4 integrates act' = (u - act)/tau stably only for tau > ~dt/2.8; below one step it is no lag
+        raise ScenarioError(source, "model.overrides.motor_tau_s",
+                            f"{params.motor_tau_s:g} s is shorter than the physics step {params.timestep_s:g} s "
+                            "(use 0 for no lag, or a lag of at least one step)")
+    if params.motor_tau_s > 1.0:
+        raise ScenarioError(source, "model.overrides.motor_tau_s",
+                            f"{params.motor_tau_s:g} s is not a rotor's time constant (at most 1 s; hardware: ~0.015 s)")
     try:
         spc = scn.steps_per_ctrl(params.timestep_s)
     except ValueError as e:
@@ -161,6 +170,9 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
                         scn.termination.max_pendulum_angle_deg, scn.timing.duration_s, scn.timing.latency_steps)
     try:
         controller = registry.build(scn.controller, ctx)
+    except np.linalg.LinAlgError as e:  # e.g. a Riccati equation without a solution at this period
+        raise ScenarioError(source, "controller", f"the design failed ({e}) at timing.ctrl_dt_s = "
+                            f"{scn.timing.ctrl_dt_s:g} s; check the control period and the weights") from None
     except (ValueError, UnknownNameError) as e:  # UnknownNameError: e.g. kalman_Q naming d_x without disturbance states
         raise ScenarioError(source, "controller", str(e)) from None
     refs = scn.references
@@ -264,7 +276,8 @@ def run(setup: Setup, progress=None) -> Trajectory:
                 if n >= change:
                     F, Tq, change = dist.segment(n)
                     plant.set_wrench(F, Tq)
-                force[n], torque[n] = F, Tq
+                if dist.active:
+                    force[n], torque[n] = F, Tq
                 plant.step(1)
                 qpos[n + 1], qvel[n + 1] = data.qpos, data.qvel
             n_rec = (k + 1) * spc + 1

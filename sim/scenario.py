@@ -28,7 +28,8 @@ class ScenarioError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # NaN and inf are never a valid setting here (an open-ended step uses until_s: null)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _check_state_names(d: dict, what: str = "state") -> dict:
@@ -59,7 +60,14 @@ class Timing(_Strict):
     duration_s: PositiveFloat = 10.0
     ctrl_dt_s: PositiveFloat = 0.1
     physics_dt_s: Optional[PositiveFloat] = Field(None, description="override the MJCF timestep")
-    latency_steps: NonNegativeInt = Field(0, description="controller latency in control steps")
+    latency_steps: NonNegativeInt = Field(0, strict=True, description="controller latency in whole control periods")
+
+    @model_validator(mode="after")
+    def _latency_within_run(self):
+        if self.latency_steps * self.ctrl_dt_s >= self.duration_s:
+            raise ValueError(f"latency_steps = {self.latency_steps} ({self.latency_steps * self.ctrl_dt_s:g} s) "
+                             f"is not shorter than the run ({self.duration_s:g} s): no command would ever act")
+        return self
 
 
 class Actuators(_Strict):
@@ -291,11 +299,14 @@ class Scenario(_Strict):
         return round(n)
 
     def steps_per_record(self, physics_dt_s: float) -> int:
-        n_ctrl = self.steps_per_ctrl(physics_dt_s)
-        n = max(1, round(1.0 / (self.recording.rate_hz * physics_dt_s)))
-        if n_ctrl % n:
-            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz} must divide the physics rate into a divisor of the control period")
-        return n
+        """Physics steps between recorded samples: the nearest whole number to the recording period
+        (the trajectory keeps every physics step; the recording only decimates it, so any rate up to
+        the physics rate works with any control rate)."""
+        physics_hz = 1.0 / physics_dt_s
+        if self.recording.rate_hz > physics_hz * (1 + 1e-9):
+            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} exceeds the physics rate "
+                             f"{physics_hz:g} Hz (nothing happens between physics steps)")
+        return max(1, round(physics_hz / self.recording.rate_hz))
 
     def with_overrides(self, **changes: Any) -> "Scenario":
         data = self.model_dump(mode="python")

@@ -146,3 +146,110 @@ def test_precomputed_designs_leave_no_cache_miss_in_the_loop():
     tr = run(setup)
     assert tr.status == "ok" and np.all(tr.info["cache_hit"] == 1) and np.all(tr.info["relin_ms"] == 0)
     assert n_designs == len(setup.controller.cache) >= 15  # 0.1 rad/s at 0.005 rad/s per design
+
+
+# ---- actuator band, terminal cost, motor lag, latency ---------------------------------------------
+def _circle_scn(R=1.0, Om=1.0, dt=0.1, preset="physical", dur=6.0, actuators=None, overrides=None, latency=0,
+                ctrl=None, x0=None):
+    d = {"timing": {"duration_s": dur, "ctrl_dt_s": dt, "latency_steps": latency},
+         "model": {"preset": preset, "overrides": overrides or {}},
+         "x0": x0 if x0 is not None else {"r": 0.03},
+         "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+         "controller": {"type": "adaptive_mpc", **(ctrl or {})},
+         "recording": {"enabled": False, "rate_hz": 100}}
+    if actuators:
+        d["actuators"] = actuators
+    return scenario_from_dict(d)
+
+
+def test_the_scenario_band_bounds_the_qp_and_nothing_is_clipped_behind_its_back():
+    """band_N 0.06 on the physical preset (hardware 0.2-3.8 N): the QP's bounds are the band moved to
+    the nominal, the commands stay inside it (and reach it), and the runner never clips them."""
+    setup = build(_circle_scn(2.0, 1.0, actuators={"band_N": 0.06}))
+    c = setup.controller
+    tr = run(setup)
+    assert tr.status == "ok", tr.message
+    hover = setup.params.hover_thrust_N
+    for d in c.cache.values():
+        np.testing.assert_allclose(d.lo, hover - 0.06 - d.nom.thrust_N, atol=1e-12)
+        np.testing.assert_allclose(d.hi, hover + 0.06 - d.nom.thrust_N, atol=1e-12)
+    assert np.array_equal(tr.u_cmd_N, tr.u_applied_N)
+    assert np.abs(tr.u_cmd_N).max() <= 0.06 and np.abs(tr.u_cmd_N).max() > 0.06 - 1e-9  # the band was active
+    assert np.nansum(tr.info["qp_failed"]) == 0
+
+
+def test_a_circle_whose_nominal_leaves_the_band_is_refused_at_build(tmp_path):
+    from helpers import cli, write_yaml
+    # R = 2 m, Omega = 1.6 rad/s needs ~0.17 N above hover per rotor: inside the hardware band, not in +-0.06 N
+    with pytest.raises(ScenarioError, match="outside the actuator band") as e:
+        build(_circle_scn(2.0, 1.6, actuators={"band_N": 0.06}))
+    assert e.value.field == "controller"
+    # ... also when only a later part of the schedule leaves it (a ramp), before anything flies
+    with pytest.raises(ScenarioError, match="outside the actuator band"):
+        build(_circle_scn(2.0, {"ramp": {"start": 0.5, "end": 1.6, "t0_s": 1.0, "t1_s": 5.0}},
+                          actuators={"band_N": 0.06}))
+    path = write_yaml(tmp_path, {"timing": {"duration_s": 2.0}, "model": {"preset": "physical"},
+                                 "actuators": {"band_N": 0.06}, "controller": {"type": "adaptive_mpc"},
+                                 "references": {"circle": {"radius_m": 2.0, "omega_radps": 1.6, "start_on_circle": True}}})
+    r = cli("run", str(path), "--no-record", "--out", str(tmp_path))
+    err = r.stderr.strip()
+    assert r.returncode == 2 and len(err.splitlines()) == 1 and "controller" in err and "actuator band" in err, err
+
+
+def test_dare_terminal_cost_per_design_is_the_default():
+    import scipy.linalg
+    setup = build(_circle_scn(1.0, {"ramp": {"start": 1.0, "end": 1.02, "t1_s": 1.0}}, dur=1.0))
+    c = setup.controller
+    assert c.terminal == "dare"
+    run(setup)
+    assert len(c.cache) >= 2
+    for d in c.cache.values():  # each design carries the DARE of its own (A, B, Q, R)
+        P = scipy.linalg.solve_discrete_are(d.A, d.B, c.Q, c.R)
+        np.testing.assert_allclose(d.P, P, rtol=1e-8, atol=1e-8 * np.abs(P).max())
+    P20 = build(_circle_scn(1.0, 1.0, ctrl={"terminal_cost": 20.0})).controller.cache
+    assert all(np.array_equal(d.P, 20 * np.eye(16)) for d in P20.values())
+
+
+def test_paper_setting_needs_dare_at_50_hz():
+    """P = 20 I with N = 20 is a 0.4 s horizon at 50 Hz: it falls on the Fig 14 circle; the DARE
+    terminal cost balances it with the same N (and at 100 Hz)."""
+    base = dict(R=2.0, Om=1.0, preset="paper", dur=6.0)
+    tr = run(build(_circle_scn(dt=0.02, ctrl={"terminal_cost": 20.0}, **base)))
+    assert tr.status == "fell"
+    for dt in (0.1, 0.02, 0.01):
+        tr = run(build(_circle_scn(dt=dt, **base)))
+        assert tr.status == "ok" and np.abs(tr.info["radial_error_m"][-10:]).max() < 0.05, (dt, tr.message)
+        assert np.array_equal(tr.u_cmd_N, tr.u_applied_N)  # the +-0.1 N band is respected
+
+
+def test_motor_lag_model_has_20_states_relative_to_the_nominal_thrusts():
+    lag = {"motor_tau_s": 0.05}
+    c = build(_circle_scn(1.0, 3.0, dt=0.02, overrides=lag)).controller
+    d = next(iter(c.cache.values()))
+    assert c.n == 20 and d.A.shape == (20, 20) and d.B.shape == (20, 4)
+    assert np.allclose(d.A[16:, 16:], np.exp(-0.02 / 0.05) * np.eye(4)) and np.allclose(d.A[16:, :16], 0)
+    assert build(_circle_scn(1.0, 3.0, dt=0.02, overrides=lag, ctrl={"model_motor_lag": False})).controller.n == 16
+    # a 50 ms lag at 50 Hz: the lag model balances, the 16-state design does not
+    tr = run(build(_circle_scn(1.0, 3.0, dt=0.02, overrides=lag, x0={"r": 0.02})))
+    assert tr.status == "ok", tr.message
+    tr = run(build(_circle_scn(1.0, 3.0, dt=0.02, overrides=lag, x0={"r": 0.02}, ctrl={"model_motor_lag": False})))
+    assert tr.status != "ok"
+
+
+@pytest.mark.parametrize("dt, latency", [(0.1, 1), (0.02, 2)])
+def test_latency_is_predicted_through_the_commands_in_flight(dt, latency):
+    kw = dict(R=1.0, Om=2.0, dt=dt, latency=latency, x0={"r": 0.02})
+    tr = run(build(_circle_scn(**kw)))
+    assert tr.status == "ok", tr.message
+    assert np.abs(tr.info["radial_error_m"][-5:]).max() < 0.02
+    assert run(build(_circle_scn(**kw, ctrl={"compensate_latency": False}))).status != "ok"
+
+
+def test_nonlinear_latency_predictor_holds_10_hz_with_latency_at_high_rate():
+    """Measured limit of the linear prediction: at 10 Hz with one period (100 ms) of latency, Omega =
+    4.17 rad/s falls (the per-design linear model mispredicts the large first transients); predicting
+    with the nonlinear model balances it."""
+    kw = dict(R=0.5, Om=4.17, dt=0.1, latency=1, x0={"r": 0.02})
+    assert run(build(_circle_scn(**kw))).status == "fell"
+    tr = run(build(_circle_scn(**kw, ctrl={"latency_predictor": "nonlinear"})))
+    assert tr.status == "ok" and np.abs(tr.info["radial_error_m"]).max() < 0.2, tr.message

@@ -206,3 +206,27 @@ def test_motor_lag_model_needs_a_lagging_plant():
     from sim.scenario import ScenarioError
     with pytest.raises(ScenarioError, match="model_motor_lag"):
         build(scenario_from_dict({"controller": {"type": "lqr", "model_motor_lag": True}}))
+
+
+AGGRESSIVE_MPC = {"type": "mpc", "horizon": 20, "Q": {"scale": 10.0, "x": 300.0, "y": 300.0}, "R": 1.0}
+
+
+@pytest.mark.parametrize("yaw", [2.0, 3.0, -3.0])
+@pytest.mark.parametrize("case", ["mpc", "output_mpc"])
+def test_turning_while_translating_balances(case, yaw):
+    """A yaw step of 2-3 rad together with a 1.4 m translation, on the aggressive tunings (x, y weighted
+    300): balanced and settled, because the yaw error the design sees is limited (0.5 rad by default)
+    and the turn runs at a bounded rate. Unlimited, the same runs fall (the audit's reproduction)."""
+    if case == "mpc":
+        d = {"model": {"preset": "paper"}, "timing": {"duration_s": 14.0}, "controller": dict(AGGRESSIVE_MPC),
+             "references": {"setpoints": [{"at_s": 1.0, "x": 1.0, "y": -1.0, "alpha": yaw}]}}
+    else:
+        d = _paper("fig11_output_mpc_xy_yaw_step", timing={"duration_s": 16.0})
+        d["references"]["setpoints"][0]["alpha"] = yaw
+    tr, m = _go(d)
+    assert m["status"] == "ok", m["message"]
+    assert np.abs(tr.state("alphadot")).max() < 1.0
+    assert abs(wrap_angle(tr.state("alpha")[-1] - yaw)) < 0.01
+    d["controller"]["max_yaw_error_rad"] = 10.0
+    _, m_free = _go(d)
+    assert m_free["status"] == "fell"

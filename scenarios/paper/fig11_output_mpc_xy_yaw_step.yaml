@@ -35,10 +35,10 @@ references:
 expect:
   status: ok
   max_abs_input_N: {max: 0.100001}
-  wind_windows.1.end_error_m: {max: 0.003811}
+  wind_windows.1.end_error_m: {max: 0.003685}
   wind_windows.1.d_hat_settling_s: {max: 1.650001}
-  steps.0.settling_time_s.alpha: {max: 4.1072}
-  final_abs_error.x: {max: 0.004619}
-  final_abs_error.y: {max: 0.002645}
-  final_abs_error.alpha: {max: 0.00107}
+  steps.0.settling_time_s.alpha: {max: 4.8684}
+  final_abs_error.x: {max: 0.004618}
+  final_abs_error.y: {max: 0.002646}
+  final_abs_error.alpha: {max: 0.001073}
   controller.ots_infeasible.sum: {max: 0.0}

@@ -17,7 +17,7 @@ controller:
   horizon: 20
   Q: 15.0
   R: 0.8
-  terminal_cost: 20.0
+  terminal_cost: 20.0   # the paper's P = 20 I, kept explicit: the default is now dare (needed at 50/100 Hz)
   adaptive: false
 expect:
   status: fell

@@ -1,0 +1,124 @@
+"""The adaptive MPC's flight envelope on the MuJoCo plant: control rates 10 / 50 / 100 Hz (physics 2 ms),
+the physical preset (hardware band 0.2-3.8 N per rotor), radii 0.1-2 m, rates up to the pendulum's
+natural rate sqrt(g/L) = 4.17 rad/s where an equilibrium exists, with and without a 15 ms motor lag
+and one control period of latency; and the paper preset (+-0.1 N) on the Fig 14 circle.
+
+Every run starts on the nominal circle with the pendulum pushed 2 cm outwards (6 s; 10 s at 10 Hz,
+whose transients with latency are slower). A circle without an equilibrium inside the limits is
+refused at build, never flown. Two measured limits: with a 100 ms latency (10 Hz, one period) the
+linear prediction through the command in flight falls from Omega = 3.3 / 3.6 / 3.7 / 2.6 rad/s at
+R = 0.5 / 1 / 0.1 / 2 m, so these runs use ``latency_predictor: nonlinear`` (the linear failure is
+pinned in ``tests/test_adaptive.py``); and a circle within ~1 deg of the 50 deg termination (R = 2 m,
+Omega = 2.7 rad/s: the nominal lean is 49.4 deg) falls from the 2 cm push at every rate, so the
+samples keep the nominal lean <= 47.5 deg.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from controllers.circle import CircleError, nominal
+from sim.params import make_params
+from sim.runner import build, run
+from sim.scenario import ScenarioError, load_scenario, scenario_from_dict
+
+RATES = {10: 0.1, 50: 0.02, 100: 0.01}
+TAU = 0.015
+PHYSICAL = make_params("physical")
+
+
+def _scenario(hz, R, Om, lag=False, latency=0, preset="physical", actuators=None):
+    ctrl = {"type": "adaptive_mpc"}
+    if hz == 10 and latency:
+        ctrl["latency_predictor"] = "nonlinear"
+    dur = 10.0 if hz == 10 else 6.0
+    d = {"timing": {"duration_s": dur, "ctrl_dt_s": RATES[hz], "latency_steps": latency},
+         "model": {"preset": preset, "overrides": {"motor_tau_s": TAU} if lag else {}},
+         "x0": {"r": 0.02},
+         "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+         "controller": ctrl,
+         "recording": {"enabled": False, "rate_hz": 100}}
+    if actuators:
+        d["actuators"] = actuators
+    return scenario_from_dict(d)
+
+
+def _check_balanced(tr, what):
+    """Status ok, radial and altitude errors bounded over the run and settling in its last second
+    (measured maxima over the grid: 0.27 m radial, 0.28 m altitude, at 10 Hz with latency)."""
+    assert tr.status == "ok", (what, tr.message)
+    rad, alt = np.abs(tr.info["radial_error_m"]), np.abs(tr.info["altitude_error_m"])
+    assert rad.max() < 0.35 and alt.max() < 0.35, (what, rad.max(), alt.max())
+    last = tr.tc_s >= tr.tc_s[-1] - 1.0
+    assert rad[last].max() < 0.1 and alt[last].max() < 0.1, (what, rad[last].max(), alt[last].max())
+    if not tr.u_cmd_N.size or np.isnan(tr.u_cmd_N).any():
+        return
+    lo, hi = tr.u_lower_N, tr.u_upper_N
+    assert np.all(tr.u_cmd_N >= lo) and np.all(tr.u_cmd_N <= hi), what  # never clipped by the runner
+
+
+# the edges of the envelope: the smallest and largest radius at the natural rate, the largest radius at
+# (almost) the largest lean that still balances, a slow large circle and a middle one
+EDGES = [(0.1, 4.17), (1.0, 4.17), (2.0, 2.6), (2.0, 0.5), (0.5, 3.0)]
+
+
+@pytest.mark.parametrize("lag, latency", [(False, 0), (True, 1)], ids=["ideal", "lag+latency"])
+@pytest.mark.parametrize("R, Om", EDGES, ids=[f"R{R}-Om{Om}" for R, Om in EDGES])
+@pytest.mark.parametrize("hz", sorted(RATES), ids=[f"{hz}Hz" for hz in sorted(RATES)])
+def test_envelope_edges_balance(hz, R, Om, lag, latency):
+    tr = run(build(_scenario(hz, R, Om, lag, latency)))
+    _check_balanced(tr, (hz, R, Om, lag, latency))
+
+
+def _lean_deg(R, Om):
+    try:
+        n = nominal(PHYSICAL, R, Om)
+    except CircleError:
+        return math.inf
+    return math.degrees(math.asin(abs(n.p0_m) / PHYSICAL.pendulum_length_m))
+
+
+@settings(max_examples=16, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(hz=st.sampled_from(sorted(RATES)), R=st.floats(0.1, 2.0), Om=st.floats(0.0, 4.17),
+       lag=st.booleans(), latency=st.sampled_from([0, 1]))
+def test_sampled_circles_inside_the_envelope_balance(hz, R, Om, lag, latency):
+    assume(_lean_deg(R, Om) <= 47.5)  # margin to the 50 deg termination (the 2 cm push)
+    tr = run(build(_scenario(hz, R, Om, lag, latency)))
+    _check_balanced(tr, (hz, R, Om, lag, latency))
+
+
+@pytest.mark.parametrize("R, Om, actuators, field, words", [
+    (2.0, 3.0, None, "references.circle", "no equilibrium within the pendulum limit"),   # leans 55 deg
+    (2.0, 4.17, None, "references.circle", "no equilibrium within the pendulum limit"),  # leans 69 deg
+    (1.0, 4.17, {"band_N": 0.5}, "controller", "outside the actuator band"),  # needs +1.3 N per rotor
+    (1.0, 4.17, {"upper_N": 1.0}, "controller", "outside the actuator band"),
+])
+def test_circles_outside_the_envelope_are_refused_at_build(R, Om, actuators, field, words):
+    with pytest.raises(ScenarioError, match=words) as e:
+        build(_scenario(50, R, Om, actuators=actuators))
+    assert e.value.field == field
+
+
+@pytest.mark.parametrize("hz", [10, 50])
+def test_paper_preset_flies_the_fig14_ramp(hz):
+    """The paper's +-0.1 N band on the Fig 14 scenario (R = 2 m, 1 m altitude, 3 cm push, Omega ramps
+    0.5 -> 1.2 rad/s over 5-35 s) with the default DARE terminal cost, at 10 and 50 Hz (measured late
+    RMS radial error 5.6 / 4.7 mm)."""
+    from sim.paths import scenarios_dir
+
+    d = load_scenario(scenarios_dir() / "paper/fig14_adaptive_circle.yaml").model_dump(mode="json")
+    d["timing"]["ctrl_dt_s"] = RATES[hz]
+    d["controller"]["terminal_cost"] = "dare"
+    d["controller"]["quantum_omega_radps"] = 0.02  # 36 designs on the ramp instead of 141: a short test
+    d["expect"] = {}
+    tr = run(build(scenario_from_dict(d)))
+    assert tr.status == "ok", tr.message
+    late = tr.tc_s >= 10.0
+    assert np.sqrt(np.mean(tr.info["radial_error_m"][late] ** 2)) < 0.02
+    assert np.sqrt(np.mean(tr.info["altitude_error_m"][late] ** 2)) < 0.02
+    assert np.array_equal(tr.u_cmd_N, tr.u_applied_N) and np.all(np.abs(tr.u_cmd_N) <= tr.u_upper_N)

@@ -1,0 +1,127 @@
+"""The documented operating envelope (docs/envelope.md, data in sim/envelope.json, from
+``python scripts/measure_envelope.py``) holds beyond the cases it was measured on: any heading, other
+small offsets, any compatible recording rate, other noise seeds. Inside the envelope a run balances;
+outside it the case is only recorded (``hypothesis`` event), never asserted to fall.
+
+Runs are short (6 s) and examples few per controller, so the file takes well under a minute on 2 cores."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import strategies as st
+
+from sim import envelope as E
+
+DURATION_S = 6.0
+FINAL_BOUND_M = 0.05   # bounded error: position error at the end of the 6 s run
+PEAK_BOUND_M = 0.6     # ... and over the run (the start is at most 0.28 m off)
+YAW_BOUND_RAD = 0.05
+FALL_DEG = 50.0
+
+
+@st.composite
+def cases(draw, controller: str) -> dict:
+    rate = draw(st.sampled_from(E.RATES_HZ))
+    spc = E.PHYSICS_HZ // rate  # physics steps per control period
+    div = draw(st.sampled_from([d for d in range(1, spc + 1) if spc % d == 0]))
+    return {
+        "controller": controller,
+        "preset": draw(st.sampled_from(E.PRESETS)),
+        "rate_hz": rate,
+        "record_hz": E.PHYSICS_HZ / div,  # a recording period that divides the control period
+        "latency_steps": draw(st.integers(0, E.latencies(rate)[-1])),
+        "motor_tau_s": draw(st.sampled_from([0.0, 0.015, 0.03])),
+        "heading": draw(st.floats(-math.pi, math.pi, exclude_min=True)),
+        "x0": {"r": draw(st.floats(-0.02, 0.02)), "s": draw(st.floats(-0.02, 0.02)),
+               "x": draw(st.floats(-0.2, 0.2)), "y": draw(st.floats(-0.2, 0.2))},
+        "seed": draw(st.integers(0, 2**16)) if controller == "output_mpc" else 0,
+    }
+
+
+def _scenario(c: dict) -> dict:
+    if c["controller"] == "output_mpc":
+        # the measured tuning, sensors and noise; its first (1 s) wind window, no step
+        return E.output_mpc_case(c["preset"], c["rate_hz"], c["latency_steps"], c["motor_tau_s"], c["seed"],
+                                 duration_s=DURATION_S, heading=c["heading"], x0=c["x0"],
+                                 windows=[[1.0, 2.0]], setpoints=[], record_hz=c["record_hz"])
+    return E.regulation_case(c["controller"], c["preset"], c["rate_hz"], c["latency_steps"], c["motor_tau_s"],
+                             heading=c["heading"], x0=c["x0"], duration_s=DURATION_S, step=None,
+                             record_hz=c["record_hz"])
+
+
+def test_the_envelope_table_is_loaded_and_complete():
+    cells = [(c, p, r, t) for c in E.CONTROLLERS for p in E.PRESETS for r in E.RATES_HZ for t in E.MOTOR_TAUS_MS]
+    assert set(E.ENVELOPE) == set(cells), "sim/envelope.json is missing or stale: run scripts/measure_envelope.py"
+
+
+def _check_inside(controller: str, c: dict) -> None:
+    inside = E.within(controller, c["preset"], c["rate_hz"], c["latency_steps"], c["motor_tau_s"])
+    cell = f"{c['preset']} {c['rate_hz']} Hz, lag {1e3 * c['motor_tau_s']:g} ms, latency {c['latency_steps']}"
+    if not inside:
+        event(f"outside the documented envelope: {cell}")
+        assume(False)
+    event(f"inside: {cell}")
+    m = E.run_case(_scenario(c))
+    assert m["status"] == "ok", (c, m["message"])
+    assert m["peak_pendulum_angle_deg"] < FALL_DEG
+    fe, pe = m["final_abs_error"], m["max_abs_error"]
+    assert max(fe["x"], fe["y"], fe["z"]) < FINAL_BOUND_M, (c, fe)
+    assert fe["alpha"] < YAW_BOUND_RAD, (c, fe)
+    assert max(pe["x"], pe["y"], pe["z"]) < PEAK_BOUND_M, (c, pe)
+
+
+SETTINGS = dict(deadline=None, database=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+
+
+@pytest.mark.parametrize("controller", E.REGULATION_CONTROLLERS)
+@settings(max_examples=6, **SETTINGS)
+@given(data=st.data())
+def test_inside_the_envelope_a_regulation_run_balances(controller, data):
+    _check_inside(controller, data.draw(cases(controller), label="case"))
+
+
+@settings(max_examples=5, **SETTINGS)
+@given(c=cases("output_mpc"))
+def test_inside_the_envelope_an_output_mpc_run_balances(c):
+    _check_inside("output_mpc", c)
+
+
+@pytest.mark.parametrize("preset", E.PRESETS)
+@pytest.mark.parametrize("controller", E.CONTROLLERS)
+def test_every_controller_survives_at_10hz_without_latency_or_lag(controller, preset):
+    """The sanity anchor: the documented cell (10 Hz, latency 0, no lag) is inside, and the measured
+    case (every seed for output_mpc) passes the envelope's criterion when re-run."""
+    assert E.within(controller, preset, 10, 0, 0.0)
+    seeds = E.OUTPUT_MPC_SEEDS if controller == "output_mpc" else (0,)
+    for seed in seeds:
+        m = E.run_case(E.measured_case(controller, preset, 10, 0, 0.0, seed))
+        ok, why = E.verdict(controller, m)
+        assert ok, (seed, why)
+
+
+def test_within_rejects_cases_outside_the_envelope():
+    """The table is not vacuous: 10 Hz with 300 ms latency is outside for every controller,
+    unmeasured rates, lags and latencies are outside, and the first documented failure really fails
+    when re-run."""
+    for c in E.CONTROLLERS:
+        for p in E.PRESETS:
+            assert not E.within(c, p, 10, 3, 0.0), (c, p)
+    assert not E.within("lqr", "paper", 25, 0, 0.0)        # rate not measured
+    assert not E.within("lqr", "paper", 50, 0, 0.02)       # lag not measured
+    assert not E.within("lqr", "paper", 50, 11, 0.0)       # latency beyond the measured range (200 ms)
+    assert not E.within("lqr", "paper", 50, -1, 0.0)
+    assert not E.within("adaptive_mpc", "paper", 10, 0, 0.0)
+    assert not E.within("lqr", "lab", 10, 0, 0.0)
+    assert E.within("lqr", "paper", 50, 3, 0.015) == ((E.max_latency("lqr", "paper", 50, 0.015) or -1) >= 3)
+    # the boundary is real: the first cell outside at latency max+1 fails the criterion on the plant
+    ctrl, preset, rate, tau_ms = next(k for k in sorted(E.ENVELOPE) if k[0] != "output_mpc"
+                                      and (E.ENVELOPE[k] is None or E.ENVELOPE[k] < E.latencies(k[2])[-1]))
+    documented = E.ENVELOPE[(ctrl, preset, rate, tau_ms)]
+    measured = E.latencies(rate)
+    lat = measured[0] if documented is None else measured[measured.index(documented) + 1]
+    m = E.run_case(E.measured_case(ctrl, preset, rate, lat, tau_ms / 1000.0))
+    ok, why = E.verdict(ctrl, m)
+    assert not ok, (ctrl, preset, rate, tau_ms, lat, why)
