@@ -57,18 +57,23 @@ class CommandPipeline:
     the input the plant applies over the coming period (what an estimator should be told next).
     """
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, latency_steps: int, u_lower, u_upper, n_plant: int = 16):
+    def __init__(self, A: np.ndarray, B: np.ndarray, latency_steps: int, u_lower, u_upper, n_plant: int = 16,
+                 u_initial=None):
         self.A, self.B = np.asarray(A, float), np.asarray(B, float)
         self.L = int(latency_steps)
         self.n, self.m = self.B.shape
         self.n_plant = n_plant
         self.u_lower, self.u_upper = np.asarray(u_lower, float), np.asarray(u_upper, float)
+        # the command held before t = 0 (what the plant's queue and motors start with): hover, or the
+        # nominal thrusts of a run that starts on a circle
+        self.u_initial = np.zeros(self.m) if u_initial is None else np.asarray(u_initial, float)
         self.reset()
 
     def reset(self) -> None:
-        self._queue: deque[np.ndarray] = deque([np.zeros(self.m)] * self.L)
-        self.applied = np.zeros(self.m)  # input applied over the period that just ended
-        self._f = np.zeros(self.n - self.n_plant)  # modelled motor thrusts now
+        self._queue: deque[np.ndarray] = deque([self.u_initial.copy() for _ in range(self.L)])
+        self.applied = self.u_initial.copy()  # input applied over the period that just ended
+        nf = self.n - self.n_plant
+        self._f = self.u_initial[:nf].copy() if nf else np.zeros(0)  # modelled motor thrusts now
 
     @property
     def pending(self) -> list[np.ndarray]:

@@ -92,7 +92,7 @@ class AdaptiveCircleMPC:
                  quantum: tuple[float, float] = (0.01, 0.005), initial: tuple[float, float] = (0.0, 0.0),
                  max_pendulum_angle_deg: float = 50.0, solver: str = "daqp",
                  u_lower=None, u_upper=None, motor_lag: bool = False, latency_steps: int = 0,
-                 predictor: str = "linear"):
+                 predictor: str = "linear", u_initial=None):
         self.params, self.dt_s, self.N = params, dt_s, horizon
         self.motor_lag = bool(motor_lag)
         if self.motor_lag and not params.motor_tau_s > 0:
@@ -126,7 +126,8 @@ class AdaptiveCircleMPC:
             Am, Bm = zoh(lag.A, lag.B, dt_s)
         else:
             Am, Bm = np.zeros((16, 16)), np.zeros((16, 4))
-        self.pipeline = CommandPipeline(Am, Bm, latency_steps, self.u_lower, self.u_upper, n_plant=16)
+        self.pipeline = CommandPipeline(Am, Bm, latency_steps, self.u_lower, self.u_upper, n_plant=16,
+                                        u_initial=u_initial)
 
     def reset(self) -> None:
         self.estimator.reset()

@@ -37,6 +37,7 @@ class DesignContext:
     max_pendulum_angle_deg: float = 50.0
     duration_s: float = 0.0  # the run's length (for designs precomputed over a schedule)
     latency_steps: int = 0
+    u_initial_N: np.ndarray | None = None  # (4,) command held before t = 0 (hover deviation; None: 0)
 
     def motor_lag(self, requested: bool | None) -> bool:
         """Whether to design on the motor-lag model: ``requested``, or by default whenever the plant
@@ -58,7 +59,7 @@ class DesignContext:
         """The controller's copy of its commands in flight on ``model`` (latency 0 when not
         ``compensate``: the loop then ignores the delay, as a design blind to it would)."""
         return CommandPipeline(model.A, model.B, self.latency_steps if compensate else 0,
-                               self.u_lower_N, self.u_upper_N, n_plant)
+                               self.u_lower_N, self.u_upper_N, n_plant, self.u_initial_N)
 
     def constrained_states(self) -> tuple[list[str], np.ndarray]:
         """Names and bounds (|x_i| <= b_i) of the scenario's constrained states."""

@@ -298,7 +298,8 @@ def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
                              PassThroughEstimator(ctx.channels), cfg.adaptive,
                              (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver,
                              ctx.u_lower_N, ctx.u_upper_N, ctx.motor_lag(cfg.model_motor_lag),
-                             ctx.latency_steps if cfg.compensate_latency else 0, cfg.latency_predictor)
+                             ctx.latency_steps if cfg.compensate_latency else 0, cfg.latency_predictor,
+                             ctx.u_initial_N)
     ctrl.design(*initial)  # build the first model now: errors surface at build time
     if cfg.adaptive:  # every circle of the schedule must have a nominal inside the band (sampled + breakpoints)
         t = [np.linspace(0.0, ctx.duration_s, 41)]

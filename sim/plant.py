@@ -28,14 +28,16 @@ class Plant:
         self.dt_s = float(self.model.opt.timestep)
 
     # ---- state ---------------------------------------------------------------------------
-    def reset(self, x0: np.ndarray) -> None:
-        """Start at 16-state ``x0`` with hover thrust (motor states at hover too) and no wrench."""
+    def reset(self, x0: np.ndarray, thrust_N: np.ndarray | None = None) -> None:
+        """Start at 16-state ``x0`` holding ``thrust_N`` (4,) N per rotor (default hover; the motor
+        states start there too) and no wrench."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[:], d.qvel[:] = self.map.to_mujoco(np.asarray(x0, float))
-        d.ctrl[self._act] = self.params.hover_thrust_N
+        thrust = np.full(4, self.params.hover_thrust_N) if thrust_N is None else np.asarray(thrust_N, float)
+        d.ctrl[self._act] = thrust
         if m.na:
-            d.act[:] = self.params.hover_thrust_N  # else the motors start from zero thrust
+            d.act[:] = thrust  # else the motors start from zero thrust
         mujoco.mj_forward(m, d)
 
     @property

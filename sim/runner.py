@@ -39,6 +39,7 @@ class Setup:
     controller: Controller
     context: DesignContext
     x0: np.ndarray
+    u_initial_N: np.ndarray  # (4,) thrust deviation held before t = 0 (queue and motors start with it)
     steps_per_ctrl: int
     steps_per_record: int
     n_ctrl: int
@@ -98,9 +99,10 @@ def score(setup: "Setup", tr: Trajectory) -> dict:
     return m
 
 
-def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray) -> np.ndarray:
+def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reject circles without an equilibrium (pendulum or thrust limits) anywhere on the schedule;
-    return the initial state (on the nominal circle if ``start_on_circle``)."""
+    return the initial state (on the nominal circle if ``start_on_circle``) and the thrust deviation
+    held before t = 0 (the nominal thrusts on the circle, else hover)."""
     from controllers.circle import C_to_world, CircleError, nominal
     from sim import schedule
 
@@ -113,12 +115,12 @@ def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray
     except CircleError as e:
         raise ScenarioError(source, "references.circle", str(e)) from None
     if not c.start_on_circle:
-        return x0
+        return x0, np.zeros(4)
     Om0 = float(Oms[0]) if c.start_s <= 0 else 0.0
     nom = nominal(params, float(Rs[0]), Om0, 0.0, scn.termination.max_pendulum_angle_deg)
     xc = nom.x + x0
     xc[STATES.index("z")] += float(schedule.evaluate(c.altitude_m, 0.0))
-    return C_to_world(xc, 0.0, Om0)
+    return C_to_world(xc, 0.0, Om0), np.asarray(nom.thrust_N, float) - params.hover_thrust_N
 
 
 def build(scn: Scenario, source: str = "<scenario>") -> Setup:
@@ -154,9 +156,10 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
     sensor_rng, *dist_rngs = root.spawn(1 + len(scn.disturbances))
 
     x0 = STATES.vector(scn.x0)
+    u_initial = np.zeros(4)
     circle = scn.references.circle
     if circle is not None:
-        x0 = _check_circle(scn, params, source, x0)
+        x0, u_initial = _check_circle(scn, params, source, x0)
     plant = Plant(params)
     try:
         plant.map.to_mujoco(x0)
@@ -167,7 +170,8 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
         raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
     sensors = _sensors(scn, sensor_rng)
     ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints), circle,
-                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s, scn.timing.latency_steps)
+                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s, scn.timing.latency_steps,
+                        u_initial)
     try:
         controller = registry.build(scn.controller, ctx)
     except np.linalg.LinAlgError as e:  # e.g. a Riccati equation without a solution at this period
@@ -183,7 +187,7 @@ def build(scn: Scenario, source: str = "<scenario>") -> Setup:
     disturbances = _disturbances(scn, dist_rngs)
     disturbances.bind(plant.dt_s)
     return Setup(scn, source, params, plant, sensors, disturbances, reference, controller,
-                 ctx, x0, spc, spr, n_ctrl)
+                 ctx, x0, u_initial, spc, spr, n_ctrl)
 
 
 def run(setup: Setup, progress=None) -> Trajectory:
@@ -222,12 +226,12 @@ def run(setup: Setup, progress=None) -> Trajectory:
     bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
     pend_id = plant.model.body("pendulum").id
     data = plant.data
-    latency = deque([np.zeros(4)] * scn.timing.latency_steps)
+    latency = deque([setup.u_initial_N.copy() for _ in range(scn.timing.latency_steps)])
     dist = setup.disturbances
     F = Tq = np.zeros(3)
     change = 0 if dist.active else 1 << 62  # next physics step at which the wrench may change
 
-    plant.reset(setup.x0)
+    plant.reset(setup.x0, hover + setup.u_initial_N)
     setup.sensors.reset()
     dist.reset()
     setup.controller.reset()

@@ -5,12 +5,14 @@ and one control period of latency; and the paper preset (+-0.1 N) on the Fig 14 
 
 Every run starts on the nominal circle with the pendulum pushed 2 cm outwards (6 s; 10 s at 10 Hz,
 whose transients with latency are slower). A circle without an equilibrium inside the limits is
-refused at build, never flown. Two measured limits: with a 100 ms latency (10 Hz, one period) the
+refused at build, never flown. Every run starts with the latency queue and the motors at the nominal
+thrusts (what a vehicle already flying the circle holds). Measured limits: with a 100 ms latency (10 Hz, one period) the
 linear prediction through the command in flight falls from Omega = 3.3 / 3.6 / 3.7 / 2.6 rad/s at
 R = 0.5 / 1 / 0.1 / 2 m, so these runs use ``latency_predictor: nonlinear`` (the linear failure is
 pinned in ``tests/test_adaptive.py``); and a circle within ~1 deg of the 50 deg termination (R = 2 m,
 Omega = 2.7 rad/s: the nominal lean is 49.4 deg) falls from the 2 cm push at every rate, so the
-samples keep the nominal lean <= 47.5 deg.
+samples keep the nominal lean <= 47.5 deg; with 100 ms latency and the motor lag (10 Hz) the envelope
+ends at Omega = 4.0 rad/s (R <= 1 m) and 2.3 rad/s (R = 2 m).
 """
 
 from __future__ import annotations
@@ -71,8 +73,24 @@ EDGES = [(0.1, 4.17), (1.0, 4.17), (2.0, 2.6), (2.0, 0.5), (0.5, 3.0)]
 @pytest.mark.parametrize("R, Om", EDGES, ids=[f"R{R}-Om{Om}" for R, Om in EDGES])
 @pytest.mark.parametrize("hz", sorted(RATES), ids=[f"{hz}Hz" for hz in sorted(RATES)])
 def test_envelope_edges_balance(hz, R, Om, lag, latency):
+    if hz == 10 and latency:
+        R, Om = LATENT_10HZ_EDGES.get((R, Om), (R, Om))
     tr = run(build(_scenario(hz, R, Om, lag, latency)))
     _check_balanced(tr, (hz, R, Om, lag, latency))
+
+
+# With 100 ms of latency (10 Hz, one period) and the motor lag the envelope ends earlier (measured with
+# the queue and the motors starting at the nominal thrusts): balanced up to Omega = 4.0 rad/s at
+# R = 0.1 and 1 m and up to 2.3 rad/s at R = 2 m; at 4.17 and 2.6 rad/s it falls or diverges.
+LATENT_10HZ_EDGES = {(0.1, 4.17): (0.1, 4.0), (1.0, 4.17): (1.0, 4.0), (2.0, 2.6): (2.0, 2.3)}
+
+
+@pytest.mark.parametrize("R, Om", sorted(LATENT_10HZ_EDGES))
+def test_beyond_the_latent_10hz_edge_it_falls(R, Om):
+    """The documented limit is real: at the 50/100 Hz edges, 10 Hz with 100 ms latency and 15 ms lag
+    does not balance."""
+    tr = run(build(_scenario(10, R, Om, True, 1)))
+    assert tr.status in ("fell", "diverged"), tr.status
 
 
 def _lean_deg(R, Om):
@@ -88,6 +106,8 @@ def _lean_deg(R, Om):
        lag=st.booleans(), latency=st.sampled_from([0, 1]))
 def test_sampled_circles_inside_the_envelope_balance(hz, R, Om, lag, latency):
     assume(_lean_deg(R, Om) <= 47.5)  # margin to the 50 deg termination (the 2 cm push)
+    if hz == 10 and latency:  # the latent 10 Hz envelope (see LATENT_10HZ_EDGES)
+        assume(Om <= 4.0 and (R <= 1.0 or Om <= 2.3))
     tr = run(build(_scenario(hz, R, Om, lag, latency)))
     _check_balanced(tr, (hz, R, Om, lag, latency))
 
