@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -78,6 +79,14 @@ def cost_design(cfg, model: LinearModel):
     tc = getattr(cfg, "terminal_cost", "dare")
     P = gain.P if tc == "dare" else pad_states(float(tc) * np.eye(STATES.size), model.n)
     return Q, R, gain, getattr(cfg, "terminal_scale", 1.0) * P
+
+
+def horizon_steps(cfg, ctrl_dt_s: float) -> int:
+    """The prediction horizon in control steps: ``horizon_s`` (seconds) when given, else ``horizon``."""
+    horizon_s = getattr(cfg, "horizon_s", None)
+    if horizon_s is None:
+        return int(cfg.horizon)
+    return max(1, math.ceil(horizon_s / ctrl_dt_s - 1e-9))
 
 
 def pad_states(W: np.ndarray, n: int) -> np.ndarray:

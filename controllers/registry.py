@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, StrictBool, field_validator
 
 from controllers.base import Controller, PassThroughEstimator
-from controllers.design import DesignContext, cost_design, weight_matrix
+from controllers.design import DesignContext, cost_design, horizon_steps, weight_matrix
 from controllers.feedback import HoverFeedback
 from controllers.linear_model import LinearModel
 from controllers.lqr import LQRController
@@ -104,7 +104,9 @@ class MPCConfig(ControllerConfig):
     within the thrust band, the scenario's ``constraints:`` on states (softened, exact penalty)."""
 
     type: Literal["mpc"] = "mpc"
-    horizon: PositiveInt = 20
+    horizon: PositiveInt = Field(20, description="prediction horizon in control steps (see horizon_s)")
+    horizon_s: Optional[PositiveFloat] = Field(
+        None, description="prediction horizon in seconds; overrides horizon: N = ceil(horizon_s / ctrl_dt_s)")
     Q: Weight = 10.0
     R: Weight = 0.1
     terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(
@@ -156,7 +158,7 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
     cls = SparseQP if formulation == "sparse" else PredictionQP
 
     def make(soft: bool):
-        return cls(model.A, model.B, Qm, Rm, P, cfg.horizon, gain.K, ctx.u_lower_N,
+        return cls(model.A, model.B, Qm, Rm, P, horizon_steps(cfg, ctx.ctrl_dt_s), gain.K, ctx.u_lower_N,
                    ctx.u_upper_N, STATES.indices(names), -bounds, bounds, terminal=terminal,
                    soft_weight=cfg.soft_weight, solver=cfg.solver, soft=soft)
 
@@ -176,7 +178,9 @@ class OutputMPCConfig(ControllerConfig):
     tracking MPC. Measured channels come from ``sensors.channels``."""
 
     type: Literal["output_mpc"] = "output_mpc"
-    horizon: PositiveInt = 20
+    horizon: PositiveInt = Field(20, description="prediction horizon in control steps (see horizon_s)")
+    horizon_s: Optional[PositiveFloat] = Field(
+        None, description="prediction horizon in seconds; overrides horizon: N = ceil(horizon_s / ctrl_dt_s)")
     Q: Weight = 10.0
     R: Weight = 1.0
     terminal_cost: Union[Literal["dare"], PositiveFloat] = "dare"
@@ -237,7 +241,7 @@ def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
     Qm, Rm, gain, P = cost_design(cfg, model)
     names, b = ctx.constrained_states()
     idx = STATES.indices(names)
-    qp = PredictionQP(model.A, model.B, Qm, Rm, P, cfg.horizon, gain.K, ctx.u_lower_N,
+    qp = PredictionQP(model.A, model.B, Qm, Rm, P, horizon_steps(cfg, ctx.ctrl_dt_s), gain.K, ctx.u_lower_N,
                       ctx.u_upper_N, idx, -b, b, soft_weight=cfg.soft_weight, solver=cfg.solver)
     H = np.zeros((len(cfg.tracked), model.n))
     for i, n in enumerate(cfg.tracked):
@@ -282,8 +286,6 @@ class AdaptiveMPCConfig(ControllerConfig):
 
 
 def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
-    import math
-
     from controllers.adaptive_mpc import AdaptiveCircleMPC
     from sim import schedule
 
@@ -293,7 +295,7 @@ def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
     t0 = max(0.0, c.start_s)
     initial = (float(schedule.evaluate(c.radius_m, 0.0)), float(schedule.evaluate(c.omega_radps, t0)) if c.start_s <= 0 else 0.0)
     Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
-    N = cfg.horizon if cfg.horizon_s is None else max(1, math.ceil(cfg.horizon_s / ctx.ctrl_dt_s - 1e-9))
+    N = horizon_steps(cfg, ctx.ctrl_dt_s)
     ctrl = AdaptiveCircleMPC(ctx.params, ctx.ctrl_dt_s, Qm, Rm, cfg.terminal_cost, N,
                              PassThroughEstimator(ctx.channels), cfg.adaptive,
                              (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver,

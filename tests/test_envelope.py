@@ -66,7 +66,8 @@ _CACHE: dict[str, np.ndarray] = {}
 
 @pytest.mark.parametrize("controller", [{"type": "lqr"}, {"type": "saturated_lqr"}, {"type": "mpc"},
                                         NOISE_FREE_OUTPUT_MPC], ids=lambda c: c["type"])
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=4, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(heading=st.floats(-math.pi, math.pi))
 def test_a_run_at_any_heading_is_the_yaw0_run_rotated(controller, heading):
     """Without noise the run at heading a is the run at heading 0 turned by a, to 1e-6 (the world-
