@@ -17,8 +17,9 @@ class RegulationMPC:
     The state sent to the QP is the error of :class:`~controllers.feedback.HoverFeedback`: ``x_hat -
     x_ref`` in the yaw frame (a position/yaw setpoint is an equilibrium of the hover model with zero
     input), with the modelled motor thrusts, predicted to the instant the command lands. Diagnostics per step: ``solve_ms``, ``slack_max`` (largest
-    state-constraint slack), ``slack_active``, ``qp_failed`` and ``qp_interior`` (1 or 0; 1: the
-    unconstrained optimum was feasible, so the backend was not called), ``x_hat``.
+    state-constraint slack), ``slack_active``, ``qp_failed``, ``qp_interior`` (1 or 0; 1: the
+    unconstrained optimum was feasible, so the backend was not called), ``qp_fallback`` (1: the
+    sparse backend, e.g. OSQP, failed and the condensed DAQP problem answered), ``x_hat``.
     """
 
     def __init__(self, qp: PredictionQP | SparseQP, front: HoverFeedback,
@@ -49,5 +50,6 @@ class RegulationMPC:
             "slack_active": float(slack > SLACK_ACTIVE or hard_infeasible > 0),
             "qp_failed": float(not sol.ok),
             "qp_interior": float(sol.interior),
+            "qp_fallback": float(sol.ok and sol.fell_back),  # the sparse backend failed; DAQP answered
             "x_hat": x_hat,
         })

@@ -305,12 +305,12 @@ def _sparse(M, rel: float = 1e-14) -> sp.csc_matrix:
 #: QP in time. A solve that gives up hands over to the condensed DAQP fallback (< 1 ms). ``time_limit`` is wall
 #: time in seconds (osqp >= 1.0), the bound that holds on a loaded machine; ``max_iter`` the one
 #: that does not depend on it.
-SPARSE_OSQP_OPTIONS: dict = {"max_iter": 4000, "time_limit": 4e-3}
+SPARSE_OSQP_OPTIONS: dict = {"max_iter": 4000, "time_limit": 3e-3}
 #: ... and for the softened QP a short try: OSQP does not converge on its exact penalty (weight 1e6)
 #: in any budget that fits a control period. The weight clips OSQP's cost scaling at 1e-4, so ADMM
 #: sees an LP: after 20000 iterations (~0.5 s) 46 of the 200 (hard-feasible) test states report
 #: "solved", and 115 of the 200 first inputs are off by more than 1e-5 N.
-SPARSE_OSQP_SOFT_OPTIONS: dict = {"time_limit": 2e-3}
+SPARSE_OSQP_SOFT_OPTIONS: dict = {"time_limit": 1e-3}
 #: An OSQP "solved" is accepted when its own residuals, recomputed in the problem's units, meet
 #: this many times OSQP's tolerance ``eps_abs + eps_rel * scale``, with the stationarity residual taken on
 #: the inputs and states only and its scale leaving out the linear cost. OSQP's own relative dual

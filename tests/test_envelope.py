@@ -231,3 +231,24 @@ def test_turning_while_translating_balances(case, yaw):
     d["controller"]["max_yaw_error_rad"] = 10.0
     _, m_free = _go(d)
     assert m_free["status"] == "fell"
+
+
+def _shipped_balancing():
+    out = []
+    for p in sorted(scenarios_dir().rglob("*.yaml")):
+        d = yaml.safe_load(p.read_text())
+        ctrl = (d.get("controller") or {}).get("type", "lqr")
+        if ctrl in ("mpc", "output_mpc") and (d.get("expect") or {}).get("status", "ok") == "ok":
+            out.append(p)
+    return out
+
+
+@pytest.mark.parametrize("path", _shipped_balancing(), ids=lambda p: p.stem)
+def test_every_shipped_mpc_scenario_balances_with_15ms_motor_lag(path):
+    """Every shipped regulation and output-MPC scenario that balances as shipped still balances with
+    15 ms of motor lag (designed on the lag model, the default when the plant lags)."""
+    d = yaml.safe_load(path.read_text())
+    d.pop("expect", None)
+    d.setdefault("model", {}).setdefault("overrides", {})["motor_tau_s"] = 0.015
+    _, m = _go(d)
+    assert m["status"] == "ok", m["message"]

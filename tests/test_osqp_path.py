@@ -1,7 +1,7 @@
 """The OSQP path (``controller: {type: mpc, solver: osqp}``: SparseQP, "hard first" softening) as the
 registry assembles it: accurate on the 200-state set, a condensed DAQP fallback (not the saturated
 LQR) when OSQP fails, and a closed loop from twice the paper's start that balances without a failed
-QP. Timings are measured, not asserted (see the final report / solvers.md)."""
+QP. Timings are measured, not asserted (a noisy machine)."""
 
 import pickle
 
