@@ -44,7 +44,7 @@ def _cell(cell: tuple) -> list[tuple[tuple, bool, str, dict]]:
     """One (controller, preset, rate, lag) cell: latencies upward until the first that fails on any
     seed (the envelope counts only unbroken survival, so the rest need not run)."""
     ctrl, preset, rate, tau_ms = cell
-    seeds = E.OUTPUT_MPC_SEEDS if ctrl == "output_mpc" else (0,)
+    seeds = E.seeds(ctrl)
     out = []
     for lat in E.latencies(rate):
         all_ok = True
@@ -88,10 +88,12 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
         "motor_tau_s)`.",
         "",
         "* **lqr, saturated_lqr, mpc** (default tunings, Q = 10 I, R = 0.1 I): "
-        f"{E.REGULATION_DURATION_S:g} s from r = 0.02, s = -0.01, x = 0.2, y = -0.1 m at heading "
+        f"{E.REGULATION_DURATION_S:g} s from each of "
+        + "; ".join(", ".join(f"{k} = {v:g}" for k, v in x0.items()) for x0 in E.REGULATION_STARTS)
+        + " (m) at heading "
         f"alpha0 = {E.REGULATION_HEADING_RAD:g} rad (= the yaw setpoint), then an x step of "
         f"{E.REGULATION_STEP['x']:g} m at {E.REGULATION_STEP['at_s']:g} s. Survives: status `ok` and "
-        "final |x - x_ref| < 1 cm.",
+        "final |x - x_ref| < 1 cm from every start.",
         "* **output_mpc**: `scenarios/paper/fig11_output_mpc_realistic_noise.yaml` (its tuning, sensors "
         "and noise, 0.1 N wind in [1, 2] s and [10, 15] s, 1 m x step at 5 s, 20 s) on seeds "
         f"{', '.join(map(str, E.OUTPUT_MPC_SEEDS))}. Survives: on every seed status `ok`, final "
@@ -125,7 +127,7 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
                if (c, p, r, la, t) == (ctrl, preset, rate, lat, tau) and not ok]
         seed, why = bad[0]
         extra = ""
-        nseed = f"{seed} ({len(bad)} of {len(E.OUTPUT_MPC_SEEDS)} fail)" if ctrl == "output_mpc" else "—"
+        nseed = f"{seed} ({len(bad)} of {len(E.seeds(ctrl))} fail)"
         lines.append(f"| {ctrl} | {preset} | {rate} Hz | {tau} ms | {lat} ({lat * 1000 // rate} ms) | "
                      f"{nseed} | {why}{extra} |")
     lines.append("")

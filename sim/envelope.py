@@ -33,6 +33,11 @@ PHYSICS_HZ = 500  # physics at 2 ms
 
 # the measured regulation case: small offsets at heading 1 rad (= the yaw setpoint), x step at 5 s
 REGULATION_X0 = {"r": 0.02, "s": -0.01, "x": 0.2, "y": -0.1}
+# every regulation cell must pass from each of these starts (the first, and corners of the box
+# |r|, |s| <= 0.02 m, |x|, |y| <= 0.2 m the property test samples: with one start the table was
+# optimistic, e.g. saturated_lqr, paper, 50 Hz, 30 ms lag fell at 80 ms from r = s = 0.016)
+REGULATION_STARTS = (REGULATION_X0, {"r": 0.02, "s": 0.02, "x": 0.2, "y": 0.2},
+                     {"r": -0.02, "s": 0.02, "x": -0.2, "y": 0.2})
 REGULATION_HEADING_RAD = 1.0
 REGULATION_DURATION_S = 15.0  # 10 s after the step to settle within 1 cm
 REGULATION_STEP = {"at_s": 5.0, "x": 0.5}
@@ -98,7 +103,12 @@ def measured_case(controller: str, preset: str, rate_hz: float, latency_steps: i
     """The exact scenario dict the envelope was measured on."""
     if controller == "output_mpc":
         return output_mpc_case(preset, rate_hz, latency_steps, motor_tau_s, seed)
-    return regulation_case(controller, preset, rate_hz, latency_steps, motor_tau_s)
+    return regulation_case(controller, preset, rate_hz, latency_steps, motor_tau_s, x0=REGULATION_STARTS[seed])
+
+
+def seeds(controller: str) -> tuple[int, ...]:
+    """What each cell is measured over: noise seeds (output_mpc) or start states (the others)."""
+    return OUTPUT_MPC_SEEDS if controller == "output_mpc" else tuple(range(len(REGULATION_STARTS)))
 
 
 def verdict(controller: str, metrics: dict) -> tuple[bool, str]:

@@ -98,8 +98,7 @@ def test_every_controller_survives_at_10hz_without_latency_or_lag(controller, pr
     """The sanity anchor: the documented cell (10 Hz, latency 0, no lag) is inside, and the measured
     case (every seed for output_mpc) passes the envelope's criterion when re-run."""
     assert E.within(controller, preset, 10, 0, 0.0)
-    seeds = E.OUTPUT_MPC_SEEDS if controller == "output_mpc" else (0,)
-    for seed in seeds:
+    for seed in E.seeds(controller):
         m = E.run_case(E.measured_case(controller, preset, 10, 0, 0.0, seed))
         ok, why = E.verdict(controller, m)
         assert ok, (seed, why)
