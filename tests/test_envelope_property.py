@@ -124,6 +124,6 @@ def test_within_rejects_cases_outside_the_envelope():
     documented = E.ENVELOPE[(ctrl, preset, rate, tau_ms)]
     measured = E.latencies(rate)
     lat = measured[0] if documented is None else measured[measured.index(documented) + 1]
-    m = E.run_case(E.measured_case(ctrl, preset, rate, lat, tau_ms / 1000.0))
-    ok, why = E.verdict(ctrl, m)
-    assert not ok, (ctrl, preset, rate, tau_ms, lat, why)
+    verdicts = [E.verdict(ctrl, E.run_case(E.measured_case(ctrl, preset, rate, lat, tau_ms / 1000.0, seed)))
+                for seed in E.seeds(ctrl)]  # a cell ends where any of its starts fails
+    assert not all(ok for ok, _ in verdicts), (ctrl, preset, rate, tau_ms, lat, verdicts)
