@@ -79,17 +79,21 @@ def test_envelope_edges_balance(hz, R, Om, lag, latency):
     _check_balanced(tr, (hz, R, Om, lag, latency))
 
 
-# With 100 ms of latency (10 Hz, one period) and the motor lag the envelope ends earlier (measured with
-# the queue and the motors starting at the nominal thrusts): balanced up to Omega = 4.0 rad/s at
-# R = 0.1 and 1 m and up to 2.3 rad/s at R = 2 m; at 4.17 and 2.6 rad/s it falls or diverges.
+# With 100 ms of latency (10 Hz, one period) and the motor lag the 2 cm push is recovered up to
+# Omega = 4.0 rad/s at R = 0.1 and 1 m and up to 2.3 rad/s at R = 2 m (measured with the queue and the
+# motors starting at the nominal thrusts); at 4.17 and 2.6 rad/s only a 1 cm push is.
 LATENT_10HZ_EDGES = {(0.1, 4.17): (0.1, 4.0), (1.0, 4.17): (1.0, 4.0), (2.0, 2.6): (2.0, 2.3)}
 
 
 @pytest.mark.parametrize("R, Om", sorted(LATENT_10HZ_EDGES))
-def test_beyond_the_latent_10hz_edge_it_falls(R, Om):
-    """The documented limit is real: at the 50/100 Hz edges, 10 Hz with 100 ms latency and 15 ms lag
-    does not balance."""
-    tr = run(build(_scenario(10, R, Om, True, 1)))
+def test_at_the_latent_10hz_edge_the_basin_shrinks(R, Om):
+    """At the 50/100 Hz edges, 10 Hz with 100 ms latency and 15 ms lag still balances on the circle
+    (from a 1 cm push of the pendulum) but no longer recovers from the 2 cm push: the limit is the
+    region of attraction, not the circle."""
+    scn = _scenario(10, R, Om, True, 1)
+    tr = run(build(scn.model_copy(update={"x0": {"r": 0.01}})))
+    _check_balanced(tr, (10, R, Om, True, 1, "1 cm"))
+    tr = run(build(scn))
     assert tr.status in ("fell", "diverged"), tr.status
 
 
