@@ -280,7 +280,8 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
         e_end = np.abs(state_error(x_end, tr.x_ref[-1]))
         m["final_abs_error"] = {n: float(e_end[i]) for n, i in zip(names, sel)}
         # largest deviation from the reference at the control instants (e.g. the altitude lost in a step)
-        dev = np.max(np.abs(state_error(X[ci], tr.x_ref)), axis=0)
+        # and at the final sample (a run that falls ends between control instants: max >= final)
+        dev = np.maximum(np.max(np.abs(state_error(X[ci], tr.x_ref)), axis=0), e_end)
         m["max_abs_error"] = {n: float(dev[i]) for n, i in zip(names, sel)}
     else:
         m.update(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,

@@ -205,8 +205,12 @@ def run(setup: Setup, progress=None) -> Trajectory:
     dt_ctrl = scn.timing.ctrl_dt_s
     dt_rec = plant.dt_s
 
-    qpos = np.empty((T, nq))
-    qvel = np.empty((T, nv))
+    # (qpos, qvel) of every physics step, written by one mj_getState call per step (cheaper than two
+    # array copies: the per-step loop costs ~5 % over stepping in chunks)
+    qstate = np.empty((T, nq + nv))
+    spec_qv = int(mujoco.mjtState.mjSTATE_QPOS) | int(mujoco.mjtState.mjSTATE_QVEL)
+    get_state = mujoco.mj_getState
+    model = plant.model
     force = np.zeros((T, 3))
     torque = np.zeros((T, 3))
     tc = np.arange(K) * dt_ctrl
@@ -229,13 +233,15 @@ def run(setup: Setup, progress=None) -> Trajectory:
     latency = deque([setup.u_initial_N.copy() for _ in range(scn.timing.latency_steps)])
     dist = setup.disturbances
     F = Tq = np.zeros(3)
-    change = 0 if dist.active else 1 << 62  # next physics step at which the wrench may change
+    disturbed = dist.active
+    change = 0  # next physics step at which the wrench may change
+    step = plant.step
 
     plant.reset(setup.x0, hover + setup.u_initial_N)
     setup.sensors.reset()
     dist.reset()
     setup.controller.reset()
-    qpos[0], qvel[0] = data.qpos, data.qvel
+    get_state(model, data, qstate[0], spec_qv)
     n_rec, k_done = 1, 0
     status, message = "ok", ""
     wall0 = time.perf_counter()
@@ -277,13 +283,13 @@ def run(setup: Setup, progress=None) -> Trajectory:
             # counter, never per record sample) and the true state is kept at every step, so neither the
             # physics nor the metrics depend on the recording rate (the recorder decimates)
             for n in range(k * spc, (k + 1) * spc):
-                if n >= change:
-                    F, Tq, change = dist.segment(n)
-                    plant.set_wrench(F, Tq)
-                if dist.active:
+                if disturbed:
+                    if n >= change:
+                        F, Tq, change = dist.segment(n)
+                        plant.set_wrench(F, Tq)
                     force[n], torque[n] = F, Tq
-                plant.step(1)
-                qpos[n + 1], qvel[n + 1] = data.qpos, data.qvel
+                step(1)
+                get_state(model, data, qstate[n + 1], spec_qv)
             n_rec = (k + 1) * spc + 1
             k_done = k + 1
             if progress is not None:
@@ -298,7 +304,7 @@ def run(setup: Setup, progress=None) -> Trajectory:
         status, message = "interrupted", f"interrupted at t = {k_done * dt_ctrl:.2f} s"
     wall = time.perf_counter() - wall0
 
-    qpos, qvel = qpos[:n_rec], qvel[:n_rec]
+    qpos, qvel = np.ascontiguousarray(qstate[:n_rec, :nq]), np.ascontiguousarray(qstate[:n_rec, nq:])
     x_true = states_from_mujoco(plant.map, qpos, qvel)
     sl = slice(0, k_done)
     return Trajectory(

@@ -251,3 +251,18 @@ def test_yaw_metrics_ignore_whole_turns_of_the_true_yaw(ref, end, k):
         assert 0.0 <= mk[key]["alpha"] <= math.pi
         assert mk[key]["alpha"] == pytest.approx(m0[key]["alpha"], abs=1e-9)
     assert mk["final_abs_error"]["alpha"] == pytest.approx(abs(end) * 1.0, abs=abs(ref + end) * math.exp(-5) + 1e-9)
+
+
+def test_max_abs_error_covers_the_final_error_of_a_run_that_falls():
+    """A run that falls ends between control instants; its largest error is at least its final one
+    (2.5x the paper start, regulation MPC: it falls at 1.4 s)."""
+    from sim.runner import build, run, score
+    from sim.scenario import scenario_from_dict
+
+    x0 = {"beta": 0.25, "s": 0.125, "y": 0.3, "z": 0.25, "alpha": 0.3, "r": 0.025, "x": 0.5}
+    setup = build(scenario_from_dict({"timing": {"duration_s": 5.0}, "x0": x0, "controller": {"type": "mpc"}}))
+    tr = run(setup)
+    m = score(setup, tr)
+    assert m["status"] == "fell"
+    for name, final in m["final_abs_error"].items():
+        assert m["max_abs_error"][name] >= final, name
