@@ -235,7 +235,7 @@ def run(setup: Setup, progress=None) -> Trajectory:
     F = Tq = np.zeros(3)
     disturbed = dist.active
     change = 0  # next physics step at which the wrench may change
-    step = plant.step
+    mj_step = mujoco.mj_step  # one physics step (Plant.step's keyword call costs ~1 us more per step)
 
     plant.reset(setup.x0, hover + setup.u_initial_N)
     setup.sensors.reset()
@@ -288,7 +288,7 @@ def run(setup: Setup, progress=None) -> Trajectory:
                         F, Tq, change = dist.segment(n)
                         plant.set_wrench(F, Tq)
                     force[n], torque[n] = F, Tq
-                step(1)
+                mj_step(model, data)
                 get_state(model, data, qstate[n + 1], spec_qv)
             n_rec = (k + 1) * spc + 1
             k_done = k + 1

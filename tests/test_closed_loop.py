@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -91,18 +92,18 @@ def test_command_is_clipped_and_both_are_logged():
     assert m["saturated_fraction"] > 0
 
 
-def test_zero_order_hold_over_substeps():
+def test_zero_order_hold_over_substeps(monkeypatch):
     """Between control instants the thrust is constant: MuJoCo's ctrl equals the held command."""
     scn = scenario_from_dict({"x0": {"r": 0.02}, "timing": {"duration_s": 0.3}})
     setup = build(scn)
     seen = []
-    orig = setup.plant.step
+    orig = mujoco.mj_step
 
-    def spy(n):
-        seen.append((setup.plant.time_s, setup.plant.data.ctrl.copy(), n))
-        orig(n)
+    def spy(m, d, nstep=1):
+        seen.append((d.time, d.ctrl.copy(), nstep))
+        orig(m, d, nstep=nstep)
 
-    setup.plant.step = spy
+    monkeypatch.setattr(mujoco, "mj_step", spy)  # the runner calls MuJoCo's step itself
     tr = run(setup)
     # one physics step at a time (the trajectory keeps every step), steps_per_ctrl of them per command
     assert [n for _, _, n in seen] == [1] * len(seen) and len(seen) == setup.n_ctrl * setup.steps_per_ctrl
