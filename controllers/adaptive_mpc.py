@@ -50,6 +50,7 @@ from controllers.lqr import dlqr
 from controllers.linear_model import LinearModel
 from controllers.qp import PredictionQP
 from sim.layout import STATES
+from sim.rotations import wrap_angle
 from sim.params import QuadParams
 
 _I = {n: STATES.index(n) for n in STATES.names}
@@ -177,7 +178,7 @@ class AdaptiveCircleMPC:
         e = xc - nom.x
         e[_I["z"]] = xc[_I["z"]] - z_ref
         e[_I["x"]] = xc[_I["x"]] - (R if self.adaptive else nom.R)
-        e[_I["alpha"]] = math.remainder(e[_I["alpha"]], 2 * math.pi)
+        e[_I["alpha"]] = wrap_angle(e[_I["alpha"]])
         return xc, e
 
     def _predict_world(self, x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -24,18 +24,13 @@ from typing import Sequence
 import numpy as np
 
 from sim.layout import STATES
+from sim.rotations import wrap_angle  # noqa: F401  (re-exported: the controllers' yaw wrap)
 
 #: (first, second, sign): the pair turns by Rz(sign * -psi) into the yaw frame.
 VECTOR_PAIRS: tuple[tuple[str, str, int], ...] = (
     ("x", "y", 1), ("xdot", "ydot", 1), ("r", "s", -1), ("rdot", "sdot", -1),
 )
 ALPHA = STATES.index("alpha")
-
-
-def wrap_angle(a: float) -> float:
-    """``a`` (rad) wrapped to (-pi, pi]."""
-    w = math.remainder(float(a), 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 def pair_indices(names: Sequence[str], pairs=VECTOR_PAIRS) -> list[tuple[int, int, int]]:

@@ -361,7 +361,6 @@ class SparseQP:
         nc = n_con if soft else 0
         nt = 1 if (terminal is not None and soft) else 0
         self.nu, self.nxv, self.nc, self.nt, self.n_con, self.soft = N * m, N * n, nc, nt, n_con, soft
-        ny = N * m + N * n + nc + nt
         Qs, Rs, Ps, As, Bs = (_sparse(M) for M in (Q, R, P, A, B))
         blocks = [2 * Rs] * N + [2 * Qs] * (N - 1) + [2 * Ps] + ([soft_quadratic * sp.identity(nc + nt)] if nc + nt else [])
         H = sp.block_diag(blocks, format="csc")

@@ -18,6 +18,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from sim.layout import STATES
+from sim.rotations import wrap_angle
 from sim.trajectory import Trajectory
 
 #: The states a circle reference defines (:class:`sim.references.Reference`); the only ones scored
@@ -45,13 +46,6 @@ KNOWN_METRICS = (
 WIND_RECOVERY_TOL_M = 0.01
 #: A disturbance estimate has settled when it stays within this fraction of the true force step.
 D_HAT_TOL = 0.1
-
-
-def wrap_angle(a):
-    """Angle(s) wrapped to (-pi, pi] (a float for a scalar, else an array)."""
-    w = np.remainder(np.asarray(a, dtype=float), 2 * np.pi)  # [0, 2 pi]; 2 pi itself by rounding
-    w = np.where(w > np.pi, w - 2 * np.pi, w)                # exact (Sterbenz), so never below -pi
-    return float(w) if w.ndim == 0 else w
 
 
 def state_error(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:

@@ -12,6 +12,16 @@ import math
 import numpy as np
 
 
+def wrap_angle(a):
+    """Angle(s) in rad wrapped to (-pi, pi]: a float for a scalar (the controllers' per-step path,
+    plain ``math``), else an array."""
+    if np.ndim(a) == 0:
+        w = math.remainder(float(a), 2.0 * math.pi)
+        return math.pi if w == -math.pi else w
+    w = np.remainder(np.asarray(a, dtype=float), 2 * np.pi)  # [0, 2 pi]; 2 pi itself by rounding
+    return np.where(w > np.pi, w - 2 * np.pi, w)              # exact (Sterbenz), so never below -pi
+
+
 def rot_x(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
