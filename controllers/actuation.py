@@ -75,6 +75,21 @@ class CommandPipeline:
         nf = self.n - self.n_plant
         self._f = self.u_initial[:nf].copy() if nf else np.zeros(0)  # modelled motor thrusts now
 
+    @classmethod
+    def queue_only(cls, dt_s: float, motor_tau_s: float, latency_steps: int, u_lower, u_upper,
+                   u_initial=None, n_plant: int = 16) -> "CommandPipeline":
+        """A pipeline that queues the commands and tracks the motor thrusts (exact ZOH of the lag,
+        ``f+ = a f + (1 - a) u``, ``a = exp(-dt/tau)``; none when ``motor_tau_s`` is 0) for a caller
+        that predicts the plant with its own, changing model (the adaptive MPC): its plant block is
+        zero, so :meth:`predict` is not meaningful on it."""
+        m = len(np.atleast_1d(u_lower))
+        nf = m if motor_tau_s > 0 else 0
+        A, B = np.zeros((n_plant + nf, n_plant + nf)), np.zeros((n_plant + nf, m))
+        if nf:
+            a = np.exp(-dt_s / motor_tau_s)
+            A[n_plant:, n_plant:], B[n_plant:] = a * np.eye(m), (1.0 - a) * np.eye(m)
+        return cls(A, B, latency_steps, u_lower, u_upper, n_plant, u_initial)
+
     @property
     def pending(self) -> list[np.ndarray]:
         """Commands computed but not yet applied, oldest first (applied next)."""

@@ -120,15 +120,10 @@ class AdaptiveCircleMPC:
         self.u_lower = np.full(4, params.input_lower_N) if u_lower is None else np.asarray(u_lower, float)
         self.u_upper = np.full(4, params.input_upper_N) if u_upper is None else np.asarray(u_upper, float)
         self.thrust_limits_N = (self.hover + self.u_lower, self.hover + self.u_upper)  # absolute, per rotor
-        # the commands in flight and the modelled motor thrusts, in hover-deviation coordinates; the
-        # motor block of the ZOH model is the same for every design (f does not depend on x)
-        if self.motor_lag:
-            lag = with_motor_lag(LinearModel(np.zeros((16, 16)), np.zeros((16, 4))), params.motor_tau_s)
-            Am, Bm = zoh(lag.A, lag.B, dt_s)
-        else:
-            Am, Bm = np.zeros((16, 16)), np.zeros((16, 4))
-        self.pipeline = CommandPipeline(Am, Bm, latency_steps, self.u_lower, self.u_upper, n_plant=16,
-                                        u_initial=u_initial)
+        # the commands in flight and the modelled motor thrusts, in hover-deviation coordinates (the
+        # motor lag is the same for every design: f does not depend on x)
+        self.pipeline = CommandPipeline.queue_only(dt_s, params.motor_tau_s if self.motor_lag else 0.0,
+                                                   latency_steps, self.u_lower, self.u_upper, u_initial)
 
     def reset(self) -> None:
         self.estimator.reset()
