@@ -13,9 +13,9 @@ import statistics
 
 import numpy as np
 
-from sim.paths import scenarios_dir
-from sim.runner import build, run
-from sim.scenario import load_scenario
+from quadpend.core.paths import scenarios_dir
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import load_scenario
 
 
 def main() -> None:
@@ -43,7 +43,7 @@ def main() -> None:
     # with every design of the schedule built at start-up (controller.precompute: true)
     import time
 
-    from sim.scenario import scenario_from_dict
+    from quadpend.sim.scenario import scenario_from_dict
 
     d = load_scenario(path).model_dump(mode="json")
     d["controller"]["precompute"] = True

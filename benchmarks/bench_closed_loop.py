@@ -17,10 +17,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sim.metrics import compute_metrics
-from sim.recording import save_recording
-from sim.runner import build, run
-from sim.scenario import scenario_from_dict
+from quadpend.sim.metrics import compute_metrics
+from quadpend.sim.recording import save_recording
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import scenario_from_dict
 
 EPISODE = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
 

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from bench_closed_loop import physics_only
-from sim.metrics import compute_metrics
-from sim.recording import save_recording
-from sim.runner import build, run
-from sim.scenario import scenario_from_dict
+from quadpend.sim.metrics import compute_metrics
+from quadpend.sim.recording import save_recording
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import scenario_from_dict
 
 X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
 BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
@@ -53,8 +53,8 @@ def cvxpy_rebuild(states: np.ndarray, setup) -> np.ndarray:
     """What the paper's CVX code does: formulate and solve the QP from scratch at every step."""
     import cvxpy as cp
 
-    from controllers.lqr import dlqr
-    from sim.layout import STATES
+    from quadpend.controllers.lqr import dlqr
+    from quadpend.core.layout import STATES
 
     dm = setup.context.discrete_model()
     Q, R = 10 * np.eye(16), 0.1 * np.eye(4)

@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 
-from sim.analysis import Design, slice_xn
-from sim.layout import STATES
-from sim.paths import scenarios_dir
-from sim.runner import build
-from sim.scenario import load_scenario
+from quadpend.apps.analysis import Design, slice_xn
+from quadpend.core.layout import STATES
+from quadpend.core.paths import scenarios_dir
+from quadpend.sim.runner import build
+from quadpend.sim.scenario import load_scenario
 
 
 def main() -> None:

@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim import sweep
+from quadpend.apps import sweep
 
 
 def spec(n_runs: int, duration: float) -> sweep.SweepSpec:

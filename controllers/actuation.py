@@ -16,8 +16,8 @@ from collections import deque
 
 import numpy as np
 
-from controllers.linear_model import LinearModel
-from sim.layout import Layout, STATES
+from quadpend.controllers.linear_model import LinearModel
+from quadpend.core.layout import Layout, STATES
 
 #: Rotor thrust deviations the motors actually produce (N): the lag states appended to the 16-state.
 MOTOR_STATES = ("f1", "f2", "f3", "f4")

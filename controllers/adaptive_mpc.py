@@ -10,20 +10,20 @@ Per design (one grid point):
 
 * the model is the C-frame deviation model (16 states, inputs = rotor thrusts minus the nominal
   thrusts), with ``motor_lag`` the 4 rotor thrusts ``f1..f4`` appended (20 states, relative to the
-  nominal thrusts; :func:`controllers.actuation.with_motor_lag`);
+  nominal thrusts; :func:`quadpend.controllers.actuation.with_motor_lag`);
 * the input bounds are the scenario's band moved to the nominal: per rotor the admissible absolute
   thrust is ``hover + [u_lower, u_upper]``, so the QP bounds are
   ``(hover + u_lower - T_nom, hover + u_upper - T_nom)``; a nominal outside the band raises
-  :class:`~controllers.circle.CircleError`;
+  :class:`~quadpend.controllers.circle.CircleError`;
 * the terminal weight is ``P = p I`` (the paper: 20 I) or, for ``terminal="dare"``, the DARE solution
   of that design's (A, B, Q, R), i.e. the LQR cost-to-go: the horizon then only has to cover the
   steps on which the band is active, which keeps fast control rates (short horizons in seconds) stable.
 
 The commands in flight (``latency_steps``) and the modelled motor thrusts live in one
-:class:`~controllers.actuation.CommandPipeline` in hover-deviation coordinates (what the plant is
+:class:`~quadpend.controllers.actuation.CommandPipeline` in hover-deviation coordinates (what the plant is
 sent); each step the measured deviation is predicted through the pending commands with the current
 design's model, shifted to its nominal (``u - (T_nom - hover)``) (``predictor="linear"``), or with the
-nonlinear model of :mod:`controllers.nonlinear_model` in the world frame (RK4, substeps <= 10 ms, the
+nonlinear model of :mod:`quadpend.controllers.nonlinear_model` in the world frame (RK4, substeps <= 10 ms, the
 motor lag integrated alongside) and then mapped into C at the phase the command lands
 (``predictor="nonlinear"``). The linear prediction's error grows with the deviation (at R = 0.5 m,
 Omega = 3.8 rad/s, a 2 cm pendulum offset predicted 0.1 s ahead: 1e-3 linear, 2e-8 nonlinear); at
@@ -41,17 +41,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import controllers.nonlinear_model as nlm
-from controllers.actuation import CommandPipeline, with_motor_lag
-from controllers.base import Command, Measurement, PassThroughEstimator, ReferenceSample
-from controllers.circle import CircleError, Nominal, linearize_C, nominal, world_to_C, zoh
-from controllers.design import pad_states
-from controllers.lqr import dlqr
-from controllers.linear_model import LinearModel
-from controllers.qp import PredictionQP
-from sim.layout import STATES
-from sim.rotations import wrap_angle
-from sim.params import QuadParams
+import quadpend.controllers.nonlinear_model as nlm
+from quadpend.controllers.actuation import CommandPipeline, with_motor_lag
+from quadpend.core.interface import Command, Measurement, PassThroughEstimator, ReferenceSample
+from quadpend.controllers.circle import CircleError, Nominal, linearize_C, nominal, world_to_C, zoh
+from quadpend.controllers.design import pad_states
+from quadpend.controllers.lqr import dlqr
+from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.qp import PredictionQP
+from quadpend.core.layout import STATES
+from quadpend.core.rotations import wrap_angle
+from quadpend.core.params import QuadParams
 
 _I = {n: STATES.index(n) for n in STATES.names}
 

@@ -1,7 +1,7 @@
 """Circular flight: frame C, the nominal circle as an exact equilibrium, and the deviation model.
 
 Frame C rotates with the circle: ``(x, y, z) = Rz(theta) (u, v, w)`` with ``theta = integral Omega``.
-The 16-state in C uses the layout of :mod:`sim.layout` with positions (u, v, w) and their time
+The 16-state in C uses the layout of :mod:`quadpend.core.layout` with positions (u, v, w) and their time
 derivatives *in C*, the Euler angles of ``R_CB = Rz(-theta) R_WB`` (yaw relative to the frame), and
 the pendulum offset rotated into C (``r`` radial outwards, ``s`` minus the tangential offset).
 
@@ -21,10 +21,10 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-import controllers.nonlinear_model as nlm
-from sim.layout import STATES
-from sim.params import QuadParams
-from sim.rotations import euler_from_matrix, euler_rate_matrix, matrix_from_euler, rot_z
+import quadpend.controllers.nonlinear_model as nlm
+from quadpend.core.layout import STATES
+from quadpend.core.params import QuadParams
+from quadpend.core.rotations import euler_from_matrix, euler_rate_matrix, matrix_from_euler, rot_z
 
 _I = {n: STATES.index(n) for n in STATES.names}
 
@@ -106,7 +106,7 @@ def C_to_world(xc: np.ndarray, theta: float, Omega: float) -> np.ndarray:
 
 def derivative_C(params: QuadParams, xc: np.ndarray, thrust_N: np.ndarray, Omega: float, h: float = 1e-5) -> np.ndarray:
     """Time derivative of the C-frame 16-state (constant Omega), by a central difference of the map
-    along the world dynamics of :func:`controllers.nonlinear_model.derivative` (at theta = 0)."""
+    along the world dynamics of :func:`quadpend.controllers.nonlinear_model.derivative` (at theta = 0)."""
     xw = C_to_world(xc, 0.0, Omega)
     f = nlm.derivative(params, xw, thrust_N)
     plus = world_to_C(xw + h * f, Omega * h, Omega)

@@ -8,10 +8,10 @@ from typing import Mapping
 
 import numpy as np
 
-from controllers.actuation import CommandPipeline, with_motor_lag
-from controllers.linear_model import LinearModel, discretize, hover_model
-from sim.layout import Layout, STATES
-from sim.params import QuadParams
+from quadpend.controllers.actuation import CommandPipeline, with_motor_lag
+from quadpend.controllers.linear_model import LinearModel, discretize, hover_model
+from quadpend.core.layout import Layout, STATES
+from quadpend.core.params import QuadParams
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class DesignContext:
 
     def discrete_model(self, coupling: bool = True, motor_lag: bool = False) -> LinearModel:
         """The hover model discretised by ZOH at the control period; with ``motor_lag`` its state is
-        the 16-state plus the rotor thrusts ``f1..f4`` (see :mod:`controllers.actuation`)."""
+        the 16-state plus the rotor thrusts ``f1..f4`` (see :mod:`quadpend.controllers.actuation`)."""
         model = hover_model(self.params, coupling=coupling)
         if motor_lag:
             model = with_motor_lag(model, self.params.motor_tau_s)
@@ -71,8 +71,8 @@ class DesignContext:
 def cost_design(cfg, model: LinearModel):
     """(Q, R, LQR gain, terminal weight) of a controller config: the DARE P, or p I for
     ``terminal_cost: p``, times ``terminal_scale`` (configs without these fields get the DARE P)."""
-    from controllers.lqr import dlqr
-    from sim.layout import INPUTS
+    from quadpend.controllers.lqr import dlqr
+    from quadpend.core.layout import INPUTS
 
     Q, R = pad_states(weight_matrix(cfg.Q, STATES), model.n), weight_matrix(cfg.R, INPUTS)
     gain = dlqr(model, Q, R)

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from controllers.actuation import MOTOR_STATES
-from controllers.linear_model import LinearModel, observability_matrix
-from sim.layout import STATES, Layout
-from sim.params import QuadParams
+from quadpend.controllers.actuation import MOTOR_STATES
+from quadpend.controllers.linear_model import LinearModel, observability_matrix
+from quadpend.core.layout import STATES, Layout
+from quadpend.core.params import QuadParams
 
 DISTURBANCES = Layout(("d_x", "d_y"), "disturbance")
 

@@ -1,6 +1,6 @@
 """State estimators with one interface: ``update(meas, u_prev_N) -> (x_hat (16,), d_hat (n_d,))``.
 
-:class:`controllers.base.PassThroughEstimator` serves full-state feedback; :class:`KalmanEstimator`
+:class:`quadpend.core.interface.PassThroughEstimator` serves full-state feedback; :class:`KalmanEstimator`
 is the steady-state Kalman filter on the disturbance-augmented model (paper §II-B).
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from controllers.base import Measurement
-from controllers.disturbance_model import AugmentedModel
-from controllers.frames import ALPHA, STATE_PAIRS, pair_indices, rotate_pairs, wrap_angle
+from quadpend.core.interface import Measurement
+from quadpend.controllers.disturbance_model import AugmentedModel
+from quadpend.controllers.frames import ALPHA, STATE_PAIRS, pair_indices, rotate_pairs, wrap_angle
 
 
 def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -31,7 +31,7 @@ class KalmanEstimator:
     The first update starts from the measured states (others 0).
 
     The model is the yaw-0 hover model, valid in the frame turned by the current heading
-    (:mod:`controllers.frames`): the filter's planar states (x, y, their rates, r, s and their rates,
+    (:mod:`quadpend.controllers.frames`): the filter's planar states (x, y, their rates, r, s and their rates,
     and a planar disturbance d_x, d_y) are kept in the frame of the predicted yaw ``psi`` (the
     filter's own yaw estimate); each step the prior is turned by the change of ``psi`` and the
     measured planar pairs are turned from the world frame into it. ``psi`` after an update is

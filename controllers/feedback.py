@@ -2,19 +2,19 @@
 the error its design acts on, and back to the queue of commands in flight.
 
 Per step: the full-state measurement (``PassThroughEstimator``) minus the setpoint, turned into the
-yaw frame of the current heading with the yaw error wrapped and limited (:func:`controllers.frames.yaw_error`),
+yaw frame of the current heading with the yaw error wrapped and limited (:func:`quadpend.controllers.frames.yaw_error`),
 the modelled motor thrusts appended when the design includes the motor lag, and that state predicted
 through the commands still in flight to the instant the new command reaches the motors
-(:class:`controllers.actuation.CommandPipeline`). ``commit`` queues the command that was sent.
+(:class:`quadpend.controllers.actuation.CommandPipeline`). ``commit`` queues the command that was sent.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from controllers.actuation import CommandPipeline
-from controllers.base import Measurement, PassThroughEstimator, ReferenceSample
-from controllers.frames import yaw_error
+from quadpend.controllers.actuation import CommandPipeline
+from quadpend.core.interface import Measurement, PassThroughEstimator, ReferenceSample
+from quadpend.controllers.frames import yaw_error
 
 
 class HoverFeedback:

@@ -1,13 +1,13 @@
 """The yaw-aligned frame in which every hover controller works.
 
-The hover model (:mod:`controllers.linear_model`) is linearised at yaw 0. Gravity is along world z,
+The hover model (:mod:`quadpend.controllers.linear_model`) is linearised at yaw 0. Gravity is along world z,
 so the plant at heading ``psi`` is the plant at heading 0 rotated about z: expressing the planar
 quantities in the frame ``Y`` turned by ``psi`` (``v_Y = Rz(-psi) v_W``) makes the yaw-0 design
 exact at any heading. Pitch ``beta`` and roll ``gamma`` are already yaw-relative (``R_WB =
 Rz(alpha) Ry(beta) Rx(gamma)``) and ``z`` and ``alpha`` are unchanged; the yaw error is wrapped to
 (-pi, pi] so that a turn across +-pi takes the short way.
 
-Planar pairs of the 16-state (world frame in the layout, see :mod:`sim.layout`):
+Planar pairs of the 16-state (world frame in the layout, see :mod:`quadpend.core.layout`):
 
 * ``(x, y)`` and ``(xdot, ydot)``: vectors, rotated by ``Rz(-psi)``.
 * ``(r, s)`` and ``(rdot, sdot)``: the pendulum offset is the world vector ``(r, -s)`` (``s`` is
@@ -23,8 +23,8 @@ from typing import Sequence
 
 import numpy as np
 
-from sim.layout import STATES
-from sim.rotations import wrap_angle  # noqa: F401  (re-exported: the controllers' yaw wrap)
+from quadpend.core.layout import STATES
+from quadpend.core.rotations import wrap_angle  # noqa: F401  (re-exported: the controllers' yaw wrap)
 
 #: (first, second, sign): the pair turns by Rz(sign * -psi) into the yaw frame.
 VECTOR_PAIRS: tuple[tuple[str, str, int], ...] = (

@@ -1,6 +1,6 @@
 """The paper's linear hover model (16 states, 4 rotor-thrust deviations) and its discretisation.
 
-Continuous time, about hover (see :mod:`sim.layout` for the state conventions)::
+Continuous time, about hover (see :mod:`quadpend.core.layout` for the state conventions)::
 
     r''  = k g/L r - k g beta          x''  = k g beta - mu g/L r          beta''  = l/Iyy (u2 - u1)
     s''  = k g/L s - k g gamma         y''  = -k g gamma + mu g/L s        gamma'' = l/Ixx (u4 - u3)
@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from sim.layout import INPUTS, STATES
-from sim.params import QuadParams
+from quadpend.core.layout import INPUTS, STATES
+from quadpend.core.params import QuadParams
 
 
 @dataclass(frozen=True)

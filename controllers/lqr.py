@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from controllers.base import Command, Measurement, ReferenceSample
-from controllers.feedback import HoverFeedback
-from controllers.linear_model import LinearModel
+from quadpend.core.interface import Command, Measurement, ReferenceSample
+from quadpend.controllers.feedback import HoverFeedback
+from quadpend.controllers.linear_model import LinearModel
 
 
 @dataclass(frozen=True)
@@ -23,7 +23,7 @@ class LQRGain:
 def dlqr(model: LinearModel, Q: np.ndarray, R: np.ndarray) -> LQRGain:
     """Infinite-horizon discrete LQR for ``x+ = A x + B u`` with stage cost ``x'Qx + u'Ru``."""
     if model.dt_s is None:
-        raise ValueError("dlqr needs a discrete model (see controllers.linear_model.discretize)")
+        raise ValueError("dlqr needs a discrete model (see quadpend.controllers.linear_model.discretize)")
     A, B = model.A, model.B
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
@@ -40,7 +40,7 @@ def saturate(u: np.ndarray, lower: np.ndarray, upper: np.ndarray, mode: str) -> 
 
 
 class LQRController:
-    """State feedback ``u = -K e`` on the error ``e`` of :class:`~controllers.feedback.HoverFeedback`
+    """State feedback ``u = -K e`` on the error ``e`` of :class:`~quadpend.controllers.feedback.HoverFeedback`
     (yaw frame, motor thrusts when modelled, predicted through the latency), optionally saturated."""
 
     def __init__(self, gain: LQRGain, front: HoverFeedback,

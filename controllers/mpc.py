@@ -1,12 +1,12 @@
-"""Regulation MPC (paper §II-A) on the shared :class:`~controllers.qp.PredictionQP`."""
+"""Regulation MPC (paper §II-A) on the shared :class:`~quadpend.controllers.qp.PredictionQP`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from controllers.base import Command, Measurement, ReferenceSample
-from controllers.feedback import HoverFeedback
-from controllers.qp import PredictionQP, SparseQP
+from quadpend.core.interface import Command, Measurement, ReferenceSample
+from quadpend.controllers.feedback import HoverFeedback
+from quadpend.controllers.qp import PredictionQP, SparseQP
 
 SLACK_ACTIVE = 1e-6  # slack above this (state units) counts as a softened constraint
 
@@ -14,7 +14,7 @@ SLACK_ACTIVE = 1e-6  # slack above this (state units) counts as a softened const
 class RegulationMPC:
     """Full-state MPC about a setpoint: minimise the paper's eq. (10)-(11) cost over ``N`` steps.
 
-    The state sent to the QP is the error of :class:`~controllers.feedback.HoverFeedback`: ``x_hat -
+    The state sent to the QP is the error of :class:`~quadpend.controllers.feedback.HoverFeedback`: ``x_hat -
     x_ref`` in the yaw frame (a position/yaw setpoint is an equilibrium of the hover model with zero
     input), with the modelled motor thrusts, predicted to the instant the command lands. Diagnostics per step: ``solve_ms``, ``slack_max`` (largest
     state-constraint slack), ``slack_active``, ``qp_failed``, ``qp_interior`` (1 or 0; 1: the

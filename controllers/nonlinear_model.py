@@ -1,13 +1,13 @@
 """Nonlinear reference model of the quadrotor-pendulum, plain numpy (no MuJoCo).
 
-Rigid-body vehicle (Z-Y-X Euler attitude, body rates from :func:`sim.rotations.euler_rate_matrix`)
+Rigid-body vehicle (Z-Y-X Euler attitude, body rates from :func:`quadpend.core.rotations.euler_rate_matrix`)
 carrying a point-mass pendulum on a frictionless pivot at its centre of mass. The pendulum obeys
 Hehn & D'Andrea (2011), eqs. 13-14: given the base acceleration (x'', y'', z''), the accelerations of
 the physical offsets (r, dy) solve a coupled 2x2 linear system (:func:`pendulum_accelerations`).
 With a pendulum mass, the rod force also acts on the vehicle; the tension then follows in closed
 form from the rod constraint (:func:`derivative`).
 
-State vectors use :data:`sim.layout.STATES`; ``s = -dy`` (see the layout's conventions).
+State vectors use :data:`quadpend.core.layout.STATES`; ``s = -dy`` (see the layout's conventions).
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 
-from sim.layout import STATES
-from sim.params import QuadParams
-from sim.rotations import euler_rate_matrix, matrix_from_euler
+from quadpend.core.layout import STATES
+from quadpend.core.params import QuadParams
+from quadpend.core.rotations import euler_rate_matrix, matrix_from_euler
 
 _I = {n: STATES.index(n) for n in STATES.names}
 
@@ -54,7 +54,7 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
     """Time derivative of the 16-state.
 
     Args:
-        x: 16-state (see :mod:`sim.layout`).
+        x: 16-state (see :mod:`quadpend.core.layout`).
         thrust_N: absolute rotor thrusts (4,), N.
         force_W, torque_W: external force (N) and torque (N*m) on the vehicle, world frame, at its
             centre of mass (as MuJoCo's ``xfrc_applied``).

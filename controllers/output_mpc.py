@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.actuation import CommandPipeline
-from controllers.base import Command, Measurement, ReferenceSample
-from controllers.estimators import KalmanEstimator
-from controllers.frames import ALPHA, clip_yaw, rotate_pairs, wrap_angle
-from controllers.mpc import SLACK_ACTIVE
-from controllers.qp import PredictionQP
-from controllers.targets import TargetSelector
+from quadpend.controllers.actuation import CommandPipeline
+from quadpend.core.interface import Command, Measurement, ReferenceSample
+from quadpend.controllers.estimators import KalmanEstimator
+from quadpend.controllers.frames import ALPHA, clip_yaw, rotate_pairs, wrap_angle
+from quadpend.controllers.mpc import SLACK_ACTIVE
+from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.targets import TargetSelector
 
 
 class OutputMPC:
@@ -25,7 +25,7 @@ class OutputMPC:
     ``slack_active``, ``qp_failed`` (estimates and targets reported in the world frame).
 
     The filter, the target selection and the QP work in the yaw frame of the filter's heading (see
-    :class:`~controllers.estimators.KalmanEstimator`); the reference is turned into it and its yaw
+    :class:`~quadpend.controllers.estimators.KalmanEstimator`); the reference is turned into it and its yaw
     taken the short way round, at most ``max_yaw_error_rad`` ahead of the estimate. With latency, the filter is told the input the plant applied and the
     estimate is predicted through the commands in flight (``pipeline``, on the augmented model, the
     disturbance held constant) before target selection and the QP.

@@ -12,14 +12,14 @@ import numpy as np
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, StrictBool, field_validator
 
-from controllers.base import Controller, PassThroughEstimator
-from controllers.design import DesignContext, cost_design, horizon_steps, weight_matrix
-from controllers.feedback import HoverFeedback
-from controllers.linear_model import LinearModel
-from controllers.lqr import LQRController
-from controllers.mpc import RegulationMPC
-from controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
-from sim.layout import INPUTS, STATES, Layout
+from quadpend.core.interface import Controller, PassThroughEstimator
+from quadpend.controllers.design import DesignContext, cost_design, horizon_steps, weight_matrix
+from quadpend.controllers.feedback import HoverFeedback
+from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.lqr import LQRController
+from quadpend.controllers.mpc import RegulationMPC
+from quadpend.controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
+from quadpend.core.layout import INPUTS, STATES, Layout
 
 Weight = Union[float, dict[str, float]]
 AUGMENTED = Layout(STATES.names + ("d_x", "d_y"), "state or disturbance")
@@ -142,7 +142,7 @@ def _build_mpc(cfg: MPCConfig, ctx: DesignContext) -> Controller:
     names, bounds = ctx.constrained_states()
     terminal = xf = None
     if cfg.terminal_constraint == "xf":
-        from controllers.sets import terminal_set_for
+        from quadpend.controllers.sets import terminal_set_for
         if model.n != STATES.size:
             raise ValueError("terminal_constraint: xf is computed on the 16-state model; "
                              "set model_motor_lag: false to use it on a plant with motor lag")
@@ -209,10 +209,10 @@ class OutputMPCConfig(ControllerConfig):
 
 
 def _build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> Controller:
-    from controllers.disturbance_model import AugmentedModel, disturbance_input, disturbance_output, output_matrix
-    from controllers.estimators import KalmanEstimator
-    from controllers.output_mpc import OutputMPC
-    from controllers.targets import TargetSelector
+    from quadpend.controllers.disturbance_model import AugmentedModel, disturbance_input, disturbance_output, output_matrix
+    from quadpend.controllers.estimators import KalmanEstimator
+    from quadpend.controllers.output_mpc import OutputMPC
+    from quadpend.controllers.targets import TargetSelector
 
     model = _hover_model(cfg, ctx)
     C = output_matrix(ctx.channels, model.n)
@@ -286,8 +286,8 @@ class AdaptiveMPCConfig(ControllerConfig):
 
 
 def _build_adaptive(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> Controller:
-    from controllers.adaptive_mpc import AdaptiveCircleMPC
-    from sim import schedule
+    from quadpend.controllers.adaptive_mpc import AdaptiveCircleMPC
+    from quadpend.core import schedule
 
     if ctx.circle is None:
         raise ValueError("adaptive_mpc needs a circle reference (references.circle)")

@@ -3,9 +3,9 @@
 For each controller (lqr, saturated_lqr, mpc on a regulation case; output_mpc on
 fig11_output_mpc_realistic_noise, 3 seeds) over presets {paper, physical} x control rates
 {10, 50, 100 Hz} x latency {0..3 steps} x motor lag {0, 15, 30 ms}: does it balance? Writes the
-tables to docs/envelope.md (and prints them) and the data to sim/envelope.json (read by sim.envelope).
+tables to docs/envelope.md (and prints them) and the data to apps/envelope.json (read by quadpend.apps.envelope).
 
-    python scripts/measure_envelope.py [--out docs/envelope.md] [--json sim/envelope.json] [--workers N]
+    python scripts/measure_envelope.py [--out docs/envelope.md] [--json apps/envelope.json] [--workers N]
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
         "",
         "Each cell is the largest command latency (whole control periods, and in ms) such that every "
         "latency from 0 up to it balances; `—`: not even latency 0. The same numbers are data in "
-        "`sim/envelope.json`, read by `sim.envelope.within(controller, preset, rate_hz, latency_steps, "
+        "`apps/envelope.json`, read by `quadpend.apps.envelope.within(controller, preset, rate_hz, latency_steps, "
         "motor_tau_s)`.",
         "",
         "* **lqr, saturated_lqr, mpc** (default tunings, Q = 10 I, R = 0.1 I): "
@@ -156,7 +156,7 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "docs/envelope.md"), help="markdown tables (default docs/envelope.md)")
-    ap.add_argument("--json", default=str(E.JSON_PATH), help="the data sim.envelope reads (default sim/envelope.json)")
+    ap.add_argument("--json", default=str(E.JSON_PATH), help="the data quadpend.apps.envelope reads (default apps/envelope.json)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     a = ap.parse_args(argv)
 

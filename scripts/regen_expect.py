@@ -21,9 +21,9 @@ from pathlib import Path
 
 import yaml
 
-from sim.metrics import check_expect, lookup
-from sim.runner import build, run, score
-from sim.scenario import load_scenario
+from quadpend.sim.metrics import check_expect, lookup
+from quadpend.sim.runner import build, run, score
+from quadpend.sim.scenario import load_scenario
 
 REL = 0.10
 ABS = {"settling_time_s": 0.2, "steps": 0.2, "peak_pendulum_angle_deg": 0.5, "saturated_fraction": 0.005,

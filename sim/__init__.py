@@ -1,1 +1,2 @@
-"""The simulated world: parameters, MJCF plant, state layout, sensors, disturbances, runner, CLI."""
+"""The simulation layer: scenario schema, closed-loop runner, trajectory, metrics and recording
+(above the plant and the controllers, below the pipeline)."""

@@ -1,4 +1,4 @@
-"""Metrics of a run, computed from its :class:`~sim.trajectory.Trajectory` (plus the circle schedule
+"""Metrics of a run, computed from its :class:`~quadpend.sim.trajectory.Trajectory` (plus the circle schedule
 of a circle run), and the check of a scenario's ``expect:`` block against them.
 
 Errors are taken only for the states the reference defines. A setpoint/hover reference defines all
@@ -17,11 +17,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from sim.layout import STATES
-from sim.rotations import wrap_angle
-from sim.trajectory import Trajectory
+from quadpend.core.layout import STATES
+from quadpend.core.rotations import wrap_angle
+from quadpend.sim.trajectory import Trajectory
 
-#: The states a circle reference defines (:class:`sim.references.Reference`); the only ones scored
+#: The states a circle reference defines (:class:`quadpend.plant.references.Reference`); the only ones scored
 #: against ``x_ref`` on a circle.
 CIRCLE_STATES = ("x", "xdot", "y", "ydot", "z", "zdot")
 #: Standard gravity, used for the circle's nominal pendulum lean when no parameters are given (the
@@ -141,19 +141,19 @@ def circle_metrics(tr: Trajectory, circle, g_mps2: float = G_DEFAULT_MPS2) -> di
       setpoint position (``x_ref`` minus the circle's own part), so a circle offset by setpoints works.
     * altitude error: ``z - z_ref`` (setpoint z plus the altitude schedule), m.
     * pendulum lean error: the pendulum offset rotated into frame C (the frame of the reference
-      phase theta, as in :func:`controllers.circle.world_to_C`; ``r_C`` radially outwards, ``s_C``
+      phase theta, as in :func:`quadpend.controllers.circle.world_to_C`; ``r_C`` radially outwards, ``s_C``
       minus tangential) minus the nominal lean of the reference circle (R(t), Omega(t)):
-      ``hypot(r_C - p0, s_C - 0)``, m. ``p0`` is :func:`controllers.circle.pendulum_offset_exact`,
+      ``hypot(r_C - p0, s_C - 0)``, m. ``p0`` is :func:`quadpend.controllers.circle.pendulum_offset_exact`,
       the exact relative equilibrium of a pendulum whose pivot (the vehicle's centre of mass) flies
-      the circle; it equals the r of :func:`controllers.circle.nominal` (and its s is 0) to 1e-15 on
+      the circle; it equals the r of :func:`quadpend.controllers.circle.nominal` (and its s is 0) to 1e-15 on
       both presets, because the pendulum's equilibrium depends only on the pivot's motion, and costs
       microseconds instead of ~20 ms per (R, Omega). Being measured in frame C, a lag along the circle
       also shows up here (as a tangential lean of about p0 times the phase lag).
 
     Each as ``rms_*``, ``max_*`` (largest magnitude) and ``final_*`` (signed, last control instant).
     """
-    from controllers.circle import pendulum_offset_exact
-    from sim.references import Reference
+    from quadpend.controllers.circle import pendulum_offset_exact
+    from quadpend.plant.references import Reference
 
     keys = [f"{agg}_{q}" for q in ("radial_error_m", "altitude_error_m", "pendulum_lean_error_m")
             for agg in ("rms", "max", "final")]
@@ -202,14 +202,14 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
     Args:
         constraints: state bounds by name (for the violation metrics).
         step_times: (time, names) of the reference steps (see :meth:`Reference.step_times`).
-        wind_windows: (t0, t1, force_W (3,)) of constant-wind windows (see :func:`sim.runner.wind_windows`).
-        circle: the scenario's circle reference (:class:`sim.scenario.Circle`; ``radius_m``,
+        wind_windows: (t0, t1, force_W (3,)) of constant-wind windows (see :func:`quadpend.sim.runner.wind_windows`).
+        circle: the scenario's circle reference (:class:`quadpend.sim.scenario.Circle`; ``radius_m``,
             ``omega_radps``, ``altitude_m``, ``start_s``) if the run flies one. Then settling,
             overshoot, steps, ``final_abs_error`` and ``max_abs_error`` cover only
             :data:`CIRCLE_STATES`, ``final_abs_error`` is taken at the last control instant (where
             ``x_ref`` is; the record's last sample is one control period later, and the circle's
             reference has moved on by then), and the ``circle`` block (:func:`circle_metrics`) is added.
-        params: the run's :class:`~sim.params.QuadParams` (only its gravity is used, for the
+        params: the run's :class:`~quadpend.core.params.QuadParams` (only its gravity is used, for the
             circle's nominal pendulum lean; default :data:`G_DEFAULT_MPS2`).
     """
     names = reference_states(circle)

@@ -24,8 +24,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from sim.layout import INPUTS, STATES
-from sim.trajectory import Trajectory
+from quadpend.core.layout import INPUTS, STATES
+from quadpend.sim.trajectory import Trajectory
 
 TIMELINE = "sim_time"
 

@@ -11,18 +11,18 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from controllers import registry
-from controllers.base import Controller
-from controllers.design import DesignContext
-from sim.disturbances import DisturbanceSum, Gusts, StepDisturbance, WindWindows
-from sim.layout import STATES, UnknownNameError
-from sim.mapping import states_from_mujoco
-from sim.params import ParameterError, QuadParams, make_params
-from sim.plant import Plant
-from sim.references import Reference
-from sim.scenario import Gust, Scenario, ScenarioError, Step, Wind
-from sim.sensors import SensorSuite
-from sim.trajectory import Trajectory
+from quadpend.controllers import registry
+from quadpend.core.interface import Controller
+from quadpend.controllers.design import DesignContext
+from quadpend.plant.disturbances import DisturbanceSum, Gusts, StepDisturbance, WindWindows
+from quadpend.core.layout import STATES, UnknownNameError
+from quadpend.plant.mapping import states_from_mujoco
+from quadpend.core.params import ParameterError, QuadParams, make_params
+from quadpend.plant.plant import Plant
+from quadpend.plant.references import Reference
+from quadpend.sim.scenario import Gust, Scenario, ScenarioError, Step, Wind
+from quadpend.plant.sensors import SensorSuite
+from quadpend.sim.trajectory import Trajectory
 
 
 @dataclass
@@ -87,7 +87,7 @@ def wind_windows(scn: Scenario) -> list[tuple[float, float, np.ndarray]]:
 def score(setup: "Setup", tr: Trajectory) -> dict:
     """The metrics of a run of ``setup`` (constraints, reference steps, wind windows and the circle
     schedule from its scenario, gravity from its parameters)."""
-    from sim.metrics import compute_metrics
+    from quadpend.sim.metrics import compute_metrics
 
     scn = setup.scenario
     m = compute_metrics(tr, scn.constraints, setup.reference.step_times(), wind_windows(scn),
@@ -103,8 +103,8 @@ def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray
     """Reject circles without an equilibrium (pendulum or thrust limits) anywhere on the schedule;
     return the initial state (on the nominal circle if ``start_on_circle``) and the thrust deviation
     held before t = 0 (the nominal thrusts on the circle, else hover)."""
-    from controllers.circle import C_to_world, CircleError, nominal
-    from sim import schedule
+    from quadpend.controllers.circle import C_to_world, CircleError, nominal
+    from quadpend.core import schedule
 
     c = scn.references.circle
     t = np.linspace(0.0, scn.timing.duration_s, 41)

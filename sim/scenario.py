@@ -13,9 +13,9 @@ import yaml
 from pydantic import (BaseModel, ConfigDict, Field, NonNegativeInt, PositiveFloat, ValidationError,
                       field_validator, model_validator)
 
-from controllers import registry
-from sim.layout import STATES
-from sim.schedule import Schedule
+from quadpend.controllers import registry
+from quadpend.core.layout import STATES
+from quadpend.core.schedule import Schedule
 
 
 class ScenarioError(ValueError):
@@ -187,7 +187,7 @@ class Circle(_Strict):
 
     @model_validator(mode="after")
     def _radius(self):
-        from sim.schedule import value_range
+        from quadpend.core.schedule import value_range
         lo, _ = value_range(self.radius_m)
         if lo < 0:
             raise ValueError(f"radius_m must be >= 0, the schedule reaches {lo} m")
@@ -281,7 +281,7 @@ class Scenario(_Strict):
     @field_validator("expect")
     @classmethod
     def _expect(cls, d):
-        from sim.metrics import KNOWN_METRICS
+        from quadpend.sim.metrics import KNOWN_METRICS
         for k in d:
             head = k.split(".")[0]
             if head not in KNOWN_METRICS:

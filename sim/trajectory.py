@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.layout import STATES
+from quadpend.core.layout import STATES
 
 
 @dataclass

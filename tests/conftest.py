@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sim.params import make_params
+from quadpend.core.params import make_params
 
 
 @pytest.fixture(scope="session")

@@ -5,14 +5,14 @@ import pytest
 
 from helpers import run_paper
 
-from controllers.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
+from quadpend.controllers.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
                                 pendulum_offset_one_step, world_to_C, zoh, derivative_C)
-from controllers.linear_model import hover_model
-from sim.layout import STATES
-from sim.linearize import MujocoDerivative
-from sim.params import make_params
-from sim.runner import build, run
-from sim.scenario import ScenarioError, scenario_from_dict
+from quadpend.controllers.linear_model import hover_model
+from quadpend.core.layout import STATES
+from quadpend.plant.linearize import MujocoDerivative
+from quadpend.core.params import make_params
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import ScenarioError, scenario_from_dict
 
 
 @pytest.mark.parametrize("preset", ["paper", "physical"])
@@ -127,7 +127,7 @@ def test_adaptive_beats_the_fixed_linearisation(adaptive):
 
 def test_recording_shows_the_circle(adaptive, tmp_path):
     from rerun.chunk import RrdReader
-    from sim.recording import save_recording
+    from quadpend.sim.recording import save_recording
     tr, m = adaptive
     p = save_recording(tmp_path / "c.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
     paths = set(RrdReader(str(p)).store().schema().entity_paths())

@@ -24,10 +24,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from controllers.circle import CircleError, nominal
-from sim.params import make_params
-from sim.runner import build, run
-from sim.scenario import ScenarioError, load_scenario, scenario_from_dict
+from quadpend.controllers.circle import CircleError, nominal
+from quadpend.core.params import make_params
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import ScenarioError, load_scenario, scenario_from_dict
 
 RATES = {10: 0.1, 50: 0.02, 100: 0.01}
 TAU = 0.015
@@ -133,7 +133,7 @@ def test_paper_preset_flies_the_fig14_ramp(hz):
     """The paper's +-0.1 N band on the Fig 14 scenario (R = 2 m, 1 m altitude, 3 cm push, Omega ramps
     0.5 -> 1.2 rad/s over 5-35 s) with the default DARE terminal cost, at 10 and 50 Hz (measured late
     RMS radial error 5.6 / 4.7 mm)."""
-    from sim.paths import scenarios_dir
+    from quadpend.core.paths import scenarios_dir
 
     d = load_scenario(scenarios_dir() / "paper/fig14_adaptive_circle.yaml").model_dump(mode="json")
     d["timing"]["ctrl_dt_s"] = RATES[hz]

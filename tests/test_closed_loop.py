@@ -10,17 +10,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import registry
-from controllers.design import weight_matrix
-from controllers.linear_model import discretize, hover_model
-from controllers.lqr import dlqr, saturate
+from quadpend.controllers import registry
+from quadpend.controllers.design import weight_matrix
+from quadpend.controllers.linear_model import discretize, hover_model
+from quadpend.controllers.lqr import dlqr, saturate
 from helpers import REPO, write_yaml
-from sim.disturbances import Gusts
-from sim.layout import INPUTS, STATES
-from sim.metrics import compute_metrics
-from sim.runner import build, run
-from sim.scenario import scenario_from_dict
-from sim.sensors import SensorSuite
+from quadpend.plant.disturbances import Gusts
+from quadpend.core.layout import INPUTS, STATES
+from quadpend.sim.metrics import compute_metrics
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import scenario_from_dict
+from quadpend.plant.sensors import SensorSuite
 
 S = STATES.index
 
@@ -261,7 +261,7 @@ def test_diverging_run_keeps_recording_and_metrics(tmp_path):
 def test_ctrl_c_keeps_what_was_recorded(tmp_path):
     import json
     path = write_yaml(tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 20000}})
-    p = subprocess.Popen([sys.executable, "-m", "sim.cli", "run", str(path), "--out", str(tmp_path)],
+    p = subprocess.Popen([sys.executable, "-m", "quadpend.apps.cli", "run", str(path), "--out", str(tmp_path)],
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(6.0)  # past start-up (imports, model compile): the run loop is going
     p.send_signal(signal.SIGINT)

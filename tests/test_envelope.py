@@ -15,13 +15,13 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from controllers.frames import rotate_pairs, wrap_angle
-from sim.layout import STATES
-from sim.model import build_spec, motor_dyntype, thrust_actuator_ids
-from sim.params import make_params
-from sim.paths import scenarios_dir
-from sim.runner import build, run, score
-from sim.scenario import load_scenario, scenario_from_dict
+from quadpend.controllers.frames import rotate_pairs, wrap_angle
+from quadpend.core.layout import STATES
+from quadpend.plant.model import build_spec, motor_dyntype, thrust_actuator_ids
+from quadpend.core.params import make_params
+from quadpend.core.paths import scenarios_dir
+from quadpend.sim.runner import build, run, score
+from quadpend.sim.scenario import load_scenario, scenario_from_dict
 
 ALPHA = STATES.index("alpha")
 X0 = {"r": 0.01, "s": -0.008, "x": 0.2, "y": -0.1, "xdot": 0.05, "sdot": 0.02}
@@ -204,7 +204,7 @@ def test_shipped_tunings_survive_15ms_motor_lag(name):
 
 
 def test_motor_lag_model_needs_a_lagging_plant():
-    from sim.scenario import ScenarioError
+    from quadpend.sim.scenario import ScenarioError
     with pytest.raises(ScenarioError, match="model_motor_lag"):
         build(scenario_from_dict({"controller": {"type": "lqr", "model_motor_lag": True}}))
 

@@ -1,4 +1,4 @@
-"""The documented operating envelope (docs/envelope.md, data in sim/envelope.json, from
+"""The documented operating envelope (docs/envelope.md, data in apps/envelope.json, from
 ``python scripts/measure_envelope.py``) holds beyond the cases it was measured on: any heading, other
 small offsets, any compatible recording rate, other noise seeds. Inside the envelope a run balances;
 outside it the case is only recorded (``hypothesis`` event), never asserted to fall.
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
-from sim import envelope as E
+from quadpend.apps import envelope as E
 
 DURATION_S = 6.0
 # the output MPC with up to 200 ms of latency needs longer to bring the altitude back after the gust
@@ -57,7 +57,7 @@ def _scenario(c: dict) -> dict:
 
 def test_the_envelope_table_is_loaded_and_complete():
     cells = [(c, p, r, t) for c in E.CONTROLLERS for p in E.PRESETS for r in E.RATES_HZ for t in E.MOTOR_TAUS_MS]
-    assert set(E.ENVELOPE) == set(cells), "sim/envelope.json is missing or stale: run scripts/measure_envelope.py"
+    assert set(E.ENVELOPE) == set(cells), "apps/envelope.json is missing or stale: run scripts/measure_envelope.py"
 
 
 def _check_inside(controller: str, c: dict) -> None:

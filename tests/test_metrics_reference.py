@@ -13,15 +13,15 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from controllers.circle import C_to_world, nominal, pendulum_offset_exact
-from sim.layout import STATES
-from sim.metrics import CIRCLE_STATES, KNOWN_METRICS, check_expect, compute_metrics, wrap_angle
-from sim.params import make_params
-from sim.paths import scenarios_dir
-from sim.references import Reference
-from sim.runner import build, run, score
-from sim.scenario import Circle, scenario_from_dict
-from sim.trajectory import Trajectory
+from quadpend.controllers.circle import C_to_world, nominal, pendulum_offset_exact
+from quadpend.core.layout import STATES
+from quadpend.sim.metrics import CIRCLE_STATES, KNOWN_METRICS, check_expect, compute_metrics, wrap_angle
+from quadpend.core.params import make_params
+from quadpend.core.paths import scenarios_dir
+from quadpend.plant.references import Reference
+from quadpend.sim.runner import build, run, score
+from quadpend.sim.scenario import Circle, scenario_from_dict
+from quadpend.sim.trajectory import Trajectory
 
 I = {n: STATES.index(n) for n in STATES.names}
 UNREFERENCED_ON_A_CIRCLE = sorted(set(STATES.names) - set(CIRCLE_STATES))
@@ -256,8 +256,8 @@ def test_yaw_metrics_ignore_whole_turns_of_the_true_yaw(ref, end, k):
 def test_max_abs_error_covers_the_final_error_of_a_run_that_falls():
     """A run that falls ends between control instants; its largest error is at least its final one
     (2.5x the paper start, regulation MPC: it falls at 1.4 s)."""
-    from sim.runner import build, run, score
-    from sim.scenario import scenario_from_dict
+    from quadpend.sim.runner import build, run, score
+    from quadpend.sim.scenario import scenario_from_dict
 
     x0 = {"beta": 0.25, "s": 0.125, "y": 0.3, "z": 0.25, "alpha": 0.3, "r": 0.025, "x": 0.5}
     setup = build(scenario_from_dict({"timing": {"duration_s": 5.0}, "x0": x0, "controller": {"type": "mpc"}}))

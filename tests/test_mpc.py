@@ -6,13 +6,13 @@ import warnings
 import numpy as np
 import pytest
 
-from controllers.linear_model import discretize, hover_model
-from controllers.lqr import dlqr
-from controllers.qp import PredictionQP, SparseQP
-from sim.layout import STATES
-from sim.metrics import compute_metrics
-from sim.runner import build, run
-from sim.scenario import scenario_from_dict
+from quadpend.controllers.linear_model import discretize, hover_model
+from quadpend.controllers.lqr import dlqr
+from quadpend.controllers.qp import PredictionQP, SparseQP
+from quadpend.core.layout import STATES
+from quadpend.sim.metrics import compute_metrics
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import scenario_from_dict
 
 PAPER_BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
 PAPER_X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
@@ -177,7 +177,7 @@ def test_infeasible_start_never_crashes_the_loop(tmp_path):
     assert np.any(tr.info["slack_active"] > 0)
     # the softened steps are marked in the recording
     from rerun.chunk import RrdReader
-    from sim.recording import save_recording
+    from quadpend.sim.recording import save_recording
     p = save_recording(tmp_path / "inf.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
     rows = sum(c.num_rows for c in RrdReader(str(p)).store().stream().filter(is_static=False) if c.entity_path == "/events")
     assert rows == int(m["controller"]["slack_active"]["sum"]) + 1  # one per softened step, plus the end
@@ -193,8 +193,8 @@ def test_fig4_start_is_outside_and_fig5_start_inside_the_terminal_set(design):
     """X_f is the LQR's maximal constraint-admissible set. Fig 4's start is outside it: the LQR input
     there already leaves the band. Fig 5's start is inside: its LQR trajectory on the linear model
     meets no constraint over 60 s and has converged (a sufficient certificate)."""
-    from sim.scenario import load_scenario
-    from sim.paths import scenarios_dir
+    from quadpend.sim.scenario import load_scenario
+    from quadpend.core.paths import scenarios_dir
 
     dm, g, _, _ = design
     out = STATES.vector(load_scenario(scenarios_dir() / "paper/fig4_mpc_outside_xf.yaml").x0)

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers.disturbance_model import (AugmentedModel, ModelCheckError, disturbance_input,
+from quadpend.controllers.disturbance_model import (AugmentedModel, ModelCheckError, disturbance_input,
                                            disturbance_output, output_matrix)
-from controllers.estimators import kalman_gain
-from controllers.linear_model import discretize, hover_model
-from controllers.targets import TargetSelector
+from quadpend.controllers.estimators import kalman_gain
+from quadpend.controllers.linear_model import discretize, hover_model
+from quadpend.controllers.targets import TargetSelector
 from helpers import cli, run_paper, write_yaml
-from sim.layout import STATES
-from sim.runner import build, run, score
+from quadpend.core.layout import STATES
+from quadpend.sim.runner import build, run, score
 
 MOCAP = ("r", "s", "x", "y", "z", "alpha", "beta", "gamma", "betadot", "gammadot")
 PAPER_SENSORS = ("r", "s", "x", "y", "z", "betadot", "gammadot", "alpha")
@@ -188,7 +188,7 @@ def test_unobservable_sensor_set_exits_2(tmp_path):
 
 def test_recording_shows_estimates_targets_and_disturbance(fig11, tmp_path):
     from rerun.chunk import RrdReader
-    from sim.recording import save_recording
+    from quadpend.sim.recording import save_recording
     tr, m = fig11
     p = save_recording(tmp_path / "f11.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
     paths = set(RrdReader(str(p)).store().schema().entity_paths())
@@ -198,7 +198,7 @@ def test_recording_shows_estimates_targets_and_disturbance(fig11, tmp_path):
 
 
 def test_unreachable_target_is_flagged_and_the_loop_goes_on():
-    from sim.scenario import scenario_from_dict
+    from quadpend.sim.scenario import scenario_from_dict
     scn = scenario_from_dict({
         "timing": {"duration_s": 4}, "constraints": {"beta": 0.01, "gamma": 0.01, "r": 0.25, "s": 0.25},
         "controller": {"type": "output_mpc", "kalman_Q": {"scale": 1e-6, "d_x": 1e-3, "d_y": 1e-3}, "kalman_R": 1e-6},
@@ -216,7 +216,7 @@ def test_gust_rejection_bound(paper, fig11):
     that knows the force after 3 periods returns x, y to 0 by 0.8 s inside the band; what it cannot
     avoid is the early error, which grows with the detection delay. No causal controller (delay >= 1)
     beats the bound: the MuJoCo peak is above it."""
-    from sim.gust_bound import gust_rejection_bound as bound
+    from quadpend.apps.gust_bound import gust_rejection_bound as bound
     F = (0.1, 0.1)
     assert bound(paper, F, 3, 8, 10) <= 1e-6
     assert bound(paper, F, 3, 7, 10) > 1e-3  # ... but not by 0.7 s

@@ -4,10 +4,10 @@ shipped scenarios."""
 import numpy as np
 import pytest
 
-from sim.metrics import compute_metrics
-from sim.paths import scenarios_dir
-from sim.runner import build, run
-from sim.scenario import load_scenario
+from quadpend.sim.metrics import compute_metrics
+from quadpend.core.paths import scenarios_dir
+from quadpend.sim.runner import build, run
+from quadpend.sim.scenario import load_scenario
 
 
 def _study(prefix: str) -> list[tuple[float, dict]]:

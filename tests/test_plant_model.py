@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import controllers.nonlinear_model as nlm
-from controllers.linear_model import controllability_rank, discretize, hover_model
-from sim.layout import STATES
-from sim.linearize import MujocoDerivative, linearize_continuous, linearize_discrete
-from sim.mapping import StateMap
-from sim.model import compile_model
-from sim.params import ParameterError, QuadParams, make_params
-from sim.paths import model_xml
-from sim.plant import Plant
+import quadpend.controllers.nonlinear_model as nlm
+from quadpend.controllers.linear_model import controllability_rank, discretize, hover_model
+from quadpend.core.layout import STATES
+from quadpend.plant.linearize import MujocoDerivative, linearize_continuous, linearize_discrete
+from quadpend.plant.mapping import StateMap
+from quadpend.plant.model import compile_model
+from quadpend.core.params import ParameterError, QuadParams, make_params
+from quadpend.core.paths import model_xml
+from quadpend.plant.plant import Plant
 
 S = STATES.index
 
@@ -247,7 +247,7 @@ def test_wind_force_enters_pendulum_with_opposite_sign(physical):
 
 
 def test_batch_state_map_matches_single(physical, rng):
-    from sim.mapping import states_from_mujoco
+    from quadpend.plant.mapping import states_from_mujoco
     smap = StateMap(compile_model(physical), physical.pendulum_length_m)
     X = _random_states(rng, 50)
     Q, V = zip(*(smap.to_mujoco(x) for x in X))

@@ -12,7 +12,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from helpers import cli, write_yaml
-from sim.layout import STATES
+from quadpend.core.layout import STATES
 
 
 @pytest.fixture(scope="module")
@@ -80,10 +80,10 @@ def test_recording_verifies_with_the_rerun_cli(recorded):
 
 def test_logging_is_strict_clean(tmp_path):
     """With strict mode on, every log call in the recorder is valid."""
-    from sim.metrics import compute_metrics
-    from sim.recording import save_recording
-    from sim.runner import build, run
-    from sim.scenario import scenario_from_dict
+    from quadpend.sim.metrics import compute_metrics
+    from quadpend.sim.recording import save_recording
+    from quadpend.sim.runner import build, run
+    from quadpend.sim.scenario import scenario_from_dict
 
     rr.set_strict_mode(True)
     try:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from helpers import cli
-from sim.report import DPI, FIG_SIZE, build_report
+from quadpend.apps.report import DPI, FIG_SIZE, build_report
 
 FIGS = [f"fig{i:02d}" for i in range(1, 16)]
 

@@ -5,10 +5,10 @@ import json
 import pytest
 
 from helpers import cli, write_yaml
-from sim.cli import shipped_scenarios
-from sim.paths import scenarios_dir
-from sim.runner import build
-from sim.scenario import load_scenario
+from quadpend.apps.cli import shipped_scenarios
+from quadpend.core.paths import scenarios_dir
+from quadpend.sim.runner import build
+from quadpend.sim.scenario import load_scenario
 
 SHIPPED = sorted(scenarios_dir().rglob("*.yaml"))
 SLOW: set[str] = set()  # folders whose scenarios are long studies (none so far: the paper's run in ~0.1 s)

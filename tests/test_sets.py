@@ -6,15 +6,15 @@ import json
 import numpy as np
 import pytest
 
-from controllers.lqr import dlqr
-from controllers.linear_model import LinearModel
-from controllers.sets import SetError, aposteriori_checks, maximal_admissible_set, sample_set
+from quadpend.controllers.lqr import dlqr
+from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.sets import SetError, aposteriori_checks, maximal_admissible_set, sample_set
 from helpers import cli, write_yaml
-from sim.analysis import Design, grid_disagreements, slice_xn
-from sim.layout import STATES
-from sim.paths import scenarios_dir
-from sim.runner import build, run, score
-from sim.scenario import load_scenario
+from quadpend.apps.analysis import Design, grid_disagreements, slice_xn
+from quadpend.core.layout import STATES
+from quadpend.core.paths import scenarios_dir
+from quadpend.sim.runner import build, run, score
+from quadpend.sim.scenario import load_scenario
 
 FIG4 = scenarios_dir() / "paper/fig4_mpc_outside_xf.yaml"
 
@@ -95,7 +95,7 @@ def test_aposteriori_checks_pass(paper_design):
 def test_checks_detect_a_wrong_set(double_integrator):
     """The checks can fail: a set that is too large is not invariant / admissible."""
     AK, C, b, xf = double_integrator
-    from controllers.sets import TerminalSet
+    from quadpend.controllers.sets import TerminalSet
     big = TerminalSet(xf.H, 1.5 * xf.h, 0, 0, 0)
     pts = sample_set(big, np.random.default_rng(0), 100, 100)
     K = C[:1]

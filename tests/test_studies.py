@@ -3,7 +3,7 @@
 import numpy as np
 
 from helpers import cli
-from sim import sweep
+from quadpend.apps import sweep
 
 
 def _rows(tmp_path, name):

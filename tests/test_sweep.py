@@ -5,8 +5,8 @@ import json
 import pytest
 
 from helpers import cli, write_yaml
-from sim import sweep
-from sim.paths import sweeps_dir
+from quadpend.apps import sweep
+from quadpend.core.paths import sweeps_dir
 
 VOLATILE = ("wall_time_s", "real_time_factor", "compute_ms", "deadline_misses", "run_wall_s", "controller.solve_ms")
 

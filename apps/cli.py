@@ -30,7 +30,7 @@ def _resolve(arg: str, folder: Path, what: str) -> Path:
 
 def resolve_scenario(arg: str) -> Path:
     """A path, or the name of a shipped scenario (``lqr_hover``, ``paper/fig3_horizon_n20``)."""
-    from sim.paths import scenarios_dir
+    from quadpend.core.paths import scenarios_dir
 
     return _resolve(arg, scenarios_dir(), "scenario (see `quadpend list`)")
 
@@ -39,7 +39,7 @@ def shipped_scenarios() -> list[tuple[str, str]]:
     """(name, description) of every shipped scenario, sorted by name."""
     import yaml
 
-    from sim.paths import scenarios_dir
+    from quadpend.core.paths import scenarios_dir
 
     root = scenarios_dir()
     out = []
@@ -76,9 +76,9 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, q
     """Load, build, run, score and write one scenario. Raises ScenarioError for bad input."""
     import yaml
 
-    from sim.metrics import check_expect
-    from sim.runner import build, run, score
-    from sim.scenario import load_scenario
+    from quadpend.sim.metrics import check_expect
+    from quadpend.sim.runner import build, run, score
+    from quadpend.sim.scenario import load_scenario
 
     scn = load_scenario(path)
     if seed is not None:
@@ -105,7 +105,7 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, q
     mpath.write_text(json.dumps(metrics, indent=2) + "\n")
     rpath = None
     if record:
-        from sim.recording import save_recording
+        from quadpend.sim.recording import save_recording
 
         geometry = {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m}
         rpath = save_recording(out / f"{scn.name}.rrd", tr, yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False),
@@ -116,7 +116,7 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, q
 
 
 def cmd_run(args) -> int:
-    from sim.scenario import ScenarioError
+    from quadpend.sim.scenario import ScenarioError
 
     paths = [resolve_scenario(a) for a in (args.scenarios or [DEFAULT_SCENARIO])]
     out = Path(args.out)
@@ -152,8 +152,8 @@ def cmd_list(args) -> int:
 
 
 def _analysis_setup(arg: str):
-    from sim.runner import build
-    from sim.scenario import ScenarioError, load_scenario
+    from quadpend.sim.runner import build
+    from quadpend.sim.scenario import ScenarioError, load_scenario
 
     path = resolve_scenario(arg)
     try:
@@ -165,7 +165,7 @@ def _analysis_setup(arg: str):
 
 
 def _design(scn, setup):
-    from sim.analysis import Design
+    from quadpend.apps.analysis import Design
 
     if not scn.constraints:
         raise UsageError(f"{scn.name}: X_f needs state constraints (the scenario's constraints: section)")
@@ -175,8 +175,8 @@ def _design(scn, setup):
 def cmd_analyze_xf(args) -> int:
     import numpy as np
 
-    from controllers.sets import SetError
-    from sim.layout import STATES
+    from quadpend.controllers.sets import SetError
+    from quadpend.core.layout import STATES
 
     _, scn, setup = _analysis_setup(args.scenario)
     design = _design(scn, setup)
@@ -202,9 +202,9 @@ def cmd_analyze_xf(args) -> int:
 def cmd_analyze_xn(args) -> int:
     import numpy as np
 
-    from controllers.sets import SetError
-    from sim import analysis
-    from sim.layout import STATES
+    from quadpend.controllers.sets import SetError
+    from quadpend.apps import analysis
+    from quadpend.core.layout import STATES
 
     _, scn, setup = _analysis_setup(args.scenario)
     names = tuple(s.strip() for s in args.slice.split(","))
@@ -228,7 +228,7 @@ def cmd_analyze_xn(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stem = out / f"{scn.name}.xn_{names[0]}_{names[1]}"
     if args.basin:
-        from sim.sweep import SweepError
+        from quadpend.apps.sweep import SweepError
         with tqdm(total=args.grid ** 2, desc="MuJoCo basin", unit="run", delay=2.0, leave=False) as bar:
             try:
                 sl.basin = analysis.basin(scn, names, sl.a, sl.b, x_base, Path(f"{stem}.basin"), args.scheduler,
@@ -250,14 +250,14 @@ def cmd_analyze_xn(args) -> int:
 
 def resolve_sweep(arg: str) -> Path:
     """A path, or the name of a shipped sweep spec (``horizon_study``)."""
-    from sim.paths import sweeps_dir
+    from quadpend.core.paths import sweeps_dir
 
     return _resolve(arg, sweeps_dir(), "sweep (see sweeps/)")
 
 
 def cmd_sweep(args) -> int:
-    from sim import sweep
-    from sim.scenario import ScenarioError
+    from quadpend.apps import sweep
+    from quadpend.sim.scenario import ScenarioError
 
     path = resolve_sweep(args.spec)
     try:
@@ -294,7 +294,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from sim.report import build_report
+    from quadpend.apps.report import build_report
 
     rep = build_report(args.out, quick=args.quick, progress=None if args.quiet else print)
     print(f"wrote {len(rep.figures)} figures, {len(rep.claims)} claims and {len(rep.runs)} recordings to {args.out}/ "

@@ -1,7 +1,7 @@
 """Physical parameters of the quadrotor-pendulum, one frozen object that MJCF and models share.
 
 The base values are read from ``assets/quadpend.xml`` (:meth:`QuadParams.from_mjcf`); presets are
-overrides on top of them and :func:`sim.model.compile_model` writes them back into the MJCF through
+overrides on top of them and :func:`quadpend.plant.model.compile_model` writes them back into the MJCF through
 ``MjSpec``. So every number lives in exactly one place:
 
 * ``physical``: the MJCF as written (Mueller & D'Andrea hardware: kappa = 0.0169 N*m/N, pendulum
@@ -122,7 +122,7 @@ def _from_mjcf(path: str | None) -> QuadParams:
     import mujoco
     import numpy as np
 
-    from sim.paths import model_xml
+    from quadpend.core.paths import model_xml
 
     m = mujoco.MjModel.from_xml_path(path or str(model_xml()))
     veh = m.body("vehicle")

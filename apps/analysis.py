@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.design import DesignContext, cost_design
-from controllers.qp import PredictionQP
-from controllers.region import FeasibleSet, point_in_polygon
-from controllers.sets import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
-from sim.layout import STATES
+from quadpend.controllers.design import DesignContext, cost_design
+from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.region import FeasibleSet, point_in_polygon
+from quadpend.controllers.sets import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
+from quadpend.core.layout import STATES
 
 
 @dataclass
@@ -134,7 +134,7 @@ def basin(scn, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.
     """Empirical basin on the MuJoCo plant, through the sweep engine (dask; ``workers=0`` serial):
     the scenario's closed loop from every grid point; True where it balanced. Resumable: the runs
     are kept in ``out_dir``/results.*."""
-    from sim import sweep
+    from quadpend.apps import sweep
 
     base = scn.model_dump(mode="json")
     base["x0"] = {n: float(v) for n, v in zip(STATES.names, x_base) if v != 0.0}
@@ -172,7 +172,7 @@ def plot_slice(sl: Slice, path: Path, title: str) -> Path:
     if sl.polygon is not None and len(sl.polygon):
         P = np.vstack([sl.polygon, sl.polygon[:1]])
         ax.plot(P[:, 0], P[:, 1], "b-", lw=2, label="exact slice of X_N (LP)")
-    from sim.layout import STATE_UNITS
+    from quadpend.core.layout import STATE_UNITS
     ax.set_xlabel(f"{sl.names[0]} [{STATE_UNITS[sl.names[0]]}]")
     ax.set_ylabel(f"{sl.names[1]} [{STATE_UNITS[sl.names[1]]}]")
     ax.set_title(title)

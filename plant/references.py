@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from controllers.base import ReferenceSample
-from sim import schedule
-from sim.layout import STATES
+from quadpend.core.interface import ReferenceSample
+from quadpend.core import schedule
+from quadpend.core.layout import STATES
 
 _X, _Y, _Z, _A = (STATES.index(n) for n in ("x", "y", "z", "alpha"))
 _XD, _YD, _ZD = (STATES.index(n) for n in ("xdot", "ydot", "zdot"))

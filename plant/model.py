@@ -1,4 +1,4 @@
-"""Compile the MJCF truth plant for a :class:`~sim.params.QuadParams` through ``MjSpec``.
+"""Compile the MJCF truth plant for a :class:`~quadpend.core.params.QuadParams` through ``MjSpec``.
 
 Every parameter-dependent attribute of ``assets/quadpend.xml`` is written here from the parameter
 object, so a preset or an override changes the compiled model and the analytic models alike.
@@ -11,8 +11,8 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from sim.params import QuadParams
-from sim.paths import model_xml
+from quadpend.core.params import QuadParams
+from quadpend.core.paths import model_xml
 
 #: Rotor positions in the body frame (unit vectors times l) and yaw-torque signs, by rotor number.
 ROTOR_AXES = {1: (1.0, 0.0), 2: (-1.0, 0.0), 3: (0.0, -1.0), 4: (0.0, 1.0)}

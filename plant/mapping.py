@@ -1,4 +1,4 @@
-"""MuJoCo (qpos, qvel) <-> the paper's 16-state, by name. See :mod:`sim.layout` for conventions.
+"""MuJoCo (qpos, qvel) <-> the paper's 16-state, by name. See :mod:`quadpend.core.layout` for conventions.
 
 The 16-state does not contain the pendulum's twist about its own rod (it has no effect on the
 dynamics of a point mass); :meth:`StateMap.to_mujoco` sets it, and its rate, to zero in the world.
@@ -11,8 +11,8 @@ import math
 import mujoco
 import numpy as np
 
-from sim.layout import STATES
-from sim.rotations import (
+from quadpend.core.layout import STATES
+from quadpend.core.rotations import (
     euler_from_matrix,
     euler_rate_matrix,
     matrix_from_euler,

@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sim.layout import STATES
+from quadpend.core.layout import STATES
 
 
 @dataclass(frozen=True)

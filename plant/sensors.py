@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.base import Measurement
-from sim.layout import STATES
-from sim.rotations import euler_rate_matrix
+from quadpend.core.interface import Measurement
+from quadpend.core.layout import STATES
+from quadpend.core.rotations import euler_rate_matrix
 
 _GYRO = {"omega_x": 0, "omega_y": 1, "omega_z": 2}
 _RATES = STATES.indices(["gammadot", "betadot", "alphadot"])

@@ -1,7 +1,7 @@
 """The measured operating envelope of the hover controllers: for each controller, preset, control rate
 and motor lag, the largest command latency (in control steps) at which the controller still balances.
 
-The numbers live in ``sim/envelope.json`` and are written by ``python scripts/measure_envelope.py``
+The numbers live in ``apps/envelope.json`` and are written by ``python scripts/measure_envelope.py``
 (which also writes ``docs/envelope.md``); this module holds the cases that were measured, the pass
 criterion, the table as data (:data:`ENVELOPE`) and :func:`within`.
 
@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from sim.paths import scenarios_dir
+from quadpend.core.paths import scenarios_dir
 
 CONTROLLERS = ("lqr", "saturated_lqr", "mpc", "output_mpc")
 REGULATION_CONTROLLERS = ("lqr", "saturated_lqr", "mpc")
@@ -129,8 +129,8 @@ def verdict(controller: str, metrics: dict) -> tuple[bool, str]:
 
 def run_case(d: dict) -> dict:
     """Build, run and score one scenario dict; the metrics (status ``error`` if it cannot be built)."""
-    from sim.runner import build, run, score
-    from sim.scenario import ScenarioError, scenario_from_dict
+    from quadpend.sim.runner import build, run, score
+    from quadpend.sim.scenario import ScenarioError, scenario_from_dict
 
     try:
         setup = build(scenario_from_dict(d))

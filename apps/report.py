@@ -14,8 +14,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from sim.layout import STATE_UNITS, STATES
-from sim.paths import scenarios_dir
+from quadpend.core.layout import STATE_UNITS, STATES
+from quadpend.core.paths import scenarios_dir
 
 FIG_SIZE = (8.0, 5.0)
 DPI = 80  # -> 640 x 400 px
@@ -45,10 +45,10 @@ class Report:
             return self.runs[name]
         import yaml
 
-        from sim.recording import save_recording
-        from sim.runner import build, run, score
-        from sim.scenario import load_scenario
-        from sim.sweep import set_path
+        from quadpend.sim.recording import save_recording
+        from quadpend.sim.runner import build, run, score
+        from quadpend.sim.scenario import load_scenario
+        from quadpend.apps.sweep import set_path
 
         path = scenarios_dir() / f"paper/{name}.yaml"
         scn = load_scenario(path)
@@ -56,7 +56,7 @@ class Report:
             d = scn.model_dump(mode="json")
             for k, v in self.overrides[name].items():
                 set_path(d, k, v)
-            from sim.scenario import scenario_from_dict
+            from quadpend.sim.scenario import scenario_from_dict
             scn = scenario_from_dict(d, str(path))
         setup = build(scn, str(path))
         tr = run(setup)
@@ -119,7 +119,7 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
 
     # ---- Fig 1, 2: stability analysis --------------------------------------------------------
     say("X_f and X_N ...")
-    from sim import analysis
+    from quadpend.apps import analysis
 
     r4 = rep.run("fig4_mpc_outside_xf")
     design = analysis.Design.from_context(r4.scenario.controller, r4.setup.context)

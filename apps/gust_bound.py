@@ -16,10 +16,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
-from controllers.disturbance_model import disturbance_input
-from controllers.linear_model import discretize, hover_model
-from sim.layout import STATES
-from sim.params import QuadParams
+from quadpend.controllers.disturbance_model import disturbance_input
+from quadpend.controllers.linear_model import discretize, hover_model
+from quadpend.core.layout import STATES
+from quadpend.core.params import QuadParams
 
 
 def gust_rejection_bound(params: QuadParams, force_N: tuple[float, float], delay_steps: int, k_from: int,

@@ -9,9 +9,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sim.mapping import StateMap
-from sim.model import compile_model, thrust_actuator_ids
-from sim.params import QuadParams
+from quadpend.plant.mapping import StateMap
+from quadpend.plant.model import compile_model, thrust_actuator_ids
+from quadpend.core.params import QuadParams
 
 
 class Plant:

@@ -1,7 +1,8 @@
 """The one place where the data folders (``assets/``, ``scenarios/``, ``sweeps/``) are resolved.
 
-In a source checkout or an editable install they sit next to the ``sim`` package; a wheel carries
-them inside ``sim/_data`` (see ``pyproject.toml``). Set ``QUADPEND_HOME`` to use another tree.
+In a source checkout or an editable install they sit at the repository's top, beside ``core/``; a
+wheel carries them inside ``quadpend/_data`` (see ``pyproject.toml``). Set ``QUADPEND_HOME`` to use
+another tree.
 """
 
 from __future__ import annotations
@@ -9,17 +10,17 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-_PKG = Path(__file__).resolve().parent
+_CORE = Path(__file__).resolve().parent  # quadpend/core in a wheel, <repo>/core in a checkout
 
 
 def _root() -> Path:
     env = os.environ.get("QUADPEND_HOME")
     if env:
         return Path(env)
-    packaged = _PKG / "_data"
+    packaged = _CORE.parent / "_data"
     if (packaged / "assets").is_dir():
         return packaged
-    return _PKG.parent
+    return _CORE.parent
 
 
 def assets_dir() -> Path:

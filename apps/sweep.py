@@ -38,7 +38,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, field_validator, model_validator
 
-from sim.scenario import ScenarioError, _fmt, scenario_from_dict
+from quadpend.sim.scenario import ScenarioError, _fmt, scenario_from_dict
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
@@ -140,7 +140,7 @@ def _hash(d: dict) -> str:
 
 def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     """Read a sweep spec and expand it into validated runs; errors are one-line ScenarioErrors."""
-    from sim.cli import resolve_scenario
+    from quadpend.apps.cli import resolve_scenario
 
     src = str(path)
     p = Path(path)
@@ -164,7 +164,7 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
             bp = resolve_scenario(str(base_path) if base_path.exists() else spec.base)
         except Exception as e:  # UsageError
             raise ScenarioError(src, "base", str(e)) from None
-        from sim.scenario import load_scenario
+        from quadpend.sim.scenario import load_scenario
         base_scn = load_scenario(bp)
     else:
         base_scn = scenario_from_dict(spec.base, f"{src}: base")
@@ -241,7 +241,7 @@ def _flatten(prefix: str, obj: Any, out: dict) -> None:
 def run_batch(batch: list[dict], record_dir: str | None = None) -> list[dict]:
     """Run several resolved scenarios (one dask task). Never raises: a failing run is a row with
     status ``error`` and its message. Workers reuse compiled models (cached per process)."""
-    from sim.runner import build, run, score
+    from quadpend.sim.runner import build, run, score
 
     rows = []
     for item in batch:
@@ -255,7 +255,7 @@ def run_batch(batch: list[dict], record_dir: str | None = None) -> list[dict]:
             m = score(setup, tr)
             if record_dir:
                 import yaml as _y
-                from sim.recording import save_recording
+                from quadpend.sim.recording import save_recording
                 save_recording(Path(record_dir) / f"{item['run_id']}.rrd", tr, _y.safe_dump(item["scenario"]), m,
                                {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m})
             flat: dict = {}
