@@ -18,23 +18,6 @@ class UsageError(Exception):
     """Bad input: printed as one line, exit code 2."""
 
 
-def _resolve(arg: str, folder: Path, what: str) -> Path:
-    p = Path(arg)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    shipped = folder / f"{arg}.yaml"
-    if shipped.exists():
-        return shipped
-    raise UsageError(f"{arg}: no such file or shipped {what}")
-
-
-def resolve_scenario(arg: str) -> Path:
-    """A path, or the name of a shipped scenario (``lqr_hover``, ``paper/fig3_horizon_n20``)."""
-    from quadpend.core.paths import scenarios_dir
-
-    return _resolve(arg, scenarios_dir(), "scenario (see `quadpend list`)")
-
-
 def shipped_scenarios() -> list[tuple[str, str]]:
     """(name, description) of every shipped scenario, sorted by name."""
     import yaml
@@ -72,20 +55,13 @@ def _summary(rows: list[dict]) -> str:
     return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(row, widths)) for row in lines)
 
 
-def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, quiet: bool) -> dict:
-    """Load, build, run, score and write one scenario. Raises ScenarioError for bad input."""
-    import yaml
+def run_one(path: Path, out: Path, seed: int | None, record: bool, live: str | None, quiet: bool) -> dict:
+    """Simulate one scenario and write it under ``out``. Raises ScenarioError for bad input."""
+    from quadpend.pipeline import load_scenario, simulate
 
-    from quadpend.sim.metrics import check_expect
-    from quadpend.sim.runner import build, run, score
-    from quadpend.sim.scenario import load_scenario
-
-    scn = load_scenario(path)
-    if seed is not None:
-        scn = scn.model_copy(update={"seed": seed})
-    setup = build(scn, str(path))
-
+    scn = load_scenario(path, seed=seed)
     bar = None
+
     def progress(k, n):
         nonlocal bar
         if bar is None:
@@ -93,32 +69,23 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: bool, q
             bar = tqdm(total=n, desc=scn.name, unit="step", delay=2.0, leave=False, disable=None if not quiet else True)
         bar.update(1)
 
-    tr = run(setup, progress=progress)
+    res = simulate(path, seed=seed, progress=progress)
     if bar is not None:
         bar.close()
-    metrics = score(setup, tr)
-    failures = check_expect(metrics, scn.expect) if scn.expect else []
-    metrics = {"scenario": scn.name, "source": str(path), "seed": scn.seed, **metrics,
-               "expect": {"checked": bool(scn.expect), "failures": failures}}
-    out.mkdir(parents=True, exist_ok=True)
-    mpath = out / f"{scn.name}.metrics.json"
-    mpath.write_text(json.dumps(metrics, indent=2) + "\n")
-    rpath = None
-    if record:
-        from quadpend.sim.recording import save_recording
-
-        geometry = {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m}
-        rpath = save_recording(out / f"{scn.name}.rrd", tr, yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False),
-                               metrics, geometry, live=live)
-    check = "-" if not scn.expect else ("pass" if not failures else "FAIL")
-    return {"name": scn.name, "metrics": metrics, "failures": failures, "check": check,
-            "metrics_path": mpath, "rrd_path": rpath, "interrupted": tr.status == "interrupted"}
+    saved = res.save(out, recording=record, live=live)
+    check = "-" if not scn.expect else ("pass" if not res.failures else "FAIL")
+    return {"name": res.name, "metrics": res.metrics, "failures": res.failures, "check": check,
+            "metrics_path": saved.metrics_path, "rrd_path": saved.rrd_path, "interrupted": res.status == "interrupted"}
 
 
 def cmd_run(args) -> int:
+    from quadpend.pipeline import resolve_scenario
     from quadpend.sim.scenario import ScenarioError
 
-    paths = [resolve_scenario(a) for a in (args.scenarios or [DEFAULT_SCENARIO])]
+    try:
+        paths = [resolve_scenario(a) for a in (args.scenarios or [DEFAULT_SCENARIO])]
+    except ScenarioError as e:
+        raise UsageError(str(e)) from None
     out = Path(args.out)
     rows, code = [], 0
     for p in paths:
@@ -152,11 +119,11 @@ def cmd_list(args) -> int:
 
 
 def _analysis_setup(arg: str):
-    from quadpend.sim.runner import build
-    from quadpend.sim.scenario import ScenarioError, load_scenario
+    from quadpend.pipeline import build, load_scenario, resolve_scenario
+    from quadpend.sim.scenario import ScenarioError
 
-    path = resolve_scenario(arg)
     try:
+        path = resolve_scenario(arg)
         scn = load_scenario(path)
         setup = build(scn, str(path))
     except ScenarioError as e:
@@ -248,19 +215,13 @@ def cmd_analyze_xn(args) -> int:
     return 0
 
 
-def resolve_sweep(arg: str) -> Path:
-    """A path, or the name of a shipped sweep spec (``horizon_study``)."""
-    from quadpend.core.paths import sweeps_dir
-
-    return _resolve(arg, sweeps_dir(), "sweep (see sweeps/)")
-
-
 def cmd_sweep(args) -> int:
     from quadpend.apps import sweep
+    from quadpend.pipeline import resolve_sweep
     from quadpend.sim.scenario import ScenarioError
 
-    path = resolve_sweep(args.spec)
     try:
+        path = resolve_sweep(args.spec)
         spec, runs = sweep.load_spec(path)
     except ScenarioError as e:
         raise UsageError(str(e)) from None

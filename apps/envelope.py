@@ -129,14 +129,12 @@ def verdict(controller: str, metrics: dict) -> tuple[bool, str]:
 
 def run_case(d: dict) -> dict:
     """Build, run and score one scenario dict; the metrics (status ``error`` if it cannot be built)."""
-    from quadpend.sim.runner import build, run, score
-    from quadpend.sim.scenario import ScenarioError, scenario_from_dict
+    from quadpend.pipeline import ScenarioError, simulate
 
     try:
-        setup = build(scenario_from_dict(d))
+        return simulate(d).metrics
     except (ScenarioError, ValueError) as e:
         return {"status": "error", "message": f"build: {e}"}
-    return score(setup, run(setup))
 
 
 def latencies(rate_hz: float) -> list[int]:

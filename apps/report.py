@@ -10,24 +10,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from quadpend.core.layout import STATE_UNITS, STATES
-from quadpend.core.paths import scenarios_dir
+from quadpend.pipeline import Result, simulate
 
 FIG_SIZE = (8.0, 5.0)
 DPI = 80  # -> 640 x 400 px
-
-
-@dataclass
-class Run:
-    name: str
-    scenario: Any
-    setup: Any
-    tr: Any
-    metrics: dict
 
 
 @dataclass
@@ -35,35 +26,17 @@ class Report:
     out: Path
     quick: bool
     overrides: dict = field(default_factory=dict)  # {scenario name: {dotted path: value}}
-    runs: dict[str, Run] = field(default_factory=dict)
+    runs: dict[str, Result] = field(default_factory=dict)
     claims: list[dict] = field(default_factory=list)
     figures: list[str] = field(default_factory=list)
 
     # ---- running ---------------------------------------------------------------------------
-    def run(self, name: str) -> Run:
-        if name in self.runs:
-            return self.runs[name]
-        import yaml
-
-        from quadpend.sim.recording import save_recording
-        from quadpend.sim.runner import build, run, score
-        from quadpend.sim.scenario import load_scenario
-        from quadpend.apps.sweep import set_path
-
-        path = scenarios_dir() / f"paper/{name}.yaml"
-        scn = load_scenario(path)
-        if name in self.overrides:
-            d = scn.model_dump(mode="json")
-            for k, v in self.overrides[name].items():
-                set_path(d, k, v)
-            from quadpend.sim.scenario import scenario_from_dict
-            scn = scenario_from_dict(d, str(path))
-        setup = build(scn, str(path))
-        tr = run(setup)
-        m = score(setup, tr)
-        save_recording(self.out / "runs" / f"{name}.rrd", tr, yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False),
-                       m, {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m})
-        self.runs[name] = Run(name, scn, setup, tr, m)
+    def run(self, name: str) -> Result:
+        """Simulate the shipped ``paper/<name>`` (with this report's overrides) and keep its recording."""
+        if name not in self.runs:
+            res = simulate(f"paper/{name}", overrides=self.overrides.get(name))
+            res.save(self.out / "runs", recording=True, metrics_file=False)
+            self.runs[name] = res
         return self.runs[name]
 
     def claim(self, figure: str, claim: str, result: str, holds: bool | None) -> None:
@@ -90,11 +63,11 @@ class Report:
         return data
 
 
-def _series(ax, runs: list[tuple[str, Run]], state: str, every: int = 1):
+def _series(ax, runs: list[tuple[str, Result]], state: str, every: int = 1):
     data = {}
     for label, r in runs:
-        y = r.tr.state(state)
-        ax.plot(r.tr.t_s[::every], y[::every], label=label, lw=1.2)
+        y = r.trajectory.state(state)
+        ax.plot(r.trajectory.t_s[::every], y[::every], label=label, lw=1.2)
         data[f"{label}:{state}"] = y
     ax.set_ylabel(f"{state} [{STATE_UNITS[state]}]")
     ax.grid(alpha=0.3)
@@ -187,8 +160,8 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     def fig4(axes):
         d = _xyb(rep, f4, axes[:3])
         for label, r in f4:
-            axes[3].step(r.tr.tc_s, r.tr.u_applied_N[:, 0], where="post", label=label, lw=1)
-            d[f"{label}:u1"] = r.tr.u_applied_N[:, 0]
+            axes[3].step(r.trajectory.tc_s, r.trajectory.u_applied_N[:, 0], where="post", label=label, lw=1)
+            d[f"{label}:u1"] = r.trajectory.u_applied_N[:, 0]
         axes[3].set_ylabel("u1 [N]")
         axes[3].set_xlabel("t [s]")
         axes[2].set_xlabel("")
@@ -210,7 +183,7 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
               f"{m_t['settling_time_s']['x']:.2f} s; better from this start, not vastly (see README)", better)
     i5m, i5l = rep.run("fig5_mpc_inside_xf"), rep.run("fig5_lqr_inside_xf")
     rep.figure(5, "MPC vs constrained LQR from inside X_f", lambda ax: _xyb(rep, [("MPC", i5m), ("sat. LQR", i5l)], ax), nrows=3)
-    du = float(np.abs(i5m.tr.u_applied_N - i5l.tr.u_applied_N).max())
+    du = float(np.abs(i5m.trajectory.u_applied_N - i5l.trajectory.u_applied_N).max())
     rep.claim("Fig 5", "inside X_f, MPC = LQR", f"max input difference {du:.1e} N", du <= 1e-9)
     rep.figure(6, "convergence of r, rdot, x, xdot, beta (MPC from outside X_f)",
                lambda ax: _xyb(rep, [("MPC", r4)], ax, ("r", "rdot", "x", "xdot", "beta")), nrows=5)
@@ -228,8 +201,8 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     def fig10(axes):
         d = {}
         for label, r in res[9]:
-            axes[0].step(r.tr.tc_s, r.tr.u_applied_N[:, 0], where="post", label=label, lw=1)
-            d[f"{label}:u1"] = r.tr.u_applied_N[:, 0]
+            axes[0].step(r.trajectory.tc_s, r.trajectory.u_applied_N[:, 0], where="post", label=label, lw=1)
+            d[f"{label}:u1"] = r.trajectory.u_applied_N[:, 0]
         axes[0].set_xlabel("t [s]")
         axes[0].set_ylabel("u1 [N]")
         axes[0].legend(fontsize=7)
@@ -258,9 +231,9 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
         d = {}
         for ax, s in zip(axes, ("x", "y")):
             for label, r in (("with wind model", o), ("no disturbance model", o0)):
-                ax.plot(r.tr.t_s, r.tr.state(s), label=label, lw=1.2)
-                d[f"{label}:{s}"] = r.tr.state(s)
-            ax.step(o.tr.tc_s, o.tr.x_ref[:, STATES.index(s)], "k--", where="post", lw=0.8, label="reference")
+                ax.plot(r.trajectory.t_s, r.trajectory.state(s), label=label, lw=1.2)
+                d[f"{label}:{s}"] = r.trajectory.state(s)
+            ax.step(o.trajectory.tc_s, o.trajectory.x_ref[:, STATES.index(s)], "k--", where="post", lw=0.8, label="reference")
             for a, b in ((1, 2), (10, 15)):
                 ax.axvspan(a, b, color="0.9")
             ax.set_ylabel(f"{s} [m]")
@@ -272,25 +245,25 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     rep.figure(11, "output MPC: wind in the grey windows, x step at 5 s", fig11, nrows=2)
 
     def fig12(axes):
-        d = o.tr.info["d_hat_N"]
-        tc = o.tr.tc_s
-        kk = np.minimum((tc / (o.tr.t_s[1] - o.tr.t_s[0]) + 1e-9).astype(int), o.tr.t_s.size - 1)
+        d = o.trajectory.info["d_hat_N"]
+        tc = o.trajectory.tc_s
+        kk = np.minimum((tc / (o.trajectory.t_s[1] - o.trajectory.t_s[0]) + 1e-9).astype(int), o.trajectory.t_s.size - 1)
         for j, (ax, s) in enumerate(zip(axes, ("x", "y"))):
             ax.plot(tc, d[:, j], label="estimate d_hat")
-            ax.plot(tc, o.tr.force_W[kk, j], "k--", label="true force")
+            ax.plot(tc, o.trajectory.force_W[kk, j], "k--", label="true force")
             ax.set_ylabel(f"F{s} [N]")
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         axes[-1].set_xlabel("t [s]")
-        return {"d_hat": d, "force": o.tr.force_W[kk, :2]}
+        return {"d_hat": d, "force": o.trajectory.force_W[kk, :2]}
 
     rep.figure(12, "disturbance estimate", fig12, nrows=2)
 
     def fig13(axes):
-        xt = o.tr.info["x_target"]
+        xt = o.trajectory.info["x_target"]
         d = {}
         for ax, s in zip(axes, ("x", "beta", "gamma")):
-            ax.plot(o.tr.tc_s, xt[:, STATES.index(s)], label=f"target {s}")
+            ax.plot(o.trajectory.tc_s, xt[:, STATES.index(s)], label=f"target {s}")
             ax.set_ylabel(f"{s} [{STATE_UNITS[s]}]")
             ax.grid(alpha=0.3)
             d[s] = xt[:, STATES.index(s)]
@@ -324,10 +297,10 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
 
     def fig14(axes):
         ax = axes[0]
-        ref = a.tr.x_ref[:, STATES.indices(["x", "y", "z"])]
-        pos = a.tr.qpos[:, :3]
+        ref = a.trajectory.x_ref[:, STATES.indices(["x", "y", "z"])]
+        pos = a.trajectory.qpos[:, :3]
         L = a.setup.params.pendulum_length_m
-        X = a.tr.x_true
+        X = a.trajectory.x_true
         tip = pos + 2 * np.column_stack([X[:, 0], -X[:, 6], np.sqrt(np.maximum(L**2 - X[:, 0]**2 - X[:, 6]**2, 0))])
         ax.plot(*ref.T, "b-", lw=1, label="desired")
         ax.plot(*pos.T, color="0.3", lw=0.8, label="vehicle")
@@ -340,24 +313,26 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     rep.figure(14, "adaptive MPC on the circle, Omega 0.5 -> 1.2 rad/s", fig14, projection="3d")
 
     def fig15(axes):
-        e = a.tr.info["euler_C"]
+        e = a.trajectory.info["euler_C"]
         for ax, (k, s) in zip(axes, enumerate(("yaw", "pitch", "roll"))):
-            ax.plot(a.tr.tc_s, e[:, k])
+            ax.plot(a.trajectory.tc_s, e[:, k])
             ax.set_ylabel(f"{s} in C [rad]")
             ax.grid(alpha=0.3)
         axes[-1].set_xlabel("t [s]")
         return {"euler_C": e}
 
     rep.figure(15, "Euler angles in the rotating frame C", fig15, nrows=3)
-    late = a.tr.tc_s >= 10
-    rad = float(np.sqrt(np.mean(a.tr.info["radial_error_m"][late] ** 2)))
-    perr = float(np.abs(a.tr.info["p_actual_m"] - a.tr.info["p_nominal_m"])[late].max())
+    late = a.trajectory.tc_s >= 10
+    rad = float(np.sqrt(np.mean(a.trajectory.info["radial_error_m"][late] ** 2)))
+    perr = float(np.abs(a.trajectory.info["p_actual_m"] - a.trajectory.info["p_nominal_m"])[late].max())
     rep.claim("Fig 14", "adaptive MPC follows the circle as Omega increases; the pendulum moves inwards",
               f"{a.metrics['status']}; radial RMS {1e3 * rad:.1f} mm after 10 s, pendulum within {1e3 * perr:.1f} mm of p0(R, Omega); "
               f"fixed linearisation: {fx.metrics['status']} (radial RMS {fx.metrics['controller']['radial_error_m']['rms']:.2f} m)",
               a.metrics["status"] == "ok" and rad < 0.02)
-    e = a.tr.info["euler_C"][:, 1]
-    rep.claim("Fig 15", "relative pitch decreases as Omega increases", f"{e[60]:.3f} rad at 6 s -> {e[-1]:.3f} rad at 40 s", e[-1] < e[60])
+    pitch = a.trajectory.info["euler_C"][:, a.trajectory.diagnostics["euler_C"].names.index("pitch_C")]
+    at6 = pitch[np.searchsorted(a.trajectory.tc_s, 6.0 - 1e-9)]  # at t = 6 s, whatever the control rate
+    rep.claim("Fig 15", "relative pitch decreases as Omega increases", f"{at6:.3f} rad at 6 s -> {pitch[-1]:.3f} rad at 40 s",
+              pitch[-1] < at6)
     for f in rep.figures:
         _resize(out / f)
     write_markdown(rep)

@@ -29,7 +29,6 @@ import hashlib
 import itertools
 import json
 import math
-import re
 import time
 from pathlib import Path
 from typing import Any, Optional, Union
@@ -38,41 +37,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, field_validator, model_validator
 
-from quadpend.sim.scenario import ScenarioError, _fmt, scenario_from_dict
-
-_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
-
-
-def parse_path(path: str) -> list[str | int]:
-    """``disturbances[0].force_N.x`` -> ``["disturbances", 0, "force_N", "x"]``."""
-    return [int(idx) if idx else name for name, idx in _PART.findall(path)]
-
-
-def set_path(data: dict, path: str, value: Any) -> None:
-    """Set ``value`` at a dotted path in nested dicts/lists (creating dict keys; list items must exist)."""
-    parts = parse_path(path)
-    node = data
-    for k, part in enumerate(parts[:-1]):
-        nxt = parts[k + 1]
-        if isinstance(part, int):
-            if not isinstance(node, list) or part >= len(node):
-                raise KeyError(f"{path}: no item [{part}]")
-            node = node[part]
-        else:
-            if not isinstance(node, dict):
-                raise KeyError(f"{path}: {part!r} is not a mapping")
-            if part not in node or node[part] is None:
-                node[part] = [] if isinstance(nxt, int) else {}
-            node = node[part]
-    last = parts[-1]
-    if isinstance(last, int):
-        if not isinstance(node, list) or last >= len(node):
-            raise KeyError(f"{path}: no item [{last}]")
-        node[last] = value
-    else:
-        if not isinstance(node, dict):
-            raise KeyError(f"{path}: not a mapping")
-        node[last] = value
+from quadpend.pipeline import resolve_scenario
+from quadpend.sim.overrides import parse_path, set_path  # noqa: F401  (sweep axes are override paths)
+from quadpend.sim.scenario import ScenarioError, _fmt, load_scenario, scenario_from_dict
 
 
 class RandomAxis(BaseModel):
@@ -140,8 +107,6 @@ def _hash(d: dict) -> str:
 
 def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     """Read a sweep spec and expand it into validated runs; errors are one-line ScenarioErrors."""
-    from quadpend.apps.cli import resolve_scenario
-
     src = str(path)
     p = Path(path)
     try:
@@ -162,9 +127,8 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
             base_path = p.parent / base_path
         try:
             bp = resolve_scenario(str(base_path) if base_path.exists() else spec.base)
-        except Exception as e:  # UsageError
-            raise ScenarioError(src, "base", str(e)) from None
-        from quadpend.sim.scenario import load_scenario
+        except ScenarioError as e:
+            raise ScenarioError(src, "base", e.message) from None
         base_scn = load_scenario(bp)
     else:
         base_scn = scenario_from_dict(spec.base, f"{src}: base")
@@ -241,7 +205,7 @@ def _flatten(prefix: str, obj: Any, out: dict) -> None:
 def run_batch(batch: list[dict], record_dir: str | None = None) -> list[dict]:
     """Run several resolved scenarios (one dask task). Never raises: a failing run is a row with
     status ``error`` and its message. Workers reuse compiled models (cached per process)."""
-    from quadpend.sim.runner import build, run, score
+    from quadpend.pipeline import simulate
 
     rows = []
     for item in batch:
@@ -249,15 +213,10 @@ def run_batch(batch: list[dict], record_dir: str | None = None) -> list[dict]:
         row = {"run_id": item["run_id"], **{f"axis:{k}": v if not isinstance(v, (dict, list)) else
                                             json.dumps(v, sort_keys=True) for k, v in item["axes"].items()}}
         try:
-            scn = scenario_from_dict(item["scenario"], f"run {item['run_id']}")
-            setup = build(scn)
-            tr = run(setup)
-            m = score(setup, tr)
+            res = simulate(scenario_from_dict(item["scenario"], f"run {item['run_id']}"))
+            m = {k: v for k, v in res.metrics.items() if k not in ("scenario", "source", "seed", "expect")}
             if record_dir:
-                import yaml as _y
-                from quadpend.sim.recording import save_recording
-                save_recording(Path(record_dir) / f"{item['run_id']}.rrd", tr, _y.safe_dump(item["scenario"]), m,
-                               {"arm_length_m": setup.params.arm_length_m, "pendulum_length_m": setup.params.pendulum_length_m})
+                res.save(record_dir, item["run_id"], metrics_file=False)
             flat: dict = {}
             _flatten("", m, flat)
             row.update(flat)

@@ -14,7 +14,7 @@ import statistics
 import numpy as np
 
 from quadpend.core.paths import scenarios_dir
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import load_scenario
 
 

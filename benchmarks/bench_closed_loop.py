@@ -19,7 +19,7 @@ import numpy as np
 
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import scenario_from_dict
 
 EPISODE = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}

@@ -20,7 +20,7 @@ import numpy as np
 from bench_closed_loop import physics_only
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import scenario_from_dict
 
 X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}

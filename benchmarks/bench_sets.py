@@ -15,7 +15,7 @@ import numpy as np
 from quadpend.apps.analysis import Design, slice_xn
 from quadpend.core.layout import STATES
 from quadpend.core.paths import scenarios_dir
-from quadpend.sim.runner import build
+from quadpend.pipeline import build
 from quadpend.sim.scenario import load_scenario
 
 

@@ -39,19 +39,25 @@ import math
 import time
 from dataclasses import dataclass
 
+from typing import Literal, Union
+
 import numpy as np
+from pydantic import Field, PositiveFloat
 
 import quadpend.controllers.nonlinear_model as nlm
-from quadpend.controllers.actuation import CommandPipeline, with_motor_lag
-from quadpend.core.interface import Command, Measurement, PassThroughEstimator, ReferenceSample
+from quadpend.controllers.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
 from quadpend.controllers.circle import CircleError, Nominal, linearize_C, nominal, world_to_C, zoh
-from quadpend.controllers.design import pad_states
-from quadpend.controllers.lqr import dlqr
+from quadpend.controllers.config import InputWeight, PredictiveDesign, StateWeight
+from quadpend.controllers.design import DesignContext, horizon_steps, pad_states, weight_matrix
 from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.lqr import dlqr
 from quadpend.controllers.qp import PredictionQP
-from quadpend.core.layout import STATES
-from quadpend.core.rotations import wrap_angle
+from quadpend.controllers.registry import register
+from quadpend.core import schedule
+from quadpend.core.interface import Command, Diagnostic, Measurement, PassThroughEstimator, ReferenceSample
+from quadpend.core.layout import INPUTS, STATES
 from quadpend.core.params import QuadParams
+from quadpend.core.rotations import wrap_angle
 
 _I = {n: STATES.index(n) for n in STATES.names}
 
@@ -75,7 +81,7 @@ class AdaptiveCircleMPC:
     """Diagnostics per step: ``euler_C`` (yaw, pitch, roll in C, rad), ``p_nominal_m``,
     ``p_actual_m`` (radial pendulum offset in C), ``radial_error_m``, ``altitude_error_m``,
     ``relin_ms`` (0 on a cache hit), ``solve_ms``, ``cache_hit``, ``qp_failed``, ``qp_interior``,
-    ``omega_model_radps``.
+    ``omega_model_radps`` (see :attr:`diagnostics`).
 
     Args:
         Q, R: (16, 16), (4, 4) stage weights (Q is padded with zeros on the motor states).
@@ -88,6 +94,20 @@ class AdaptiveCircleMPC:
             current design's model) or ``"nonlinear"`` (the numpy model, world frame).
     """
 
+    diagnostics = {
+        "euler_C": Diagnostic("rad", "vector", ("yaw_C", "pitch_C", "roll_C"), description="attitude in the rotating frame C"),
+        "p_nominal_m": Diagnostic("m", description="radial pendulum offset of the nominal circle"),
+        "p_actual_m": Diagnostic("m", description="radial pendulum offset in C"),
+        "radial_error_m": Diagnostic("m", description="distance from the axis minus the reference radius"),
+        "altitude_error_m": Diagnostic("m", description="z minus the reference altitude"),
+        "relin_ms": Diagnostic("ms", description="re-linearisation time (0 on a cache hit)"),
+        "solve_ms": Diagnostic("ms", description="QP solve time"),
+        "cache_hit": Diagnostic(description="1: the (R, Omega) design came from the cache"),
+        "qp_failed": Diagnostic(description="1: the QP failed"),
+        "qp_interior": Diagnostic(description="1: the unconstrained optimum was feasible"),
+        "omega_model_radps": Diagnostic("rad/s", description="the Omega of the design in use"),
+    }
+
     def __init__(self, params: QuadParams, dt_s: float, Q: np.ndarray, R: np.ndarray, terminal,
                  horizon: int, estimator: PassThroughEstimator, adaptive: bool = True,
                  quantum: tuple[float, float] = (0.01, 0.005), initial: tuple[float, float] = (0.0, 0.0),
@@ -98,7 +118,7 @@ class AdaptiveCircleMPC:
         self.motor_lag = bool(motor_lag)
         if self.motor_lag and not params.motor_tau_s > 0:
             raise ValueError("motor_lag needs params.motor_tau_s > 0")
-        self.n = 20 if self.motor_lag else 16
+        self.n = STATES.size + (len(MOTOR_STATES) if self.motor_lag else 0)
         self.Q, self.R = pad_states(np.asarray(Q, float), self.n), np.asarray(R, float)
         if isinstance(terminal, str):
             if terminal != "dare":
@@ -160,7 +180,7 @@ class AdaptiveCircleMPC:
                 A, B = lag.A, lag.B
             Ad, Bd = zoh(A, B, self.dt_s)
             gain = dlqr(LinearModel(Ad, Bd, self.dt_s), self.Q, self.R)
-            P = gain.P if self.terminal == "dare" else pad_states(self.terminal * np.eye(16), self.n)
+            P = gain.P if self.terminal == "dare" else pad_states(self.terminal * np.eye(STATES.size), self.n)
             lo = self.hover + self.u_lower - nom.thrust_N
             hi = self.hover + self.u_upper - nom.thrust_N
             qp = PredictionQP(Ad, Bd, self.Q, self.R, P, self.N, gain.K, lo, hi, solver=self.solver)
@@ -210,7 +230,7 @@ class AdaptiveCircleMPC:
         nom = d.nom
         Om_model = Om if self.adaptive else self.initial[1]
         du = nom.thrust_N - self.hover  # this design's input origin in hover-deviation coordinates
-        f = self.pipeline.augment(np.zeros(16))[16:]  # modelled motor thrusts now (hover deviations)
+        f = self.pipeline.augment(np.zeros(STATES.size))[STATES.size:]  # modelled motor thrusts now (hover deviations)
         xc, e = self._error(x, th, Om, R, z_ref, nom)
         if self.predictor == "nonlinear" and self.pipeline.L:
             x_p, f = self._predict_world(x, f)
@@ -225,10 +245,74 @@ class AdaptiveCircleMPC:
         sol = d.qp.solve(e)
         u = np.clip(sol.u0 + du, self.u_lower, self.u_upper)  # the QP's bounds are the band; clip its round-off
         self.pipeline.push(u)
-        return Command(u, {
-            "x_hat": x, "euler_C": np.array([xc[_I["alpha"]], xc[_I["beta"]], xc[_I["gamma"]]]),
+        return Command(u, x_hat=x, info={
+            "euler_C": np.array([xc[_I["alpha"]], xc[_I["beta"]], xc[_I["gamma"]]]),
             "p_nominal_m": nom.p0_m, "p_actual_m": xc[_I["r"]], "radial_error_m": xc[_I["x"]] - R,
             "altitude_error_m": xc[_I["z"]] - z_ref, "relin_ms": relin * 1e3, "solve_ms": sol.solve_s * 1e3,
             "cache_hit": float(hit), "qp_failed": float(not sol.ok), "qp_interior": float(sol.interior),
             "omega_model_radps": Om_model,
         })
+
+
+class AdaptiveMPCConfig(PredictiveDesign):
+    """Adaptive MPC on the scenario's circle reference (paper §II-C): the prediction model is the
+    C-frame linearisation about the current (R, Omega), rotor thrusts as inputs, cached on a grid."""
+
+    type: Literal["adaptive_mpc"] = "adaptive_mpc"
+    Q: StateWeight = 15.0
+    R: InputWeight = 0.8
+    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(
+        "dare", description="'dare': per (R, Omega) design the DARE of its (A, B, Q, R), the LQR cost-to-go, so "
+                            "N = 20 steps suffice at 10-100 Hz; p: P = p I (the paper: 20 I, which needs a horizon "
+                            "of ~2 s: it falls at 50 Hz with N = 20)")
+    adaptive: bool = Field(True, description="false: keep the model of the initial (R, Omega)")
+    quantum_R_m: PositiveFloat = 0.01
+    quantum_omega_radps: PositiveFloat = 0.005
+    precompute: bool = Field(False, description="build every (R, Omega) design the schedule visits at start-up, "
+                                                "so no control step pays for a re-linearisation")
+    latency_predictor: Literal["linear", "nonlinear"] = Field(
+        "linear", description="advance the state through the commands in flight with the current design's "
+                              "linear model, or with the nonlinear model (RK4; at 10 Hz with one period of "
+                              "latency the linear one falls from Omega ~ 3.3-3.7 rad/s, the nonlinear one "
+                              "holds up to 4.17 rad/s; ~4 ms per step at 10 Hz instead of 0.2 ms)")
+
+
+def _schedule_times(c, duration_s: float) -> np.ndarray:
+    """Sample times covering a circle schedule: 41 over the run plus every ramp/step breakpoint."""
+    t = [np.linspace(0.0, duration_s, 41)]
+    for sch in (c.radius_m, c.omega_radps):
+        if hasattr(sch, "ramp"):
+            t.append([sch.ramp.t0_s, sch.ramp.t1_s])
+        elif hasattr(sch, "steps"):
+            t.append([ts for ts, _ in sch.steps])
+    return np.clip(np.unique(np.concatenate(t + [[c.start_s]])), 0.0, duration_s)
+
+
+@register("adaptive_mpc", config=AdaptiveMPCConfig)
+def build_adaptive_mpc(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> AdaptiveCircleMPC:
+    if ctx.circle is None:
+        raise ValueError("adaptive_mpc needs a circle reference (references.circle)")
+    c = ctx.circle
+    t0 = max(0.0, c.start_s)
+    initial = (float(schedule.evaluate(c.radius_m, 0.0)), float(schedule.evaluate(c.omega_radps, t0)) if c.start_s <= 0 else 0.0)
+    Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
+    ctrl = AdaptiveCircleMPC(ctx.params, ctx.ctrl_dt_s, Qm, Rm, cfg.terminal_cost, horizon_steps(cfg, ctx.ctrl_dt_s),
+                             PassThroughEstimator(ctx.channels), cfg.adaptive,
+                             (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver,
+                             ctx.u_lower_N, ctx.u_upper_N, ctx.motor_lag(cfg.model_motor_lag),
+                             ctx.latency_steps if cfg.compensate_latency else 0, cfg.latency_predictor,
+                             ctx.u_initial_N)
+    ctrl.design(*initial)  # build the first model now: errors surface at build time
+    if cfg.adaptive:  # every circle of the schedule must have a nominal inside the band (sampled + breakpoints)
+        t = _schedule_times(c, ctx.duration_s)
+        Rs = np.broadcast_to(schedule.evaluate(c.radius_m, t), t.shape)
+        Oms = np.broadcast_to(schedule.evaluate(c.omega_radps, t), t.shape) * (t >= c.start_s)
+        for key in sorted({ctrl._key(float(R_), float(O_)) for R_, O_ in zip(Rs, Oms)}):
+            ctrl.check(key[0] * cfg.quantum_R_m, key[1] * cfg.quantum_omega_radps)
+    if cfg.precompute and cfg.adaptive:
+        t = np.arange(0.0, ctx.duration_s + ctx.ctrl_dt_s, ctx.ctrl_dt_s)
+        Rs = schedule.evaluate(c.radius_m, t)
+        Oms = schedule.evaluate(c.omega_radps, t) * (t >= c.start_s)
+        for R_, Om_ in zip(np.atleast_1d(Rs), np.atleast_1d(Oms)):
+            ctrl.design(float(R_), float(Om_))
+    return ctrl

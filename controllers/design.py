@@ -68,6 +68,12 @@ class DesignContext:
         return names, np.array([self.state_bounds[n] for n in names], dtype=float)
 
 
+def hover_design_model(cfg, ctx: DesignContext) -> LinearModel:
+    """The discrete design model of a :class:`~quadpend.controllers.config.HoverDesign` config: the
+    16-state hover model, or 20 states with the motor lag (``model_motor_lag``)."""
+    return ctx.discrete_model(cfg.model_coupling, ctx.motor_lag(cfg.model_motor_lag))
+
+
 def cost_design(cfg, model: LinearModel):
     """(Q, R, LQR gain, terminal weight) of a controller config: the DARE P, or p I for
     ``terminal_cost: p``, times ``terminal_scale`` (configs without these fields get the DARE P)."""

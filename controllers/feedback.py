@@ -24,6 +24,13 @@ class HoverFeedback:
         self.pipeline = pipeline
         self.max_yaw_error_rad = max_yaw_error_rad
 
+    @classmethod
+    def for_design(cls, cfg, ctx, model) -> "HoverFeedback":
+        """The front of a :class:`~quadpend.controllers.config.HoverDesign` config on ``model`` (its
+        discrete design model) in the :class:`~quadpend.controllers.design.DesignContext` ``ctx``."""
+        return cls(PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency),
+                   cfg.max_yaw_error_rad)
+
     def reset(self) -> None:
         self.estimator.reset()
         self.pipeline.reset()

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import scipy.linalg
 
-from quadpend.core.interface import Command, Measurement, ReferenceSample
+from quadpend.controllers.config import HoverDesign
+from quadpend.controllers.design import DesignContext, cost_design, hover_design_model
 from quadpend.controllers.feedback import HoverFeedback
 from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.registry import register
+from quadpend.core.interface import Command, Measurement, ReferenceSample
 
 
 @dataclass(frozen=True)
@@ -60,3 +64,27 @@ class LQRController:
             u = saturate(u, self.band_N[0], self.band_N[1], self.saturation)
         self.front.commit(u)
         return Command(u)
+
+
+class LQRConfig(HoverDesign):
+    """Discrete LQR on the hover model; the runner clips its command to the thrust band."""
+
+    type: Literal["lqr"] = "lqr"
+
+
+class SaturatedLQRConfig(HoverDesign):
+    """The paper's "constrained LQR": LQR whose command is saturated to the thrust band."""
+
+    type: Literal["saturated_lqr"] = "saturated_lqr"
+    saturation: Literal["clip", "scale"] = "clip"
+
+
+@register("lqr", config=LQRConfig)
+@register("saturated_lqr", config=SaturatedLQRConfig)
+def build_lqr(cfg: LQRConfig | SaturatedLQRConfig, ctx: DesignContext) -> LQRController:
+    model = hover_design_model(cfg, ctx)
+    gain = cost_design(cfg, model)[2]
+    front = HoverFeedback.for_design(cfg, ctx, model)
+    if isinstance(cfg, SaturatedLQRConfig):
+        return LQRController(gain, front, (ctx.u_lower_N, ctx.u_upper_N), cfg.saturation)
+    return LQRController(gain, front)

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Literal, Optional
 
-from quadpend.core.interface import Command, Measurement, ReferenceSample
+import numpy as np
+from pydantic import Field, PositiveFloat
+
+from quadpend.controllers.config import PredictiveDesign
+from quadpend.controllers.design import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import HoverFeedback
-from quadpend.controllers.qp import PredictionQP, SparseQP
+from quadpend.controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
+from quadpend.controllers.registry import register
+from quadpend.core.interface import Command, Diagnostic, Measurement, ReferenceSample
+from quadpend.core.layout import STATES
 
 SLACK_ACTIVE = 1e-6  # slack above this (state units) counts as a softened constraint
 
@@ -19,17 +26,27 @@ class RegulationMPC:
     input), with the modelled motor thrusts, predicted to the instant the command lands. Diagnostics per step: ``solve_ms``, ``slack_max`` (largest
     state-constraint slack), ``slack_active``, ``qp_failed``, ``qp_interior`` (1 or 0; 1: the
     unconstrained optimum was feasible, so the backend was not called), ``qp_fallback`` (1: the
-    sparse backend, e.g. OSQP, failed and the condensed DAQP problem answered), ``x_hat``.
+    sparse backend, e.g. OSQP, failed and the condensed DAQP problem answered).
     """
 
+    diagnostics = {
+        "solve_ms": Diagnostic("ms", description="QP solve time (both problems when the fallback ran)"),
+        "slack_max": Diagnostic("state units", description="largest state-constraint slack"),
+        "slack_active": Diagnostic(description="1: the state constraints were softened at this step"),
+        "qp_failed": Diagnostic(description="1: no QP answered; the saturated LQR input was sent"),
+        "qp_interior": Diagnostic(description="1: the unconstrained optimum was feasible (no solver call)"),
+        "qp_fallback": Diagnostic(description="1: the sparse backend failed and the condensed DAQP problem answered"),
+    }
+
     def __init__(self, qp: PredictionQP | SparseQP, front: HoverFeedback,
-                 fallback: PredictionQP | SparseQP | None = None):
+                 fallback: PredictionQP | SparseQP | None = None, terminal_set=None):
         """``qp`` is solved every step; ``fallback`` (the softened problem) only when ``qp`` fails,
-        e.g. a hard-constrained ``qp`` that is infeasible ("hard first" softening)."""
+        e.g. a hard-constrained ``qp`` that is infeasible ("hard first" softening); ``terminal_set``:
+        X_f when the terminal constraint is on (for the ``x0_in_xf`` metric)."""
         self.qp = qp
         self.fallback = fallback
         self.front = front
-        self.terminal_set = None  # X_f when the terminal constraint is on (for the x0_in_xf metric)
+        self.terminal_set = terminal_set
 
     def reset(self) -> None:
         self.front.reset()
@@ -51,5 +68,57 @@ class RegulationMPC:
             "qp_failed": float(not sol.ok),
             "qp_interior": float(sol.interior),
             "qp_fallback": float(sol.ok and sol.fell_back),  # the sparse backend failed; DAQP answered
-            "x_hat": x_hat,
-        })
+        }, x_hat=x_hat)
+
+
+class MPCConfig(PredictiveDesign):
+    """Regulation MPC (paper §II-A): cost x'Qx + u'Ru over ``horizon`` steps plus x_N' P x_N, inputs
+    within the thrust band, the scenario's ``constraints:`` on states (softened, exact penalty)."""
+
+    type: Literal["mpc"] = "mpc"
+    formulation: Optional[Literal["condensed", "sparse"]] = Field(
+        None, description="default: sparse for osqp/clarabel/piqp/highs/proxqp, condensed otherwise")
+    softening: Optional[Literal["slack", "hard_first"]] = Field(
+        None, description="slack: exact-penalty slacks in every QP; hard_first: hard QP, the slack QP only "
+                          "when it is infeasible (default for sparse: ADMM converges slowly on large penalties)")
+    soft_weight: PositiveFloat = Field(1e6, description="exact-penalty weight per unit of state-constraint slack")
+    interior_shortcut: bool = Field(True, description="skip the solver when the unconstrained optimum is feasible "
+                                                       "(exact: it is then the QP's solution)")
+    terminal_constraint: Literal["none", "xf"] = Field(
+        "none", description="xf: x_N in X_f (Algorithm 1, cached), softened like the state constraints")
+
+
+@register("mpc", config=MPCConfig)
+def build_mpc(cfg: MPCConfig, ctx: DesignContext) -> RegulationMPC:
+    model = hover_design_model(cfg, ctx)
+    Qm, Rm, gain, P = cost_design(cfg, model)
+    names, bounds = ctx.constrained_states()
+    terminal = xf = None
+    if cfg.terminal_constraint == "xf":
+        from quadpend.controllers.sets import terminal_set_for
+        if model.n != STATES.size:
+            raise ValueError("terminal_constraint: xf is computed on the 16-state model; "
+                             "set model_motor_lag: false to use it on a plant with motor lag")
+        if not np.allclose(ctx.u_lower_N, -ctx.u_upper_N):
+            raise ValueError("terminal_constraint: xf needs a symmetric thrust band")
+        if not names:
+            raise ValueError("terminal_constraint: xf needs state constraints (the scenario's constraints:)")
+        xf = terminal_set_for(model.A - model.B @ gain.K, gain.K, ctx.u_upper_N, STATES.indices(names), bounds,
+                              list(STATES.names))
+        terminal = (xf.H, xf.h)
+    formulation = cfg.formulation or ("sparse" if cfg.solver in SPARSE_SOLVERS else "condensed")
+    softening = cfg.softening or ("hard_first" if formulation == "sparse" else "slack")
+    cls = SparseQP if formulation == "sparse" else PredictionQP
+
+    def make(soft: bool):
+        return cls(model.A, model.B, Qm, Rm, P, horizon_steps(cfg, ctx.ctrl_dt_s), gain.K, ctx.u_lower_N,
+                   ctx.u_upper_N, STATES.indices(names), -bounds, bounds, terminal=terminal,
+                   soft_weight=cfg.soft_weight, solver=cfg.solver, soft=soft)
+
+    if softening == "slack" or not names:
+        qp, fallback = make(True), None
+    else:
+        qp, fallback = make(False), make(True)
+    if not cfg.interior_shortcut:
+        qp.interior_shortcut = False
+    return RegulationMPC(qp, HoverFeedback.for_design(cfg, ctx, model), fallback, xf)

@@ -1,15 +1,20 @@
-"""The plug-in interface between the runner and a controller.
+"""The plug-in interface between the runner and a controller: everything the runner, the metrics
+and the recorder read from a controller is declared here.
 
 A controller sees a :class:`Measurement` (never MuJoCo state), the time and the reference, and
-returns a :class:`Command` of rotor-thrust *deviations from hover* plus an ``info`` dict of
-diagnostics (floats, or arrays of fixed length, recorded per step). State-feedback and
-output-feedback controllers share this shape: full-state feedback is a :class:`PassThroughEstimator`.
+returns a :class:`Command`: rotor-thrust *deviations from hover*, optionally its state estimate, and
+per-step diagnostics (floats, or arrays of fixed length). A controller may declare what its
+diagnostics are (:class:`Diagnostic`: unit, kind, component names) in a ``diagnostics`` mapping, so
+the recorder files them where they belong (a target state under ``states/<label>/``, a disturbance
+estimate under ``disturbance/``); undeclared keys are recorded as ``controller/<key>``.
+State-feedback and output-feedback controllers share this shape: full-state feedback is a
+:class:`PassThroughEstimator`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Literal, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -44,20 +49,88 @@ class ReferenceSample:
 
 @dataclass
 class Command:
-    """Rotor-thrust deviations from hover ``u_N`` (4,) in N, plus per-step diagnostics."""
+    """What a controller returns at one control instant.
+
+    Attributes:
+        u_N: (4,) rotor-thrust deviations from hover, N, in the order of ``INPUTS`` (f1..f4).
+        x_hat: (16,) the controller's estimate of the state, world frame, ``STATES`` order, or None
+            (recorded as ``states/est/<name>``).
+        info: per-step diagnostics: floats, or arrays of a fixed shape; see :class:`Diagnostic`.
+    """
 
     u_N: np.ndarray
     info: dict = field(default_factory=dict)
+    x_hat: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """What one per-step diagnostic is, for the recorder and the reader of a recording.
+
+    Attributes:
+        unit: SI unit ("ms", "N", "m", "rad", "" for flags and counts).
+        kind: ``scalar``; ``vector`` (components ``names``); ``state`` (a 16-state vector such as a
+            target, recorded as ``states/<label>/<state>``); ``input`` (a (4,) thrust vector, recorded
+            under ``inputs/``); ``disturbance`` (an estimated disturbance, recorded under
+            ``disturbance/``, components ``names``).
+        names: component names of a vector.
+        label: the entity name of a ``state`` diagnostic (default: the key).
+        description: one line for the reader.
+    """
+
+    unit: str = ""
+    kind: Literal["scalar", "vector", "state", "input", "disturbance"] = "scalar"
+    names: tuple[str, ...] = ()
+    label: str = ""
+    description: str = ""
+
+
+#: The diagnostic of an estimated wind force (output MPC, ``wind_force`` model): (2,) N, world frame,
+#: components d_x, d_y. The wind metrics (``wind_windows[i].d_hat_*``) read it.
+DISTURBANCE_ESTIMATE_N = "d_hat_N"
 
 
 class Controller(Protocol):
-    """What the runner needs from a controller."""
+    """What the runner needs from a controller.
+
+    Optional attributes the runner reads when present (and nothing else):
+        diagnostics: ``Mapping[str, Diagnostic]`` describing the keys of ``Command.info``.
+        terminal_set: an object with ``contains(x) -> bool`` (an MPC's X_f), for the ``x0_in_xf`` metric.
+    """
 
     def reset(self) -> None:
         """Forget all internal state (called before each run)."""
 
     def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
         """Compute the command held over the next control interval."""
+
+
+@runtime_checkable
+class HasTerminalSet(Protocol):
+    """A controller with a terminal set X_f (``None`` when its terminal constraint is off)."""
+
+    terminal_set: object | None
+
+
+def declared_diagnostics(controller: object) -> dict[str, Diagnostic]:
+    """The ``diagnostics`` a controller declares ({} when it declares none)."""
+    decl = getattr(controller, "diagnostics", None)
+    if decl is None:
+        return {}
+    if not isinstance(decl, Mapping) or not all(isinstance(v, Diagnostic) for v in decl.values()):
+        raise TypeError(f"{type(controller).__name__}.diagnostics must map names to quadpend Diagnostic objects")
+    return dict(decl)
+
+
+class Estimator(Protocol):
+    """What a controller's state estimator provides (full-state feedback: :class:`PassThroughEstimator`)."""
+
+    def reset(self) -> None:
+        """Forget all internal state."""
+
+    def update(self, meas: Measurement, u_applied_N: np.ndarray | None = None) -> np.ndarray:
+        """The state estimate after ``meas``; ``u_applied_N`` (4,) N is the input the plant applied
+        over the last control interval (None at the first step)."""
 
 
 class PassThroughEstimator:
@@ -75,6 +148,6 @@ class PassThroughEstimator:
     def reset(self) -> None:
         pass
 
-    def update(self, meas: Measurement, u_prev_N: np.ndarray | None = None) -> np.ndarray:
+    def update(self, meas: Measurement, u_applied_N: np.ndarray | None = None) -> np.ndarray:
         """State estimate (16,) from a measurement."""
         return meas.y[self._idx]

@@ -2,6 +2,10 @@
 (MuJoCo's ``xfrc_applied``), evaluated on **physics steps** with integer step counters, so the physics
 never depends on how (or how often) a run is recorded.
 
+Each disturbance type is one config class here (the scenario's ``disturbances:`` entry, tagged by
+``type``) whose ``build(rng)`` makes its model; :data:`DISTURBANCE_TYPES` lists them. Adding a type
+touches this file (and its test) only.
+
 Every model follows :class:`Disturbance`: ``bind(dt_s)`` once with the physics step, ``reset()`` per
 run, then ``segment(n)`` for physics step ``n`` returns the wrench held over step ``n`` and the first
 step at which it may change (a constant window reports its next edge, so the runner steps MuJoCo in
@@ -12,9 +16,12 @@ window ``[t0, t1)`` acts on exactly the physics steps whose start time lies insi
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import Annotated, ClassVar, Literal, Optional, Protocol, Union
 
 import numpy as np
+from pydantic import Field, PositiveFloat, field_validator
+
+from quadpend.core.schema import Strict, Vec3
 
 _ZERO = np.zeros(3)
 _NEVER = 1 << 62  # a step index no run reaches
@@ -137,3 +144,76 @@ class DisturbanceSum:
             T += t
             nxt = min(nxt, k)
         return F, T, nxt
+
+
+# ---- the scenario's disturbances: one config per type, each building its model ---------------------
+class DisturbanceConfig(Strict):
+    """Base of a ``disturbances:`` entry."""
+
+    type: str
+    random: ClassVar[bool] = False  # draws from its own seeded generator
+
+    def build(self, rng: np.random.Generator) -> Disturbance:
+        """The model of this entry (``rng``: its own child stream of the scenario seed)."""
+        raise NotImplementedError
+
+    def constant_windows(self) -> list[tuple[float, float, np.ndarray]]:
+        """(t0_s, t1_s, force_W (3,) N) of every constant-wind window (scored by the wind metrics)."""
+        return []
+
+
+class Wind(DisturbanceConfig):
+    """Constant force (and torque) on the vehicle during time windows [t0, t1) s."""
+
+    type: Literal["wind"]
+    force_N: Vec3 = Vec3()
+    torque_Nm: Vec3 = Vec3()
+    windows: list[tuple[float, float]]
+
+    @field_validator("windows")
+    @classmethod
+    def _w(cls, ws):
+        for a, b in ws:
+            if not b > a:
+                raise ValueError(f"window [{a}, {b}] must have t1 > t0")
+        return ws
+
+    def build(self, rng: np.random.Generator) -> WindWindows:
+        return WindWindows(self.force_N.array(), self.torque_Nm.array(), self.windows)
+
+    def constant_windows(self) -> list[tuple[float, float, np.ndarray]]:
+        return [(a, b, self.force_N.array()) for a, b in self.windows]
+
+
+class Step(DisturbanceConfig):
+    """A force/torque step from ``at_s`` (until ``until_s`` if given)."""
+
+    type: Literal["step"]
+    at_s: float
+    until_s: Optional[float] = None
+    force_N: Vec3 = Vec3()
+    torque_Nm: Vec3 = Vec3()
+
+    def build(self, rng: np.random.Generator) -> StepDisturbance:
+        return StepDisturbance(self.force_N.array(), self.torque_Nm.array(), self.at_s, self.until_s)
+
+
+class Gust(DisturbanceConfig):
+    """Seeded gusts: first-order filtered white noise (Ornstein-Uhlenbeck) per axis, stationary
+    standard deviation ``std_N`` and correlation time ``tau_s``, around ``mean_N``."""
+
+    type: Literal["gust"]
+    random: ClassVar[bool] = True
+    std_N: Vec3
+    tau_s: PositiveFloat = 0.5
+    mean_N: Vec3 = Vec3()
+    start_s: float = 0.0
+    stop_s: Optional[float] = None
+
+    def build(self, rng: np.random.Generator) -> Gusts:
+        return Gusts(self.std_N.array(), self.tau_s, self.mean_N.array(), self.start_s, self.stop_s, rng)
+
+
+#: Every disturbance type a scenario may name (its ``type`` tag selects the config).
+DISTURBANCE_TYPES = (Wind, Step, Gust)
+DisturbanceSpec = Annotated[Union[DISTURBANCE_TYPES], Field(discriminator="type")]

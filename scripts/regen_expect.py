@@ -21,9 +21,8 @@ from pathlib import Path
 
 import yaml
 
-from quadpend.sim.metrics import check_expect, lookup
-from quadpend.sim.runner import build, run, score
-from quadpend.sim.scenario import load_scenario
+from quadpend.pipeline import simulate
+from quadpend.sim.metrics import lookup
 
 REL = 0.10
 ABS = {"settling_time_s": 0.2, "steps": 0.2, "peak_pendulum_angle_deg": 0.5, "saturated_fraction": 0.005,
@@ -40,10 +39,8 @@ def _abs(path: str) -> float:
 
 
 def regenerate(path: Path) -> tuple[dict, list[str]]:
-    scn = load_scenario(path)
-    setup = build(scn, str(path))
-    tr = run(setup)
-    m = score(setup, tr)
+    res = simulate(path)
+    scn, m = res.scenario, res.metrics
     new, notes = {}, []
     for key, want in scn.expect.items():
         try:
@@ -85,10 +82,7 @@ def main(argv=None) -> int:
             head = re.split(r"(?m)^expect:\s*$", text)[0]
             block = yaml.safe_dump({"expect": new}, sort_keys=False, default_flow_style=None, width=100)
             p.write_text(head.rstrip("\n") + "\n" + block)
-            scn = load_scenario(p)  # the rewritten file must load and pass
-            setup = build(scn, str(p))
-            tr = run(setup)
-            fails = check_expect(score(setup, tr), scn.expect)
+            fails = simulate(p).failures  # the rewritten file must load and pass
             if fails:
                 print("  rewritten file fails its own check: " + "; ".join(fails), file=sys.stderr)
                 return 1

@@ -7,15 +7,21 @@ are not permitted``. See the README's "Scenario schema" for every section.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Any, Literal, Optional, Union
 
+import numpy as np
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, NonNegativeInt, PositiveFloat, ValidationError,
-                      field_validator, model_validator)
+from pydantic import Field, NonNegativeInt, PositiveFloat, ValidationError, field_validator, model_validator
 
 from quadpend.controllers import registry
+from quadpend.controllers.config import ControllerConfig
 from quadpend.core.layout import STATES
 from quadpend.core.schedule import Schedule
+from quadpend.core.schema import Strict as _Strict
+from quadpend.core.schema import Vec3  # noqa: F401  (part of the schema: forces by axis)
+from quadpend.plant.disturbances import DisturbanceSpec
+from quadpend.plant.references import Reference
+from quadpend.plant.sensors import SensorSuite
 
 
 class ScenarioError(ValueError):
@@ -27,28 +33,11 @@ class ScenarioError(ValueError):
         super().__init__(f"{where}: {field}: {message}" if field else f"{where}: {message}")
 
 
-class _Strict(BaseModel):
-    # NaN and inf are never a valid setting here (an open-ended step uses until_s: null)
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
 def _check_state_names(d: dict, what: str = "state") -> dict:
     for k in d:
         if k not in STATES:
             raise ValueError(f"unknown {what} {k!r}; known: {', '.join(STATES.names)}")
     return d
-
-
-class Vec3(_Strict):
-    """A world-frame vector by axis name (missing axes are 0)."""
-
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 0.0
-
-    def array(self):
-        import numpy as np
-        return np.array([self.x, self.y, self.z])
 
 
 class ModelSection(_Strict):
@@ -88,6 +77,15 @@ class Actuators(_Strict):
             raise ValueError("upper_N must be positive (a deviation above hover)")
         return self
 
+    def band(self, params) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (4,), upper (4,)) thrust deviations from hover, N, never beyond ``params``' limits."""
+        lo, hi = params.input_lower_N, params.input_upper_N
+        if self.band_N is not None:
+            lo, hi = -self.band_N, self.band_N
+        lo = self.lower_N if self.lower_N is not None else lo
+        hi = self.upper_N if self.upper_N is not None else hi
+        return np.full(4, max(lo, params.input_lower_N)), np.full(4, min(hi, params.input_upper_N))
+
 
 SENSOR_EXTRA_CHANNELS = ("omega_x", "omega_y", "omega_z")
 
@@ -122,47 +120,15 @@ class Sensors(_Strict):
             raise ValueError("noise_std must be >= 0")
         return self
 
-
-class Wind(_Strict):
-    """Constant force (and torque) on the vehicle during time windows [t0, t1) s."""
-
-    type: Literal["wind"]
-    force_N: Vec3 = Vec3()
-    torque_Nm: Vec3 = Vec3()
-    windows: list[tuple[float, float]]
-
-    @field_validator("windows")
-    @classmethod
-    def _w(cls, ws):
-        for a, b in ws:
-            if not b > a:
-                raise ValueError(f"window [{a}, {b}] must have t1 > t0")
-        return ws
-
-
-class Step(_Strict):
-    """A force/torque step from ``at_s`` (until ``until_s`` if given)."""
-
-    type: Literal["step"]
-    at_s: float
-    until_s: Optional[float] = None
-    force_N: Vec3 = Vec3()
-    torque_Nm: Vec3 = Vec3()
-
-
-class Gust(_Strict):
-    """Seeded gusts: first-order filtered white noise (Ornstein-Uhlenbeck) per axis, stationary
-    standard deviation ``std_N`` and correlation time ``tau_s``, around ``mean_N``."""
-
-    type: Literal["gust"]
-    std_N: Vec3
-    tau_s: PositiveFloat = 0.5
-    mean_N: Vec3 = Vec3()
-    start_s: float = 0.0
-    stop_s: Optional[float] = None
-
-
-Disturbance = Annotated[Union[Wind, Step, Gust], Field(discriminator="type")]
+    def build(self, rng: np.random.Generator) -> SensorSuite:
+        """The sensor suite of this section (``rng``: its own child stream of the scenario seed)."""
+        names = self.channel_names()
+        if isinstance(self.noise_std, dict):
+            std = np.array([self.noise_std.get(n, 0.0) for n in names])
+        else:
+            std = np.full(len(names), float(self.noise_std))
+        bias = np.array([self.bias.get(n, 0.0) for n in names])
+        return SensorSuite(names, std, bias, self.dropout_prob, rng)
 
 
 class Setpoint(_Strict):
@@ -197,6 +163,12 @@ class Circle(_Strict):
 class References(_Strict):
     setpoints: list[Setpoint] = Field(default_factory=list)
     circle: Optional[Circle] = None
+
+    def build(self, duration_s: float) -> Reference:
+        """The reference of this section over a run of ``duration_s``."""
+        setpoints = [(sp.at_s, {k: v for k, v in sp.model_dump().items() if k != "at_s" and v is not None})
+                     for sp in self.setpoints]
+        return Reference(setpoints, self.circle, duration_s)
 
 
 class Recording(_Strict):
@@ -241,11 +213,12 @@ class Scenario(_Strict):
     model: ModelSection = ModelSection()
     timing: Timing = Timing()
     x0: dict[str, float] = Field(default_factory=dict, description="initial 16-state by name")
-    controller: Any = Field(default_factory=lambda: registry.LQRConfig())
+    controller: Any = Field(default_factory=lambda: registry.validate({"type": "lqr"}),
+                            description="a registered controller type and its config fields")
     actuators: Actuators = Actuators()
     constraints: dict[str, float] = Field(default_factory=dict, description="|x_i| <= bound, by state name")
     sensors: Sensors = Sensors()
-    disturbances: list[Disturbance] = Field(default_factory=list)
+    disturbances: list[DisturbanceSpec] = Field(default_factory=list)
     references: References = References()
     recording: Recording = Recording()
     termination: Termination = Termination()
@@ -267,16 +240,8 @@ class Scenario(_Strict):
 
     @field_validator("controller", mode="before")
     @classmethod
-    def _controller(cls, v):
-        if isinstance(v, registry.ControllerConfig):
-            return v
-        if not isinstance(v, dict) or "type" not in v:
-            raise ValueError(f"controller needs a 'type'; available: {', '.join(sorted(registry.REGISTRY))}")
-        try:
-            entry = registry.get(v["type"])
-        except registry.UnknownControllerError as e:
-            raise ValueError(str(e)) from None
-        return entry.config.model_validate(v)
+    def _controller(cls, v) -> ControllerConfig:
+        return registry.validate(v)
 
     @field_validator("expect")
     @classmethod

@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from quadpend.core.layout import STATES
+from quadpend.core.interface import Diagnostic
+from quadpend.core.layout import INPUTS, STATES
 
 
 @dataclass
@@ -25,7 +26,8 @@ class Trajectory:
         x_ref (K, 16) reference; x_hat (K, 16) the controller's state estimate (NaN if it reports none);
         u_cmd_N (K, 4) command (deviation); u_applied_N (K, 4) deviation actually applied after latency
         and clipping; thrust_N (K, 4) absolute thrust; compute_s (K,) controller wall time;
-        info: per-step diagnostics reported by the controller, name -> (K,) or (K, m).
+        info: per-step diagnostics reported by the controller, name -> (K,) or (K, m);
+        diagnostics: what the controller declared about them (unit, kind, names), name -> Diagnostic.
     """
 
     name: str
@@ -51,6 +53,7 @@ class Trajectory:
     thrust_N: np.ndarray
     compute_s: np.ndarray
     info: dict[str, np.ndarray] = field(default_factory=dict)
+    diagnostics: dict[str, Diagnostic] = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
     wall_s: float = 0.0
@@ -61,8 +64,22 @@ class Trajectory:
         return float(self.t_s[-1]) if self.t_s.size else 0.0
 
     def state(self, name: str) -> np.ndarray:
-        """Record-rate true series of one named state."""
+        """(T,) true series of one named state at every physics step (``t_s``), in its SI unit."""
         return self.x_true[:, STATES.index(name)]
+
+    def estimate(self, name: str) -> np.ndarray:
+        """(K,) the controller's estimate of one named state at the control instants (``tc_s``; NaN
+        when it reports none)."""
+        return self.x_hat[:, STATES.index(name)]
+
+    def reference(self, name: str) -> np.ndarray:
+        """(K,) the reference of one named state at the control instants (``tc_s``)."""
+        return self.x_ref[:, STATES.index(name)]
+
+    def command(self, name: str, applied: bool = False) -> np.ndarray:
+        """(K,) one rotor's thrust deviation from hover, N: commanded, or ``applied`` (after latency
+        and clipping) -- ``name`` one of ``INPUTS`` (f1..f4)."""
+        return (self.u_applied_N if applied else self.u_cmd_N)[:, INPUTS.index(name)]
 
     def ctrl_index(self) -> np.ndarray:
         """Indices into the record-rate arrays of the control instants."""

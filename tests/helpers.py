@@ -19,23 +19,16 @@ def write_yaml(tmp_path: Path, data: dict | str, name: str = "scn.yaml") -> Path
 
 
 def cli(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
-    """Run ``python -m quadpend.apps.cli ARGS`` (the same entry point as the ``quadpend`` script)."""
+    """Run ``python -m quadpend ARGS`` (the same entry point as the ``quadpend`` script)."""
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "quadpend.apps.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "quadpend", *args], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=kw.get("cwd", REPO))
 
 
 def run_paper(name: str, seed: int | None = None):
     """Build and run a shipped paper scenario in process (with another noise ``seed`` if given):
     (trajectory, metrics)."""
-    from quadpend.core.paths import scenarios_dir
-    from quadpend.sim.runner import build, run, score
-    from quadpend.sim.scenario import load_scenario
+    from quadpend.pipeline import simulate
 
-    path = scenarios_dir() / f"paper/{name}.yaml"
-    scn = load_scenario(path)
-    if seed is not None:
-        scn = scn.model_copy(update={"seed": seed})
-    setup = build(scn, str(path))
-    tr = run(setup)
-    return tr, score(setup, tr)
+    res = simulate(f"paper/{name}", seed=seed)
+    return res.trajectory, res.metrics

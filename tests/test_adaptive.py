@@ -11,7 +11,7 @@ from quadpend.controllers.linear_model import hover_model
 from quadpend.core.layout import STATES
 from quadpend.plant.linearize import MujocoDerivative
 from quadpend.core.params import make_params
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import ScenarioError, scenario_from_dict
 
 

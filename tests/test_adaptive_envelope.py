@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 from quadpend.controllers.circle import CircleError, nominal
 from quadpend.core.params import make_params
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import ScenarioError, load_scenario, scenario_from_dict
 
 RATES = {10: 0.1, 50: 0.02, 100: 0.01}

@@ -18,7 +18,7 @@ from helpers import REPO, write_yaml
 from quadpend.plant.disturbances import Gusts
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.sim.metrics import compute_metrics
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import scenario_from_dict
 from quadpend.plant.sensors import SensorSuite
 

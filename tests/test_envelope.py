@@ -20,7 +20,7 @@ from quadpend.core.layout import STATES
 from quadpend.plant.model import build_spec, motor_dyntype, thrust_actuator_ids
 from quadpend.core.params import make_params
 from quadpend.core.paths import scenarios_dir
-from quadpend.sim.runner import build, run, score
+from quadpend.pipeline import build, run, score
 from quadpend.sim.scenario import load_scenario, scenario_from_dict
 
 ALPHA = STATES.index("alpha")

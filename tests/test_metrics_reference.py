@@ -19,7 +19,7 @@ from quadpend.sim.metrics import CIRCLE_STATES, KNOWN_METRICS, check_expect, com
 from quadpend.core.params import make_params
 from quadpend.core.paths import scenarios_dir
 from quadpend.plant.references import Reference
-from quadpend.sim.runner import build, run, score
+from quadpend.pipeline import build, run, score
 from quadpend.sim.scenario import Circle, scenario_from_dict
 from quadpend.sim.trajectory import Trajectory
 
@@ -256,7 +256,7 @@ def test_yaw_metrics_ignore_whole_turns_of_the_true_yaw(ref, end, k):
 def test_max_abs_error_covers_the_final_error_of_a_run_that_falls():
     """A run that falls ends between control instants; its largest error is at least its final one
     (2.5x the paper start, regulation MPC: it falls at 1.4 s)."""
-    from quadpend.sim.runner import build, run, score
+    from quadpend.pipeline import build, run, score
     from quadpend.sim.scenario import scenario_from_dict
 
     x0 = {"beta": 0.25, "s": 0.125, "y": 0.3, "z": 0.25, "alpha": 0.3, "r": 0.025, "x": 0.5}

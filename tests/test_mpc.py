@@ -11,7 +11,7 @@ from quadpend.controllers.lqr import dlqr
 from quadpend.controllers.qp import PredictionQP, SparseQP
 from quadpend.core.layout import STATES
 from quadpend.sim.metrics import compute_metrics
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import scenario_from_dict
 
 PAPER_BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}

@@ -10,7 +10,7 @@ import pytest
 from test_mpc import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL
 
 from quadpend.controllers.qp import PredictionQP, SparseQP
-from quadpend.sim.runner import build, run, score
+from quadpend.pipeline import build, run, score
 from quadpend.sim.scenario import scenario_from_dict
 
 X0_2X = {k: 2 * v for k, v in PAPER_X0.items()}

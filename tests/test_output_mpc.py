@@ -11,7 +11,7 @@ from quadpend.controllers.linear_model import discretize, hover_model
 from quadpend.controllers.targets import TargetSelector
 from helpers import cli, run_paper, write_yaml
 from quadpend.core.layout import STATES
-from quadpend.sim.runner import build, run, score
+from quadpend.pipeline import build, run, score
 
 MOCAP = ("r", "s", "x", "y", "z", "alpha", "beta", "gamma", "betadot", "gammadot")
 PAPER_SENSORS = ("r", "s", "x", "y", "z", "betadot", "gammadot", "alpha")

@@ -6,7 +6,7 @@ import pytest
 
 from quadpend.sim.metrics import compute_metrics
 from quadpend.core.paths import scenarios_dir
-from quadpend.sim.runner import build, run
+from quadpend.pipeline import build, run
 from quadpend.sim.scenario import load_scenario
 
 

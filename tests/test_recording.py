@@ -82,7 +82,7 @@ def test_logging_is_strict_clean(tmp_path):
     """With strict mode on, every log call in the recorder is valid."""
     from quadpend.sim.metrics import compute_metrics
     from quadpend.sim.recording import save_recording
-    from quadpend.sim.runner import build, run
+    from quadpend.pipeline import build, run
     from quadpend.sim.scenario import scenario_from_dict
 
     rr.set_strict_mode(True)

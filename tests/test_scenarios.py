@@ -7,7 +7,7 @@ import pytest
 from helpers import cli, write_yaml
 from quadpend.apps.cli import shipped_scenarios
 from quadpend.core.paths import scenarios_dir
-from quadpend.sim.runner import build
+from quadpend.pipeline import build
 from quadpend.sim.scenario import load_scenario
 
 SHIPPED = sorted(scenarios_dir().rglob("*.yaml"))

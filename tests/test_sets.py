@@ -13,7 +13,7 @@ from helpers import cli, write_yaml
 from quadpend.apps.analysis import Design, grid_disagreements, slice_xn
 from quadpend.core.layout import STATES
 from quadpend.core.paths import scenarios_dir
-from quadpend.sim.runner import build, run, score
+from quadpend.pipeline import build, run, score
 from quadpend.sim.scenario import load_scenario
 
 FIG4 = scenarios_dir() / "paper/fig4_mpc_outside_xf.yaml"

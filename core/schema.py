@@ -1,0 +1,25 @@
+"""The strict schema base every scenario section and component config builds on."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+
+class Strict(BaseModel):
+    """Frozen, unknown keys rejected; NaN and inf are never a valid setting (an open-ended interval
+    uses ``null``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Vec3(Strict):
+    """A world-frame vector by axis name (missing axes are 0)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+
+    def array(self) -> np.ndarray:
+        """(3,) in the order x, y, z."""
+        return np.array([self.x, self.y, self.z])

@@ -1,0 +1,195 @@
+"""The one pipeline: load -> build -> run -> score -> record.
+
+The CLI, sweeps, the report, the golden-bound script and the tests all go through here; a notebook
+uses the same three calls::
+
+    import quadpend
+    res = quadpend.simulate("paper/fig4_mpc_outside_xf")          # a shipped name, a path or a dict
+    res.metrics["settling_time_s"]["x"], res.state("x")           # metrics; (T,) series by name
+    res.save("runs/")                                             # <name>.rrd and <name>.metrics.json
+
+Layer: above :mod:`quadpend.sim` (schema, setup, runner, score, recording); below the apps.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from quadpend.core.paths import scenarios_dir, sweeps_dir
+from quadpend.sim.metrics import check_expect
+from quadpend.sim.overrides import set_path
+from quadpend.sim.runner import run
+from quadpend.sim.scenario import Scenario, ScenarioError, load_scenario as _load_file, scenario_from_dict
+from quadpend.sim.score import score, score_trajectory
+from quadpend.sim.setup import Setup, build
+from quadpend.sim.trajectory import Trajectory
+
+__all__ = ["load_scenario", "simulate", "Result", "build", "run", "score", "score_trajectory", "Setup",
+           "resolve_scenario", "resolve_sweep", "ScenarioError"]
+
+
+def _resolve(arg: str | Path, folder: Path, what: str) -> Path:
+    p = Path(arg)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    shipped = folder / f"{arg}.yaml"
+    if shipped.exists():
+        return shipped
+    raise ScenarioError(str(arg), "", f"no such file or shipped {what}")
+
+
+def resolve_scenario(arg: str | Path) -> Path:
+    """A path, or the name of a shipped scenario (``lqr_hover``, ``paper/fig3_horizon_n20``)."""
+    return _resolve(arg, scenarios_dir(), "scenario (see `quadpend list`)")
+
+
+def resolve_sweep(arg: str | Path) -> Path:
+    """A path, or the name of a shipped sweep spec (``horizon_study``)."""
+    return _resolve(arg, sweeps_dir(), "sweep (see sweeps/)")
+
+
+def load_scenario(scenario: str | Path | Mapping | Scenario, *, seed: int | None = None,
+                  overrides: Mapping[str, Any] | None = None, source: str | None = None) -> Scenario:
+    """A validated :class:`Scenario` from a shipped name, a YAML path, a mapping or a Scenario.
+
+    Args:
+        seed: replaces the scenario's seed (sensor noise, gusts).
+        overrides: ``{dotted path: value}`` (``"controller.horizon": 5``, ``"x0.r": 0.02``), applied to
+            the scenario's data and re-validated, as a sweep axis would be.
+        source: the name errors use (default: the path, or ``<scenario>``).
+    Raises:
+        ScenarioError: one line naming the file, line and field.
+    """
+    return _load(scenario, seed, overrides, source)[0]
+
+
+def _load(scenario, seed, overrides, source) -> tuple[Scenario, str]:
+    if isinstance(scenario, Scenario):
+        scn, src = scenario, source or "<scenario>"
+    elif isinstance(scenario, Mapping):
+        scn, src = scenario_from_dict(dict(scenario), source or "<scenario>"), source or "<scenario>"
+    else:
+        path = resolve_scenario(scenario)
+        scn, src = _load_file(path), source or str(path)
+    if overrides:
+        data = scn.model_dump(mode="json")
+        for key, value in overrides.items():
+            try:
+                set_path(data, key, value)
+            except KeyError as e:
+                raise ScenarioError(src, key, f"unknown path ({e.args[0]})") from None
+        scn = scenario_from_dict(data, src)
+    if seed is not None:
+        scn = scn.model_copy(update={"seed": int(seed)})
+    return scn, src
+
+
+@dataclass
+class SavedRun:
+    """Where :meth:`Result.save` wrote a run."""
+
+    metrics_path: Path | None
+    rrd_path: Path | None
+
+
+@dataclass
+class Result:
+    """One simulated run: its scenario, what was built, the trajectory, and the metrics document
+    (``{"scenario", "source", "seed", ...metrics..., "expect": {"checked", "failures"}}``)."""
+
+    scenario: Scenario
+    source: str
+    setup: Setup
+    trajectory: Trajectory
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.scenario.name
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``fell``, ``diverged``, ``error`` or ``interrupted``."""
+        return self.trajectory.status
+
+    @property
+    def failures(self) -> list[str]:
+        """The scenario's ``expect:`` bounds this run fails (empty when it has none)."""
+        return list(self.metrics["expect"]["failures"])
+
+    @property
+    def ok(self) -> bool:
+        """The run finished (status ``ok``) and met every ``expect:`` bound."""
+        return self.status == "ok" and not self.failures
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """(T,) time of every physics step, s."""
+        return self.trajectory.t_s
+
+    def state(self, name: str) -> np.ndarray:
+        """(T,) the true series of one named state (``STATES``), SI units, at ``t_s``."""
+        return self.trajectory.state(name)
+
+    def save(self, out: str | Path, name: str | None = None, *, recording: bool = True,
+             metrics_file: bool = True, live: str | None = None) -> SavedRun:
+        """Write ``<out>/<name>.rrd`` (the Rerun recording; ``live``: also stream it to a viewer at
+        that URL) and ``<out>/<name>.metrics.json``; ``name`` defaults to the scenario's name."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = name or self.name
+        if "/" in stem or "\\" in stem or stem in ("", ".", ".."):
+            raise ValueError(f"run name {stem!r} is not a file name")
+        mpath = rpath = None
+        if metrics_file:
+            mpath = out / f"{stem}.metrics.json"
+            mpath.write_text(json.dumps(self.metrics, indent=2) + "\n")
+        if recording:
+            import yaml
+
+            from quadpend.sim.recording import save_recording
+
+            rpath = save_recording(out / f"{stem}.rrd", self.trajectory,
+                                   yaml.safe_dump(self.scenario.model_dump(mode="json"), sort_keys=False),
+                                   self.metrics, self.setup.geometry, live=live)
+        return SavedRun(mpath, rpath)
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        settle = (m.get("settling_time_s") or {}).get("x")
+        return (f"Result({self.name!r}, status={self.status!r}, settling_time_s.x={settle}, "
+                f"peak_pendulum_angle_deg={m.get('peak_pendulum_angle_deg')}, failures={len(self.failures)})")
+
+
+def metrics_document(scn: Scenario, source: str, metrics: dict) -> dict:
+    """The metrics of a run with what identifies it and the verdict of its ``expect:`` block."""
+    failures = check_expect(metrics, scn.expect) if scn.expect else []
+    return {"scenario": scn.name, "source": source, "seed": scn.seed, **metrics,
+            "expect": {"checked": bool(scn.expect), "failures": failures}}
+
+
+def simulate(scenario: str | Path | Mapping | Scenario, controller: Any = None, *, seed: int | None = None,
+             overrides: Mapping[str, Any] | None = None, record: str | Path | None = None,
+             progress: Callable[[int, int], None] | None = None) -> Result:
+    """Load (see :func:`load_scenario`), build, run and score one scenario.
+
+    Args:
+        controller: None (the scenario's ``controller:``), a controller config, a controller object
+            with ``reset()``/``step(meas, ref)``, or a factory ``f(DesignContext) -> controller``.
+        record: a folder: also :meth:`Result.save` the run there.
+        progress: ``progress(k, n)`` after each control step.
+    Never raises for a run that fails (the status and metrics say what happened); raises
+    :class:`ScenarioError` for a scenario that cannot be loaded or built.
+    """
+    scn, src = _load(scenario, seed, overrides, None)
+    setup = build(scn, src, controller)
+    tr = run(setup, progress=progress)
+    result = Result(scn, src, setup, tr, metrics_document(scn, src, score(setup, tr)))
+    if record is not None:
+        result.save(record)
+    return result

@@ -1,0 +1,41 @@
+"""Dotted paths into a scenario's data (``disturbances[0].force_N.x``): what sweep axes and
+``overrides`` address. The result is always re-validated by the scenario schema."""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def parse_path(path: str) -> list[str | int]:
+    """``disturbances[0].force_N.x`` -> ``["disturbances", 0, "force_N", "x"]``."""
+    return [int(idx) if idx else name for name, idx in _PART.findall(path)]
+
+
+def set_path(data: dict, path: str, value: Any) -> None:
+    """Set ``value`` at a dotted path in nested dicts/lists (creating dict keys; list items must exist)."""
+    parts = parse_path(path)
+    node = data
+    for k, part in enumerate(parts[:-1]):
+        nxt = parts[k + 1]
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                raise KeyError(f"{path}: no item [{part}]")
+            node = node[part]
+        else:
+            if not isinstance(node, dict):
+                raise KeyError(f"{path}: {part!r} is not a mapping")
+            if part not in node or node[part] is None:
+                node[part] = [] if isinstance(nxt, int) else {}
+            node = node[part]
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise KeyError(f"{path}: no item [{last}]")
+        node[last] = value
+    else:
+        if not isinstance(node, dict):
+            raise KeyError(f"{path}: not a mapping")
+        node[last] = value

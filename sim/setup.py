@@ -1,0 +1,156 @@
+"""From a scenario to a :class:`Setup`: each section builds its own component (parameters, plant,
+sensors, disturbances, reference, controller); errors name the field that cannot be built."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadpend.controllers import registry
+from quadpend.controllers.design import DesignContext
+from quadpend.core.interface import Controller
+from quadpend.core.layout import STATES, UnknownNameError
+from quadpend.core.params import ParameterError, QuadParams, make_params
+from quadpend.plant.disturbances import DisturbanceSum
+from quadpend.plant.plant import Plant
+from quadpend.plant.references import Reference
+from quadpend.plant.sensors import SensorSuite
+from quadpend.sim.scenario import Scenario, ScenarioError
+
+
+@dataclass
+class Setup:
+    """Everything built from one scenario, ready to :func:`run`."""
+
+    scenario: Scenario
+    source: str
+    params: QuadParams
+    plant: Plant
+    sensors: SensorSuite
+    disturbances: DisturbanceSum
+    reference: Reference
+    controller: Controller
+    context: DesignContext
+    x0: np.ndarray
+    u_initial_N: np.ndarray  # (4,) thrust deviation held before t = 0 (queue and motors start with it)
+    steps_per_ctrl: int
+    steps_per_record: int
+    n_ctrl: int
+
+    @property
+    def geometry(self) -> dict[str, float]:
+        """What the recording's 3D scene needs: arm and pendulum half-lengths, m."""
+        return {"arm_length_m": self.params.arm_length_m, "pendulum_length_m": self.params.pendulum_length_m}
+
+
+def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reject circles without an equilibrium (pendulum or thrust limits) anywhere on the schedule;
+    return the initial state (on the nominal circle if ``start_on_circle``) and the thrust deviation
+    held before t = 0 (the nominal thrusts on the circle, else hover)."""
+    from quadpend.controllers.circle import C_to_world, CircleError, nominal
+    from quadpend.core import schedule
+
+    c = scn.references.circle
+    t = np.linspace(0.0, scn.timing.duration_s, 41)
+    Rs, Oms = schedule.evaluate(c.radius_m, t), schedule.evaluate(c.omega_radps, t) * (t >= c.start_s)
+    try:
+        for R, Om in sorted({(float(R), float(Om)) for R, Om in zip(Rs, Oms)}, key=lambda p: (p[1], p[0])):
+            nominal(params, R, Om, 0.0, scn.termination.max_pendulum_angle_deg)
+    except CircleError as e:
+        raise ScenarioError(source, "references.circle", str(e)) from None
+    if not c.start_on_circle:
+        return x0, np.zeros(4)
+    Om0 = float(Oms[0]) if c.start_s <= 0 else 0.0
+    nom = nominal(params, float(Rs[0]), Om0, 0.0, scn.termination.max_pendulum_angle_deg)
+    xc = nom.x + x0
+    xc[STATES.index("z")] += float(schedule.evaluate(c.altitude_m, 0.0))
+    return C_to_world(xc, 0.0, Om0), np.asarray(nom.thrust_N, float) - params.hover_thrust_N
+
+
+def scenario_params(scn: Scenario, source: str = "<scenario>") -> QuadParams:
+    """The plant parameters of a scenario (preset, overrides, physics step); errors name the field."""
+    try:
+        params = make_params(scn.model.preset, **scn.model.overrides)
+        if scn.timing.physics_dt_s:
+            params = params.replace(timestep_s=scn.timing.physics_dt_s)
+    except ParameterError as e:
+        named = [k for k in scn.model.overrides if str(e).startswith(k)]
+        field = "model.preset" if "preset" in str(e) else (f"model.overrides.{named[0]}" if named else "model.overrides")
+        raise ScenarioError(source, field, str(e)) from None
+    return params
+
+
+def build(scn: Scenario, source: str = "<scenario>", controller=None) -> Setup:
+    """Assemble a scenario; raises :class:`ScenarioError` naming the field when it cannot be built.
+
+    ``controller``: None (the scenario's ``controller:``), a config (replaces it), a controller object
+    (``reset``/``step``), or a callable ``factory(DesignContext) -> Controller``."""
+    params = scenario_params(scn, source)
+    if 0 < params.motor_tau_s < params.timestep_s:
+        # RK4 integrates act' = (u - act)/tau stably only for tau > ~dt/2.8; below one step it is no lag
+        raise ScenarioError(source, "model.overrides.motor_tau_s",
+                            f"{params.motor_tau_s:g} s is shorter than the physics step {params.timestep_s:g} s "
+                            "(use 0 for no lag, or a lag of at least one step)")
+    if params.motor_tau_s > 1.0:
+        raise ScenarioError(source, "model.overrides.motor_tau_s",
+                            f"{params.motor_tau_s:g} s is not a rotor's time constant (at most 1 s; hardware: ~0.015 s)")
+    try:
+        spc = scn.steps_per_ctrl(params.timestep_s)
+    except ValueError as e:
+        raise ScenarioError(source, "timing.ctrl_dt_s", str(e)) from None
+    try:
+        spr = scn.steps_per_record(params.timestep_s)
+    except ValueError as e:
+        raise ScenarioError(source, "recording.rate_hz", str(e)) from None
+
+    # One generator from the seed; each random component gets its own child stream, spawned in a
+    # fixed order, so adding a gust does not change the sensor noise.
+    root = np.random.default_rng(scn.seed)
+    sensor_rng, *dist_rngs = root.spawn(1 + len(scn.disturbances))
+
+    x0 = STATES.vector(scn.x0)
+    u_initial = np.zeros(4)
+    circle = scn.references.circle
+    if circle is not None:
+        x0, u_initial = _check_circle(scn, params, source, x0)
+    plant = Plant(params)
+    try:
+        plant.map.to_mujoco(x0)
+    except ValueError as e:
+        raise ScenarioError(source, "x0", str(e)) from None
+    lo, hi = scn.actuators.band(params)
+    if not (np.all(lo < 0) and np.all(hi > 0)):
+        raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
+    sensors = scn.sensors.build(sensor_rng)
+    ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints), circle,
+                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s, scn.timing.latency_steps,
+                        u_initial)
+    try:
+        controller = _controller(scn, ctx, controller)
+    except np.linalg.LinAlgError as e:  # e.g. a Riccati equation without a solution at this period
+        raise ScenarioError(source, "controller", f"the design failed ({e}) at timing.ctrl_dt_s = "
+                            f"{scn.timing.ctrl_dt_s:g} s; check the control period and the weights") from None
+    except (ValueError, UnknownNameError) as e:  # UnknownNameError: e.g. kalman_Q naming d_x without disturbance states
+        raise ScenarioError(source, "controller", str(e)) from None
+    reference = scn.references.build(scn.timing.duration_s)
+    n_ctrl = max(1, round(scn.timing.duration_s / scn.timing.ctrl_dt_s))
+    disturbances = DisturbanceSum([d.build(rng) for d, rng in zip(scn.disturbances, dist_rngs)])
+    disturbances.bind(plant.dt_s)
+    return Setup(scn, source, params, plant, sensors, disturbances, reference, controller,
+                 ctx, x0, u_initial, spc, spr, n_ctrl)
+
+
+
+
+def _controller(scn: Scenario, ctx: DesignContext, override) -> Controller:
+    if override is None:
+        return registry.build(scn.controller, ctx)
+    if isinstance(override, registry.ControllerConfig):
+        return registry.build(registry.validate(override), ctx)
+    if hasattr(override, "step") and hasattr(override, "reset"):
+        return override
+    if callable(override):
+        return override(ctx)
+    raise TypeError(f"controller: expected a config, a controller (reset/step) or a factory(context), "
+                    f"got {type(override).__name__}")

@@ -1,0 +1,161 @@
+"""Bring your own controller (issue 14): a controller package written outside the repository, in a
+temporary directory, found from YAML as ``module:Class`` and as a ``quadpend.controllers`` entry point,
+run from the Python API, from ``quadpend run`` and in a sweep on a real local dask cluster."""
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+from helpers import cli, write_yaml
+
+# The README's "write your own controller" example, as a user would write it.
+USER_MODULE = textwrap.dedent('''
+    """A user's LQR, designed with scipy on the model quadpend hands to every controller."""
+    import numpy as np
+    import scipy.linalg
+
+    import quadpend
+
+
+    class UserLQRConfig(quadpend.ControllerConfig):
+        q: float = 10.0           # state weight (times identity)
+        r: float = 0.1            # input weight (times identity)
+
+
+    @quadpend.register("user_lqr", config=UserLQRConfig)
+    class UserLQR:
+        diagnostics = {"effort_N": quadpend.Diagnostic("N", description="sum of |thrust deviations|")}
+
+        def __init__(self, config: UserLQRConfig, context: quadpend.DesignContext):
+            m = context.discrete_model()                        # hover model, ZOH at the control period
+            Q, R = config.q * np.eye(m.n), config.r * np.eye(m.m)
+            P = scipy.linalg.solve_discrete_are(m.A, m.B, Q, R)
+            self.K = np.linalg.solve(R + m.B.T @ P @ m.B, m.B.T @ P @ m.A)
+            self.idx = [context.channels.index(n) for n in quadpend.STATES.names]
+
+        def reset(self):
+            pass
+
+        def step(self, meas: quadpend.Measurement, ref: quadpend.ReferenceSample) -> quadpend.Command:
+            x = meas.y[self.idx]                                # the 16 states, by name
+            u = -self.K @ (x - ref.x_ref)
+            return quadpend.Command(u, {"effort_N": float(np.abs(u).sum())}, x_hat=x)
+''')
+
+SCENARIO = {"name": "byo", "timing": {"duration_s": 6.0}, "x0": {"r": 0.01, "x": 0.2},
+            "controller": {"type": "mylab_ctrl.pd:UserLQR", "q": 10.0, "r": 0.1}}
+
+
+@pytest.fixture(scope="module")
+def plugin(tmp_path_factory):
+    """A package ``mylab_ctrl`` outside the repository plus an installed-distribution record
+    (``.dist-info`` with ``entry_points.txt``) that declares it under ``quadpend.controllers``."""
+    root = tmp_path_factory.mktemp("site")
+    pkg = root / "mylab_ctrl"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "pd.py").write_text(USER_MODULE)
+    info = root / "mylab_ctrl-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: mylab-ctrl\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[quadpend.controllers]\nuser_lqr = mylab_ctrl.pd:UserLQR\n")
+    return root
+
+
+@pytest.fixture
+def on_path(plugin, monkeypatch):
+    monkeypatch.syspath_prepend(str(plugin))
+    monkeypatch.setenv("PYTHONPATH", str(plugin))
+    return plugin
+
+
+def test_python_api_runs_a_module_class_controller(on_path):
+    import quadpend
+
+    res = quadpend.simulate(SCENARIO)
+    assert res.status == "ok", res.trajectory.message
+    assert abs(res.metrics["final_abs_error"]["x"]) < 5e-3 and res.metrics["settling_time_s"]["x"] < 6.0
+    assert res.scenario.controller.type == "mylab_ctrl.pd:UserLQR"
+    # the declared diagnostic reaches the trajectory with its declaration; the estimate is recorded
+    assert res.trajectory.diagnostics["effort_N"].unit == "N"
+    assert np.all(res.trajectory.info["effort_N"] >= 0)
+    assert np.allclose(res.trajectory.estimate("x"), res.trajectory.y[:, res.trajectory.meas_names.index("x")])
+
+
+def test_the_same_design_matches_the_shipped_lqr(on_path):
+    """The user's LQR (same weights, no coupling difference: both use the default hover model) gives
+    the shipped LQR's trajectory: the plug-in path changes nothing."""
+    import quadpend
+
+    mine = quadpend.simulate(SCENARIO)
+    shipped = quadpend.simulate({**SCENARIO, "controller": {"type": "lqr", "Q": 10.0, "R": 0.1}})
+    assert np.max(np.abs(mine.trajectory.x_true - shipped.trajectory.x_true)) < 1e-9
+
+
+def test_python_api_takes_an_object_a_config_or_a_factory(on_path):
+    import quadpend
+    from mylab_ctrl.pd import UserLQR, UserLQRConfig
+
+    base = {k: v for k, v in SCENARIO.items() if k != "controller"}
+    by_cfg = quadpend.simulate(base, controller=UserLQRConfig(r=0.1))
+    by_factory = quadpend.simulate(base, controller=lambda ctx: UserLQR(UserLQRConfig(r=0.1), ctx))
+    assert by_cfg.status == by_factory.status == "ok"
+    assert np.array_equal(by_cfg.trajectory.x_true, by_factory.trajectory.x_true)
+    assert by_cfg.scenario.controller.type == ""  # the scenario keeps its own; the override is not written into it
+
+
+def test_cli_runs_it_by_module_path_and_by_entry_point(on_path, tmp_path):
+    for name, ctype in (("by_module", "mylab_ctrl.pd:UserLQR"), ("by_entry_point", "user_lqr")):
+        scn = write_yaml(tmp_path, {**SCENARIO, "name": name, "controller": {**SCENARIO["controller"], "type": ctype}},
+                         f"{name}.yaml")
+        p = cli("run", str(scn), "--out", str(tmp_path / "out"))
+        assert p.returncode == 0, p.stderr
+        m = json.loads((tmp_path / "out" / f"{name}.metrics.json").read_text())
+        assert m["status"] == "ok" and (tmp_path / "out" / f"{name}.rrd").stat().st_size > 0
+
+
+def test_sweep_workers_import_it(on_path, tmp_path):
+    spec = write_yaml(tmp_path, {"name": "byo_sweep", "base": {**SCENARIO, "controller": {"type": "user_lqr"}},
+                                 "grid": {"controller.r": [0.1, 1.0]}}, "sweep.yaml")
+    p = cli("sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "2", timeout=600)
+    assert p.returncode == 0, p.stderr
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(tmp_path / "sw" / "byo_sweep" / "results.parquet").to_pylist()
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows), rows
+    assert {r["axis:controller.r"] for r in rows} == {0.1, 1.0}
+
+
+@pytest.mark.parametrize("ctype, words", [
+    ("os:system", "standard-library"),
+    ("mylab_ctrl.pd:np", "not registered"),
+    ("mylab_ctrl.pd:Nope", "no such name"),
+    ("no_such_pkg.mod:X", "cannot import"),
+    ("mylab_ctrl.pd:Us er", "expected package.module:Name"),
+    ("nope", "available: adaptive_mpc"),
+])
+def test_bad_controller_types_exit_2_naming_them(on_path, tmp_path, ctype, words):
+    scn = write_yaml(tmp_path, {**SCENARIO, "controller": {"type": ctype}})
+    p = cli("run", str(scn), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert words in p.stderr and "controller" in p.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_typo_in_the_users_config_names_the_field(on_path, tmp_path):
+    scn = write_yaml(tmp_path, {**SCENARIO, "controller": {**SCENARIO["controller"], "rr": 1.0}})
+    p = cli("run", str(scn), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2 and "controller.rr" in p.stderr and ":" in p.stderr.split("controller.rr")[0]
+
+
+def test_registering_another_definition_under_a_taken_name_fails():
+    import quadpend
+    from quadpend.controllers import registry
+
+    registry.get("lqr")
+    with pytest.raises(ValueError, match="already registered"):
+        quadpend.register("lqr", config=quadpend.ControllerConfig)(lambda cfg, ctx: None)
+    with pytest.raises(TypeError, match="ControllerConfig"):
+        quadpend.register("x", config=dict)
