@@ -47,7 +47,7 @@ class Design:
         """C (s, 16), b (s,) of ``|C x| <= b`` for u = -K x and the constrained states."""
         if not np.allclose(self.u_lower, -self.u_upper):
             raise ValueError("X_f needs a symmetric thrust band (|u_i| <= u_max)")
-        E = np.eye(16)[STATES.indices(self.state_names)]
+        E = np.eye(STATES.size)[STATES.indices(self.state_names)]
         return np.vstack([self.K, E]), np.concatenate([self.u_upper, self.state_bounds])
 
     def terminal_set(self, use_cache: bool = True) -> TerminalSet:

@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from quadpend.core.interface import DISTURBANCE_ESTIMATE_N
 from quadpend.core.layout import STATE_UNITS, STATES
 from quadpend.pipeline import Result, simulate
 
@@ -245,7 +246,7 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     rep.figure(11, "output MPC: wind in the grey windows, x step at 5 s", fig11, nrows=2)
 
     def fig12(axes):
-        d = o.trajectory.info["d_hat_N"]
+        d = o.trajectory.info[DISTURBANCE_ESTIMATE_N]
         tc = o.trajectory.tc_s
         kk = np.minimum((tc / (o.trajectory.t_s[1] - o.trajectory.t_s[0]) + 1e-9).astype(int), o.trajectory.t_s.size - 1)
         for j, (ax, s) in enumerate(zip(axes, ("x", "y"))):

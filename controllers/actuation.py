@@ -17,11 +17,10 @@ from collections import deque
 import numpy as np
 
 from quadpend.controllers.linear_model import LinearModel
-from quadpend.core.layout import Layout, STATES
+from quadpend.core.layout import STATES
 
 #: Rotor thrust deviations the motors actually produce (N): the lag states appended to the 16-state.
 MOTOR_STATES = ("f1", "f2", "f3", "f4")
-LAGGED_STATES = Layout(STATES.names + MOTOR_STATES, "state")
 
 
 def with_motor_lag(model: LinearModel, tau_s: float) -> LinearModel:
@@ -57,7 +56,7 @@ class CommandPipeline:
     the input the plant applies over the coming period (what an estimator should be told next).
     """
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, latency_steps: int, u_lower, u_upper, n_plant: int = 16,
+    def __init__(self, A: np.ndarray, B: np.ndarray, latency_steps: int, u_lower, u_upper, n_plant: int = STATES.size,
                  u_initial=None):
         self.A, self.B = np.asarray(A, float), np.asarray(B, float)
         self.L = int(latency_steps)
@@ -77,7 +76,7 @@ class CommandPipeline:
 
     @classmethod
     def queue_only(cls, dt_s: float, motor_tau_s: float, latency_steps: int, u_lower, u_upper,
-                   u_initial=None, n_plant: int = 16) -> "CommandPipeline":
+                   u_initial=None, n_plant: int = STATES.size) -> "CommandPipeline":
         """A pipeline that queues the commands and tracks the motor thrusts (exact ZOH of the lag,
         ``f+ = a f + (1 - a) u``, ``a = exp(-dt/tau)``; none when ``motor_tau_s`` is 0) for a caller
         that predicts the plant with its own, changing model (the adaptive MPC): its plant block is

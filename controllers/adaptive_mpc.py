@@ -46,10 +46,10 @@ from pydantic import Field, PositiveFloat
 
 import quadpend.controllers.nonlinear_model as nlm
 from quadpend.controllers.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
-from quadpend.controllers.circle import CircleError, Nominal, linearize_C, nominal, world_to_C, zoh
+from quadpend.controllers.circle import CircleError, Nominal, linearize_C, nominal, world_to_C
 from quadpend.controllers.config import InputWeight, PredictiveDesign, StateWeight
 from quadpend.controllers.design import DesignContext, horizon_steps, pad_states, weight_matrix
-from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.linear_model import LinearModel, zoh
 from quadpend.controllers.lqr import dlqr
 from quadpend.controllers.qp import PredictionQP
 from quadpend.controllers.registry import register

@@ -18,11 +18,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 import scipy.optimize
 
 import quadpend.controllers.nonlinear_model as nlm
-from quadpend.core.layout import STATES
+from quadpend.core.layout import INPUTS, STATES
+from quadpend.core.numerics import jacobians
 from quadpend.core.params import QuadParams
 from quadpend.core.rotations import euler_from_matrix, euler_rate_matrix, matrix_from_euler, rot_z
 
@@ -55,7 +55,7 @@ def world_to_C(x: np.ndarray, theta: float, Omega: float) -> np.ndarray:
     """16-state in C from the world 16-state at phase ``theta`` (rad) and rate ``Omega`` (rad/s)."""
     Rt = rot_z(-theta)
     J = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # Omega x (.) = Omega J (.)
-    out = np.empty(16)
+    out = np.empty(STATES.size)
     p = np.array([x[_I["x"]], x[_I["y"]], x[_I["z"]]])
     pd = np.array([x[_I["xdot"]], x[_I["ydot"]], x[_I["zdot"]]])
     pc = Rt @ p
@@ -84,7 +84,7 @@ def C_to_world(xc: np.ndarray, theta: float, Omega: float) -> np.ndarray:
     """Inverse of :func:`world_to_C`."""
     Rt = rot_z(theta)
     J = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    out = np.empty(16)
+    out = np.empty(STATES.size)
     pc = np.array([xc[_I["x"]], xc[_I["y"]], xc[_I["z"]]])
     pcd = np.array([xc[_I["xdot"]], xc[_I["ydot"]], xc[_I["zdot"]]])
     out[_I["x"]], out[_I["y"]], out[_I["z"]] = Rt @ pc
@@ -148,16 +148,17 @@ def nominal(params: QuadParams, R: float, Omega: float, altitude_m: float = 0.0,
                           f"pendulum would lean {angle:.0f} deg (> {max_pendulum_angle_deg:g})")
     mu0 = math.atan(-Omega**2 * R / g)
     a0 = math.hypot(g, Omega**2 * R)
-    x = np.zeros(16)
+    x = np.zeros(STATES.size)
     x[_I["x"]], x[_I["z"]], x[_I["r"]], x[_I["beta"]] = R, altitude_m, p0, mu0
-    T = np.full(4, params.total_mass_kg * a0 / 4)
+    T = np.full(INPUTS.size, params.total_mass_kg * a0 / INPUTS.size)
     # unknowns: r, s, beta, gamma, and the four thrusts; equations: the 8 accelerations in C
+    free = STATES.indices(["r", "s", "beta", "gamma"])
     acc = STATES.indices(["rdot", "sdot", "xdot", "ydot", "zdot", "betadot", "gammadot", "alphadot"])
 
     def unpack(z):
         xc = x.copy()
-        xc[_I["r"]], xc[_I["s"]], xc[_I["beta"]], xc[_I["gamma"]] = z[:4]
-        return xc, z[4:]
+        xc[free] = z[:len(free)]
+        return xc, z[len(free):]
 
     def res(z):
         xc, th = unpack(z)
@@ -179,24 +180,4 @@ def nominal(params: QuadParams, R: float, Omega: float, altitude_m: float = 0.0,
 def linearize_C(params: QuadParams, nom: Nominal, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
     """Continuous (A (16,16), B (16,4)) of the C-frame deviation dynamics about the nominal,
     inputs = rotor thrust deviations (N)."""
-    A = np.empty((16, 16))
-    B = np.empty((16, 4))
-    for i in range(16):
-        e = np.zeros(16)
-        e[i] = eps
-        A[:, i] = (derivative_C(params, nom.x + e, nom.thrust_N, nom.Omega)
-                   - derivative_C(params, nom.x - e, nom.thrust_N, nom.Omega)) / (2 * eps)
-    for j in range(4):
-        e = np.zeros(4)
-        e[j] = eps
-        B[:, j] = (derivative_C(params, nom.x, nom.thrust_N + e, nom.Omega)
-                   - derivative_C(params, nom.x, nom.thrust_N - e, nom.Omega)) / (2 * eps)
-    return A, B
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A, B
-    E = scipy.linalg.expm(M * dt)
-    return E[:n, :n], E[:n, n:]
+    return jacobians(lambda x, u: derivative_C(params, x, u, nom.Omega), nom.x, nom.thrust_N, eps, eps)

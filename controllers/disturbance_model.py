@@ -18,7 +18,7 @@ import numpy as np
 import scipy.linalg
 
 from quadpend.controllers.actuation import MOTOR_STATES
-from quadpend.controllers.linear_model import LinearModel, observability_matrix
+from quadpend.controllers.linear_model import LinearModel, observability_matrix, zoh
 from quadpend.core.layout import STATES, Layout
 from quadpend.core.params import QuadParams
 
@@ -29,7 +29,7 @@ class ModelCheckError(ValueError):
     """The estimator's model fails an observability condition; the message says which and why."""
 
 
-def output_matrix(channels: tuple[str, ...], n: int = 16) -> np.ndarray:
+def output_matrix(channels: tuple[str, ...], n: int = STATES.size) -> np.ndarray:
     """C (ny, n) of the hover model for named channels (``n`` > 16: motor-thrust states appended,
     unmeasured). Body rates omega_x/y/z linearise to the Euler rates gammadot/betadot/alphadot at hover."""
     gyro = {"omega_x": "gammadot", "omega_y": "betadot", "omega_z": "alphadot"}
@@ -41,27 +41,27 @@ def output_matrix(channels: tuple[str, ...], n: int = 16) -> np.ndarray:
 
 def disturbance_output(channels: tuple[str, ...], kind: str) -> np.ndarray:
     """C_d (ny, 2): the position-offset model adds d to the measured x and y; zero otherwise."""
-    Cd = np.zeros((len(channels), 2))
+    Cd = np.zeros((len(channels), DISTURBANCES.size))
     if kind == "position_offset":
-        for j, name in enumerate(("x", "y")):
+        for d, name in (("d_x", "x"), ("d_y", "y")):
             if name not in channels:
                 raise ModelCheckError(f"the position_offset disturbance model needs {name!r} among the measured channels")
-            Cd[channels.index(name), j] = 1.0
+            Cd[channels.index(name), DISTURBANCES.index(d)] = 1.0
     return Cd
 
 
 def disturbance_input(params: QuadParams, model: LinearModel, kind: str) -> np.ndarray:
     """Discrete B_d (n, 2) for ``kind`` at the model's sampling time (n = model.n: 16, or 20 with the
     motor-thrust states, on which the wind does not act)."""
-    S = STATES.index
+    S, D = STATES.index, DISTURBANCES.index
     if kind == "position_offset":
-        return np.zeros((model.n, 2))
+        return np.zeros((model.n, DISTURBANCES.size))
     if kind != "wind_force":
         raise ValueError(f"unknown disturbance model {kind!r}; known: wind_force, position_offset")
     M = params.vehicle_mass_kg
-    Bc = np.zeros((model.n, 2))
-    Bc[S("xdot"), 0], Bc[S("rdot"), 0] = 1.0 / M, -1.0 / M
-    Bc[S("ydot"), 1], Bc[S("sdot"), 1] = 1.0 / M, 1.0 / M
+    Bc = np.zeros((model.n, DISTURBANCES.size))
+    Bc[S("xdot"), D("d_x")], Bc[S("rdot"), D("d_x")] = 1.0 / M, -1.0 / M
+    Bc[S("ydot"), D("d_y")], Bc[S("sdot"), D("d_y")] = 1.0 / M, 1.0 / M
     return _zoh_input(model, Bc)
 
 
@@ -72,10 +72,7 @@ def _zoh_input(model: LinearModel, Bc: np.ndarray) -> np.ndarray:
     Ac = getattr(model, "Ac", None)
     if Ac is None:
         raise ValueError("the discrete model must carry its continuous A (LinearModel.Ac)")
-    n, m = Bc.shape
-    E = np.zeros((n + m, n + m))
-    E[:n, :n], E[:n, n:] = Ac, Bc
-    return scipy.linalg.expm(E * model.dt_s)[:n, n:]
+    return zoh(Ac, Bc, model.dt_s)[1]
 
 
 def observability_rank(A: np.ndarray, C: np.ndarray) -> int:

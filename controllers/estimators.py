@@ -10,7 +10,7 @@ import numpy as np
 import scipy.linalg
 
 from quadpend.core.interface import Measurement
-from quadpend.controllers.disturbance_model import AugmentedModel
+from quadpend.controllers.disturbance_model import DISTURBANCES, AugmentedModel
 from quadpend.controllers.frames import ALPHA, STATE_PAIRS, pair_indices, rotate_pairs, wrap_angle
 
 
@@ -46,7 +46,9 @@ class KalmanEstimator:
         self.n = aug.A.shape[0]
         self.nd = aug.Bd.shape[1]
         self._direct = [(i, int(np.argmax(row))) for i, row in enumerate(aug.C) if np.count_nonzero(row) == 1]
-        self._state_pairs = list(STATE_PAIRS) + ([(self.n, self.n + 1, 1)] if self.nd == 2 else [])
+        # the planar disturbance (d_x, d_y) is a world vector: it turns like (x, y)
+        d_pair = [(self.n + DISTURBANCES.index("d_x"), self.n + DISTURBANCES.index("d_y"), 1)]
+        self._state_pairs = list(STATE_PAIRS) + (d_pair if self.nd == DISTURBANCES.size else [])
         self._meas_pairs = pair_indices(aug.channels)
         self._angles = [i for i, ch in enumerate(aug.channels) if ch == "alpha"]
         self.reset()
@@ -55,8 +57,10 @@ class KalmanEstimator:
         self._xa: np.ndarray | None = None
         self.psi = 0.0
 
-    def update(self, meas: Measurement, u_prev_N: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(x_hat (n,), d_hat (n_d,)) in the yaw frame of :attr:`psi`."""
+    def update(self, meas: Measurement, u_applied_N: np.ndarray | None = None) -> np.ndarray:
+        """The augmented estimate (x_hat (n,), then d_hat (n_d,)) in the yaw frame of :attr:`psi`, after
+        ``meas``; ``u_applied_N`` (4,) N: the input the plant applied over the last interval (the
+        :class:`~quadpend.core.interface.Estimator` signature)."""
         y = meas.y
         if self._xa is None:
             prior = np.zeros(self.n + self.nd)
@@ -65,7 +69,7 @@ class KalmanEstimator:
             psi = float(prior[ALPHA])
             prior = rotate_pairs(prior, psi, self._state_pairs)
         else:
-            u = np.zeros(self.Ba.shape[1]) if u_prev_N is None else u_prev_N
+            u = np.zeros(self.Ba.shape[1]) if u_applied_N is None else u_applied_N
             prior = self.Aa @ self._xa + self.Ba @ u
             psi = float(prior[ALPHA])
             prior = rotate_pairs(prior, psi - self.psi, self._state_pairs)
@@ -81,4 +85,4 @@ class KalmanEstimator:
                 valid[i] = valid[j] = valid[i] and valid[j]
             innov = np.where(valid, innov, 0.0)
         self._xa = prior + self.L @ innov
-        return self._xa[:self.n].copy(), self._xa[self.n:].copy()
+        return self._xa.copy()

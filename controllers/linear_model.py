@@ -46,8 +46,8 @@ def hover_model(params: QuadParams, coupling: bool = True) -> LinearModel:
     Ixx, Iyy, Izz = params.vehicle_inertia_kgm2
     mu = params.pendulum_mass_kg / params.vehicle_mass_kg if coupling else 0.0
     k = 1.0 + mu
-    A = np.zeros((16, 16))
-    B = np.zeros((16, 4))
+    A = np.zeros((STATES.size, STATES.size))
+    B = np.zeros((STATES.size, INPUTS.size))
     for pos, vel in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
                      ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot")):
         A[S(pos), S(vel)] = 1.0
@@ -67,18 +67,33 @@ def hover_model(params: QuadParams, coupling: bool = True) -> LinearModel:
     return LinearModel(A, B)
 
 
+def zoh(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of ``x' = A x + B u`` over ``dt_s`` seconds.
+
+    Args:
+        A: (n, n) continuous state matrix, 1/s.
+        B: (n, m) continuous input matrix, units of x per second per unit of u.
+        dt_s: the hold interval, s.
+
+    Returns:
+        Ad (n, n) = expm(A dt_s) and Bd (n, m) = integral_0^dt_s expm(A t) dt B (units of x per unit
+        of u held over the interval), both from one block matrix exponential ``expm([[A, B], [0, 0]] dt_s)``.
+    """
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = scipy.linalg.expm(M * dt_s)
+    return E[:n, :n], E[:n, n:]
+
+
 def discretize(model: LinearModel, dt_s: float) -> LinearModel:
     """Zero-order-hold discretisation at ``dt_s`` seconds (exact, via the block matrix exponential)."""
     if model.dt_s is not None:
         raise ValueError("model is already discrete")
     if not dt_s > 0:
         raise ValueError(f"dt_s must be positive, got {dt_s!r}")
-    n, m = model.n, model.m
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = model.A
-    M[:n, n:] = model.B
-    E = scipy.linalg.expm(M * dt_s)
-    return LinearModel(E[:n, :n], E[:n, n:], float(dt_s), model.A)
+    Ad, Bd = zoh(model.A, model.B, dt_s)
+    return LinearModel(Ad, Bd, float(dt_s), model.A)
 
 
 def controllability_rank(model: LinearModel, tol: float | None = None) -> int:

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from quadpend.core.layout import STATES
+from quadpend.core.numerics import jacobians
 from quadpend.core.params import QuadParams
 from quadpend.core.rotations import euler_rate_matrix, matrix_from_euler
 
@@ -99,7 +100,7 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
     a_W = (F_W - mp * lam * dp) / M - np.array([0.0, 0.0, g])
     rdd, dydd = pendulum_accelerations(r, dy, rd, dyd, a_W, L, g)
 
-    xd = np.empty(16)
+    xd = np.empty(STATES.size)
     for pos, vel in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
                      ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot")):
         xd[_I[pos]] = x[_I[vel]]
@@ -112,15 +113,4 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
 def linearize(params: QuadParams, x0: np.ndarray, thrust0_N: np.ndarray, eps: float = 1e-6,
               force_W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Central finite-difference Jacobians (A (16,16), B (16,4)) of :func:`derivative` at (x0, thrust0)."""
-    n, m = 16, 4
-    A = np.empty((n, n))
-    B = np.empty((n, m))
-    for i in range(n):
-        e = np.zeros(n)
-        e[i] = eps
-        A[:, i] = (derivative(params, x0 + e, thrust0_N, force_W) - derivative(params, x0 - e, thrust0_N, force_W)) / (2 * eps)
-    for j in range(m):
-        e = np.zeros(m)
-        e[j] = eps
-        B[:, j] = (derivative(params, x0, thrust0_N + e, force_W) - derivative(params, x0, thrust0_N - e, force_W)) / (2 * eps)
-    return A, B
+    return jacobians(lambda x, u: derivative(params, x, u, force_W), x0, thrust0_N, eps, eps)

@@ -71,9 +71,10 @@ class OutputMPC:
 
     def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
         est = self.estimator
-        x_now, d_now = est.update(meas, self.pipeline.applied)
+        xa_now = est.update(meas, self.pipeline.applied)
+        x_now, d_now = xa_now[:self.n], xa_now[self.n:]
         psi = est.psi
-        xa = self.pipeline.predict(np.concatenate([x_now, d_now]))
+        xa = self.pipeline.predict(xa_now)
         x_hat, d_hat = xa[:self.n], xa[self.n:]
         r = rotate_pairs(ref.x_ref, psi)
         r[ALPHA] = x_hat[ALPHA] - clip_yaw(wrap_angle(x_hat[ALPHA] - ref.x_ref[ALPHA]), self.max_yaw_error_rad)

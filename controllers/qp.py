@@ -167,8 +167,8 @@ class PredictionQP:
         H[:N * m, :N * m] = 2 * (Hv + Hv.T) / 2
         H[N * m:, N * m:] = soft_quadratic * np.eye(nc + nt)
         self.H = H
-        self._F = np.vstack([2 * Fv, np.zeros((nc + nt, n))])
-        self._q_const = np.concatenate([np.zeros(N * m), np.full(nc + nt, float(soft_weight))])
+        F = np.vstack([2 * Fv, np.zeros((nc + nt, n))])  # q = F x0 + q_const
+        q_const = np.concatenate([np.zeros(N * m), np.full(nc + nt, float(soft_weight))])
 
         # inequalities G z <= h0 + W x0 (bounds enter h0 and are replaceable per call)
         rows_G, rows_W = [], []
@@ -203,8 +203,8 @@ class PredictionQP:
         s_inv = 1.0 / np.sqrt(soft_quadratic)
         self._LinvT = sp.block_diag([Linv_v.T, s_inv * np.eye(nc + nt)]).toarray() if nc + nt else Linv_v.T
         Linv = self._LinvT.T
-        self._Fw = Linv @ self._F
-        self._qw_const = Linv @ self._q_const
+        self._Fw = Linv @ F
+        self._qw_const = Linv @ q_const
         self._Gw = self.G @ self._LinvT
         self._Iw = np.eye(nz)
         self._Gws = sp.csc_matrix(self._Gw) if solver in SPARSE_SOLVERS else None
@@ -224,20 +224,6 @@ class PredictionQP:
         if self._hf is not None:
             parts.append(self._hf)
         self._h0 = np.concatenate(parts)
-
-    def problem(self, x0: np.ndarray) -> qpsolvers.Problem:
-        """The original (not whitened) QP in ``z`` for initial state ``x0`` (n,), as a qpsolvers Problem."""
-        q = self._F @ x0 + self._q_const
-        h = self._h0 + self._W @ x0
-        return qpsolvers.Problem(self.H, q, self.G, h, lb=self.lb)
-
-    def whitened_problem(self, x0: np.ndarray) -> qpsolvers.Problem:
-        """The whitened QP in ``w`` (``z = L^-T w``) that :meth:`solve` hands to the backend."""
-        q = self._Fw @ x0 + self._qw_const
-        h = self._h0 + self._W @ x0
-        if self._Gws is not None:
-            return qpsolvers.Problem(self._Iws, q, self._Gws, h, lb=self.lb)
-        return qpsolvers.Problem(self._Iw, q, self._Gw, h, lb=self.lb)
 
     def inputs(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """(N, m) input sequence for decision vector ``z``."""

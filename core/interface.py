@@ -52,7 +52,7 @@ class Command:
     """What a controller returns at one control instant.
 
     Attributes:
-        u_N: (4,) rotor-thrust deviations from hover, N, in the order of ``INPUTS`` (f1..f4).
+        u_N: (4,) rotor-thrust deviations from hover, N, in the order of ``INPUTS`` (u1..u4).
         x_hat: (16,) the controller's estimate of the state, world frame, ``STATES`` order, or None
             (recorded as ``states/est/<name>``).
         info: per-step diagnostics: floats, or arrays of a fixed shape; see :class:`Diagnostic`.

@@ -92,12 +92,6 @@ class Layout:
             raise ValueError(f"expected a {self.kind} vector of shape ({self.size},), got {v.shape}")
         return {n: float(v[i]) for i, n in enumerate(self.names)}
 
-    def diag(self, values: Mapping[str, float] | float, default: float = 0.0) -> np.ndarray:
-        """Diagonal weight matrix: a scalar times identity, or entries by name (others ``default``)."""
-        if isinstance(values, (int, float)):
-            return float(values) * np.eye(self.size)
-        return np.diag(self.vector(values, fill=default))
-
 
 STATES = Layout(STATE_NAMES, "state")
 INPUTS = Layout(INPUT_NAMES, "input")

@@ -11,7 +11,9 @@ import mujoco
 import numpy as np
 
 from quadpend.plant.mapping import StateMap
-from quadpend.plant.model import compile_model, thrust_actuator_ids
+from quadpend.plant.model import XFRC_FORCE, compile_model, thrust_actuator_ids
+from quadpend.core.layout import INPUTS, STATES
+from quadpend.core.numerics import jacobians
 from quadpend.core.params import QuadParams
 
 
@@ -24,6 +26,7 @@ class MujocoDerivative:
         self.data = mujoco.MjData(self.model)
         self.map = StateMap(self.model, params.pendulum_length_m)
         self.act_ids = thrust_actuator_ids(self.model)
+        self.vehicle_id = self.model.body("vehicle").id
 
     def _set(self, x: np.ndarray, thrust_N: np.ndarray, force_W: np.ndarray | None) -> None:
         d = self.data
@@ -33,7 +36,7 @@ class MujocoDerivative:
         if self.model.na:
             d.act[:] = d.ctrl  # steady-state motors
         if force_W is not None:
-            d.xfrc_applied[self.model.body("vehicle").id, :3] = force_W
+            d.xfrc_applied[self.vehicle_id, XFRC_FORCE] = force_W
 
     def derivative(self, x: np.ndarray, thrust_N: np.ndarray, force_W: np.ndarray | None = None,
                    h: float = 1e-6) -> np.ndarray:
@@ -54,26 +57,13 @@ class MujocoDerivative:
         return self.map.to_state(self.data.qpos, self.data.qvel)
 
 
-def _jacobians(f, x0: np.ndarray, u0: np.ndarray, eps_x: float, eps_u: float) -> tuple[np.ndarray, np.ndarray]:
-    cols_A, cols_B = [], []
-    for i in range(x0.size):
-        e = np.zeros(x0.size)
-        e[i] = eps_x
-        cols_A.append((f(x0 + e, u0) - f(x0 - e, u0)) / (2 * eps_x))
-    for j in range(u0.size):
-        e = np.zeros(u0.size)
-        e[j] = eps_u
-        cols_B.append((f(x0, u0 + e) - f(x0, u0 - e)) / (2 * eps_u))
-    return np.column_stack(cols_A), np.column_stack(cols_B)
-
-
 def linearize_continuous(params: QuadParams, x0: np.ndarray | None = None, u0_dev_N: np.ndarray | None = None,
                          eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of the MuJoCo plant in continuous time about ``x0`` and hover + ``u0_dev_N``."""
     md = MujocoDerivative(params)
-    x0 = np.zeros(16) if x0 is None else np.asarray(x0, float)
-    u0 = params.hover_thrust_N + (np.zeros(4) if u0_dev_N is None else np.asarray(u0_dev_N, float))
-    return _jacobians(md.derivative, x0, u0, eps, eps)
+    x0 = np.zeros(STATES.size) if x0 is None else np.asarray(x0, float)
+    u0 = params.hover_thrust_N + (np.zeros(INPUTS.size) if u0_dev_N is None else np.asarray(u0_dev_N, float))
+    return jacobians(md.derivative, x0, u0, eps, eps)
 
 
 def linearize_discrete(params: QuadParams, dt_s: float, eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
@@ -82,5 +72,5 @@ def linearize_discrete(params: QuadParams, dt_s: float, eps: float = 1e-5) -> tu
     if abs(n_steps * params.timestep_s - dt_s) > 1e-9:
         raise ValueError(f"dt_s = {dt_s} is not a multiple of the physics step {params.timestep_s}")
     md = MujocoDerivative(params)
-    u0 = np.full(4, params.hover_thrust_N)
-    return _jacobians(lambda x, u: md.rollout(x, u, n_steps), np.zeros(16), u0, eps, eps)
+    u0 = np.full(INPUTS.size, params.hover_thrust_N)
+    return jacobians(lambda x, u: md.rollout(x, u, n_steps), np.zeros(STATES.size), u0, eps, eps)

@@ -11,12 +11,16 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
+from quadpend.core.layout import INPUTS
 from quadpend.core.params import QuadParams
 from quadpend.core.paths import model_xml
 
 #: Rotor positions in the body frame (unit vectors times l) and yaw-torque signs, by rotor number.
 ROTOR_AXES = {1: (1.0, 0.0), 2: (-1.0, 0.0), 3: (0.0, -1.0), 4: (0.0, 1.0)}
 ROTOR_YAW_SIGN = {1: -1.0, 2: -1.0, 3: 1.0, 4: 1.0}
+#: The two halves of a row of MuJoCo's ``xfrc_applied`` (a wrench at the body's centre of mass, world frame).
+XFRC_FORCE = slice(0, 3)
+XFRC_TORQUE = slice(3, 6)
 
 
 def motor_dyntype(integrator) -> mujoco.mjtDyn:
@@ -70,4 +74,4 @@ def compile_model(params: QuadParams) -> mujoco.MjModel:
 
 def thrust_actuator_ids(model: mujoco.MjModel) -> np.ndarray:
     """Actuator ids of rotors 1..4, in input order."""
-    return np.array([model.actuator(f"thrust_{i}").id for i in range(1, 5)])
+    return np.array([model.actuator(f"thrust_{i}").id for i in range(1, INPUTS.size + 1)])

@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 
 from quadpend.plant.mapping import StateMap
-from quadpend.plant.model import compile_model, thrust_actuator_ids
+from quadpend.plant.model import XFRC_FORCE, XFRC_TORQUE, compile_model, thrust_actuator_ids
+from quadpend.core.layout import INPUTS
 from quadpend.core.params import QuadParams
 
 
@@ -24,7 +25,6 @@ class Plant:
         self.map = StateMap(self.model, params.pendulum_length_m)
         self._act = thrust_actuator_ids(self.model)
         self._vehicle = self.model.body("vehicle").id
-        self._pendulum = self.model.body("pendulum").id
         self.dt_s = float(self.model.opt.timestep)
 
     # ---- state ---------------------------------------------------------------------------
@@ -34,7 +34,7 @@ class Plant:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[:], d.qvel[:] = self.map.to_mujoco(np.asarray(x0, float))
-        thrust = np.full(4, self.params.hover_thrust_N) if thrust_N is None else np.asarray(thrust_N, float)
+        thrust = np.full(INPUTS.size, self.params.hover_thrust_N) if thrust_N is None else np.asarray(thrust_N, float)
         d.ctrl[self._act] = thrust
         if m.na:
             d.act[:] = thrust  # else the motors start from zero thrust
@@ -55,17 +55,9 @@ class Plant:
 
     def set_wrench(self, force_W: np.ndarray, torque_W: np.ndarray | None = None) -> None:
         """External force (N) and torque (N*m) on the vehicle, world frame, at its centre of mass; held."""
-        self.data.xfrc_applied[self._vehicle, :3] = force_W
-        self.data.xfrc_applied[self._vehicle, 3:] = 0.0 if torque_W is None else torque_W
+        self.data.xfrc_applied[self._vehicle, XFRC_FORCE] = force_W
+        self.data.xfrc_applied[self._vehicle, XFRC_TORQUE] = 0.0 if torque_W is None else torque_W
 
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` physics steps (RK4, ``dt_s`` each)."""
         mujoco.mj_step(self.model, self.data, nstep=n_steps)
-
-    # ---- geometry for recordings ---------------------------------------------------------
-    def poses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(vehicle position (3,), vehicle quaternion wxyz (4,), pendulum tip position (3,)), world frame, m."""
-        d = self.data
-        R_WP = d.xmat[self._pendulum].reshape(3, 3)
-        tip = d.xpos[self._pendulum] + R_WP[:, 2] * (2 * self.params.pendulum_length_m)
-        return d.xpos[self._vehicle].copy(), d.xquat[self._vehicle].copy(), tip

@@ -20,6 +20,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from quadpend.controllers import registry
+from quadpend.controllers.config import ControllerConfig
 from quadpend.core.paths import scenarios_dir, sweeps_dir
 from quadpend.sim.metrics import check_expect
 from quadpend.sim.overrides import set_path
@@ -187,9 +189,18 @@ def simulate(scenario: str | Path | Mapping | Scenario, controller: Any = None, 
     :class:`ScenarioError` for a scenario that cannot be loaded or built.
     """
     scn, src = _load(scenario, seed, overrides, None)
+    if isinstance(controller, ControllerConfig):  # a config replaces the scenario's: what ran is what is saved
+        try:
+            scn = scn.model_copy(update={"controller": registry.validate(controller)})
+        except (ValueError, registry.UnknownControllerError) as e:
+            raise ScenarioError(src, "controller", str(e)) from None
+        controller = None
     setup = build(scn, src, controller)
     tr = run(setup, progress=progress)
-    result = Result(scn, src, setup, tr, metrics_document(scn, src, score(setup, tr)))
+    doc = metrics_document(scn, src, score(setup, tr))
+    if controller is not None:  # an object or a factory: the scenario's controller: section did not run
+        doc["controller_override"] = f"{type(setup.controller).__module__}.{type(setup.controller).__qualname__}"
+    result = Result(scn, src, setup, tr, doc)
     if record is not None:
         result.save(record)
     return result

@@ -17,6 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from quadpend.core.interface import DISTURBANCE_ESTIMATE_N
 from quadpend.core.layout import STATES
 from quadpend.core.rotations import wrap_angle
 from quadpend.sim.trajectory import Trajectory
@@ -122,7 +123,7 @@ def _wind_windows(tr: Trajectory, windows: list[tuple[float, float, np.ndarray]]
         row = {"t0_s": t0, "t1_s": t1, "peak_error_m": float(err.max()), "end_error_m": float(err[-1]),
                "recovery_time_s": _time_to_stay(tr.t_s[sel], err < WIND_RECOVERY_TOL_M),
                "d_hat_reach_s": None, "d_hat_settling_s": None}
-        d = tr.info.get("d_hat_N")
+        d = tr.info.get(DISTURBANCE_ESTIMATE_N)
         if d is not None and d.ndim == 2 and d.shape[1] >= 2:
             cs = (tr.tc_s >= t0) & (tr.tc_s < t1)
             Fxy = F[:2]
@@ -202,7 +203,7 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
     Args:
         constraints: state bounds by name (for the violation metrics).
         step_times: (time, names) of the reference steps (see :meth:`Reference.step_times`).
-        wind_windows: (t0, t1, force_W (3,)) of constant-wind windows (see :func:`quadpend.sim.runner.wind_windows`).
+        wind_windows: (t0, t1, force_W (3,)) of constant-wind windows (``DisturbanceConfig.constant_windows``).
         circle: the scenario's circle reference (:class:`quadpend.sim.scenario.Circle`; ``radius_m``,
             ``omega_radps``, ``altitude_m``, ``start_s``) if the run flies one. Then settling,
             overshoot, steps, ``final_abs_error`` and ``max_abs_error`` cover only

@@ -24,6 +24,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from quadpend.core.interface import Diagnostic
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.sim.trajectory import Trajectory
 
@@ -83,6 +84,20 @@ def _scalars(rec, rr, path: str, t: np.ndarray, Y: np.ndarray, names: list[str] 
     rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Scalars.columns(scalars=Y))
 
 
+def _diagnostic(rec, rr, tc: np.ndarray, key: str, arr: np.ndarray, decl: Diagnostic) -> None:
+    """One controller diagnostic, filed by its declared kind (undeclared: ``controller/<key>``)."""
+    names = list(decl.names) or None
+    if decl.kind == "state" and arr.ndim == 2 and arr.shape[1] == STATES.size:
+        for i, name in enumerate(STATES.names):
+            _scalars(rec, rr, f"states/{decl.label or key}/{name}", tc, arr[:, i])
+    elif decl.kind == "input" and arr.ndim == 2 and arr.shape[1] == INPUTS.size:
+        _scalars(rec, rr, f"inputs/{key}", tc, arr, [f"{n} {key}" for n in INPUTS.names])
+    elif decl.kind == "disturbance":
+        _scalars(rec, rr, f"disturbance/{key}", tc, arr, names)
+    elif arr.ndim == 1 or (arr.ndim == 2 and arr.shape[1]):
+        _scalars(rec, rr, f"controller/{key}", tc, arr, names if arr.ndim == 2 else None)
+
+
 def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any], geometry: Mapping[str, float]) -> None:
     """Log a whole run into an open ``rerun.RecordingStream``."""
     import rerun as rr
@@ -103,16 +118,18 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     every = slice(None, None, max(1, tr.steps_per_record))
     t, qpos, x_true = tr.t_s[every], tr.qpos[every], tr.x_true[every]
     force_W, torque_W = tr.force_W[every], tr.torque_W[every]
-    q_wb = qpos[:, 3:7]
-    q_wp = _quat_mul(q_wb, qpos[:, 7:11])
-    pos = np.ascontiguousarray(qpos[:, 0:3])
+    c = tr.coordinates
+    q_wb = qpos[:, c["q_WB"]]
+    q_wp = _quat_mul(q_wb, qpos[:, c["q_BP"]])
+    pos = np.ascontiguousarray(qpos[:, c["p_W"]])
     idx = [rr.TimeColumn(TIMELINE, duration=t)]
     rec.send_columns("world/vehicle", indexes=idx,
                      columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wb)))
     rec.send_columns("world/pendulum", indexes=idx,
                      columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wp)))
-    tip = pos + 2 * L * np.column_stack([x_true[:, STATES.index("r")], -x_true[:, STATES.index("s")],
-                                         np.sqrt(np.maximum(L**2 - x_true[:, 0] ** 2 - x_true[:, 6] ** 2, 0))]) / L
+    # the rod's tip, 2L from the pivot along the pendulum (r, -s: its offset along x and -y, m)
+    r_, s_ = x_true[:, STATES.index("r")], x_true[:, STATES.index("s")]
+    tip = pos + 2 * np.column_stack([r_, -s_, np.sqrt(np.maximum(L**2 - r_**2 - s_**2, 0))])
     rec.log("world/trails/vehicle", rr.LineStrips3D([pos], radii=0.004, colors=[[90, 90, 255]]), static=True)
     rec.log("world/trails/tip", rr.LineStrips3D([tip], radii=0.004, colors=[[255, 80, 200]]), static=True)
     if tr.tc_s.size:
@@ -136,16 +153,7 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
                  ["lower", "upper"])
         _scalars(rec, rr, "controller/compute_ms", tc, tr.compute_s * 1e3)
         for key, arr in tr.info.items():
-            if arr.ndim == 1:
-                _scalars(rec, rr, f"controller/{key}", tc, arr)
-            elif arr.ndim == 2 and arr.shape[1] == 16:  # a state vector, e.g. the OTS target
-                for i, name in enumerate(STATES.names):
-                    _scalars(rec, rr, f"states/{key.removeprefix('x_')}/{name}", tc, arr[:, i])
-            elif arr.ndim == 2 and arr.shape[1] == 4:  # an input vector, e.g. the OTS input target
-                _scalars(rec, rr, f"inputs/{key}", tc, arr, [f"{n} {key}" for n in INPUTS.names])
-            elif arr.ndim == 2 and arr.shape[1]:
-                names = ["d_x", "d_y"] if key.startswith("d_hat") and arr.shape[1] == 2 else None
-                _scalars(rec, rr, f"disturbance/{key}" if key.startswith("d_hat") else f"controller/{key}", tc, arr, names)
+            _diagnostic(rec, rr, tc, key, arr, tr.diagnostics.get(key, Diagnostic()))
         # mark the steps whose QP had to soften its state constraints or failed
         for key, what in (("slack_active", "state constraints softened"), ("qp_failed", "QP failed: saturated LQR fallback")):
             arr = tr.info.get(key)

@@ -144,6 +144,7 @@ def run(setup: Setup, progress=None) -> Trajectory:
         y=Y[sl], valid=valid[sl], x_ref=x_ref[sl], x_hat=x_hat[sl], u_cmd_N=u_cmd[sl], u_applied_N=u_app[sl],
         thrust_N=thrust[sl], compute_s=compute[sl], info=_stack_info(infos[:k_done], k_done),
         diagnostics=declared_diagnostics(setup.controller),
+        coordinates={"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP},
         status=status, message=message, wall_s=wall,
     )
 

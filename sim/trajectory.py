@@ -54,6 +54,9 @@ class Trajectory:
     compute_s: np.ndarray
     info: dict[str, np.ndarray] = field(default_factory=dict)
     diagnostics: dict[str, Diagnostic] = field(default_factory=dict)
+    #: columns of ``qpos`` by name: ``p_W`` vehicle position (3), ``q_WB`` vehicle attitude (4, w x y z),
+    #: ``q_BP`` pendulum attitude in the body frame (4); the free joint and the ball joint's addresses
+    coordinates: dict[str, slice] = field(default_factory=dict)
     status: str = "ok"
     message: str = ""
     wall_s: float = 0.0
@@ -78,7 +81,7 @@ class Trajectory:
 
     def command(self, name: str, applied: bool = False) -> np.ndarray:
         """(K,) one rotor's thrust deviation from hover, N: commanded, or ``applied`` (after latency
-        and clipping) -- ``name`` one of ``INPUTS`` (f1..f4)."""
+        and clipping) -- ``name`` one of ``INPUTS`` (u1..u4)."""
         return (self.u_applied_N if applied else self.u_cmd_N)[:, INPUTS.index(name)]
 
     def ctrl_index(self) -> np.ndarray:

@@ -6,8 +6,8 @@ import pytest
 from helpers import run_paper
 
 from quadpend.controllers.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
-                                pendulum_offset_one_step, world_to_C, zoh, derivative_C)
-from quadpend.controllers.linear_model import hover_model
+                                         pendulum_offset_one_step, world_to_C, derivative_C)
+from quadpend.controllers.linear_model import hover_model, zoh
 from quadpend.core.layout import STATES
 from quadpend.plant.linearize import MujocoDerivative
 from quadpend.core.params import make_params

@@ -3,64 +3,43 @@ temporary directory, found from YAML as ``module:Class`` and as a ``quadpend.con
 run from the Python API, from ``quadpend run`` and in a sweep on a real local dask cluster."""
 
 import json
-import textwrap
+import re
 
 import numpy as np
 import pytest
 
-from helpers import cli, write_yaml
+from helpers import REPO, cli, write_yaml
+
+
+
+def readme_block(section: str, lang: str = "python") -> str:
+    """The first ``lang`` code block of a README section (so the README's examples are what is tested)."""
+    text = (REPO / "README.md").read_text()
+    body = text[text.index(f"## {section}\n"):]
+    body = body[:body.index("\n## ", 3)] if "\n## " in body[3:] else body
+    return re.search(rf"```{lang}\n(.*?)```", body, re.S).group(1)
+
 
 # The README's "write your own controller" example, as a user would write it.
-USER_MODULE = textwrap.dedent('''
-    """A user's LQR, designed with scipy on the model quadpend hands to every controller."""
-    import numpy as np
-    import scipy.linalg
-
-    import quadpend
-
-
-    class UserLQRConfig(quadpend.ControllerConfig):
-        q: float = 10.0           # state weight (times identity)
-        r: float = 0.1            # input weight (times identity)
-
-
-    @quadpend.register("user_lqr", config=UserLQRConfig)
-    class UserLQR:
-        diagnostics = {"effort_N": quadpend.Diagnostic("N", description="sum of |thrust deviations|")}
-
-        def __init__(self, config: UserLQRConfig, context: quadpend.DesignContext):
-            m = context.discrete_model()                        # hover model, ZOH at the control period
-            Q, R = config.q * np.eye(m.n), config.r * np.eye(m.m)
-            P = scipy.linalg.solve_discrete_are(m.A, m.B, Q, R)
-            self.K = np.linalg.solve(R + m.B.T @ P @ m.B, m.B.T @ P @ m.A)
-            self.idx = [context.channels.index(n) for n in quadpend.STATES.names]
-
-        def reset(self):
-            pass
-
-        def step(self, meas: quadpend.Measurement, ref: quadpend.ReferenceSample) -> quadpend.Command:
-            x = meas.y[self.idx]                                # the 16 states, by name
-            u = -self.K @ (x - ref.x_ref)
-            return quadpend.Command(u, {"effort_N": float(np.abs(u).sum())}, x_hat=x)
-''')
+USER_MODULE = readme_block("Write your own controller")
 
 SCENARIO = {"name": "byo", "timing": {"duration_s": 6.0}, "x0": {"r": 0.01, "x": 0.2},
-            "controller": {"type": "mylab_ctrl.pd:UserLQR", "q": 10.0, "r": 0.1}}
+            "controller": {"type": "mylab.ctrl:UserLQR", "q": 10.0, "r": 0.1}}
 
 
 @pytest.fixture(scope="module")
 def plugin(tmp_path_factory):
-    """A package ``mylab_ctrl`` outside the repository plus an installed-distribution record
+    """A package ``mylab`` outside the repository plus an installed-distribution record
     (``.dist-info`` with ``entry_points.txt``) that declares it under ``quadpend.controllers``."""
     root = tmp_path_factory.mktemp("site")
-    pkg = root / "mylab_ctrl"
+    pkg = root / "mylab"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    (pkg / "pd.py").write_text(USER_MODULE)
-    info = root / "mylab_ctrl-0.1.dist-info"
+    (pkg / "ctrl.py").write_text(USER_MODULE)
+    info = root / "mylab-0.1.dist-info"
     info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: mylab-ctrl\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text("[quadpend.controllers]\nuser_lqr = mylab_ctrl.pd:UserLQR\n")
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: mylab\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[quadpend.controllers]\nuser_lqr = mylab.ctrl:UserLQR\n")
     return root
 
 
@@ -77,7 +56,7 @@ def test_python_api_runs_a_module_class_controller(on_path):
     res = quadpend.simulate(SCENARIO)
     assert res.status == "ok", res.trajectory.message
     assert abs(res.metrics["final_abs_error"]["x"]) < 5e-3 and res.metrics["settling_time_s"]["x"] < 6.0
-    assert res.scenario.controller.type == "mylab_ctrl.pd:UserLQR"
+    assert res.scenario.controller.type == "mylab.ctrl:UserLQR"
     # the declared diagnostic reaches the trajectory with its declaration; the estimate is recorded
     assert res.trajectory.diagnostics["effort_N"].unit == "N"
     assert np.all(res.trajectory.info["effort_N"] >= 0)
@@ -96,18 +75,22 @@ def test_the_same_design_matches_the_shipped_lqr(on_path):
 
 def test_python_api_takes_an_object_a_config_or_a_factory(on_path):
     import quadpend
-    from mylab_ctrl.pd import UserLQR, UserLQRConfig
+    from mylab.ctrl import UserLQR, UserLQRConfig
 
     base = {k: v for k, v in SCENARIO.items() if k != "controller"}
     by_cfg = quadpend.simulate(base, controller=UserLQRConfig(r=0.1))
     by_factory = quadpend.simulate(base, controller=lambda ctx: UserLQR(UserLQRConfig(r=0.1), ctx))
     assert by_cfg.status == by_factory.status == "ok"
     assert np.array_equal(by_cfg.trajectory.x_true, by_factory.trajectory.x_true)
-    assert by_cfg.scenario.controller.type == ""  # the scenario keeps its own; the override is not written into it
+    # a config replaces the scenario's controller (so a saved run says what ran); an object or a
+    # factory cannot be written into YAML, so the metrics name it instead
+    assert by_cfg.scenario.controller.type == "user_lqr" and "controller_override" not in by_cfg.metrics
+    assert by_factory.scenario.controller.type == "lqr"
+    assert by_factory.metrics["controller_override"] == "mylab.ctrl.UserLQR"
 
 
 def test_cli_runs_it_by_module_path_and_by_entry_point(on_path, tmp_path):
-    for name, ctype in (("by_module", "mylab_ctrl.pd:UserLQR"), ("by_entry_point", "user_lqr")):
+    for name, ctype in (("by_module", "mylab.ctrl:UserLQR"), ("by_entry_point", "user_lqr")):
         scn = write_yaml(tmp_path, {**SCENARIO, "name": name, "controller": {**SCENARIO["controller"], "type": ctype}},
                          f"{name}.yaml")
         p = cli("run", str(scn), "--out", str(tmp_path / "out"))
@@ -130,10 +113,10 @@ def test_sweep_workers_import_it(on_path, tmp_path):
 
 @pytest.mark.parametrize("ctype, words", [
     ("os:system", "standard-library"),
-    ("mylab_ctrl.pd:np", "not registered"),
-    ("mylab_ctrl.pd:Nope", "no such name"),
+    ("mylab.ctrl:np", "not registered"),
+    ("mylab.ctrl:Nope", "no such name"),
     ("no_such_pkg.mod:X", "cannot import"),
-    ("mylab_ctrl.pd:Us er", "expected package.module:Name"),
+    ("mylab.ctrl:Us er", "expected package.module:Name"),
     ("nope", "available: adaptive_mpc"),
 ])
 def test_bad_controller_types_exit_2_naming_them(on_path, tmp_path, ctype, words):
@@ -159,3 +142,14 @@ def test_registering_another_definition_under_a_taken_name_fails():
         quadpend.register("lqr", config=quadpend.ControllerConfig)(lambda cfg, ctx: None)
     with pytest.raises(TypeError, match="ControllerConfig"):
         quadpend.register("x", config=dict)
+
+
+def test_the_readme_api_example_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(compile(readme_block("Python API"), "README.md: Python API", "exec"), scope)
+    res, short = scope["res"], scope["short"]
+    assert res.ok and (tmp_path / "runs" / "fig4_mpc_outside_xf.rrd").exists()
+    assert abs(res.metrics["settling_time_s"]["x"] - 4.5) < 0.3  # the README's printed value
+    assert short.scenario.controller.horizon == 5 and short.scenario.seed == 3
+    assert scope["lqr"].scenario.controller.type == "saturated_lqr"
