@@ -10,7 +10,8 @@ from pydantic import Field, PositiveFloat
 from quadpend.controllers.config import PredictiveDesign
 from quadpend.controllers.design import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import HoverFeedback
-from quadpend.controllers.qp import SPARSE_SOLVERS, PredictionQP, SparseQP
+from quadpend.controllers.qp import SPARSE_SOLVERS, PredictionQP
+from quadpend.controllers.sparse_qp import SparseQP
 from quadpend.controllers.registry import register
 from quadpend.core.interface import Command, Diagnostic, Measurement, ReferenceSample
 from quadpend.core.layout import STATES

@@ -8,7 +8,8 @@ import pytest
 
 from quadpend.controllers.linear_model import discretize, hover_model
 from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.qp import PredictionQP, SparseQP
+from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.sparse_qp import SparseQP
 from quadpend.core.layout import STATES
 from quadpend.sim.metrics import compute_metrics
 from quadpend.pipeline import build, run

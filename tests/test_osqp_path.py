@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from test_mpc import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL
 
-from quadpend.controllers.qp import PredictionQP, SparseQP
+from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.sparse_qp import SparseQP
 from quadpend.pipeline import build, run, score
 from quadpend.sim.scenario import scenario_from_dict
 
