@@ -90,8 +90,18 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     out.mkdir(parents=True, exist_ok=True)
     rep = Report(out, quick, overrides or {})
     say = progress or (lambda *a: None)
+    for section in SECTIONS:
+        section(rep, say)
+    for f in rep.figures:
+        _resize(out / f)
+    write_markdown(rep)
+    return rep
 
-    # ---- Fig 1, 2: stability analysis --------------------------------------------------------
+
+def _figs_stability(rep: Report, say) -> None:
+    """Fig 1, 2: stability analysis."""
+    out = rep.out
+    quick = rep.quick
     say("X_f and X_N ...")
     from quadpend.apps import analysis
 
@@ -138,7 +148,9 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
               f"worst margin over {checks['n_points']} points {checks['lyapunov_relative']:.1e} (relative); "
               f"invariance {checks['invariance']:.1e}", checks["lyapunov_relative"] <= 1e-9 and checks["invariance"] <= 1e-9)
 
-    # ---- Fig 3: horizons ------------------------------------------------------------------------
+
+def _fig_horizons(rep: Report, say) -> None:
+    """Fig 3: horizons."""
     say("Fig 3 ...")
     Ns = (3, 5, 10, 20)
     dare = [(f"N={n}", rep.run(f"fig3_horizon_n{n}")) for n in Ns]
@@ -152,7 +164,10 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
               f"with the DARE P (the paper's setting): {st}; with P = I: {stw}",
               st[3] != "ok" and st[5] != "ok" and st[10] == "ok" and st[20] == "ok")
 
-    # ---- Fig 4-6 ----------------------------------------------------------------------------------
+
+def _figs_outside_xf(rep: Report, say) -> None:
+    """Fig 4-6."""
+    r4 = rep.run("fig4_mpc_outside_xf")
     say("Figs 4-6 ...")
     l_same = rep.run("fig4_lqr_same_weights_outside_xf")
     l_tuned = rep.run("fig4_lqr_tuned_outside_xf")
@@ -189,7 +204,9 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     rep.figure(6, "convergence of r, rdot, x, xdot, beta (MPC from outside X_f)",
                lambda ax: _xyb(rep, [("MPC", r4)], ax, ("r", "rdot", "x", "xdot", "beta")), nrows=5)
 
-    # ---- Figs 7-10: weights --------------------------------------------------------------------
+
+def _figs_weights(rep: Report, say) -> None:
+    """Figs 7-10: weights."""
     say("Figs 7-10 ...")
     studies = {7: ("q", [0.01, 0.1, 1, 10, 100], "fig7_q"), 8: ("p", [0.1, 1, 10, 100, 1000], "fig8_p"),
                9: ("r", [0.001, 0.01, 0.1, 1, 10], "fig9_r")}
@@ -223,7 +240,9 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
               "input total variation " + ", ".join(f"{v:.2f} N" for v in tv) + " for r = 0.001 ... 10",
               all(a > b for a, b in zip(tv, tv[1:])))
 
-    # ---- Figs 11-13: output MPC ----------------------------------------------------------------
+
+def _figs_output_mpc(rep: Report, say) -> None:
+    """Figs 11-13: output MPC."""
     say("Figs 11-13 ...")
     o = rep.run("fig11_output_mpc")
     o0 = rep.run("fig11_output_mpc_no_disturbance_model")
@@ -291,7 +310,9 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     rep.claim("§II-B", "the paper's sensors make the augmented system observable (rank 18)",
               "rank 16 with the physical wind-force model: attitude beta, gamma must be measured", False)
 
-    # ---- Figs 14-15: adaptive circle -----------------------------------------------------------
+
+def _figs_circle(rep: Report, say) -> None:
+    """Figs 14-15: adaptive circle."""
     say("Figs 14-15 ...")
     a = rep.run("fig14_adaptive_circle")
     fx = rep.run("fig14_nonadaptive_circle")
@@ -334,10 +355,9 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     at6 = pitch[np.searchsorted(a.trajectory.tc_s, 6.0 - 1e-9)]  # at t = 6 s, whatever the control rate
     rep.claim("Fig 15", "relative pitch decreases as Omega increases", f"{at6:.3f} rad at 6 s -> {pitch[-1]:.3f} rad at 40 s",
               pitch[-1] < at6)
-    for f in rep.figures:
-        _resize(out / f)
-    write_markdown(rep)
-    return rep
+
+
+SECTIONS = (_figs_stability, _fig_horizons, _figs_outside_xf, _figs_weights, _figs_output_mpc, _figs_circle)
 
 
 def _resize(path: Path) -> None:

@@ -214,26 +214,43 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
             circle's nominal pendulum lean; default :data:`G_DEFAULT_MPS2`).
     """
     names = reference_states(circle)
-    sel = STATES.indices(list(names))
     m: dict[str, Any] = {"status": tr.status, "message": tr.message, "sim_time_s": tr.duration_s}
+    band = dict(fraction=settling_fraction, floor=settling_floor)
+    m["settling_time_s"], m["overshoot_pct"], m["steps"] = _settling(tr, names, step_times or [], circle, band)
+    L = tr.pendulum_length_m
+    rr = np.hypot(tr.state("r"), tr.state("s"))
+    m["peak_pendulum_angle_deg"] = float(np.degrees(np.arcsin(np.clip(rr / L, 0, 1))).max())
+    viol = {}
+    for name, b in (constraints or {}).items():
+        viol[name] = float(max(0.0, np.max(np.abs(tr.state(name))) - b))
+    m["constraint_violation"] = viol
+    m["max_constraint_violation"] = max(viol.values(), default=0.0)
+    m.update(_control_rate(tr, names, circle))
+    m["wall_time_s"] = tr.wall_s
+    m["real_time_factor"] = tr.duration_s / tr.wall_s if tr.wall_s > 0 else None
+    m["controller"] = _diagnostic_summary(tr.info)
+    m["wind_windows"] = _wind_windows(tr, wind_windows or [])
+    if circle is not None:
+        m["circle"] = circle_metrics(tr, circle, params.g_mps2 if params is not None else G_DEFAULT_MPS2)
+    return _finite(m)
+
+
+def _settling(tr: Trajectory, names, step_times, circle, band) -> tuple[dict, dict, list]:
+    """(settling times, overshoots) of the initial segment and one block per reference step."""
     t, X = tr.t_s, tr.x_true
     K = tr.tc_s.size
-    ci = tr.ctrl_index()
     # reference at record rate by zero-order hold of the control-rate reference (exact for setpoints);
     # a circle's reference moves between control instants, so there the segments use those instants
     if circle is not None:
-        t, X, R = tr.tc_s, X[ci], tr.x_ref
+        t, X, R = tr.tc_s, X[tr.ctrl_index()], tr.x_ref
     elif K:
         kk = np.minimum((t / tr.ctrl_dt_s + 1e-9).astype(int), K - 1)
         R = tr.x_ref[kk]
     else:
         R = np.zeros_like(X)
-    step_times = step_times or []
     t_end0 = min([ts for ts, _ in step_times] + [math.inf])
     seg = t < t_end0
-    band = dict(fraction=settling_fraction, floor=settling_floor)
     settle, over = _segment_metrics(t[seg], X[seg], R[seg], names=names, **band) if seg.sum() > 1 else ({}, {})
-    m["settling_time_s"], m["overshoot_pct"] = settle, over
     steps = []
     bounds = [ts for ts, _ in step_times] + [math.inf]
     for j, (ts, step_names) in enumerate(step_times):
@@ -247,56 +264,50 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
         steps.append({"at_s": ts, "states": stepped,
                       "settling_time_s": {n: s_all[n] for n in stepped},
                       "overshoot_pct": {n: o_all.get(n) for n in stepped}})
-    m["steps"] = steps
-    t, X = tr.t_s, tr.x_true
+    return settle, over, steps
 
-    L = tr.pendulum_length_m
-    rr = np.hypot(tr.state("r"), tr.state("s"))
-    m["peak_pendulum_angle_deg"] = float(np.degrees(np.arcsin(np.clip(rr / L, 0, 1))).max())
-    viol = {}
-    for name, b in (constraints or {}).items():
-        viol[name] = float(max(0.0, np.max(np.abs(tr.state(name))) - b))
-    m["constraint_violation"] = viol
-    m["max_constraint_violation"] = max(viol.values(), default=0.0)
-    if K:
-        # a step is saturated when any rotor sits on the band (clipped by the runner or the controller)
-        tol = 1e-9
-        sat = np.any((tr.u_applied_N <= tr.u_lower_N + tol) | (tr.u_applied_N >= tr.u_upper_N - tol), axis=1)
-        m["saturated_fraction"] = float(sat.mean())
-        pos = STATES.indices(["x", "y", "z"])
-        err = X[ci][:, pos] - tr.x_ref[:, pos]
-        m["rms_tracking_error_m"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
-        m["max_abs_input_N"] = float(np.max(np.abs(tr.u_applied_N)))
-        m["input_total_variation_N"] = float(np.sum(np.abs(np.diff(tr.u_applied_N, axis=0)))) if K > 1 else 0.0
-        c = tr.compute_s * 1e3
-        m["compute_ms"] = {"median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "max": float(c.max())}
-        m["deadline_misses"] = int(np.sum(tr.compute_s > tr.ctrl_dt_s))
-        x_end = X[-1] if circle is None else X[ci[-1]]
-        e_end = np.abs(state_error(x_end, tr.x_ref[-1]))
-        m["final_abs_error"] = {n: float(e_end[i]) for n, i in zip(names, sel)}
-        # largest deviation from the reference at the control instants (e.g. the altitude lost in a step)
-        # and at the final sample (a run that falls ends between control instants: max >= final)
-        dev = np.maximum(np.max(np.abs(state_error(X[ci], tr.x_ref)), axis=0), e_end)
-        m["max_abs_error"] = {n: float(dev[i]) for n, i in zip(names, sel)}
-    else:
-        m.update(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,
-                 input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={},
-                 max_abs_error={})
-    m["wall_time_s"] = tr.wall_s
-    m["real_time_factor"] = tr.duration_s / tr.wall_s if tr.wall_s > 0 else None
-    # controller diagnostics: counts of boolean flags and medians of scalars
+
+def _control_rate(tr: Trajectory, names, circle) -> dict[str, Any]:
+    """Saturation, tracking, input, compute-time and final/max error metrics (None without steps)."""
+    K = tr.tc_s.size
+    if not K:
+        return dict(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,
+                    input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={},
+                    max_abs_error={})
+    m: dict[str, Any] = {}
+    X, ci, sel = tr.x_true, tr.ctrl_index(), STATES.indices(list(names))
+    # a step is saturated when any rotor sits on the band (clipped by the runner or the controller)
+    tol = 1e-9
+    sat = np.any((tr.u_applied_N <= tr.u_lower_N + tol) | (tr.u_applied_N >= tr.u_upper_N - tol), axis=1)
+    m["saturated_fraction"] = float(sat.mean())
+    pos = STATES.indices(["x", "y", "z"])
+    err = X[ci][:, pos] - tr.x_ref[:, pos]
+    m["rms_tracking_error_m"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+    m["max_abs_input_N"] = float(np.max(np.abs(tr.u_applied_N)))
+    m["input_total_variation_N"] = float(np.sum(np.abs(np.diff(tr.u_applied_N, axis=0)))) if K > 1 else 0.0
+    c = tr.compute_s * 1e3
+    m["compute_ms"] = {"median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "max": float(c.max())}
+    m["deadline_misses"] = int(np.sum(tr.compute_s > tr.ctrl_dt_s))
+    x_end = X[-1] if circle is None else X[ci[-1]]
+    e_end = np.abs(state_error(x_end, tr.x_ref[-1]))
+    m["final_abs_error"] = {n: float(e_end[i]) for n, i in zip(names, sel)}
+    # largest deviation from the reference at the control instants (e.g. the altitude lost in a step)
+    # and at the final sample (a run that falls ends between control instants: max >= final)
+    dev = np.maximum(np.max(np.abs(state_error(X[ci], tr.x_ref)), axis=0), e_end)
+    m["max_abs_error"] = {n: float(dev[i]) for n, i in zip(names, sel)}
+    return m
+
+
+def _diagnostic_summary(info: Mapping[str, np.ndarray]) -> dict[str, dict]:
+    """Per scalar controller diagnostic: sum (counts of flags), max, rms and median over the run."""
     ctrl = {}
-    for key, arr in tr.info.items():
+    for key, arr in info.items():
         if arr.ndim == 1:
             a = arr[np.isfinite(arr)]
             ctrl[key] = {"sum": float(a.sum()), "max": float(a.max()) if a.size else None,
                          "rms": float(np.sqrt(np.mean(a**2))) if a.size else None,
                          "median": float(np.median(a)) if a.size else None}
-    m["controller"] = ctrl
-    m["wind_windows"] = _wind_windows(tr, wind_windows or [])
-    if circle is not None:
-        m["circle"] = circle_metrics(tr, circle, params.g_mps2 if params is not None else G_DEFAULT_MPS2)
-    return _finite(m)
+    return ctrl
 
 
 def _finite(obj):
