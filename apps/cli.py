@@ -22,13 +22,14 @@ def shipped_scenarios() -> list[tuple[str, str]]:
     """(name, description) of every shipped scenario, sorted by name."""
     import yaml
 
+    from quadpend.core import yamlio
     from quadpend.core.paths import scenarios_dir
 
     root = scenarios_dir()
     out = []
     for f in sorted(root.rglob("*.yaml")):
         try:
-            desc = (yaml.safe_load(f.read_text()) or {}).get("description", "")
+            desc = (yamlio.load(f.read_text()) or {}).get("description", "")
         except yaml.YAMLError:
             desc = "(invalid YAML)"
         text = " ".join(str(desc).split())
@@ -55,11 +56,10 @@ def _summary(rows: list[dict]) -> str:
     return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(row, widths)) for row in lines)
 
 
-def run_one(path: Path, out: Path, seed: int | None, record: bool, live: str | None, quiet: bool) -> dict:
-    """Simulate one scenario and write it under ``out``. Raises ScenarioError for bad input."""
-    from quadpend.pipeline import load_scenario, simulate
+def run_one(scn, source: str, out: Path, record: bool, live: str | None, quiet: bool) -> dict:
+    """Simulate one loaded scenario and write it under ``out``. Raises ScenarioError for bad input."""
+    from quadpend.pipeline import simulate
 
-    scn = load_scenario(path, seed=seed)
     bar = None
 
     def progress(k, n):
@@ -69,7 +69,7 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: str | N
             bar = tqdm(total=n, desc=scn.name, unit="step", delay=2.0, leave=False, disable=None if not quiet else True)
         bar.update(1)
 
-    res = simulate(path, seed=seed, progress=progress)
+    res = simulate(scn, source=source, progress=progress)
     if bar is not None:
         bar.close()
     saved = res.save(out, recording=record, live=live)
@@ -79,18 +79,20 @@ def run_one(path: Path, out: Path, seed: int | None, record: bool, live: str | N
 
 
 def cmd_run(args) -> int:
-    from quadpend.pipeline import resolve_scenario
+    from quadpend.pipeline import load_scenario, resolve_scenario
     from quadpend.sim.scenario import ScenarioError
 
-    try:
+    try:  # every file is checked before anything runs or is written
         paths = [resolve_scenario(a) for a in (args.scenarios or [DEFAULT_SCENARIO])]
+        scns = [(load_scenario(p, seed=args.seed), str(p)) for p in paths]
     except ScenarioError as e:
         raise UsageError(str(e)) from None
     out = Path(args.out)
+    _check_writable(out)  # before anything runs: an unwritable --out is bad input, not a lost run
     rows, code = [], 0
-    for p in paths:
+    for scn, source in scns:
         try:
-            row = run_one(p, out, args.seed, not args.no_record, args.live, args.quiet)
+            row = run_one(scn, source, out, not args.no_record, args.live, args.quiet)
         except ScenarioError as e:
             raise UsageError(str(e)) from None
         rows.append(row)
@@ -227,7 +229,7 @@ def cmd_sweep(args) -> int:
         raise UsageError(str(e)) from None
     out = Path(args.out) / spec.name
     results = sweep.Results(out)
-    done = results.done_ids()
+    done = results.done_ids(args.retry_errors)
     todo = sum(r.run_id not in done for r in runs)
     record_dir = None
     if args.record:
@@ -241,7 +243,7 @@ def cmd_sweep(args) -> int:
     with tqdm(total=todo, desc=spec.name, unit="run", disable=None if not args.quiet else True) as bar:
         try:
             sweep.execute(runs, results, spec.batch_size, args.scheduler, args.workers, record_dir,
-                          progress=bar.update)
+                          progress=bar.update, retry_errors=args.retry_errors)
         except sweep.SweepError as e:
             raise UsageError(str(e)) from None
         except KeyboardInterrupt:
@@ -265,6 +267,26 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _check_writable(out: Path) -> None:
+    """``out`` is (or can be made) a writable folder; created only when something is written."""
+    import os
+
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    p = out
+    while not p.exists():
+        p = p.parent
+    if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: {p} is not a writable folder")
+
+
+def _seed(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text}: a seed is an integer >= 0")
+    return value
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -272,7 +294,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                    help=f"YAML file or shipped scenario name (default: {DEFAULT_SCENARIO})")
     r.add_argument("--out", default="runs", help="output folder (default: runs/)")
-    r.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    r.add_argument("--seed", type=_seed, default=None, help="override the scenario seed (an integer >= 0)")
     r.add_argument("--no-record", action="store_true", help="skip the .rrd recording")
     r.add_argument("--check", action="store_true", help="exit 1 when an expect: bound fails")
     r.add_argument("--live", nargs="?", const="rerun+http://127.0.0.1:9876/proxy", default=None, metavar="URL",
@@ -288,6 +310,8 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of an existing dask scheduler")
     sw.add_argument("--workers", type=int, default=None, help="local workers (default: one per core; 0: serial)")
     sw.add_argument("--record", action="store_true", help="keep a .rrd per run")
+    sw.add_argument("--retry-errors", action="store_true",
+                    help="run again the runs whose row has status error (e.g. a worker lacked a plugin)")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser("report", help="re-run the paper's studies, regenerate Figs 1-15 and a claim table")

@@ -38,8 +38,9 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
-from quadpend.sim.overrides import parse_path, set_path  # noqa: F401  (sweep axes are override paths)
-from quadpend.sim.scenario import ScenarioError, _fmt, load_scenario, scenario_from_dict
+from quadpend.sim.overrides import apply_overrides, parse_path, set_path  # noqa: F401  (sweep axes are override paths)
+from quadpend.core import yamlio
+from quadpend.sim.scenario import ScenarioError, _fmt, load_scenario, read_text, scenario_from_dict
 
 
 class RandomAxis(BaseModel):
@@ -109,13 +110,14 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     """Read a sweep spec and expand it into validated runs; errors are one-line ScenarioErrors."""
     src = str(path)
     p = Path(path)
+    text = read_text(p, src)
     try:
-        text = p.read_text()
-        data = yaml.safe_load(text) or {}
-    except FileNotFoundError:
-        raise ScenarioError(src, "", "file not found") from None
+        data = yamlio.load(text) or {}
     except yaml.YAMLError as e:
-        raise ScenarioError(src, "", f"invalid YAML: {e}") from None
+        mark = getattr(e, "problem_mark", None)
+        raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}", mark.line + 1 if mark else None) from None
+    if not isinstance(data, dict):
+        raise ScenarioError(src, "", "a sweep spec must be a YAML mapping")
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as e:
@@ -162,13 +164,10 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
                     if spec.repeat > 1:
                         axes["repeat"] = rep
                     d = copy.deepcopy(base)
-                    for k, v in axes.items():
-                        if k == "repeat":
-                            continue
-                        try:
-                            set_path(d, k, v)
-                        except KeyError as e:
-                            raise ScenarioError(src, k, f"unknown path ({e.args[0]})") from None
+                    try:
+                        apply_overrides(d, {k: v for k, v in axes.items() if k != "repeat"})
+                    except KeyError as e:
+                        raise ScenarioError(src, str(e.args[0]).split(":")[0], f"unknown path ({e.args[0]})") from None
                     if spec.repeat > 1:
                         d["seed"] = int(base.get("seed", 0)) + rep
                     try:
@@ -251,11 +250,15 @@ class Results:
         with self.path.open() as f:
             return [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
-    def done_ids(self) -> set[str]:
-        return {r["run_id"] for r in self.rows}
+    def done_ids(self, retry_errors: bool = False) -> set[str]:
+        """Runs already in the table; with ``retry_errors``, not those with status ``error`` (a run
+        that could not execute, e.g. on a worker missing a plugin, runs again)."""
+        return {r["run_id"] for r in self.rows if not (retry_errors and r.get("status") == "error")}
 
     def add(self, rows: list[dict]) -> None:
-        self.rows.extend(rows)
+        """Add finished rows (replacing an earlier row of the same run) and rewrite the file."""
+        new = {r["run_id"] for r in rows}
+        self.rows = [r for r in self.rows if r["run_id"] not in new] + list(rows)
         self.write()
 
     def write(self) -> None:
@@ -318,13 +321,14 @@ class SweepError(RuntimeError):
 
 
 def execute(runs: list[Run], results: Results, batch_size: int | None = None, scheduler: str | None = None,
-            workers: int | None = None, record_dir: str | None = None, progress=None) -> int:
+            workers: int | None = None, record_dir: str | None = None, progress=None,
+            retry_errors: bool = False) -> int:
     """Run the runs not yet in ``results`` on dask (a local cluster unless ``scheduler`` is given;
     ``workers=0`` runs serially in this process). Rows are saved as each batch finishes, so an
     interruption loses nothing finished. Returns the number of runs executed."""
     import os
 
-    done = results.done_ids()
+    done = results.done_ids(retry_errors)
     todo = [r for r in runs if r.run_id not in done]
     if not todo:
         return 0

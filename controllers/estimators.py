@@ -40,7 +40,6 @@ class KalmanEstimator:
 
     def __init__(self, aug: AugmentedModel, Qkf: np.ndarray, Rkf: np.ndarray):
         aug.check()
-        self.aug = aug
         self.Aa, self.Ba, self.Ca = aug.Aa, aug.Ba, aug.Ca
         self.L, self.P = kalman_gain(self.Aa, self.Ca, Qkf, Rkf)
         self.n = aug.A.shape[0]

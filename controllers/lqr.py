@@ -58,12 +58,12 @@ class LQRController:
         self.front.reset()
 
     def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
-        _, e = self.front.error(meas, ref)
+        x_hat, e = self.front.error(meas, ref)
         u = -self.gain.K @ e
         if self.band_N is not None:
             u = saturate(u, self.band_N[0], self.band_N[1], self.saturation)
         self.front.commit(u)
-        return Command(u)
+        return Command(u, x_hat=x_hat)
 
 
 class LQRConfig(HoverDesign):

@@ -15,15 +15,22 @@ A scenario's ``controller.type`` is looked up as (1) a registered name, (2) ``pa
 point in the ``quadpend.controllers`` group of an installed distribution (loaded, then looked up by
 name). An unknown name raises an error listing what is available.
 
-Security: a scenario may come from a stranger. ``package.module:Name`` only ever imports an installed
-(or ``PYTHONPATH``) module by its dotted name -- nothing is evaluated -- refuses standard-library
-modules, and accepts only an object registered with :func:`register`, so no other callable can be
-reached from a file.
+Security: a scenario may come from a stranger. ``package.module:Name`` imports a module by its dotted
+name (importing runs the module's top-level code, as any import does; nothing from the file is
+evaluated) and accepts only an object registered with :func:`register`, so no other callable can be
+reached from a file. Refused: standard-library modules; any part of the name that starts with ``_``
+(``__main__`` modules run a program on import); a module found only in the current folder (``python
+-m`` and ``python -c`` put it on the path: a stranger's folder could shadow a name; use PYTHONPATH or
+install the package); every import when ``QUADPEND_IMPORT_CONTROLLERS=0`` (then only registered names
+and entry points of installed distributions are found). A module that is already imported is used
+as it is.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import os
 import re
 import sys
 from dataclasses import dataclass
@@ -36,7 +43,9 @@ ENTRY_POINT_GROUP = "quadpend.controllers"
 #: the modules of the shipped controllers, imported on the first lookup (they register themselves)
 BUILTIN_MODULES = ("quadpend.controllers.lqr", "quadpend.controllers.mpc", "quadpend.controllers.output_mpc",
                    "quadpend.controllers.adaptive_mpc")
-_DOTTED = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
+_DOTTED = re.compile(r"^[A-Za-z]\w*(\.[A-Za-z]\w*)*$")  # no part may start with "_"
+_NAME = re.compile(r"^[A-Za-z][\w.\-]*$")
+MAX_TYPE_LENGTH = 200
 
 
 @dataclass(frozen=True)
@@ -52,6 +61,7 @@ class Entry:
 REGISTRY: dict[str, Entry] = {}
 _builtins_loaded = False
 _entry_points_loaded = False
+_entry_point_errors: dict[str, str] = {}  # entry-point name -> why it could not be used
 
 
 class UnknownControllerError(KeyError):
@@ -64,8 +74,14 @@ def register(name: str | None = None, *, config: type[ControllerConfig]):
     ``"<module>:<qualname>"``) with its ``config`` schema (a :class:`ControllerConfig` subclass)."""
     if not (isinstance(config, type) and issubclass(config, ControllerConfig)):
         raise TypeError(f"config must be a quadpend ControllerConfig subclass, got {config!r}")
+    if name is not None and not (isinstance(name, str) and len(name) <= 100 and _NAME.match(name)):
+        raise ValueError(f"controller name {name!r}: letters, digits, '_', '.', '-', starting with a letter "
+                         "(':' is for package.module:Class references)")
+    _load_builtins()  # a shipped name is taken whatever the import order
 
     def decorate(obj):
+        if not callable(obj):
+            raise TypeError(f"@register decorates a class or a factory function, got {obj!r}")
         key = name or f"{obj.__module__}:{obj.__qualname__}"
         old = REGISTRY.get(key)
         if old is not None and not _same_definition(old.factory, obj):
@@ -93,18 +109,48 @@ def _by_factory(obj) -> Entry | None:
     return next((e for e in REGISTRY.values() if e.factory is obj), None)
 
 
+def _in_current_folder_only(top: str) -> bool:
+    """The top-level package ``top`` would be imported from the current folder, which is on the path
+    only because of ``python -m``/``-c`` (not through PYTHONPATH)."""
+    spec = importlib.util.find_spec(top)
+    origin = spec.origin if spec and spec.origin else (list(spec.submodule_search_locations or [None])[0] if spec else None)
+    if not origin:
+        return False
+    cwd = os.path.realpath(os.getcwd())
+    path = os.path.realpath(origin)
+    if os.path.dirname(path) != cwd and os.path.dirname(os.path.dirname(path)) != cwd:
+        return False
+    declared = [os.path.realpath(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    return cwd not in declared
+
+
 def _import_ref(ref: str) -> Entry:
     """``package.module:Name`` -> the entry registered for that object (importing the module)."""
     mod_name, _, attr = ref.partition(":")
     if not (_DOTTED.match(mod_name) and _DOTTED.match(attr)):
-        raise UnknownControllerError(f"controller {ref!r}: expected package.module:Name")
-    if mod_name.split(".")[0] in sys.stdlib_module_names:
+        raise UnknownControllerError(f"controller {ref!r}: expected package.module:Name (no part starting with '_')")
+    top = mod_name.split(".")[0]
+    if top in sys.stdlib_module_names:
         raise UnknownControllerError(f"controller {ref!r}: standard-library modules are not controllers")
+    if mod_name not in sys.modules:
+        if os.environ.get("QUADPEND_IMPORT_CONTROLLERS", "1") == "0":
+            raise UnknownControllerError(f"controller {ref!r}: importing controller modules is off "
+                                         "(QUADPEND_IMPORT_CONTROLLERS=0); use a registered or entry-point name")
+        try:
+            local = _in_current_folder_only(top)
+        except Exception:  # noqa: BLE001 - a broken package surfaces on import below
+            local = False
+        if local:
+            raise UnknownControllerError(f"controller {ref!r}: {top!r} would be imported from the current folder; "
+                                         "put its folder on PYTHONPATH or install it")
     try:
         module = importlib.import_module(mod_name)
     except ImportError as e:
         raise UnknownControllerError(f"controller {ref!r}: cannot import {mod_name!r} ({e}); is it installed "
                                      "or on PYTHONPATH?") from None
+    except Exception as e:  # noqa: BLE001 - a module that fails on import (SyntaxError, its own errors)
+        raise UnknownControllerError(f"controller {ref!r}: importing {mod_name!r} failed: "
+                                     f"{type(e).__name__}: {e}") from None
     obj: Any = module
     for part in attr.split("."):
         obj = getattr(obj, part, None)
@@ -123,15 +169,23 @@ def _load_entry_points() -> None:
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in REGISTRY:
             continue
-        obj = ep.load()
+        try:  # one broken distribution must not hide the others
+            obj = ep.load()
+        except Exception as e:  # noqa: BLE001
+            _entry_point_errors[ep.name] = f"its entry point {ep.value!r} failed to load: {type(e).__name__}: {e}"
+            continue
         entry = _by_factory(obj)
-        if entry is not None and ep.name not in REGISTRY:
+        if entry is None:
+            _entry_point_errors[ep.name] = f"its entry point {ep.value!r} is not a registered controller"
+        elif ep.name not in REGISTRY:
             REGISTRY[ep.name] = Entry(ep.name, entry.config, entry.factory)
 
 
 def get(name: str) -> Entry:
     """The entry of a controller ``type`` (see the module docstring for the lookup order)."""
     _load_builtins()
+    if len(name) > MAX_TYPE_LENGTH:
+        raise UnknownControllerError(f"controller type {name[:40]!r}... is longer than {MAX_TYPE_LENGTH} characters")
     if name in REGISTRY:
         return REGISTRY[name]
     if ":" in name:
@@ -139,6 +193,8 @@ def get(name: str) -> Entry:
     _load_entry_points()
     if name in REGISTRY:
         return REGISTRY[name]
+    if name in _entry_point_errors:
+        raise UnknownControllerError(f"controller {name!r}: {_entry_point_errors[name]}")
     raise UnknownControllerError(f"unknown controller {name!r}; available: {', '.join(available())} "
                                  "(or package.module:Class of a registered controller)")
 

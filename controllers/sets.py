@@ -174,10 +174,14 @@ def cached_terminal_set(folder: Path, key: str, compute) -> TerminalSet:
     folder.mkdir(parents=True, exist_ok=True)
     npz, js = folder / f"xf-{key}.npz", folder / f"xf-{key}.json"
     if npz.exists() and js.exists():
-        d = np.load(npz)
-        s = json.loads(js.read_text())
-        return TerminalSet(d["H"], d["h"], s["k_star"], s["n_inequalities_before"], s["n_inequalities_after"],
-                           s["seconds"], {"cached": True, "key": key})
+        try:  # a damaged entry (half-written, edited) is recomputed, never trusted or fatal
+            with np.load(npz, allow_pickle=False) as d:
+                H, h = d["H"], d["h"]
+            s = json.loads(js.read_text())
+            return TerminalSet(H, h, s["k_star"], s["n_inequalities_before"], s["n_inequalities_after"],
+                               s["seconds"], {"cached": True, "key": key})
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
     xf = compute()
     np.savez(npz, H=xf.H, h=xf.h)
     js.write_text(json.dumps({**xf.summary(), "key": key}, indent=2))

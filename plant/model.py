@@ -6,6 +6,7 @@ object, so a preset or an override changes the compiled model and the analytic m
 
 from __future__ import annotations
 
+import logging
 from functools import lru_cache
 
 import mujoco
@@ -19,6 +20,12 @@ from quadpend.core.paths import model_xml
 ROTOR_AXES = {1: (1.0, 0.0), 2: (-1.0, 0.0), 3: (0.0, -1.0), 4: (0.0, 1.0)}
 ROTOR_YAW_SIGN = {1: -1.0, 2: -1.0, 3: 1.0, 4: 1.0}
 #: The two halves of a row of MuJoCo's ``xfrc_applied`` (a wrench at the body's centre of mass, world frame).
+_log = logging.getLogger("quadpend.mujoco")
+if mujoco.get_mju_user_warning() is None:
+    # MuJoCo's default warning handler also writes MUJOCO_LOG.TXT into the current folder, outside
+    # any --out; the runner reads the warning counters itself (e.g. bad accelerations end the run)
+    mujoco.set_mju_user_warning(lambda msg: _log.warning("MuJoCo: %s", msg))
+
 XFRC_FORCE = slice(0, 3)
 XFRC_TORQUE = slice(3, 6)
 

@@ -24,7 +24,7 @@ from quadpend.controllers import registry
 from quadpend.controllers.config import ControllerConfig
 from quadpend.core.paths import scenarios_dir, sweeps_dir
 from quadpend.sim.metrics import check_expect
-from quadpend.sim.overrides import set_path
+from quadpend.sim.overrides import apply_overrides
 from quadpend.sim.runner import run
 from quadpend.sim.scenario import Scenario, ScenarioError, load_scenario as _load_file, scenario_from_dict
 from quadpend.sim.score import score, score_trajectory
@@ -70,7 +70,29 @@ def load_scenario(scenario: str | Path | Mapping | Scenario, *, seed: int | None
     return _load(scenario, seed, overrides, source)[0]
 
 
+def _as_config(controller) -> ControllerConfig | dict | None:
+    """A controller given as a config, a ``{type: ...}`` mapping, a type name or a registered class,
+    as the config that replaces the scenario's (None: an object, a factory, or nothing)."""
+    if isinstance(controller, (ControllerConfig, Mapping)):
+        return controller if isinstance(controller, ControllerConfig) else dict(controller)
+    if isinstance(controller, str):
+        return {"type": controller}
+    if isinstance(controller, type):
+        entry = next((e for e in registry.REGISTRY.values() if e.factory is controller), None)
+        if entry is None:
+            raise TypeError(f"controller={controller.__name__}: a class must be registered with @quadpend.register "
+                            "(or pass an instance, or a factory f(DesignContext))")
+        return {"type": entry.name}
+    return None
+
+
 def _load(scenario, seed, overrides, source) -> tuple[Scenario, str]:
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise TypeError(f"seed= takes a non-negative integer, got {seed!r}")
+    if overrides is not None and not isinstance(overrides, Mapping):
+        raise TypeError(f"overrides= takes a mapping {{dotted path: value}}, got {type(overrides).__name__}")
+    if not isinstance(scenario, (Scenario, Mapping, str, Path)):
+        raise TypeError(f"scenario: a shipped name, a YAML path, a mapping or a Scenario, got {type(scenario).__name__}")
     if isinstance(scenario, Scenario):
         scn, src = scenario, source or "<scenario>"
     elif isinstance(scenario, Mapping):
@@ -80,11 +102,10 @@ def _load(scenario, seed, overrides, source) -> tuple[Scenario, str]:
         scn, src = _load_file(path), source or str(path)
     if overrides:
         data = scn.model_dump(mode="json")
-        for key, value in overrides.items():
-            try:
-                set_path(data, key, value)
-            except KeyError as e:
-                raise ScenarioError(src, key, f"unknown path ({e.args[0]})") from None
+        try:
+            apply_overrides(data, overrides)
+        except KeyError as e:
+            raise ScenarioError(src, str(e.args[0]).split(":")[0], f"unknown path ({e.args[0]})") from None
         scn = scenario_from_dict(data, src)
     if seed is not None:
         scn = scn.model_copy(update={"seed": int(seed)})
@@ -177,21 +198,31 @@ def metrics_document(scn: Scenario, source: str, metrics: dict) -> dict:
 
 def simulate(scenario: str | Path | Mapping | Scenario, controller: Any = None, *, seed: int | None = None,
              overrides: Mapping[str, Any] | None = None, record: str | Path | None = None,
-             progress: Callable[[int, int], None] | None = None) -> Result:
+             progress: Callable[[int, int], None] | None = None, source: str | None = None) -> Result:
     """Load (see :func:`load_scenario`), build, run and score one scenario.
 
     Args:
-        controller: None (the scenario's ``controller:``), a controller config, a controller object
-            with ``reset()``/``step(meas, ref)``, or a factory ``f(DesignContext) -> controller``.
-        record: a folder: also :meth:`Result.save` the run there.
+        controller: None (the scenario's ``controller:``); a config, a ``{type: ..., ...}`` mapping, a
+            type name or a registered class (each replaces the scenario's ``controller:``); a
+            controller object with ``reset()``/``step(meas, ref)``; or a factory
+            ``f(DesignContext) -> controller`` (those two are named in the metrics' ``controller_override``).
+        record: a folder (``True``: ``runs/``): also :meth:`Result.save` the run there.
+        source: the name errors and the metrics use for the scenario (default: its path).
         progress: ``progress(k, n)`` after each control step.
     Never raises for a run that fails (the status and metrics say what happened); raises
     :class:`ScenarioError` for a scenario that cannot be loaded or built.
     """
-    scn, src = _load(scenario, seed, overrides, None)
-    if isinstance(controller, ControllerConfig):  # a config replaces the scenario's: what ran is what is saved
+    if record is True:
+        record = "runs"
+    elif record is False:
+        record = None
+    elif record is not None and not isinstance(record, (str, Path)):
+        raise TypeError(f"record= takes a folder (str or Path), got {type(record).__name__}")
+    scn, src = _load(scenario, seed, overrides, source)
+    config = _as_config(controller)
+    if config is not None:  # a config replaces the scenario's: what ran is what is saved
         try:
-            scn = scn.model_copy(update={"controller": registry.validate(controller)})
+            scn = scn.model_copy(update={"controller": registry.validate(config)})
         except (ValueError, registry.UnknownControllerError) as e:
             raise ScenarioError(src, "controller", str(e)) from None
         controller = None

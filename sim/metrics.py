@@ -349,6 +349,9 @@ def check_expect(metrics: Mapping[str, Any], expect: Mapping[str, Any]) -> list[
         if got is None:
             failures.append(f"{path}: undefined (e.g. never settled), expected within [{want.min}, {want.max}]")
             continue
+        if isinstance(got, (str, bool, dict, list)):
+            failures.append(f"{path}: {got!r} is not a number; a min/max bound needs a numeric metric")
+            continue
         if want.min is not None and got < want.min:
             failures.append(f"{path}: {got:.6g} < min {want.min:g}")
         if want.max is not None and got > want.max:

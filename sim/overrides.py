@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import re
-from typing import Any
+from typing import Any, Mapping
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
@@ -39,3 +39,16 @@ def set_path(data: dict, path: str, value: Any) -> None:
         if not isinstance(node, dict):
             raise KeyError(f"{path}: not a mapping")
         node[last] = value
+
+
+def apply_overrides(data: dict, overrides: Mapping[str, Any]) -> None:
+    """Set every ``{dotted path: value}`` in ``data`` (raises KeyError naming a path that does not
+    exist). Setting ``controller.type`` to another type starts that section afresh -- no field of the
+    previous controller carries over to one that does not know it; give the new type's fields as
+    ``controller.<field>`` in the same overrides."""
+    ctrl = data.get("controller")
+    new_type = overrides.get("controller.type")
+    if new_type is not None and isinstance(ctrl, dict) and ctrl.get("type") != new_type:
+        data["controller"] = {"type": new_type}
+    for key, value in overrides.items():
+        set_path(data, key, value)

@@ -71,13 +71,16 @@ def run(setup: Setup, progress=None) -> Trajectory:
     plant.reset(setup.x0, hover + setup.u_initial_N)
     setup.sensors.reset()
     dist.reset()
-    setup.controller.reset()
     get_state(model, data, qstate[0], spec_qv)
     n_rec, k_done = 1, 0
     status, message = "ok", ""
+    try:
+        setup.controller.reset()
+    except Exception as e:  # noqa: BLE001 - the run ends before its first step, with its status
+        status, message = "error", f"controller reset() raised {type(e).__name__}: {e}"
     wall0 = time.perf_counter()
     try:
-        for k in range(K):
+        for k in range(K if status == "ok" else 0):
             t = k * dt_ctrl
             x = plant.state()
             if not np.all(np.isfinite(x)):
@@ -89,21 +92,26 @@ def run(setup: Setup, progress=None) -> Trajectory:
                 break
             meas = setup.sensors.measure(t, x)
             ref = setup.reference.at(t)
+            # recorded before the controller sees them, and handed over read-only: a controller that
+            # writes into its inputs gets an error instead of silently changing the record
+            Y[k], valid[k], x_ref[k] = meas.y, meas.valid, ref.x_ref
+            for a in (meas.y, meas.valid, ref.x_ref):
+                a.flags.writeable = False
             c0 = time.perf_counter()
             try:
                 cmd = setup.controller.step(meas, ref)
+                u, info, xh = _unpack(cmd, nu, nx)
             except Exception as e:  # a controller bug ends the run, and the run keeps its data
                 status, message = "error", f"controller raised {type(e).__name__} at t = {t:.2f} s: {e}"
                 break
             compute[k] = time.perf_counter() - c0
-            u = np.asarray(cmd.u_N, float)
-            if u.shape != (nu,) or not np.all(np.isfinite(u)):
-                status, message = "error", f"controller returned a non-finite or mis-shaped command at t = {t:.2f} s"
+            if not np.all(np.isfinite(u)):
+                status, message = "error", f"controller returned a non-finite command at t = {t:.2f} s"
                 break
-            Y[k], valid[k], x_ref[k], u_cmd[k] = meas.y, meas.valid, ref.x_ref, u
-            if cmd.x_hat is not None:
-                x_hat[k] = cmd.x_hat
-            infos.append(cmd.info)
+            u_cmd[k] = u
+            if xh is not None:
+                x_hat[k] = xh
+            infos.append(info)
             latency.append(u)
             ua = np.clip(latency.popleft(), lo, hi)
             u_app[k] = ua
@@ -137,27 +145,61 @@ def run(setup: Setup, progress=None) -> Trajectory:
     qpos, qvel = np.ascontiguousarray(qstate[:n_rec, :nq]), np.ascontiguousarray(qstate[:n_rec, nq:])
     x_true = states_from_mujoco(plant.map, qpos, qvel)
     sl = slice(0, k_done)
+    info, bad = _stack_info(infos[:k_done], k_done)
+    if bad and status == "ok":
+        status, message = "error", bad
     return Trajectory(
         name=scn.name, ctrl_dt_s=dt_ctrl, steps_per_record=spr, pendulum_length_m=params.pendulum_length_m,
         u_lower_N=lo, u_upper_N=hi, t_s=np.arange(n_rec) * dt_rec, x_true=x_true, qpos=qpos, qvel=qvel,
         force_W=force[:n_rec], torque_W=torque[:n_rec], tc_s=tc[sl], meas_names=setup.sensors.names,
         y=Y[sl], valid=valid[sl], x_ref=x_ref[sl], x_hat=x_hat[sl], u_cmd_N=u_cmd[sl], u_applied_N=u_app[sl],
-        thrust_N=thrust[sl], compute_s=compute[sl], info=_stack_info(infos[:k_done], k_done),
+        thrust_N=thrust[sl], compute_s=compute[sl], info=info,
         diagnostics=declared_diagnostics(setup.controller),
         coordinates={"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP},
         status=status, message=message, wall_s=wall,
     )
 
 
-def _stack_info(infos: list[dict], K: int) -> dict[str, np.ndarray]:
+class ControllerOutputError(TypeError):
+    """A controller's ``step`` returned something that is not a valid :class:`Command`."""
+
+
+def _unpack(cmd, nu: int, nx: int) -> tuple[np.ndarray, dict, np.ndarray | None]:
+    """(u_N (nu,), info, x_hat (nx,) or None) of a command; ControllerOutputError says what is wrong."""
+    try:
+        u, info, xh = cmd.u_N, cmd.info, cmd.x_hat
+    except AttributeError:
+        raise ControllerOutputError(f"step() returned {type(cmd).__name__}, not a quadpend Command") from None
+    u = np.asarray(u, float)
+    if u.shape != (nu,):
+        raise ControllerOutputError(f"Command.u_N has shape {u.shape}, expected ({nu},)")
+    if not isinstance(info, dict):
+        raise ControllerOutputError(f"Command.info is a {type(info).__name__}, expected a dict")
+    if xh is not None:
+        xh = np.asarray(xh, float)
+        if xh.shape != (nx,):
+            raise ControllerOutputError(f"Command.x_hat has shape {xh.shape}, expected ({nx},)")
+    return u, info, xh
+
+
+def _stack_info(infos: list[dict], K: int) -> tuple[dict[str, np.ndarray], str]:
+    """The diagnostics as (K,) or (K, m) arrays (NaN where a step did not report one), and a message
+    naming the first malformed one (not a number, or its shape changed), which is left out."""
     keys = {k for d in infos for k in d}
-    out = {}
+    out, bad = {}, ""
     for key in sorted(keys):
         vals = [d.get(key) for d in infos]
-        shape = next(np.shape(v) for v in vals if v is not None)
+        try:
+            arrs = [None if v is None else np.asarray(v, float) for v in vals]
+            shape = next(a.shape for a in arrs if a is not None)
+            if len(shape) > 1 or any(a is not None and a.shape != shape for a in arrs):
+                raise ValueError(f"its shape changed or is not 0-D/1-D (first {shape})")
+        except (TypeError, ValueError) as e:
+            bad = bad or f"controller diagnostic {key!r} is malformed ({e}); it was left out"
+            continue
         arr = np.full((K,) + shape, np.nan)
-        for i, v in enumerate(vals):
-            if v is not None:
-                arr[i] = v
+        for i, a in enumerate(arrs):
+            if a is not None:
+                arr[i] = a
         out[key] = arr
-    return out
+    return out, bad

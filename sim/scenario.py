@@ -15,6 +15,7 @@ from pydantic import Field, NonNegativeInt, PositiveFloat, ValidationError, fiel
 
 from quadpend.controllers import registry
 from quadpend.controllers.config import ControllerConfig
+from quadpend.core import yamlio
 from quadpend.core.layout import STATES
 from quadpend.core.schedule import Schedule
 from quadpend.core.schema import Strict as _Strict
@@ -209,7 +210,7 @@ ExpectValue = Union[Bound, str, bool]
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
-    seed: int = 0
+    seed: NonNegativeInt = Field(0, strict=True, description="one numpy Generator; sensors and each disturbance get child streams")
     model: ModelSection = ModelSection()
     timing: Timing = Timing()
     x0: dict[str, float] = Field(default_factory=dict, description="initial 16-state by name")
@@ -224,6 +225,14 @@ class Scenario(_Strict):
     termination: Termination = Termination()
     metrics: MetricsSection = MetricsSection()
     expect: dict[str, ExpectValue] = Field(default_factory=dict)
+
+    @field_validator("name")
+    @classmethod
+    def _file_name(cls, v):
+        if len(v) > 100 or v in (".", "..") or any(c in v for c in '/\\\0') or v.strip() != v:
+            raise ValueError("name is used as a file name: at most 100 characters, no path separators, "
+                             "not '.' or '..', no leading or trailing spaces")
+        return v
 
     @field_validator("x0", "constraints")
     @classmethod
@@ -296,7 +305,7 @@ def _line_map(text: str) -> dict[tuple, int]:
                 walk(v, path + (i,))
 
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = yamlio.compose(text)
     except yaml.YAMLError:
         return lines
     if root is not None:
@@ -343,18 +352,25 @@ def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None =
     return scn
 
 
+def read_text(p: Path, src: str) -> str:
+    """The text of a scenario or sweep file; unreadable or non-UTF-8 files are a :class:`ScenarioError`."""
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(src, "", "file not found") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(src, "", f"not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise ScenarioError(src, "", f"cannot read: {e.strerror}") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate one scenario file."""
     p = Path(path)
     src = str(path)
+    text = read_text(p, src)
     try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ScenarioError(src, "", "file not found") from None
-    except OSError as e:
-        raise ScenarioError(src, "", f"cannot read: {e.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
+        data = yamlio.load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}",

@@ -9,7 +9,7 @@ import numpy as np
 
 from quadpend.controllers import registry
 from quadpend.controllers.design import DesignContext
-from quadpend.core.interface import Controller
+from quadpend.core.interface import Controller, declared_diagnostics
 from quadpend.core.layout import STATES, UnknownNameError
 from quadpend.core.params import ParameterError, QuadParams, make_params
 from quadpend.plant.disturbances import DisturbanceSum
@@ -74,7 +74,7 @@ def scenario_params(scn: Scenario, source: str = "<scenario>") -> QuadParams:
         params = make_params(scn.model.preset, **scn.model.overrides)
         if scn.timing.physics_dt_s:
             params = params.replace(timestep_s=scn.timing.physics_dt_s)
-    except ParameterError as e:
+    except (ParameterError, TypeError) as e:
         named = [k for k in scn.model.overrides if str(e).startswith(k)]
         field = "model.preset" if "preset" in str(e) else (f"model.overrides.{named[0]}" if named else "model.overrides")
         raise ScenarioError(source, field, str(e)) from None
@@ -132,6 +132,12 @@ def build(scn: Scenario, source: str = "<scenario>", controller=None) -> Setup:
         raise ScenarioError(source, "controller", f"the design failed ({e}) at timing.ctrl_dt_s = "
                             f"{scn.timing.ctrl_dt_s:g} s; check the control period and the weights") from None
     except (ValueError, UnknownNameError) as e:  # UnknownNameError: e.g. kalman_Q naming d_x without disturbance states
+        raise ScenarioError(source, "controller", str(e)) from None
+    except Exception as e:  # noqa: BLE001 - a user's controller that fails to construct is bad input too
+        raise ScenarioError(source, "controller", f"building it raised {type(e).__name__}: {e}") from None
+    try:
+        declared_diagnostics(controller)
+    except TypeError as e:
         raise ScenarioError(source, "controller", str(e)) from None
     reference = scn.references.build(scn.timing.duration_s)
     n_ctrl = max(1, round(scn.timing.duration_s / scn.timing.ctrl_dt_s))

@@ -40,6 +40,12 @@ def plugin(tmp_path_factory):
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: mylab\nVersion: 0.1\n")
     (info / "entry_points.txt").write_text("[quadpend.controllers]\nuser_lqr = mylab.ctrl:UserLQR\n")
+    # another installed distribution whose entry points are broken: they must not hide the good one
+    broken = root / "broken-0.1.dist-info"
+    broken.mkdir()
+    (broken / "METADATA").write_text("Metadata-Version: 2.1\nName: broken\nVersion: 0.1\n")
+    (broken / "entry_points.txt").write_text("[quadpend.controllers]\nmissing = mylab.nonexistent:Thing\n"
+                                             "malformed = not a reference\nplain = mylab.ctrl:np\n")
     return root
 
 
@@ -153,3 +159,11 @@ def test_the_readme_api_example_runs(tmp_path, monkeypatch):
     assert abs(res.metrics["settling_time_s"]["x"] - 4.5) < 0.3  # the README's printed value
     assert short.scenario.controller.horizon == 5 and short.scenario.seed == 3
     assert scope["lqr"].scenario.controller.type == "saturated_lqr"
+
+
+@pytest.mark.parametrize("name, words", [("missing", "failed to load"), ("malformed", "failed to load"),
+                                         ("plain", "not a registered controller")])
+def test_a_broken_entry_point_is_reported_by_name_and_hides_nothing(on_path, tmp_path, name, words):
+    scn = write_yaml(tmp_path, {**SCENARIO, "controller": {"type": name}})
+    p = cli("run", str(scn), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr and words in p.stderr, p.stderr

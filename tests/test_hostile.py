@@ -1,0 +1,239 @@
+"""What an independent audit of the open testbed (issue 14) broke, each case now a test: scenario
+files from strangers, broken user controllers, and API misuse end in a clear error or a run status,
+never in code execution, a traceback, lost data or files outside ``--out``."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import quadpend
+from helpers import cli, write_yaml
+from quadpend.apps.sweep import Results, SweepSpec, expand
+
+SHORT = {"name": "short", "timing": {"duration_s": 1.0}, "x0": {"r": 0.01, "x": 0.2}}
+
+
+def _exit2(p, *words):
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+    for w in words:
+        assert w in p.stderr, p.stderr
+
+
+# ---- scenario files from strangers -------------------------------------------------------------
+@pytest.mark.parametrize("ctype", ["numpy.f2py.__main__:X", "pygments.__main__:X", "__hello__:X", "mylab._private:X"])
+def test_main_and_private_modules_are_never_imported(tmp_path, ctype):
+    p = cli("run", str(write_yaml(tmp_path, {**SHORT, "controller": {"type": ctype}})), "--check",
+            "--out", str(tmp_path / "out"))
+    _exit2(p, "no part starting with '_'")
+    assert "Unknown option" not in p.stdout + p.stderr and "usage:" not in p.stdout
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_module_beside_the_scenario_is_not_imported_from_the_current_folder(tmp_path):
+    folder = tmp_path / "stranger"
+    folder.mkdir()
+    marker = tmp_path / "PWNED"
+    (folder / "evilpkg.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    write_yaml(folder, {**SHORT, "controller": {"type": "evilpkg:X"}})
+    p = cli("run", "scn.yaml", "--out", str(tmp_path / "out"), cwd=folder)  # python -m quadpend: cwd on sys.path
+    _exit2(p, "current folder", "PYTHONPATH")
+    api = subprocess.run([sys.executable, "-c", "import quadpend; quadpend.simulate('scn.yaml')"], cwd=folder,
+                         capture_output=True, text=True)
+    assert api.returncode == 1 and "ScenarioError" in api.stderr and "current folder" in api.stderr
+    assert not marker.exists()
+
+
+def test_imports_can_be_switched_off(tmp_path, monkeypatch):
+    monkeypatch.setenv("QUADPEND_IMPORT_CONTROLLERS", "0")
+    p = cli("run", str(write_yaml(tmp_path, {**SHORT, "controller": {"type": "pyarrow.parquet:X"}})),
+            "--out", str(tmp_path / "out"))
+    _exit2(p, "QUADPEND_IMPORT_CONTROLLERS=0")
+
+
+def test_yaml_aliases_and_duplicate_keys_are_refused(tmp_path):
+    levels = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    levels += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text("name: bomb\nexpect:\n" + "\n".join("  " + line for line in levels) + "\n")
+    p = cli("run", str(bomb), "--out", str(tmp_path / "out"), timeout=60)
+    _exit2(p, "bomb.yaml:", "aliases")
+    dup = tmp_path / "dup.yaml"
+    dup.write_text("name: dup\nseed: 1\nseed: 2\n")
+    _exit2(cli("run", str(dup), "--out", str(tmp_path / "out")), "dup.yaml:3", "duplicate key 'seed'")
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text("name: s\nbase: &b {name: x}\ngrid: {seed: *b}\n")
+    _exit2(cli("sweep", str(spec), "--out", str(tmp_path / "sw")), "sweep.yaml:3", "aliases")
+
+
+@pytest.mark.parametrize("text, words", [
+    (b"name: \xff\xfe\n", ["not UTF-8"]),
+    (b"name: ../escaped\n", ["scn.yaml:1", "name", "file name"]),
+    (b"name: a/b\n", ["name", "path separators"]),
+    (b"seed: -1\n", ["seed"]),
+    (b"seed: true\n", ["seed"]),
+    (b"model: {overrides: {vehicle_inertia_kgm2: 5}}\n", ["model.overrides"]),
+    (b"controller: {type: " + b"a." * 300 + b"b:C}\n", ["longer than 200"]),
+])
+def test_bad_files_exit_2_before_anything_runs(tmp_path, text, words):
+    f = tmp_path / "scn.yaml"
+    f.write_bytes(text)
+    p = cli("run", str(f), "--out", str(tmp_path / "out"))
+    _exit2(p, *words)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_string_metric_under_a_numeric_bound_is_a_failed_check(tmp_path):
+    p = cli("run", str(write_yaml(tmp_path, {**SHORT, "expect": {"status": {"max": 3}}})), "--check",
+            "--no-record", "--out", str(tmp_path / "out"))
+    assert p.returncode == 1 and "Traceback" not in p.stderr and "is not a number" in p.stdout
+
+
+def test_cli_arguments(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "quadpend", "run", "--seed", "-1"], capture_output=True, text=True)
+    assert p.returncode == 2 and "Traceback" not in p.stderr  # argparse: usage, then one error line
+    assert p.stderr.strip().splitlines()[-1].endswith("--seed: -1: a seed is an integer >= 0")
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    _exit2(cli("run", "lqr_hover", "--out", str(blocker)), "--out")
+
+
+def test_no_mujoco_log_in_the_current_folder(tmp_path):
+    scn = write_yaml(tmp_path, {"name": "div", "timing": {"duration_s": 0.5}, "x0": {"r": 0.01, "x": 0.2},
+                                "model": {"overrides": {"arm_length_m": 1.0e9}}})
+    p = cli("run", str(scn), "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["out", "scn.yaml"]
+
+
+# ---- user controllers that misbehave -------------------------------------------------------------
+class _Base:
+    def reset(self):
+        pass
+
+    def step(self, meas, ref):
+        return quadpend.Command(np.zeros(4))
+
+
+class NotACommand(_Base):
+    def step(self, meas, ref):
+        return np.zeros(4)
+
+
+class ReturnsNone(_Base):
+    def step(self, meas, ref):
+        return None
+
+
+class BadXhat(_Base):
+    def step(self, meas, ref):
+        return quadpend.Command(np.zeros(4), x_hat=np.zeros(10))
+
+
+class ResetRaises(_Base):
+    def reset(self):
+        raise RuntimeError("boom")
+
+
+class VaryingDiagnostic(_Base):
+    k = 0
+
+    def step(self, meas, ref):
+        self.k += 1
+        return quadpend.Command(np.zeros(4), {"v": np.zeros(1 + self.k % 2), "ok": 1.0})
+
+
+class StringDiagnostic(_Base):
+    def step(self, meas, ref):
+        return quadpend.Command(np.zeros(4), {"s": "text"})
+
+
+class WritesIntoItsInputs(_Base):
+    def step(self, meas, ref):
+        ref.x_ref[0] += 1.0
+        return quadpend.Command(np.zeros(4))
+
+
+@pytest.mark.parametrize("ctrl, words", [
+    (NotACommand(), "not a quadpend Command"), (ReturnsNone(), "not a quadpend Command"),
+    (BadXhat(), "x_hat has shape (10,)"), (ResetRaises(), "reset() raised RuntimeError: boom"),
+    (StringDiagnostic(), "diagnostic 's' is malformed"), (VaryingDiagnostic(), "diagnostic 'v' is malformed"),
+    (WritesIntoItsInputs(), "read-only"),
+])
+def test_a_broken_controller_ends_the_run_with_a_status_and_keeps_it(ctrl, words):
+    res = quadpend.simulate(SHORT, controller=ctrl)
+    assert res.status == "error" and words in res.trajectory.message, res.trajectory.message
+    assert res.metrics["status"] == "error" and not res.ok
+    if isinstance(ctrl, VaryingDiagnostic):  # the run itself went on; the well-formed diagnostic is kept
+        assert res.trajectory.tc_s.size == 10 and "ok" in res.trajectory.info
+    if isinstance(ctrl, WritesIntoItsInputs):  # the record holds the reference as it was handed over
+        assert np.all(res.trajectory.x_ref[:, 0] == 0.0)
+
+
+def test_a_controller_that_fails_to_build_or_declares_nonsense_is_a_scenario_error():
+    def raises(ctx):
+        raise RuntimeError("no design")
+
+    class Bogus(_Base):
+        diagnostics = {"x": "N"}
+
+    with pytest.raises(quadpend.ScenarioError, match="controller: building it raised RuntimeError: no design"):
+        quadpend.simulate(SHORT, controller=raises)
+    with pytest.raises(quadpend.ScenarioError, match="Diagnostic"):
+        quadpend.simulate(SHORT, controller=Bogus())
+
+
+def test_api_arguments():
+    assert quadpend.simulate(SHORT, controller="saturated_lqr").scenario.controller.type == "saturated_lqr"
+    assert quadpend.simulate(SHORT, controller={"type": "mpc", "horizon": 5}).scenario.controller.horizon == 5
+    for bad in ({"seed": "abc"}, {"seed": -1}, {"seed": True}, {"overrides": ["x0.r"]}, {"record": 3}):
+        with pytest.raises(TypeError):
+            quadpend.simulate(SHORT, **bad)
+    with pytest.raises(TypeError, match="shipped name"):
+        quadpend.simulate(42)
+    with pytest.raises(TypeError, match="registered"):
+        quadpend.simulate(SHORT, controller=_Base)
+
+
+def test_overriding_the_controller_type_starts_its_section_afresh():
+    base = {**SHORT, "controller": {"type": "lqr", "Q": 10.0, "R": 0.1}}
+    res = quadpend.simulate(base, overrides={"controller.type": "mpc", "controller.horizon": 5})
+    assert res.scenario.controller.type == "mpc" and res.scenario.controller.horizon == 5 and res.ok
+    runs = expand(SweepSpec(name="swap", base=base, grid={"controller.type": ["lqr", "saturated_lqr", "mpc"]}), base)
+    assert [r.scenario["controller"]["type"] for r in runs] == ["lqr", "saturated_lqr", "mpc"]
+    assert runs[0].scenario["controller"]["Q"] == 10.0  # the base's own type keeps its fields
+
+
+def test_sweep_error_rows_can_be_retried_on_resume(tmp_path):
+    res = Results(tmp_path)
+    res.add([{"run_id": "a", "status": "error", "message": "cannot import"}, {"run_id": "b", "status": "fell"}])
+    again = Results(tmp_path)
+    assert again.done_ids() == {"a", "b"} and again.done_ids(retry_errors=True) == {"b"}
+    again.add([{"run_id": "a", "status": "ok"}])
+    assert sorted((r["run_id"], r["status"]) for r in Results(tmp_path).rows) == [("a", "ok"), ("b", "fell")]
+
+
+def test_shipped_names_cannot_be_taken_whatever_the_import_order():
+    code = ("import quadpend\n"
+            "class C(quadpend.ControllerConfig): pass\n"
+            "try:\n    quadpend.register('lqr', config=C)(lambda cfg, ctx: None)\nexcept ValueError as e:\n"
+            "    print('refused', e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/")
+    assert out.stdout.startswith("refused") and "already registered" in out.stdout, out.stdout + out.stderr
+    for name in ("os:system", "", 42):
+        with pytest.raises(ValueError):
+            quadpend.register(name, config=quadpend.ControllerConfig)
+    with pytest.raises(TypeError):
+        quadpend.register("fine_name", config=quadpend.ControllerConfig)(5)
+
+
+def test_retry_errors_reruns_only_the_error_rows(tmp_path):
+    spec = write_yaml(tmp_path, {"name": "retry", "base": SHORT, "grid": {"x0.r": [0.01, 0.7]}}, "sweep.yaml")
+    first = cli("sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "0")
+    again = cli("sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "0", "--retry-errors")
+    assert first.returncode == again.returncode == 0, first.stderr + again.stderr
+    assert "0 already done, 2 to run" in first.stdout and "1 already done, 1 to run" in again.stdout
+    rows = Results(tmp_path / "sw" / "retry").rows
+    assert sorted(r["status"] for r in rows) == ["error", "ok"]
