@@ -40,7 +40,7 @@ def episode(setup, record_dir: Path | None) -> float:
     tr = run(setup)
     m = compute_metrics(tr)
     if record_dir is not None:
-        save_recording(record_dir / "bench.rrd", tr, "bench", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
+        save_recording(record_dir / "bench.rrd", tr, "bench", m, setup.geometry)
     assert tr.status == "ok"
     return time.perf_counter() - t
 

@@ -20,6 +20,163 @@ from quadpend.sim.trajectory import Trajectory
 XMAT_ZZ = 8
 
 
+class Episode:
+    """One closed-loop run, one control period at a time: what :func:`run` does, and what a
+    Gymnasium environment steps (the same code path).
+
+    Per control instant ``k``: :meth:`observe` checks the true state (non-finite, beyond a
+    ``termination.max_abs`` bound: the run ends) and returns the sensors' :class:`Measurement` and
+    the reference (both read-only, recorded as handed over); :meth:`apply` takes the command (4,) N,
+    passes it through the latency queue and the thrust band, holds it over the physics steps with
+    the disturbances evaluated per physics step, and checks MuJoCo's accelerations and the
+    pendulum's tilt. :attr:`status` is ``ok`` while the run goes on; :meth:`trajectory` gives the
+    arrays of what was simulated.
+    """
+
+    def __init__(self, setup: Setup):
+        self.setup = setup
+        scn, plant = setup.scenario, setup.plant
+        self.K, self.spc = setup.n_ctrl, setup.steps_per_ctrl
+        T = self.K * self.spc + 1  # the true state at every physics step
+        nq, nv = plant.model.nq, plant.model.nv
+        ny, nx, nu = len(setup.sensors.names), STATES.size, INPUTS.size
+        self.nx, self.nu = nx, nu
+        # (qpos, qvel) of every physics step, written by one mj_getState call per step (cheaper than two
+        # array copies: the per-step loop costs ~5 % over stepping in chunks)
+        self.qstate = np.empty((T, nq + nv))
+        self._spec_qv = int(mujoco.mjtState.mjSTATE_QPOS) | int(mujoco.mjtState.mjSTATE_QVEL)
+        self.force, self.torque = np.zeros((T, 3)), np.zeros((T, 3))
+        self.Y, self.valid = np.full((self.K, ny), np.nan), np.zeros((self.K, ny), bool)
+        self.x_ref, self.x_hat = np.full((self.K, nx), np.nan), np.full((self.K, nx), np.nan)
+        self.u_cmd, self.u_app = np.full((self.K, nu), np.nan), np.full((self.K, nu), np.nan)
+        self.thrust, self.compute = np.full((self.K, nu), np.nan), np.full(self.K, np.nan)
+        self.infos: list[dict] = []
+        self.hover = setup.params.hover_thrust_N
+        self.lo, self.hi = setup.context.u_lower_N, setup.context.u_upper_N
+        self.cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
+        self.bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
+        self.pend_id = plant.model.body("pendulum").id
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to t = 0: plant, sensors (their random stream continues), disturbances, latency queue."""
+        setup, plant = self.setup, self.setup.plant
+        self.latency = deque([setup.u_initial_N.copy() for _ in range(setup.scenario.timing.latency_steps)])
+        self._F = self._Tq = np.zeros(3)
+        self._change = 0  # next physics step at which the wrench may change
+        plant.reset(setup.x0, self.hover + setup.u_initial_N)
+        setup.sensors.reset()
+        setup.disturbances.reset()
+        mujoco.mj_getState(plant.model, plant.data, self.qstate[0], self._spec_qv)
+        self.k, self.n_rec = 0, 1
+        self.status, self.message = "ok", ""
+        self.infos = []
+        self.wall_s = 0.0
+
+    @property
+    def t_s(self) -> float:
+        """The current control instant, s."""
+        return self.k * self.setup.scenario.timing.ctrl_dt_s
+
+    @property
+    def done(self) -> bool:
+        """The run has ended (a status other than ``ok``, or all ``n_ctrl`` periods simulated)."""
+        return self.status != "ok" or self.k >= self.K
+
+    def end(self, status: str, message: str) -> None:
+        """End the run with ``status`` (``error``, ``interrupted``, ...) unless it has ended already."""
+        if self.status == "ok":
+            self.status, self.message = status, message
+
+    def observe(self):
+        """(Measurement, ReferenceSample) at the current control instant, or None when the run ends
+        here (the true state is non-finite or beyond a bound)."""
+        setup, t, k = self.setup, self.t_s, self.k
+        x = setup.plant.state()
+        if not np.all(np.isfinite(x)):
+            self.end("diverged", f"non-finite state at t = {t:.2f} s")
+            return None
+        out = [STATES.names[i] for i, b in self.bounds if abs(x[i]) > b]
+        if out:
+            self.end("diverged", f"{out[0]} beyond its bound at t = {t:.2f} s")
+            return None
+        meas = setup.sensors.measure(t, x)
+        ref = setup.reference.at(t)
+        # recorded before the controller sees them, and handed over read-only: a controller that
+        # writes into its inputs gets an error instead of silently changing the record
+        self.Y[k], self.valid[k], self.x_ref[k] = meas.y, meas.valid, ref.x_ref
+        for a in (meas.y, meas.valid, ref.x_ref):
+            a.flags.writeable = False
+        return meas, ref
+
+    def apply(self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None,
+              compute_s: float = float("nan")) -> None:
+        """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
+        control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
+        k, spc = self.k, self.spc
+        if not np.all(np.isfinite(u)):
+            self.end("error", f"controller returned a non-finite command at t = {self.t_s:.2f} s")
+            return
+        self.compute[k] = compute_s
+        self.u_cmd[k] = u
+        if x_hat is not None:
+            self.x_hat[k] = x_hat
+        self.infos.append(info or {})
+        self.latency.append(u)
+        ua = np.clip(self.latency.popleft(), self.lo, self.hi)
+        self.u_app[k] = ua
+        self.thrust[k] = self.hover + ua
+        plant = self.setup.plant
+        plant.set_thrust(self.thrust[k])
+        model, data, qstate, spec = plant.model, plant.data, self.qstate, self._spec_qv
+        dist, force, torque = self.setup.disturbances, self.force, self.torque
+        disturbed, F, Tq, change = dist.active, self._F, self._Tq, self._change
+        get_state, mj_step = mujoco.mj_getState, mujoco.mj_step  # (Plant.step's keyword call costs ~1 us more per step)
+        # physics steps k*spc .. (k+1)*spc - 1; disturbances are evaluated per physics step (integer
+        # counter, never per record sample) and the true state is kept at every step, so neither the
+        # physics nor the metrics depend on the recording rate (the recorder decimates)
+        for n in range(k * spc, (k + 1) * spc):
+            if disturbed:
+                if n >= change:
+                    F, Tq, change = dist.segment(n)
+                    plant.set_wrench(F, Tq)
+                force[n], torque[n] = F, Tq
+            mj_step(model, data)
+            get_state(model, data, qstate[n + 1], spec)
+        self._F, self._Tq, self._change = F, Tq, change
+        self.n_rec = (k + 1) * spc + 1
+        self.k = k + 1
+        if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number or not np.all(np.isfinite(data.qacc)):
+            self.end("diverged", f"MuJoCo reported bad accelerations at t = {data.time:.2f} s")
+        elif data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall:
+            self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
+                             f"at t = {data.time:.2f} s")
+
+    def trajectory(self) -> Trajectory:
+        """The arrays of what was simulated so far (physics steps ``0..n_rec-1``, control steps ``0..k-1``)."""
+        setup, plant, scn = self.setup, self.setup.plant, self.setup.scenario
+        nq, n_rec, k_done = plant.model.nq, self.n_rec, self.k
+        qpos = np.ascontiguousarray(self.qstate[:n_rec, :nq])
+        qvel = np.ascontiguousarray(self.qstate[:n_rec, nq:])
+        sl = slice(0, k_done)
+        info, bad = _stack_info(self.infos[:k_done], k_done)
+        status, message = self.status, self.message
+        if bad and status == "ok":
+            status, message = "error", bad
+        dt_ctrl = scn.timing.ctrl_dt_s
+        return Trajectory(
+            name=scn.name, ctrl_dt_s=dt_ctrl, steps_per_record=setup.steps_per_record,
+            pendulum_length_m=setup.params.pendulum_length_m, u_lower_N=self.lo, u_upper_N=self.hi,
+            t_s=np.arange(n_rec) * plant.dt_s, x_true=states_from_mujoco(plant.map, qpos, qvel), qpos=qpos,
+            qvel=qvel, force_W=self.force[:n_rec], torque_W=self.torque[:n_rec], tc_s=np.arange(k_done) * dt_ctrl,
+            meas_names=setup.sensors.names, y=self.Y[sl], valid=self.valid[sl], x_ref=self.x_ref[sl],
+            x_hat=self.x_hat[sl], u_cmd_N=self.u_cmd[sl], u_applied_N=self.u_app[sl], thrust_N=self.thrust[sl],
+            compute_s=self.compute[sl], info=info, diagnostics=declared_diagnostics(setup.controller),
+            coordinates={"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP},
+            status=status, message=message, wall_s=self.wall_s,
+        )
+
+
 def run(setup: Setup, progress=None) -> Trajectory:
     """Run the closed loop. Never raises for a failing run: the status says what happened
     (``ok``, ``fell``, ``diverged``, ``error``, ``interrupted``) and the arrays hold what was simulated.
@@ -27,137 +184,34 @@ def run(setup: Setup, progress=None) -> Trajectory:
     Args:
         progress: optional callable ``progress(k, n_ctrl)`` called after each control step.
     """
-    scn, plant, params = setup.scenario, setup.plant, setup.params
-    spc, spr, K = setup.steps_per_ctrl, setup.steps_per_record, setup.n_ctrl
-    T = K * spc + 1  # the true state at every physics step
-    nq, nv = plant.model.nq, plant.model.nv
-    ny = len(setup.sensors.names)
-    dt_ctrl = scn.timing.ctrl_dt_s
-    dt_rec = plant.dt_s
-
-    # (qpos, qvel) of every physics step, written by one mj_getState call per step (cheaper than two
-    # array copies: the per-step loop costs ~5 % over stepping in chunks)
-    qstate = np.empty((T, nq + nv))
-    spec_qv = int(mujoco.mjtState.mjSTATE_QPOS) | int(mujoco.mjtState.mjSTATE_QVEL)
-    get_state = mujoco.mj_getState
-    model = plant.model
-    force = np.zeros((T, 3))
-    torque = np.zeros((T, 3))
-    tc = np.arange(K) * dt_ctrl
-    Y = np.full((K, ny), np.nan)
-    valid = np.zeros((K, ny), bool)
-    nx, nu = STATES.size, INPUTS.size
-    x_ref = np.full((K, nx), np.nan)
-    x_hat = np.full((K, nx), np.nan)
-    u_cmd = np.full((K, nu), np.nan)
-    u_app = np.full((K, nu), np.nan)
-    thrust = np.full((K, nu), np.nan)
-    compute = np.full(K, np.nan)
-    infos: list[dict] = []
-
-    hover = params.hover_thrust_N
-    lo, hi = setup.context.u_lower_N, setup.context.u_upper_N
-    cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
-    bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
-    pend_id = plant.model.body("pendulum").id
-    data = plant.data
-    latency = deque([setup.u_initial_N.copy() for _ in range(scn.timing.latency_steps)])
-    dist = setup.disturbances
-    F = Tq = np.zeros(3)
-    disturbed = dist.active
-    change = 0  # next physics step at which the wrench may change
-    mj_step = mujoco.mj_step  # one physics step (Plant.step's keyword call costs ~1 us more per step)
-
-    plant.reset(setup.x0, hover + setup.u_initial_N)
-    setup.sensors.reset()
-    dist.reset()
-    get_state(model, data, qstate[0], spec_qv)
-    n_rec, k_done = 1, 0
-    status, message = "ok", ""
+    ep = Episode(setup)
+    ctrl = setup.controller
     try:
-        setup.controller.reset()
+        ctrl.reset()
     except Exception as e:  # noqa: BLE001 - the run ends before its first step, with its status
-        status, message = "error", f"controller reset() raised {type(e).__name__}: {e}"
-    wall0 = time.perf_counter()
+        ep.end("error", f"controller reset() raised {type(e).__name__}: {e}")
+    nu, nx = ep.nu, ep.nx
+    perf = time.perf_counter
+    wall0 = perf()
     try:
-        for k in range(K if status == "ok" else 0):
-            t = k * dt_ctrl
-            x = plant.state()
-            if not np.all(np.isfinite(x)):
-                status, message = "diverged", f"non-finite state at t = {t:.2f} s"
+        while not ep.done:
+            obs = ep.observe()
+            if obs is None:
                 break
-            out = [STATES.names[i] for i, b in bounds if abs(x[i]) > b]
-            if out:
-                status, message = "diverged", f"{out[0]} beyond its bound at t = {t:.2f} s"
-                break
-            meas = setup.sensors.measure(t, x)
-            ref = setup.reference.at(t)
-            # recorded before the controller sees them, and handed over read-only: a controller that
-            # writes into its inputs gets an error instead of silently changing the record
-            Y[k], valid[k], x_ref[k] = meas.y, meas.valid, ref.x_ref
-            for a in (meas.y, meas.valid, ref.x_ref):
-                a.flags.writeable = False
-            c0 = time.perf_counter()
+            c0 = perf()
             try:
-                cmd = setup.controller.step(meas, ref)
+                cmd = ctrl.step(*obs)
                 u, info, xh = _unpack(cmd, nu, nx)
             except Exception as e:  # a controller bug ends the run, and the run keeps its data
-                status, message = "error", f"controller raised {type(e).__name__} at t = {t:.2f} s: {e}"
+                ep.end("error", f"controller raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
                 break
-            compute[k] = time.perf_counter() - c0
-            if not np.all(np.isfinite(u)):
-                status, message = "error", f"controller returned a non-finite command at t = {t:.2f} s"
-                break
-            u_cmd[k] = u
-            if xh is not None:
-                x_hat[k] = xh
-            infos.append(info)
-            latency.append(u)
-            ua = np.clip(latency.popleft(), lo, hi)
-            u_app[k] = ua
-            thrust[k] = hover + ua
-            plant.set_thrust(thrust[k])
-            # physics steps k*spc .. (k+1)*spc - 1; disturbances are evaluated per physics step (integer
-            # counter, never per record sample) and the true state is kept at every step, so neither the
-            # physics nor the metrics depend on the recording rate (the recorder decimates)
-            for n in range(k * spc, (k + 1) * spc):
-                if disturbed:
-                    if n >= change:
-                        F, Tq, change = dist.segment(n)
-                        plant.set_wrench(F, Tq)
-                    force[n], torque[n] = F, Tq
-                mj_step(model, data)
-                get_state(model, data, qstate[n + 1], spec_qv)
-            n_rec = (k + 1) * spc + 1
-            k_done = k + 1
+            ep.apply(u, info, xh, perf() - c0)
             if progress is not None:
-                progress(k_done, K)
-            if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number or not np.all(np.isfinite(data.qacc)):
-                status, message = "diverged", f"MuJoCo reported bad accelerations at t = {data.time:.2f} s"
-                break
-            if data.xmat[pend_id, XMAT_ZZ] < cos_fall:
-                status, message = "fell", f"pendulum beyond {scn.termination.max_pendulum_angle_deg:g} deg at t = {data.time:.2f} s"
-                break
+                progress(ep.k, ep.K)
     except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {k_done * dt_ctrl:.2f} s"
-    wall = time.perf_counter() - wall0
-
-    qpos, qvel = np.ascontiguousarray(qstate[:n_rec, :nq]), np.ascontiguousarray(qstate[:n_rec, nq:])
-    x_true = states_from_mujoco(plant.map, qpos, qvel)
-    sl = slice(0, k_done)
-    info, bad = _stack_info(infos[:k_done], k_done)
-    if bad and status == "ok":
-        status, message = "error", bad
-    return Trajectory(
-        name=scn.name, ctrl_dt_s=dt_ctrl, steps_per_record=spr, pendulum_length_m=params.pendulum_length_m,
-        u_lower_N=lo, u_upper_N=hi, t_s=np.arange(n_rec) * dt_rec, x_true=x_true, qpos=qpos, qvel=qvel,
-        force_W=force[:n_rec], torque_W=torque[:n_rec], tc_s=tc[sl], meas_names=setup.sensors.names,
-        y=Y[sl], valid=valid[sl], x_ref=x_ref[sl], x_hat=x_hat[sl], u_cmd_N=u_cmd[sl], u_applied_N=u_app[sl],
-        thrust_N=thrust[sl], compute_s=compute[sl], info=info,
-        diagnostics=declared_diagnostics(setup.controller),
-        coordinates={"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP},
-        status=status, message=message, wall_s=wall,
-    )
+        ep.end("interrupted", f"interrupted at t = {ep.t_s:.2f} s")
+    ep.wall_s = perf() - wall0
+    return ep.trajectory()
 
 
 class ControllerOutputError(TypeError):

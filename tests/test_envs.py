@@ -1,0 +1,140 @@
+"""The Gymnasium environment (issue 15): the API checker, seeding, vector envs, the same numbers as
+``quadpend run``, rendering."""
+
+import json
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import quadpend
+import quadpend.envs as E
+from helpers import cli
+
+VOLATILE = ("wall_time_s", "real_time_factor", "compute_ms", "deadline_misses")
+
+
+def _stable(m: dict) -> dict:
+    return {k: v for k, v in m.items() if k not in VOLATILE + ("source",)}
+
+
+def test_env_checker_passes():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("quadpend/Balance-v0").unwrapped
+    check_env(env, skip_render_check=True)
+
+
+def test_same_seed_same_episode_bit_for_bit():
+    def episode(seed):
+        env = gym.make("quadpend/Balance-v0")
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = [obs]
+        for _ in range(15):
+            obs, r, term, trunc, info = env.step(env.action_space.sample() * 0.1)
+            out.append(np.r_[obs, r, info["x_true"]])
+            if term or trunc:
+                break
+        return np.concatenate(out)
+
+    a, b, c = episode(3), episode(3), episode(4)
+    assert np.array_equal(a, b) and (a.shape != c.shape or not np.array_equal(a, c))
+
+
+def test_noise_streams_follow_the_seed():
+    env = E.QuadpendEnv("lqr_noisy_gusts")
+    o1, _ = env.reset(seed=1)
+    o1b, _ = env.reset(seed=1)
+    o2, _ = env.reset(seed=2)
+    assert np.array_equal(o1, o1b) and not np.array_equal(o1, o2)
+
+
+def test_the_shipped_lqr_as_a_policy_reproduces_quadpend_run(tmp_path):
+    p = cli("run", "lqr_hover", "--out", str(tmp_path / "cli"))
+    assert p.returncode == 0, p.stderr
+    ref = quadpend.simulate("lqr_hover")
+    res = E.evaluate(E.controller_policy(ref.setup.controller), "lqr_hover", actions="newtons",
+                     out=tmp_path / "env", record=True)
+    assert res.status == "ok"
+    assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)  # the same code path: bit for bit
+    scaled = E.evaluate(lambda obs, info: 2 * (E.controller_policy(ref.setup.controller)(obs, info) - res.setup.context.u_lower_N)
+                        / (res.setup.context.u_upper_N - res.setup.context.u_lower_N) - 1, "lqr_hover")
+    assert np.max(np.abs(scaled.trajectory.x_true - ref.trajectory.x_true)) < 1e-9  # through the [-1, 1] scaling
+    cli_m = json.loads((tmp_path / "cli" / "lqr_hover.metrics.json").read_text())
+    env_m = json.loads((tmp_path / "env" / "lqr_hover.metrics.json").read_text())
+    assert _stable(cli_m).keys() == _stable(env_m).keys()
+    for k in _stable(cli_m):
+        if k != "controller":  # the policy reports no diagnostics
+            assert json.dumps(cli_m[k]) == json.dumps(env_m[k]) or k == "message", k
+    assert (tmp_path / "env" / "lqr_hover.rrd").stat().st_size > 0
+
+
+def test_a_random_policy_falls_and_is_terminated_with_a_penalty():
+    env = E.QuadpendEnv("lqr_hover")
+    env.reset(seed=0)
+    rewards, term = [], False
+    for _ in range(100):
+        _, r, term, trunc, info = env.step(np.ones(4) * np.array([1, -1, 1, -1]))
+        rewards.append(r)
+        if term or trunc:
+            break
+    assert term and info["status"] in ("fell", "diverged") and all(r <= 0 for r in rewards)
+
+
+def test_truncation_at_the_scenario_duration():
+    env = E.QuadpendEnv({"timing": {"duration_s": 0.5}})
+    env.reset(seed=0)
+    hover = -2 * env.lo / (env.hi - env.lo) - 1  # the action that is a zero thrust deviation
+    n, trunc = 0, False
+    while not trunc:
+        _, _, term, trunc, _ = env.step(hover)
+        n += 1
+        assert not term
+    assert n == 5
+
+
+@pytest.mark.parametrize("vector", ["sync", "async"])
+def test_vector_envs(vector):
+    make = [lambda: gym.make("quadpend/Balance-v0") for _ in range(4)]
+    venv = gym.vector.SyncVectorEnv(make) if vector == "sync" else gym.vector.AsyncVectorEnv(make)
+    try:
+        obs, _ = venv.reset(seed=[0, 1, 2, 3])
+        assert obs.shape == (4, 16) and len({o.tobytes() for o in obs}) == 4  # seeded starts differ
+        for _ in range(3):
+            obs, r, term, trunc, _ = venv.step(np.zeros((4, 4)))
+        assert obs.shape == (4, 16) and r.shape == (4,)
+    finally:
+        venv.close()
+
+
+def test_rgb_array_render():
+    code = ("import quadpend.envs as E; env = E.QuadpendEnv('lqr_hover', render_mode='rgb_array', width=160, height=120);"
+            "env.reset(seed=0); img = env.render(); print(img.shape, int(img.std() > 1))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    if out.returncode and ("EGL" in out.stderr or "OpenGL" in out.stderr or "gl" in out.stderr.lower()):
+        pytest.skip(f"no OpenGL context here (install libegl1 / libosmesa6): {out.stderr.strip().splitlines()[-1]}")
+    assert out.stdout.split() == ["(120,", "160,", "3)", "1"], out.stderr[-1500:]
+
+
+def test_rerun_render_writes_a_recording(tmp_path):
+    import rerun as rr  # noqa: F401
+
+    path = tmp_path / "env.rrd"
+    env = E.QuadpendEnv("lqr_hover", render_mode="rerun", rerun_path=path)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.zeros(4))
+    env.close()
+    from rerun.chunk import RrdReader
+
+    store = RrdReader(str(path)).store()
+    paths = set(store.schema().entity_paths())
+    assert {"/world/vehicle", "/states/true/x", "/states/true/r"} <= paths
+    x = [v for c in store.stream().filter(is_static=False) if c.entity_path == "/states/true/x"
+         for v in c.to_record_batch().column("Scalars:scalars").to_pylist()]
+    assert len(x) == 5 and x[-1][0] == pytest.approx(env.setup.plant.state()[quadpend.STATES.index("x")])
