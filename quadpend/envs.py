@@ -28,6 +28,8 @@ Spaces and signals:
 
 from __future__ import annotations
 
+import os
+import uuid
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -37,7 +39,7 @@ import numpy as np
 from quadpend.controllers.design import weight_matrix
 from quadpend.core.interface import Command, Measurement, ReferenceSample
 from quadpend.core.layout import INPUTS, STATES
-from quadpend.pipeline import Result, load_scenario, metrics_document
+from quadpend.pipeline import Result, _load, metrics_document
 from quadpend.sim.metrics import state_error
 from quadpend.sim.runner import Episode
 from quadpend.sim.score import score
@@ -67,26 +69,33 @@ class QuadpendEnv(gym.Env):
             ``x0`` plus a uniform draw from these ranges (from the env's ``np_random``).
         reward_weights: ``{"Q": weight, "R": weight}`` (see :func:`~quadpend.controllers.design.weight_matrix`).
         overrides: dotted overrides applied to the scenario (as in :func:`quadpend.simulate`).
+        observe_reference: append the 16-state reference ``x_ref`` (and the circle's radius, rate
+            and phase when there is one) to the observation, so a learner sees setpoint steps.
         render_mode: ``"rgb_array"`` (MuJoCo's offscreen renderer: needs an OpenGL context, e.g.
-            ``MUJOCO_GL=egl`` with the system's libEGL) or ``"rerun"`` (each render() logs the scene
-            to ``rerun_path``).
+            ``MUJOCO_GL=egl`` with the system's libEGL) or ``"rerun"`` (each step logs the scene
+            to ``rerun_path``, required then).
+
+    Attributes:
+        hover_action: (4,) the action of zero thrust deviation (0 only for a symmetric band).
     """
 
     metadata = {"render_modes": ["rgb_array", "rerun"]}
 
     def __init__(self, scenario: Any = "lqr_hover", *, randomize: Mapping[str, tuple[float, float]] | None = None,
                  reward_weights: Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | None = None,
-                 render_mode: str | None = None, rerun_path: str | Path = "runs/env.rrd",
-                 width: int = 480, height: int = 360):
-        self.scenario = load_scenario(scenario, overrides=overrides)
-        self.setup = build(self.scenario, str(scenario) if isinstance(scenario, (str, Path)) else "<scenario>",
-                           controller=_NoController())
+                 render_mode: str | None = None, rerun_path: str | Path | None = None,
+                 width: int = 480, height: int = 360, observe_reference: bool = False):
+        self.scenario, source = _load(scenario, None, overrides, None)
+        self.setup = build(self.scenario, source, controller=_NoController())
         self.episode = Episode(self.setup)
         self.channels = self.setup.sensors.names
+        self.observe_reference = bool(observe_reference)
+        self._n_extra = (STATES.size + (3 if self.scenario.references.circle is not None else 0)) if observe_reference else 0
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.scenario.timing.ctrl_dt_s)}
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.channels),), np.float64)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.channels) + self._n_extra,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (INPUTS.size,), np.float64)
         self.lo, self.hi = self.setup.context.u_lower_N, self.setup.context.u_upper_N
+        self.hover_action = 2.0 * (0.0 - self.lo) / (self.hi - self.lo) - 1.0
         w = dict(reward_weights or {})
         unknown = set(w) - {"Q", "R", "alive"}
         if unknown:
@@ -100,15 +109,26 @@ class QuadpendEnv(gym.Env):
         self._x0 = self.setup.x0.copy()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}; available: {self.metadata['render_modes']}")
-        self.render_mode, self.rerun_path, self.size = render_mode, Path(rerun_path), (width, height)
+        if render_mode == "rerun" and rerun_path is None:
+            raise ValueError("render_mode='rerun' needs rerun_path= (the .rrd file to write)")
+        self.render_mode, self.size = render_mode, (width, height)
+        self.rerun_path = Path(rerun_path) if rerun_path is not None else None
         self._renderer = self._rec = None
         self._ref: ReferenceSample | None = None
+        self._over = True  # an episode has ended (or none started): step() needs a reset()
+        self._episodes = 0
 
     # ---- Gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options:
+            raise ValueError(f"reset(options=...): this environment takes none, got {sorted(options)}")
+        first = self._np_random is None
         super().reset(seed=seed)
-        if seed is not None:  # the scenario's own streams (sensor noise, gusts) restart from this seed
-            self.setup = build(self.scenario.model_copy(update={"seed": int(seed)}), self.setup.source,
+        if seed is not None or first:
+            # the scenario's own streams (sensor noise, gusts) restart from this seed; an unseeded
+            # first reset draws one from the env's generator, so unseeded envs differ
+            s = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
+            self.setup = build(self.scenario.model_copy(update={"seed": s}), self.setup.source,
                                controller=_NoController())
             self.episode = Episode(self.setup)
         x0 = self._x0.copy()
@@ -116,20 +136,54 @@ class QuadpendEnv(gym.Env):
             x0[STATES.index(n)] += self.np_random.uniform(a, b)
         self.setup.x0 = x0
         self.episode.reset()
-        meas, self._ref = self.episode.observe()
-        return meas.y.copy(), self._info()
+        self._episodes += 1
+        self._over = False
+        got = self.episode.observe()
+        if got is None:  # the start is already beyond a termination bound: the first step terminates
+            self._ref = self.setup.reference.at(0.0)
+            obs = self._final_measurement()
+        else:
+            meas, self._ref = got
+            obs = meas.y.copy()
+        if self.render_mode == "rerun":
+            self.render()
+        return self._observation(obs), self._info()
+
+    def _observation(self, y: np.ndarray) -> np.ndarray:
+        if not self.observe_reference:
+            return y
+        ex = self._ref.extras
+        circle = [ex.get("radius_m", 0.0), ex.get("omega_radps", 0.0), ex.get("theta_rad", 0.0)] if self._n_extra > STATES.size else []
+        return np.concatenate([y, self._ref.x_ref, circle])
+
+    def _final_measurement(self) -> np.ndarray:
+        """What the sensors read at the end of the episode (noise included; not recorded)."""
+        x = self.setup.plant.state()
+        if not np.all(np.isfinite(x)):
+            return np.zeros(len(self.channels))
+        return self.setup.sensors.measure(self.episode.t_s, x).y.copy()
 
     def step(self, action):
-        a = np.clip(np.asarray(action, float), -1.0, 1.0)
+        a = np.asarray(action, dtype=float)
+        if a.shape != (INPUTS.size,):
+            raise ValueError(f"action has shape {a.shape}, expected ({INPUTS.size},)")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action {a} is not finite")
+        a = np.clip(a, -1.0, 1.0)
         return self.step_newtons(self.lo + (a + 1.0) / 2.0 * (self.hi - self.lo))
 
-    def step_newtons(self, u_N: np.ndarray):
+    def step_newtons(self, u_N: np.ndarray, _info: dict | None = None, _x_hat: np.ndarray | None = None):
         """:meth:`step` with the command given as rotor-thrust deviations (4,) in N (not scaled; the
         runner clips them to the band as for any controller)."""
-        u = np.asarray(u_N, float)
+        if self._over:
+            raise RuntimeError("the episode is over (terminated or truncated): call reset()")
+        u = np.asarray(u_N, dtype=float)
+        if u.shape != (INPUTS.size,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"command must be {INPUTS.size} finite thrust deviations in N, got {u_N!r}")
         ep = self.episode
         k = ep.k
-        ep.apply(u)
+        if ep.status == "ok":
+            ep.apply(u, _info, _x_hat)
         obs = None
         if ep.status == "ok" and not ep.done:
             got = ep.observe()
@@ -137,24 +191,26 @@ class QuadpendEnv(gym.Env):
                 meas, self._ref = got
                 obs = meas.y.copy()
         x = self.setup.plant.state()
-        if obs is None:  # the run ended: the last observation is the noise-free measurement of the state
-            obs = self.setup.sensors.clean(x) if np.all(np.isfinite(x)) else np.zeros(len(self.channels))
+        if obs is None:  # the episode ends here: the sensors' reading of the final state
+            obs = self._final_measurement()
         e = state_error(x, self._ref.x_ref) if np.all(np.isfinite(x)) else np.full(STATES.size, 1e3)
-        ua = ep.u_app[k]
+        ua = ep.u_app[min(k, ep.K - 1)]
+        ua = np.zeros(INPUTS.size) if not np.all(np.isfinite(ua)) else ua
         reward = self.alive - float(e @ self.Q @ e + ua @ self.R @ ua) * self.scenario.timing.ctrl_dt_s
-        terminated = ep.status in ("fell", "diverged")
+        terminated = ep.status != "ok"
         truncated = ep.status == "ok" and ep.k >= ep.K
+        self._over = terminated or truncated
         if self.render_mode == "rerun":
             self.render()
-        return obs, reward, terminated, truncated, self._info()
+        return self._observation(obs), reward, terminated, truncated, self._info()
 
     def _info(self) -> dict:
         ep = self.episode
         k = max(ep.k - 1, 0)
         return {"x_true": self.setup.plant.state(), "x_ref": self._ref.x_ref.copy(),
-                "t_s": ep.k * self.scenario.timing.ctrl_dt_s, "u_applied_N": ep.u_app[k].copy(),
-                "valid": ep.valid[min(ep.k, ep.K - 1)].copy(), "channels": self.channels,
-                "status": ep.status, "message": ep.message}
+                "reference_extras": dict(self._ref.extras), "t_s": ep.k * self.scenario.timing.ctrl_dt_s,
+                "u_applied_N": ep.u_app[k].copy(), "valid": ep.valid[min(ep.k, ep.K - 1)].copy(),
+                "channels": self.channels, "status": ep.status, "message": ep.message}
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -162,6 +218,9 @@ class QuadpendEnv(gym.Env):
 
             plant = self.setup.plant
             if self._renderer is None:
+                if not (os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY")):
+                    raise RuntimeError("render_mode='rgb_array' needs an OpenGL context: headless, set MUJOCO_GL=egl "
+                                       "(Debian: libegl1) or MUJOCO_GL=osmesa (libosmesa6) before importing mujoco")
                 self._renderer = mujoco.Renderer(plant.model, self.size[1], self.size[0])
                 self._camera = mujoco.MjvCamera()
                 self._camera.distance, self._camera.elevation, self._camera.azimuth = 3.0, -20.0, 135.0
@@ -173,11 +232,12 @@ class QuadpendEnv(gym.Env):
 
             if self._rec is None:
                 self.rerun_path.parent.mkdir(parents=True, exist_ok=True)
-                self._rec = rr.RecordingStream("quadpend-env", recording_id=self.scenario.name)
+                self._rec = rr.RecordingStream("quadpend-env", recording_id=f"{self.scenario.name}-{uuid.uuid4().hex[:8]}")
                 self._rec.set_log_time_enabled(False)
                 self._rec.save(str(self.rerun_path))
             plant, rec = self.setup.plant, self._rec
             q = plant.data.qpos
+            rec.set_time("episode", sequence=self._episodes)
             rec.set_time("sim_time", duration=float(plant.data.time))
             rec.log("world/vehicle", rr.Transform3D(translation=q[plant.map.q_pos_W],
                                                     quaternion=np.roll(q[plant.map.q_quat_WB], -1)))
@@ -202,29 +262,50 @@ class QuadpendEnv(gym.Env):
         return self.episode.trajectory()
 
 
-def evaluate(policy: Callable[[np.ndarray, dict], np.ndarray], scenario: Any = "lqr_hover", *,
+def evaluate(policy: Callable[[np.ndarray, dict], Any], scenario: Any = "lqr_hover", *,
              out: str | Path | None = None, record: bool = False, seed: int | None = None,
              overrides: Mapping[str, Any] | None = None, actions: str = "scaled") -> Result:
-    """Run ``policy(obs, info) -> action`` for one episode of ``scenario`` and score it exactly as
-    ``quadpend run`` scores a shipped controller: the :class:`~quadpend.pipeline.Result` (its
-    ``metrics`` is the same document), written to ``out`` as ``<name>.metrics.json`` (and ``.rrd``
-    with ``record``) when given. ``actions="newtons"``: the policy returns thrust deviations in N.
+    """Run ``policy(obs, info)`` for one episode of ``scenario`` and score it exactly as ``quadpend
+    run`` scores a shipped controller: the :class:`~quadpend.pipeline.Result` (its ``metrics`` is the
+    same document), written to ``out`` as ``<name>.metrics.json`` (and ``.rrd`` with ``record``).
+
+    The policy returns an action in [-1, 1] (``actions="scaled"``), thrust deviations in N
+    (``actions="newtons"``), or a :class:`~quadpend.core.interface.Command` (newtons, with its
+    diagnostics and state estimate recorded, as :func:`controller_policy` does). An action that is
+    not finite or not of shape (4,) ends the run with status ``error``, as a controller's would.
     """
     import time
 
+    if actions not in ("scaled", "newtons"):
+        raise ValueError(f"actions: 'scaled' or 'newtons', got {actions!r}")
     env = QuadpendEnv(scenario, overrides=overrides)
     obs, info = env.reset(seed=seed if seed is not None else env.scenario.seed)
+    ctrl = getattr(policy, "controller", None)
+    if ctrl is not None:  # its declared diagnostics and terminal set, for the recording and metrics
+        env.setup.controller = ctrl
+    ep = env.episode
     perf = time.perf_counter
     wall0 = perf()
-    done = False
+    done = ep.status != "ok"
     while not done:
-        k, c0 = env.episode.k, perf()
-        a = np.asarray(policy(obs, info), float)
-        compute_s = perf() - c0
-        obs, _, terminated, truncated, info = env.step_newtons(a) if actions == "newtons" else env.step(a)
-        env.episode.compute[k] = compute_s
+        k, c0 = ep.k, perf()
+        try:
+            out_ = policy(obs, info)
+            if isinstance(out_, Command):
+                u, diag, xh = np.asarray(out_.u_N, float), out_.info, out_.x_hat
+            else:
+                a, diag, xh = np.asarray(out_, float), None, None
+                if a.shape != (INPUTS.size,) or not np.all(np.isfinite(a)):
+                    raise ValueError(f"the policy returned {out_!r}: not {INPUTS.size} finite numbers")
+                u = a if actions == "newtons" else env.lo + (np.clip(a, -1, 1) + 1.0) / 2.0 * (env.hi - env.lo)
+            compute_s = perf() - c0
+            obs, _, terminated, truncated, info = env.step_newtons(u, diag, xh)
+        except ValueError as e:
+            ep.end("error", f"{e} at t = {ep.t_s:.2f} s")
+            break
+        ep.compute[k] = compute_s
         done = terminated or truncated
-    env.episode.wall_s = perf() - wall0
+    ep.wall_s = perf() - wall0
     tr = env.trajectory()
     res = Result(env.scenario, env.setup.source, env.setup, tr, metrics_document(env.scenario, env.setup.source,
                                                                                    score(env.setup, tr)))
@@ -234,20 +315,25 @@ def evaluate(policy: Callable[[np.ndarray, dict], np.ndarray], scenario: Any = "
     return res
 
 
-def controller_policy(controller) -> Callable[[np.ndarray, dict], np.ndarray]:
-    """A quadpend controller (``reset``/``step``) as a policy for :func:`evaluate` with
-    ``actions="newtons"`` (its measurement is the observation; its reference comes from ``info``)."""
-    def policy(obs: np.ndarray, info: dict) -> np.ndarray:
+def controller_policy(controller) -> Callable[[np.ndarray, dict], Command]:
+    """A quadpend controller (``reset``/``step``) as a policy for :func:`evaluate`: its measurement is
+    the observation, its reference (with the circle's extras) comes from ``info``; it returns the
+    controller's :class:`Command`, so its diagnostics are recorded too."""
+    def policy(obs: np.ndarray, info: dict) -> Command:
         if info["t_s"] == 0.0:
             controller.reset()
         meas = Measurement(info["t_s"], info["channels"], obs, info["valid"])
-        return controller.step(meas, ReferenceSample(info["t_s"], info["x_ref"])).u_N
+        return controller.step(meas, ReferenceSample(info["t_s"], info["x_ref"], info["reference_extras"]))
 
+    policy.controller = controller
     return policy
 
 
-for _id, _kw in (("quadpend/Balance-v0", {"scenario": "lqr_hover", "randomize": _BALANCE_RANGES}),
-                 ("quadpend/Track-v0", {"scenario": "paper/fig11_output_mpc"})):
+# the registered tasks pay 1 per step survived, so balancing beats an early fall for a learner
+_TASK_REWARD = {"Q": 1.0, "R": 0.1, "alive": 1.0}
+for _id, _kw in (("quadpend/Balance-v0", {"scenario": "lqr_hover", "randomize": _BALANCE_RANGES,
+                                          "reward_weights": _TASK_REWARD}),
+                 ("quadpend/Track-v0", {"scenario": "paper/fig11_output_mpc", "reward_weights": _TASK_REWARD})):
     if _id not in gym.registry:
         gym.register(_id, entry_point="quadpend.envs:QuadpendEnv", kwargs=_kw)
 

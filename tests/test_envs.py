@@ -18,7 +18,11 @@ VOLATILE = ("wall_time_s", "real_time_factor", "compute_ms", "deadline_misses")
 
 
 def _stable(m: dict) -> dict:
-    return {k: v for k, v in m.items() if k not in VOLATILE + ("source",)}
+    """The deterministic fields of a metrics document (timings vary run to run, also solve_ms)."""
+    out = {k: v for k, v in m.items() if k not in VOLATILE}
+    if "controller" in out:
+        out["controller"] = {k: v for k, v in out["controller"].items() if not k.endswith("_ms")}
+    return out
 
 
 def test_env_checker_passes():
@@ -61,15 +65,12 @@ def test_the_shipped_lqr_as_a_policy_reproduces_quadpend_run(tmp_path):
                      out=tmp_path / "env", record=True)
     assert res.status == "ok"
     assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)  # the same code path: bit for bit
-    scaled = E.evaluate(lambda obs, info: 2 * (E.controller_policy(ref.setup.controller)(obs, info) - res.setup.context.u_lower_N)
+    scaled = E.evaluate(lambda obs, info: 2 * (E.controller_policy(ref.setup.controller)(obs, info).u_N - res.setup.context.u_lower_N)
                         / (res.setup.context.u_upper_N - res.setup.context.u_lower_N) - 1, "lqr_hover")
     assert np.max(np.abs(scaled.trajectory.x_true - ref.trajectory.x_true)) < 1e-9  # through the [-1, 1] scaling
     cli_m = json.loads((tmp_path / "cli" / "lqr_hover.metrics.json").read_text())
     env_m = json.loads((tmp_path / "env" / "lqr_hover.metrics.json").read_text())
-    assert _stable(cli_m).keys() == _stable(env_m).keys()
-    for k in _stable(cli_m):
-        if k != "controller":  # the policy reports no diagnostics
-            assert json.dumps(cli_m[k]) == json.dumps(env_m[k]) or k == "message", k
+    assert json.dumps(_stable(cli_m)) == json.dumps(_stable(env_m))  # every deterministic field, same source
     assert (tmp_path / "env" / "lqr_hover.rrd").stat().st_size > 0
 
 
@@ -137,4 +138,98 @@ def test_rerun_render_writes_a_recording(tmp_path):
     assert {"/world/vehicle", "/states/true/x", "/states/true/r"} <= paths
     x = [v for c in store.stream().filter(is_static=False) if c.entity_path == "/states/true/x"
          for v in c.to_record_batch().column("Scalars:scalars").to_pylist()]
-    assert len(x) == 5 and x[-1][0] == pytest.approx(env.setup.plant.state()[quadpend.STATES.index("x")])
+    assert len(x) == 6 and x[-1][0]  # the reset and five steps == pytest.approx(env.setup.plant.state()[quadpend.STATES.index("x")])
+
+
+# ---- what an independent audit of the env broke (each now a test) ------------------------------
+def test_invalid_actions_raise_and_a_nan_policy_ends_evaluate_with_an_error():
+    env = E.QuadpendEnv("lqr_hover")
+    env.reset(seed=0)
+    for bad in (np.full(4, np.nan), np.zeros(3), np.zeros((1, 4)), None):
+        with pytest.raises((ValueError, TypeError)):
+            env.step(bad)
+    res = E.evaluate(lambda o, i: np.full(4, np.nan) if i["t_s"] >= 0.5 else np.zeros(4), "lqr_hover")
+    assert res.status == "error" and "not" in res.trajectory.message and res.trajectory.tc_s.size == 5
+
+
+def test_step_after_the_end_raises_and_a_start_beyond_a_bound_terminates_at_once():
+    env = E.QuadpendEnv({"timing": {"duration_s": 0.2}})
+    env.reset(seed=0)
+    env.step(env.hover_action)
+    *_, trunc, _ = env.step(env.hover_action)
+    assert trunc
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(env.hover_action)
+    env = E.QuadpendEnv("lqr_hover", overrides={"termination.max_abs": {"x": 0.1}})
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (16,) and info["status"] == "diverged"
+    _, _, term, trunc, _ = env.step(env.hover_action)
+    assert term and not trunc
+
+
+def test_unseeded_envs_get_their_own_noise():
+    a, b = E.QuadpendEnv("lqr_noisy_gusts"), E.QuadpendEnv("lqr_noisy_gusts")
+    assert not np.array_equal(a.reset()[0], b.reset()[0])
+
+
+def test_the_final_observation_is_measured_not_the_true_state():
+    env = E.QuadpendEnv("lqr_noisy_gusts", overrides={"timing.duration_s": 0.3})
+    env.reset(seed=0)
+    trunc = False
+    while not trunc:
+        obs, _, term, trunc, info = env.step(env.hover_action)
+        assert not term
+    assert not np.allclose(obs, env.setup.sensors.clean(info["x_true"]), atol=1e-6)
+
+
+def test_hover_action_is_zero_thrust_deviation_on_an_asymmetric_band():
+    env = E.QuadpendEnv("lqr_noisy_gusts")
+    env.reset(seed=0)
+    env.step(env.hover_action)
+    assert np.allclose(env.episode.u_app[0], 0.0, atol=1e-12) and not np.allclose(env.hover_action, 0.0)
+
+
+@pytest.mark.parametrize("name, duration", [("paper/fig14_adaptive_circle", 3.0), ("paper/fig11_output_mpc", 6.0)])
+def test_controller_policy_reproduces_simulate_with_its_diagnostics(name, duration):
+    over = {"timing.duration_s": duration}
+    ref = quadpend.simulate(name, overrides=over)
+    ctrl = quadpend.simulate(name, overrides=over).setup.controller  # a fresh controller of the same design
+    res = E.evaluate(E.controller_policy(ctrl), name, overrides=over)
+    assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)
+    assert _stable(res.metrics) == _stable(ref.metrics)  # the diagnostics too (d_hat metrics, expect verdict)
+    assert res.ok == ref.ok
+
+
+def test_the_registered_tasks_pay_for_balancing_not_for_falling():
+    def ret(policy_name):
+        env = gym.make("quadpend/Track-v0", overrides={"timing.duration_s": 6.0}).unwrapped
+        obs, info = env.reset(seed=0)
+        pol = E.controller_policy(quadpend.simulate("paper/fig11_output_mpc",
+                                                    overrides={"timing.duration_s": 0.1}).setup.controller)
+        total, done = 0.0, False
+        while not done:
+            u = pol(obs, info).u_N if policy_name == "mpc" else np.zeros(4)
+            obs, r, term, trunc, info = env.step_newtons(u)
+            total, done = total + r, term or trunc
+        return total, term
+
+    (mpc, mpc_fell), (zero, zero_fell) = ret("mpc"), ret("zero")
+    assert not mpc_fell and zero_fell and mpc > zero
+
+
+def test_rendering_needs_a_context_and_rerun_a_path():
+    with pytest.raises(ValueError, match="rerun_path"):
+        E.QuadpendEnv("lqr_hover", render_mode="rerun")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "PYOPENGL_PLATFORM")}
+    code = "import quadpend.envs as E; e = E.QuadpendEnv('lqr_hover', render_mode='rgb_array'); e.reset(seed=0); e.render()"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 1 and "MUJOCO_GL=egl" in out.stderr, out.stderr[-1000:]
+
+
+def test_reset_options_are_checked_and_an_observed_reference_is_appended():
+    env = E.QuadpendEnv("paper/fig14_adaptive_circle", observe_reference=True)
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options={"bad": 1})
+    obs, info = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape == (16 + 16 + 3,)
+    assert np.array_equal(obs[16:32], info["x_ref"])
