@@ -34,13 +34,11 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.overrides import apply_overrides, parse_path, set_path  # noqa: F401  (sweep axes are override paths)
-from quadpend.core import yamlio
-from quadpend.sim.scenario import ScenarioError, _fmt, load_scenario, read_text, scenario_from_dict
+from quadpend.sim.scenario import ScenarioError, _fmt, load_scenario, read_yaml, scenario_from_dict
 
 
 class RandomAxis(BaseModel):
@@ -110,12 +108,7 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     """Read a sweep spec and expand it into validated runs; errors are one-line ScenarioErrors."""
     src = str(path)
     p = Path(path)
-    text = read_text(p, src)
-    try:
-        data = yamlio.load(text) or {}
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}", mark.line + 1 if mark else None) from None
+    data, _ = read_yaml(p)
     if not isinstance(data, dict):
         raise ScenarioError(src, "", "a sweep spec must be a YAML mapping")
     try:

@@ -364,16 +364,22 @@ def read_text(p: Path, src: str) -> str:
         raise ScenarioError(src, "", f"cannot read: {e.strerror}") from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate one scenario file."""
-    p = Path(path)
+def read_yaml(path: str | Path) -> tuple[Any, str]:
+    """(data, text) of a scenario or sweep file, through :mod:`quadpend.core.yamlio` (empty: {});
+    errors are a :class:`ScenarioError` with the line."""
     src = str(path)
-    text = read_text(p, src)
+    text = read_text(Path(path), src)
     try:
         data = yamlio.load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}",
                             mark.line + 1 if mark else None) from None
-    return scenario_from_dict(data if data is not None else {}, src, text)
+    return (data if data is not None else {}), text
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate one scenario file."""
+    data, text = read_yaml(path)
+    return scenario_from_dict(data, str(path), text)
 
