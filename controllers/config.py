@@ -64,10 +64,14 @@ class HoverDesign(ControllerConfig):
                          "translating made aggressive tunings fall)")
 
 
+#: The longest prediction horizon, in control steps (the condensed QP has 4 N variables and N^2 blocks).
+MAX_HORIZON_STEPS = 500
+
+
 class PredictiveDesign(HoverDesign):
     """The fields every shipped MPC shares: horizon, terminal weight, QP backend."""
 
-    horizon: PositiveInt = Field(20, description="prediction horizon in control steps (see horizon_s)")
+    horizon: PositiveInt = Field(20, le=MAX_HORIZON_STEPS, description="prediction horizon in control steps (see horizon_s)")
     horizon_s: Optional[PositiveFloat] = Field(
         None, description="prediction horizon in seconds; overrides horizon: N = ceil(horizon_s / ctrl_dt_s)")
     terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(

@@ -89,10 +89,15 @@ def cost_design(cfg, model: LinearModel):
 
 def horizon_steps(cfg, ctrl_dt_s: float) -> int:
     """The prediction horizon in control steps: ``horizon_s`` (seconds) when given, else ``horizon``."""
+    from quadpend.controllers.config import MAX_HORIZON_STEPS
+
     horizon_s = getattr(cfg, "horizon_s", None)
     if horizon_s is None:
         return int(cfg.horizon)
-    return max(1, math.ceil(horizon_s / ctrl_dt_s - 1e-9))
+    n = math.ceil(horizon_s / ctrl_dt_s - 1e-9)
+    if n > MAX_HORIZON_STEPS:
+        raise ValueError(f"horizon_s = {horizon_s:g} s is {n} steps at {ctrl_dt_s:g} s; at most {MAX_HORIZON_STEPS}")
+    return max(1, n)
 
 
 def pad_states(W: np.ndarray, n: int) -> np.ndarray:

@@ -29,6 +29,9 @@ class ScenarioError(ValueError):
     """A scenario that cannot be loaded or built; ``str()`` is one line naming file, line and field."""
 
     def __init__(self, source: str, field: str, message: str, line: int | None = None):
+        message = " ".join(str(message).split())  # one line, whatever the cause printed (e.g. MuJoCo)
+        if len(message) > 500:
+            message = message[:497] + "..."
         self.source, self.field, self.message, self.line = source, field, message, line
         where = f"{source}:{line}" if line else source
         super().__init__(f"{where}: {field}: {message}" if field else f"{where}: {message}")
@@ -280,6 +283,9 @@ class Scenario(_Strict):
         if self.recording.rate_hz > physics_hz * (1 + 1e-9):
             raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} exceeds the physics rate "
                              f"{physics_hz:g} Hz (nothing happens between physics steps)")
+        if self.recording.rate_hz * self.timing.duration_s < 1.0:
+            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} records no sample after t = 0 in a "
+                             f"{self.timing.duration_s:g} s run")
         return max(1, round(physics_hz / self.recording.rate_hz))
 
     def with_overrides(self, **changes: Any) -> "Scenario":
@@ -379,7 +385,9 @@ def read_yaml(path: str | Path) -> tuple[Any, str]:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate one scenario file."""
+    """Read and validate one scenario file (an empty one is an error: it would run a do-nothing default)."""
     data, text = read_yaml(path)
+    if data == {}:
+        raise ScenarioError(str(path), "", "empty scenario (give at least a name, a controller or an x0)")
     return scenario_from_dict(data, str(path), text)
 

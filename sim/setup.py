@@ -19,6 +19,10 @@ from quadpend.plant.sensors import SensorSuite
 from quadpend.sim.scenario import Scenario, ScenarioError
 
 
+#: The most physics steps one run may take: its trajectory keeps every step (~300 bytes each).
+MAX_PHYSICS_STEPS = 10_000_000
+
+
 @dataclass
 class Setup:
     """Everything built from one scenario, ready to :func:`run`."""
@@ -99,6 +103,11 @@ def build(scn: Scenario, source: str = "<scenario>", controller=None) -> Setup:
         spc = scn.steps_per_ctrl(params.timestep_s)
     except ValueError as e:
         raise ScenarioError(source, "timing.ctrl_dt_s", str(e)) from None
+    n_steps = round(scn.timing.duration_s / scn.timing.ctrl_dt_s) * spc
+    if n_steps > MAX_PHYSICS_STEPS:
+        raise ScenarioError(source, "timing.duration_s",
+                            f"{n_steps:.3g} physics steps ({scn.timing.duration_s:g} s at {params.timestep_s:g} s); "
+                            f"at most {MAX_PHYSICS_STEPS:.0e} per run (the trajectory keeps every step)")
     try:
         spr = scn.steps_per_record(params.timestep_s)
     except ValueError as e:
@@ -114,7 +123,10 @@ def build(scn: Scenario, source: str = "<scenario>", controller=None) -> Setup:
     circle = scn.references.circle
     if circle is not None:
         x0, u_initial = _check_circle(scn, params, source, x0)
-    plant = Plant(params)
+    try:
+        plant = Plant(params)
+    except ValueError as e:  # MuJoCo's compiler rejects the model (e.g. a mass below mjMINVAL)
+        raise ScenarioError(source, "model.overrides", f"MuJoCo cannot compile the model: {e}") from None
     try:
         plant.map.to_mujoco(x0)
     except ValueError as e:
