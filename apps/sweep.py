@@ -34,11 +34,11 @@ from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.overrides import apply_overrides, parse_path, set_path  # noqa: F401  (sweep axes are override paths)
-from quadpend.sim.scenario import ScenarioError, _fmt, load_scenario, read_yaml, scenario_from_dict
+from quadpend.sim.scenario import ScenarioError, load_scenario, read_yaml, scenario_from_dict, validate_mapping
 
 
 class RandomAxis(BaseModel):
@@ -108,14 +108,8 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     """Read a sweep spec and expand it into validated runs; errors are one-line ScenarioErrors."""
     src = str(path)
     p = Path(path)
-    data, _ = read_yaml(p)
-    if not isinstance(data, dict):
-        raise ScenarioError(src, "", "a sweep spec must be a YAML mapping")
-    try:
-        spec = SweepSpec.model_validate(data)
-    except ValidationError as e:
-        err = e.errors()[0]
-        raise ScenarioError(src, _fmt(tuple(err["loc"])), err["msg"].removeprefix("Value error, ")) from None
+    data, text = read_yaml(p)
+    spec = validate_mapping(SweepSpec, data, src, text, "sweep spec")
     if isinstance(spec.base, str):
         base_path = Path(spec.base)
         if not base_path.is_absolute() and (p.parent / base_path).exists():

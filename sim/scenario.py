@@ -341,18 +341,23 @@ def _fmt(path: tuple) -> str:
     return s
 
 
-def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None = None) -> Scenario:
-    """Validate a mapping into a :class:`Scenario`; errors become one-line :class:`ScenarioError`."""
+def validate_mapping(model, data: Any, source: str, text: str | None = None, what: str = "scenario"):
+    """``model.model_validate(data)``; the first error becomes a one-line :class:`ScenarioError`
+    naming the field and, given the file's ``text``, its line."""
     if not isinstance(data, dict):
-        raise ScenarioError(source, "", "a scenario must be a YAML mapping")
+        raise ScenarioError(source, "", f"a {what} must be a YAML mapping")
     try:
-        scn = Scenario.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as e:
         err = e.errors()[0]
         path = _clean_loc(tuple(err["loc"]), data)
         line = _line_map(text).get(path) if text else None
-        msg = err["msg"].removeprefix("Value error, ")
-        raise ScenarioError(source, _fmt(path), msg, line) from None
+        raise ScenarioError(source, _fmt(path), err["msg"].removeprefix("Value error, "), line) from None
+
+
+def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None = None) -> Scenario:
+    """Validate a mapping into a :class:`Scenario`; errors become one-line :class:`ScenarioError`."""
+    scn = validate_mapping(Scenario, data, source, text)
     if not scn.name:
         scn = scn.model_copy(update={"name": Path(source).stem if source != "<scenario>" else "scenario"})
     return scn

@@ -237,3 +237,9 @@ def test_retry_errors_reruns_only_the_error_rows(tmp_path):
     assert "0 already done, 2 to run" in first.stdout and "1 already done, 1 to run" in again.stdout
     rows = Results(tmp_path / "sw" / "retry").rows
     assert sorted(r["status"] for r in rows) == ["error", "ok"]
+
+
+def test_a_bad_sweep_key_names_its_line(tmp_path):
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text("name: s\nbase: lqr_hover\ngrid:\n  x0.r: [0.01]\nrepeats: 2\n")
+    _exit2(cli("sweep", str(spec), "--out", str(tmp_path / "sw")), "sweep.yaml:5", "repeats")
