@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
-from quadpend.sim.overrides import apply_overrides, parse_path, set_path  # noqa: F401  (sweep axes are override paths)
+from quadpend.sim.overrides import apply_overrides
 from quadpend.sim.scenario import ScenarioError, load_scenario, read_yaml, scenario_from_dict, validate_mapping
 
 

@@ -105,7 +105,8 @@ def _load_builtins() -> None:
             importlib.import_module(mod)
 
 
-def _by_factory(obj) -> Entry | None:
+def entry_of(obj) -> Entry | None:
+    """The entry whose factory is ``obj`` (a registered class or function), or None."""
     return next((e for e in REGISTRY.values() if e.factory is obj), None)
 
 
@@ -154,7 +155,7 @@ def _import_ref(ref: str) -> Entry:
     obj: Any = module
     for part in attr.split("."):
         obj = getattr(obj, part, None)
-    entry = REGISTRY.get(ref) or (_by_factory(obj) if obj is not None else None)
+    entry = REGISTRY.get(ref) or (entry_of(obj) if obj is not None else None)
     if entry is None:
         raise UnknownControllerError(f"controller {ref!r}: {'no such name' if obj is None else 'not registered'} "
                                      f"in {mod_name} (decorate it with @quadpend.register(config=...))")
@@ -174,7 +175,7 @@ def _load_entry_points() -> None:
         except Exception as e:  # noqa: BLE001
             _entry_point_errors[ep.name] = f"its entry point {ep.value!r} failed to load: {type(e).__name__}: {e}"
             continue
-        entry = _by_factory(obj)
+        entry = entry_of(obj)
         if entry is None:
             _entry_point_errors[ep.name] = f"its entry point {ep.value!r} is not a registered controller"
         elif ep.name not in REGISTRY:

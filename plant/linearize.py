@@ -10,8 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from quadpend.plant.mapping import StateMap
-from quadpend.plant.model import XFRC_FORCE, compile_model, thrust_actuator_ids
+from quadpend.plant.plant import Plant
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.core.numerics import jacobians
 from quadpend.core.params import QuadParams
@@ -22,21 +21,13 @@ class MujocoDerivative:
 
     def __init__(self, params: QuadParams):
         self.params = params
-        self.model = compile_model(params)
-        self.data = mujoco.MjData(self.model)
-        self.map = StateMap(self.model, params.pendulum_length_m)
-        self.act_ids = thrust_actuator_ids(self.model)
-        self.vehicle_id = self.model.body("vehicle").id
+        self.plant = Plant(params)  # its own MjData: setting states here never touches a running plant
+        self.model, self.data, self.map = self.plant.model, self.plant.data, self.plant.map
 
     def _set(self, x: np.ndarray, thrust_N: np.ndarray, force_W: np.ndarray | None) -> None:
-        d = self.data
-        mujoco.mj_resetData(self.model, d)
-        d.qpos[:], d.qvel[:] = self.map.to_mujoco(x)
-        d.ctrl[self.act_ids] = thrust_N
-        if self.model.na:
-            d.act[:] = d.ctrl  # steady-state motors
+        self.plant.reset(x, thrust_N)  # motors in steady state at thrust_N, no wrench
         if force_W is not None:
-            d.xfrc_applied[self.vehicle_id, XFRC_FORCE] = force_W
+            self.plant.set_wrench(force_W)
 
     def derivative(self, x: np.ndarray, thrust_N: np.ndarray, force_W: np.ndarray | None = None,
                    h: float = 1e-6) -> np.ndarray:

@@ -45,7 +45,8 @@ from quadpend.sim.runner import Episode
 from quadpend.sim.score import score
 from quadpend.sim.setup import build
 
-_BALANCE_RANGES = {"r": (-0.02, 0.02), "s": (-0.02, 0.02), "x": (-0.2, 0.2), "y": (-0.2, 0.2),
+#: The randomised start of ``quadpend/Balance-v0``: uniform offsets added to lqr_hover's x0 (m, rad).
+BALANCE_RANGES = {"r": (-0.02, 0.02), "s": (-0.02, 0.02), "x": (-0.2, 0.2), "y": (-0.2, 0.2),
                    "beta": (-0.05, 0.05), "gamma": (-0.05, 0.05)}
 
 
@@ -202,12 +203,12 @@ class QuadpendEnv(gym.Env):
         self._over = terminated or truncated
         if self.render_mode == "rerun":
             self.render()
-        return self._observation(obs), reward, terminated, truncated, self._info()
+        return self._observation(obs), reward, terminated, truncated, self._info(x)
 
-    def _info(self) -> dict:
+    def _info(self, x_true: np.ndarray | None = None) -> dict:
         ep = self.episode
         k = max(ep.k - 1, 0)
-        return {"x_true": self.setup.plant.state(), "x_ref": self._ref.x_ref.copy(),
+        return {"x_true": self.setup.plant.state() if x_true is None else x_true, "x_ref": self._ref.x_ref.copy(),
                 "reference_extras": dict(self._ref.extras), "t_s": ep.k * self.scenario.timing.ctrl_dt_s,
                 "u_applied_N": ep.u_app[k].copy(), "valid": ep.valid[min(ep.k, ep.K - 1)].copy(),
                 "channels": self.channels, "status": ep.status, "message": ep.message}
@@ -331,7 +332,7 @@ def controller_policy(controller) -> Callable[[np.ndarray, dict], Command]:
 
 # the registered tasks pay 1 per step survived, so balancing beats an early fall for a learner
 _TASK_REWARD = {"Q": 1.0, "R": 0.1, "alive": 1.0}
-for _id, _kw in (("quadpend/Balance-v0", {"scenario": "lqr_hover", "randomize": _BALANCE_RANGES,
+for _id, _kw in (("quadpend/Balance-v0", {"scenario": "lqr_hover", "randomize": BALANCE_RANGES,
                                           "reward_weights": _TASK_REWARD}),
                  ("quadpend/Track-v0", {"scenario": "paper/fig11_output_mpc", "reward_weights": _TASK_REWARD})):
     if _id not in gym.registry:

@@ -78,7 +78,7 @@ def _as_config(controller) -> ControllerConfig | dict | None:
     if isinstance(controller, str):
         return {"type": controller}
     if isinstance(controller, type):
-        entry = next((e for e in registry.REGISTRY.values() if e.factory is controller), None)
+        entry = registry.entry_of(controller)
         if entry is None:
             raise TypeError(f"controller={controller.__name__}: a class must be registered with @quadpend.register "
                             "(or pass an instance, or a factory f(DesignContext))")
