@@ -233,3 +233,26 @@ def test_reset_options_are_checked_and_an_observed_reference_is_appended():
     obs, info = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape == (16 + 16 + 3,)
     assert np.array_equal(obs[16:32], info["x_ref"])
+
+
+# ---- where a user points the env next: rate, latency, motor lag, preset, heading, noise, seed --------
+ENVELOPE = [
+    ("lqr, 50 Hz, latency 2, 15 ms lag, physical", {"model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}},
+                                                    "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.02, "latency_steps": 2},
+                                                    "controller": {"type": "lqr"}}),
+    ("mpc at a 2.5 rad heading, 20 Hz", {"timing": {"duration_s": 2.0, "ctrl_dt_s": 0.05}, "x0": {"alpha": 2.5, "x": 0.1, "r": 0.01},
+                                         "references": {"setpoints": [{"at_s": 0.0, "alpha": 2.5}]},
+                                         "controller": {"type": "mpc", "horizon": 10}, "constraints": {"r": 0.25}}),
+    ("lqr, noisy gusts, 100 Hz recording", {"timing": {"duration_s": 2.0}, "seed": 7, "recording": {"rate_hz": 100.0},
+                                            "sensors": {"noise_std": 0.001},
+                                            "disturbances": [{"type": "gust", "std_N": {"x": 0.02, "y": 0.02}}]}),
+]
+
+
+@pytest.mark.parametrize("label, scn", ENVELOPE, ids=[e[0] for e in ENVELOPE])
+def test_controller_policy_reproduces_simulate_off_the_shipped_scenarios(label, scn):
+    ref = quadpend.simulate(scn)
+    res = E.evaluate(E.controller_policy(quadpend.simulate(scn).setup.controller), scn)
+    assert ref.status == res.status == "ok", (ref.trajectory.message, res.trajectory.message)
+    assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)
+    assert _stable(res.metrics) == _stable(ref.metrics)
