@@ -9,6 +9,7 @@ from collections import deque
 
 import mujoco
 import numpy as np
+from mujoco import rollout as mj_rollout
 
 from quadpend.core.interface import declared_diagnostics, diagnostic_key_problem
 from quadpend.core.layout import INPUTS, STATES
@@ -18,6 +19,10 @@ from quadpend.sim.trajectory import Trajectory
 
 #: R[2, 2] in MuJoCo's row-major ``xmat`` (9,) of a body: for the pendulum, the cosine of its tilt from vertical
 XMAT_ZZ = 8
+BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: the shortest run of physics steps with constant inputs that one ``mujoco.rollout`` call takes (shorter
+#: runs, e.g. under turbulence that changes every step, are stepped in a Python loop: cheaper there)
+ROLLOUT_MIN_STEPS = 4
 
 
 class Episode:
@@ -41,10 +46,17 @@ class Episode:
         nq, nv = plant.model.nq, plant.model.nv
         ny, nx, nu = len(setup.sensors.names), STATES.size, INPUTS.size
         self.nx, self.nu = nx, nu
-        # (qpos, qvel) of every physics step, written by one mj_getState call per step (cheaper than two
-        # array copies: the per-step loop costs ~5 % over stepping in chunks)
-        self.qstate = np.empty((T, nq + nv))
-        self._spec_qv = int(mujoco.mjtState.mjSTATE_QPOS) | int(mujoco.mjtState.mjSTATE_QVEL)
+        # MuJoCo's full physics state (time, qpos, qvel, act, ...) of every physics step: a run of steps
+        # with constant inputs is stepped in C by one mujoco.rollout call that writes these rows
+        self._spec_full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        self.full = np.empty((T, mujoco.mj_stateSize(plant.model, self._spec_full)))
+        self._q = slice(1, 1 + nq)  # qpos and qvel columns (after time: mjSTATE_TIME is the first bit)
+        self._v = slice(1 + nq, 1 + nq + nv)
+        # a rollout's inputs per step: the rotor commands and the applied wrench
+        self._spec_in = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+        self._inputs = np.empty((1, self.spc, mujoco.mj_stateSize(plant.model, self._spec_in)))
+        self._rollout = mj_rollout.Rollout(nthread=0)  # in this thread, no pool
+        self._warnings = plant.data.warning.number  # a live view of MuJoCo's warning counters
         self.force, self.torque = np.zeros((T, 3)), np.zeros((T, 3))
         self.Y, self.valid = np.full((self.K, ny), np.nan), np.zeros((self.K, ny), bool)
         self.x_ref, self.x_hat = np.full((self.K, nx), np.nan), np.full((self.K, nx), np.nan)
@@ -80,7 +92,8 @@ class Episode:
         setup.faults.reset()
         if setup.faults.actuator:
             plant.set_thrust_gain(np.ones(INPUTS.size))
-        mujoco.mj_getState(plant.model, plant.data, self.qstate[0], self._spec_qv)
+        mujoco.mj_getState(plant.model, plant.data, self.full[0], self._spec_full)
+        self._python_steps = False  # after a MuJoCo warning, steps are taken one by one in Python
         self.k, self.n_rec = 0, 1
         self.status, self.message = "ok", ""
         self.infos = []
@@ -153,11 +166,11 @@ class Episode:
         self._u_last = ua
         self.u_app[k] = ua
         plant = self.setup.plant
-        model, data, qstate, spec = plant.model, plant.data, self.qstate, self._spec_qv
         dist, force, torque = self.setup.disturbances, self.force, self.torque
         disturbed, F, Tq, change = dist.active, self._F, self._Tq, self._change
-        v_W = data.qvel[plant.map.v_lin_W]  # a live view: the vehicle's velocity, world frame, m/s
+        v_W = plant.data.qvel[plant.map.v_lin_W]  # a live view: the vehicle's velocity, world frame, m/s
         faulty, n0 = bool(faults.actuator), k * spc
+        end = fault_change = n0 + spc
         if faulty:  # what the rotors make from this command (a rotor fault acts per physics step)
             ctrl, gain, self.thrust[k] = faults.actuation(n0, thrust)
             plant.set_thrust_gain(gain)
@@ -166,38 +179,63 @@ class Episode:
         else:
             self.thrust[k] = thrust * self.rotor_gain
             plant.set_thrust(thrust)
-        get_state, mj_step = mujoco.mj_getState, mujoco.mj_step  # (Plant.step's keyword call costs ~1 us more per step)
-        # physics steps k*spc .. (k+1)*spc - 1; disturbances and faults are evaluated per physics step
-        # (integer counter, never per record sample) and the true state is kept at every step, so
-        # neither the physics nor the metrics depend on the recording rate (the recorder decimates)
-        for n in range(n0, n0 + spc):
-            if disturbed:
-                if n >= change:
-                    F, Tq, change = dist.segment(n, v_W)
-                    plant.set_wrench(F, Tq)
-                force[n], torque[n] = F, Tq
+        # physics steps k*spc .. (k+1)*spc - 1, in runs over which the inputs are constant: disturbances
+        # and faults are evaluated per physics step (integer counter, never per record sample) and the
+        # true state is kept at every step, so neither the physics nor the metrics depend on the
+        # recording rate (the recorder decimates)
+        n = n0
+        while n < end:
+            if disturbed and n >= change:
+                F, Tq, change = dist.segment(n, v_W)
+                plant.set_wrench(F, Tq)
             if faulty and n >= fault_change:
                 ctrl, gain, _ = faults.actuation(n, self.hover + ua)
                 plant.set_thrust(ctrl)
                 plant.set_thrust_gain(gain)
                 fault_change = faults.next_change(n)
-            mj_step(model, data)
-            get_state(model, data, qstate[n + 1], spec)
+            stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
+            if disturbed:
+                force[n:stop], torque[n:stop] = F, Tq
+            self._advance(n, stop)
+            n = stop
         self._F, self._Tq, self._change = F, Tq, change
         self.n_rec = (k + 1) * spc + 1
         self.k = k + 1
-        if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number or not np.all(np.isfinite(data.qacc)):
+        data = plant.data
+        if self._warnings[BADQACC] or not np.all(np.isfinite(data.qacc)):
             self.end("diverged", f"MuJoCo reported bad accelerations at t = {data.time:.2f} s")
         elif data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall:
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
                              f"at t = {data.time:.2f} s")
 
+    def _advance(self, n: int, stop: int) -> None:
+        """Physics steps ``n .. stop-1`` with the inputs now set in MuJoCo's data (``full[n]`` is its
+        state): one rollout call in C for a run of at least ``ROLLOUT_MIN_STEPS`` steps, else a loop of
+        ``mj_step`` (bit-identical: both take the same ``mj_step`` calls from the same state)."""
+        model, data, full = self.setup.plant.model, self.setup.plant.data, self.full
+        if stop - n >= ROLLOUT_MIN_STEPS and not self._python_steps:
+            inputs = self._inputs[:, : stop - n]
+            mujoco.mj_getState(model, data, inputs[0, 0], self._spec_in)
+            inputs[0, 1:] = inputs[0, 0]
+            self._rollout.rollout([model], [data], full[n : n + 1], inputs, control_spec=self._spec_in,
+                                  skip_checks=True, nstep=stop - n, state=full[None, n + 1 : stop + 1])
+            if not self._warnings.any():
+                return
+            # a rollout clears MuJoCo's warning counters and stops stepping at a warning: from here on,
+            # one step at a time, as MuJoCo alone would (the run ends as diverged after this period)
+            self._python_steps = True
+            mujoco.mj_setState(model, data, full[n], self._spec_full)
+        get_state, mj_step, spec = mujoco.mj_getState, mujoco.mj_step, self._spec_full
+        for i in range(n, stop):
+            mj_step(model, data)
+            get_state(model, data, full[i + 1], spec)
+
     def trajectory(self) -> Trajectory:
         """The arrays of what was simulated so far (physics steps ``0..n_rec-1``, control steps ``0..k-1``)."""
         setup, plant, scn = self.setup, self.setup.plant, self.setup.scenario
         nq, n_rec, k_done = plant.model.nq, self.n_rec, self.k
-        qpos = np.ascontiguousarray(self.qstate[:n_rec, :nq])
-        qvel = np.ascontiguousarray(self.qstate[:n_rec, nq:])
+        qpos = np.ascontiguousarray(self.full[:n_rec, self._q])
+        qvel = np.ascontiguousarray(self.full[:n_rec, self._v])
         sl = slice(0, k_done)
         info, bad = _stack_info(self.infos[:k_done], k_done)
         status, message = self.status, self.message

@@ -94,23 +94,52 @@ def test_command_is_clipped_and_both_are_logged():
     assert m["saturated_fraction"] > 0
 
 
-def test_zero_order_hold_over_substeps(monkeypatch):
-    """Between control instants the thrust is constant: MuJoCo's ctrl equals the held command."""
-    scn = scenario_from_dict({"x0": {"r": 0.02}, "timing": {"duration_s": 0.3}})
-    setup = build(scn)
-    seen = []
-    orig = mujoco.mj_step
-
-    def spy(m, d, nstep=1):
-        seen.append((d.time, d.ctrl.copy(), nstep))
-        orig(m, d, nstep=nstep)
-
-    monkeypatch.setattr(mujoco, "mj_step", spy)  # the runner calls MuJoCo's step itself
+def test_zero_order_hold_over_substeps():
+    """Between control instants the thrust is constant: replaying each control period by hand in
+    MuJoCo (its state at the control instant, the held thrust, one mj_step at a time) gives every
+    physics step of the trajectory bit for bit, with MuJoCo's ctrl equal to the held command."""
+    setup = build(scenario_from_dict({"x0": {"r": 0.02}, "timing": {"duration_s": 0.3}}))
     tr = run(setup)
-    # one physics step at a time (the trajectory keeps every step), steps_per_ctrl of them per command
-    assert [n for _, _, n in seen] == [1] * len(seen) and len(seen) == setup.n_ctrl * setup.steps_per_ctrl
-    for j, (t, ctrl, _) in enumerate(seen):
-        np.testing.assert_array_equal(ctrl, tr.thrust_N[j // setup.steps_per_ctrl])
+    m, spc = setup.plant.model, setup.steps_per_ctrl
+    d = mujoco.MjData(m)
+    assert tr.qpos.shape[0] == setup.n_ctrl * spc + 1
+    for k in range(setup.n_ctrl):
+        n0 = k * spc
+        d.qpos[:], d.qvel[:] = tr.qpos[n0], tr.qvel[n0]
+        d.ctrl[:] = tr.thrust_N[k]
+        d.time = tr.t_s[n0]
+        for n in range(n0, n0 + spc):
+            mujoco.mj_step(m, d)
+            np.testing.assert_array_equal(d.ctrl, tr.thrust_N[k])
+            np.testing.assert_array_equal(d.qpos, tr.qpos[n + 1])
+            np.testing.assert_array_equal(d.qvel, tr.qvel[n + 1])
+
+
+@pytest.mark.parametrize("case", ["faults_and_wind", "mujoco_warning"])
+def test_rollout_runs_equal_single_steps(monkeypatch, case):
+    """Runs of constant-input physics steps go to MuJoCo's rollout in C, short runs (turbulence that
+    changes every step, a fault onset between control instants) step in Python: the trajectory is
+    bit-identical to stepping every physics step in Python, also when MuJoCo warns mid-period (a
+    rollout stops at a warning; the runner then steps that period one by one)."""
+    import quadpend.sim.runner as runner
+    if case == "faults_and_wind":
+        d = {"model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}}, "seed": 4,
+             "timing": {"duration_s": 3.0, "ctrl_dt_s": 0.02, "latency_steps": 1}, "x0": {"alpha": 0.7, "r": 0.01},
+             "faults": [{"type": "rotor_loss", "rotor": 2, "effectiveness": 0.9, "at_s": 1.0},
+                        {"type": "thrust_bias", "rotor": 3, "bias_N": 0.05, "at_s": 1.003, "until_s": 1.5}],
+             "disturbances": [{"type": "step", "force_N": {"x": 0.2}, "at_s": 0.507, "until_s": 2.011},
+                              {"type": "gust", "std_N": {"y": 0.05}, "tau_s": 0.5, "start_s": 2.2}]}
+    else:  # a 1e12 N push makes MuJoCo's accelerations blow up 3 steps into a period
+        d = {"x0": {"r": 0.01}, "timing": {"duration_s": 2.0},
+             "disturbances": [{"type": "step", "force_N": {"x": 1e12}, "at_s": 1.006, "until_s": 1.02}]}
+    fast = run(build(scenario_from_dict(d)))
+    monkeypatch.setattr(runner, "ROLLOUT_MIN_STEPS", 10**9)
+    slow = run(build(scenario_from_dict(d)))
+    assert fast.status == slow.status and fast.message == slow.message
+    assert fast.status == ("ok" if case == "faults_and_wind" else "diverged"), fast.message
+    for a, b in [(fast.qpos, slow.qpos), (fast.qvel, slow.qvel), (fast.u_applied_N, slow.u_applied_N),
+                 (fast.force_W, slow.force_W)]:
+        np.testing.assert_array_equal(a, b)
 
 
 def test_latency_delays_the_command():
