@@ -1,7 +1,12 @@
-"""Real-time factor of a 20 s LQR episode, with and without recording (issue 3).
+"""Real-time factor of 20 s episodes against MuJoCo alone (issues 3 and 17).
 
-Baseline, measured in the same run: MuJoCo stepping the same 10,000 physics steps with nothing else
-(the ceiling for any closed loop). Prints medians over repeats and ratios against the baseline.
+Baseline, measured in the same run, interleaved with every case: MuJoCo stepping the same 10,000
+RK4 physics steps with nothing else (``mj_step(nstep=...)``, the ceiling for any closed loop). Cases:
+the LQR episode (``run`` only; then with its metrics; then with the ``.rrd`` recording), and a 20 s
+regulation-MPC episode with metrics and recording. Times are medians over repeats, in wall time and
+in the thread's CPU time (``time.thread_time``: on a shared machine the wall time adds descheduling,
+the CPU time does not). Goals (issue 17): the LQR episode without recording within 1.1x of the
+physics alone; the MPC episode with recording at >= 400x real time.
 
     python benchmarks/bench_closed_loop.py [--repeats 7]
 """
@@ -9,6 +14,8 @@ Baseline, measured in the same run: MuJoCo stepping the same 10,000 physics step
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import statistics
 import tempfile
 import time
@@ -17,56 +24,74 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from quadpend.pipeline import build, run
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
-from quadpend.pipeline import build, run
 from quadpend.sim.scenario import scenario_from_dict
 
-EPISODE = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
+LQR = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
+MPC = {"name": "bench_mpc", "timing": {"duration_s": 20.0},
+       "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2},
+       "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
+       "controller": {"type": "mpc"}}
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
 
 
-def physics_only(setup) -> float:
+def physics_only(setup) -> None:
     plant = setup.plant
     plant.reset(setup.x0)
     plant.set_thrust(np.full(4, setup.params.hover_thrust_N))
-    t = time.perf_counter()
-    for _ in range(setup.n_ctrl * setup.steps_per_ctrl // setup.steps_per_record):
-        mujoco.mj_step(plant.model, plant.data, nstep=setup.steps_per_record)
-    return time.perf_counter() - t
+    mujoco.mj_step(plant.model, plant.data, nstep=setup.n_ctrl * setup.steps_per_ctrl)
 
 
-def episode(setup, record_dir: Path | None) -> float:
-    t = time.perf_counter()
+def episode(setup, metrics: bool, record_dir: Path | None) -> None:
     tr = run(setup)
-    m = compute_metrics(tr)
+    assert tr.status == "ok", tr.message
+    if metrics or record_dir is not None:
+        m = compute_metrics(tr)
     if record_dir is not None:
-        save_recording(record_dir / "bench.rrd", tr, "bench", m, setup.geometry)
-    assert tr.status == "ok"
-    return time.perf_counter() - t
+        save_recording(record_dir / f"{setup.scenario.name}.rrd", tr, setup.scenario.name, m, setup.geometry)
+
+
+def timed(fn) -> dict[str, float]:
+    t = {k: c() for k, c in CLOCKS.items()}
+    fn()
+    return {k: c() - t[k] for k, c in CLOCKS.items()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
-    setup = build(scenario_from_dict(EPISODE))
-    sim_s = EPISODE["timing"]["duration_s"]
-    episode(setup, None)  # warm up imports and caches
-    res = {"physics only (baseline)": [], "closed loop, no recording": [], "closed loop + .rrd": []}
+    lqr, mpc = build(scenario_from_dict(LQR)), build(scenario_from_dict(MPC))
+    sim_s = LQR["timing"]["duration_s"]
     with tempfile.TemporaryDirectory() as d:
-        for _ in range(a.repeats):
-            res["physics only (baseline)"].append(physics_only(setup))
-            res["closed loop, no recording"].append(episode(setup, None))
-            res["closed loop + .rrd"].append(episode(setup, Path(d)))
-    base = statistics.median(res["physics only (baseline)"])
-    goals = {"closed loop, no recording": 200, "closed loop + .rrd": 100}
-    print(f"20 s LQR episode, {a.repeats} repeats, medians (real-time factor = simulated / wall time)")
-    print(f"{'case':28s} {'wall [ms]':>10s} {'RTF':>7s} {'vs baseline':>12s} {'goal':>6s}")
-    for k, v in res.items():
-        med = statistics.median(v)
+        out = Path(d)
+        cases = {
+            "physics only (baseline)": lambda: physics_only(lqr),
+            "LQR, run only": lambda: episode(lqr, False, None),
+            "LQR, run + metrics": lambda: episode(lqr, True, None),
+            "LQR, run + metrics + .rrd": lambda: episode(lqr, True, out),
+            "MPC, run + metrics + .rrd": lambda: episode(mpc, True, out),
+        }
+        for fn in cases.values():  # warm up imports and caches
+            fn()
+        res = {k: [] for k in cases}
+        for _ in range(a.repeats):  # interleaved: a busy machine shows up in every case
+            for k, fn in cases.items():
+                res[k].append(timed(fn))
+    med = {k: {c: statistics.median(r[c] for r in v) for c in CLOCKS} for k, v in res.items()}
+    base = med["physics only (baseline)"]
+    goals = {"LQR, run only": ("<= 1.1x physics", lambda m: m["cpu"] / base["cpu"] <= 1.1),
+             "MPC, run + metrics + .rrd": (">= 400x real time", lambda m: sim_s / m["wall"] >= 400)}
+    print(f"20 s episodes, {a.repeats} interleaved repeats, medians; {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+    print(f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s}  goal")
+    for k, m in med.items():
         goal = goals.get(k)
-        flag = "" if goal is None else (f">= {goal}" + (" ok" if sim_s / med >= goal else " MISS"))
-        print(f"{k:28s} {med*1e3:10.1f} {sim_s/med:7.0f} {med/base:11.2f}x {flag:>6s}")
+        flag = "" if goal is None else f"{goal[0]}: {'met' if goal[1](m) else 'MISSED'}"
+        print(f"{k:28s} {m['wall'] * 1e3:10.1f} {m['cpu'] * 1e3:9.1f} {sim_s / m['wall']:8.0f}x "
+              f"{m['cpu'] / base['cpu']:16.2f}x  {flag}")
 
 
 if __name__ == "__main__":

@@ -231,9 +231,9 @@ def _physics_only(setup) -> float:
     plant.reset(setup.x0)
     plant.set_thrust(np.full(4, setup.params.hover_thrust_N))
     n = setup.n_ctrl * setup.steps_per_ctrl
-    t = time.perf_counter()
+    t = time.thread_time()
     mujoco.mj_step(plant.model, plant.data, nstep=n)
-    return time.perf_counter() - t
+    return time.thread_time() - t
 
 
 def speed_table(repeats: int) -> None:
@@ -242,7 +242,9 @@ def speed_table(repeats: int) -> None:
            "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
            "controller": {"type": "mpc"}}
     lqr = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
-    print(f"\nSpeed, 20 s episodes, medians of {repeats} (real-time factor = simulated / wall time); goals: "
+    print(f"\nSpeed, 20 s episodes, medians of {repeats} (physics alone and LQR: the thread's CPU time, which a "
+          f"shared machine's descheduling does not inflate; MPC + .rrd: wall time); real-time factor = simulated "
+          f"/ measured time; goals: "
           f"MPC + .rrd >= 400x, LQR without recording <= 1.1x the physics alone")
     print(f"{'integrator':12s} {'dt':>6s} {'physics alone':>14s} {'LQR, no rec':>12s} {'LQR/physics':>12s} "
           f"{'MPC + .rrd':>11s}")
@@ -258,10 +260,10 @@ def speed_table(repeats: int) -> None:
                 base, w_lqr, w_mpc = [], [], []
                 for _ in range(repeats):  # interleaved, so a busy machine shows up in all three
                     base.append(_physics_only(s_lqr))
-                    t = time.perf_counter()
+                    t = time.thread_time()
                     run(s_lqr)
-                    w_lqr.append(time.perf_counter() - t)
-                    t = time.perf_counter()
+                    w_lqr.append(time.thread_time() - t)
+                    t = time.perf_counter()  # wall time: the recording is written by rerun's own threads
                     tr = run(s_mpc)
                     save_recording(Path(tmp) / "b.rrd", tr, "bench", compute_metrics(tr), geometry)
                     w_mpc.append(time.perf_counter() - t)

@@ -13,15 +13,17 @@ import numpy as np
 
 from quadpend.core.layout import STATES
 from quadpend.core.rotations import (
-    euler_from_matrix,
     euler_rate_matrix,
     matrix_from_euler,
     matrix_to_quat,
-    quat_to_matrix,
     swing_from_z,
 )
 
 _I = {n: STATES.index(n) for n in STATES.names}
+_R, _RDOT, _S, _SDOT, _X, _Y, _Z, _XDOT, _YDOT, _ZDOT = STATES.indices(
+    ["r", "rdot", "s", "sdot", "x", "y", "z", "xdot", "ydot", "zdot"])
+_ALPHA, _BETA, _GAMMA, _ALPHADOT, _BETADOT, _GAMMADOT = STATES.indices(
+    ["alpha", "beta", "gamma", "alphadot", "betadot", "gammadot"])
 
 
 class StateMap:
@@ -45,27 +47,11 @@ class StateMap:
     # ---- MuJoCo -> 16-state --------------------------------------------------------------
     def to_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """16-state from ``qpos`` (nq,) and ``qvel`` (nv,) (free joint: world linear, body angular velocity;
-        ball joint: child-frame angular velocity). Scalar code: this runs every control step."""
-        R_WB = quat_to_matrix(qpos[self.q_quat_WB])
-        alpha, beta, gamma = euler_from_matrix(R_WB)
-        wx, wy, wz = qvel[self.v_ang_B]
-        cg, sg = math.cos(gamma), math.sin(gamma)
-        yaw_part = sg * wy + cg * wz  # closed-form inverse of the Euler-rate matrix E
-        gdot = wx + math.tan(beta) * yaw_part
-        bdot = cg * wy - sg * wz
-        adot = yaw_part / math.cos(beta)
-        R_WP = R_WB @ quat_to_matrix(qpos[self.q_quat_BP])
-        dp = self.L * R_WP[:, 2]  # pendulum centre of mass minus pivot, world frame
-        ox, oy, oz = R_WB @ qvel[self.v_ang_B] + R_WP @ qvel[self.v_ang_P]
-        px, py, pz = dp
-        x = np.empty(STATES.size)
-        x[_I["r"]], x[_I["rdot"]] = px, oy * pz - oz * py  # (omega_P x dp)_x
-        x[_I["s"]], x[_I["sdot"]] = -py, -(oz * px - ox * pz)
-        x[_I["x"]], x[_I["y"]], x[_I["z"]] = qpos[self.q_pos_W]
-        x[_I["xdot"]], x[_I["ydot"]], x[_I["zdot"]] = qvel[self.v_lin_W]
-        x[_I["alpha"]], x[_I["beta"]], x[_I["gamma"]] = alpha, beta, gamma
-        x[_I["alphadot"]], x[_I["betadot"]], x[_I["gammadot"]] = adot, bdot, gdot
-        return x
+        ball joint: child-frame angular velocity). Plain floats, no small numpy arrays: this runs every
+        control step (~6 us); :func:`states_from_mujoco` is the same formula on columns."""
+        return np.array(_state_values(_SCALAR, qpos[self.q_pos_W].tolist(), qpos[self.q_quat_WB].tolist(),
+                                      qvel[self.v_lin_W].tolist(), qvel[self.v_ang_B].tolist(),
+                                      qpos[self.q_quat_BP].tolist(), qvel[self.v_ang_P].tolist(), self.L))
 
     # ---- 16-state -> MuJoCo --------------------------------------------------------------
     def to_mujoco(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,44 +81,70 @@ class StateMap:
         return qpos, qvel
 
 
-def _quat_to_matrix_batch(q: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) rotation matrices of (T, 4) quaternions (w, x, y, z)."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    R = np.empty((q.shape[0], 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - w * z)
-    R[:, 0, 2] = 2 * (x * z + w * y)
-    R[:, 1, 0] = 2 * (x * y + w * z)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - w * x)
-    R[:, 2, 0] = 2 * (x * z - w * y)
-    R[:, 2, 1] = 2 * (y * z + w * x)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+class _Ops:
+    """The elementary functions :func:`_state_values` uses, for floats or for arrays."""
+
+    def __init__(self, sqrt, asin, atan2, cos, sin, tan, clip1):
+        self.sqrt, self.asin, self.atan2, self.cos, self.sin, self.tan, self.clip1 = sqrt, asin, atan2, cos, sin, tan, clip1
+
+
+_SCALAR = _Ops(math.sqrt, math.asin, math.atan2, math.cos, math.sin, math.tan, lambda a: max(-1.0, min(1.0, a)))
+_ARRAY = _Ops(np.sqrt, np.arcsin, np.arctan2, np.cos, np.sin, np.tan, lambda a: np.clip(a, -1.0, 1.0))
+
+
+def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> list:
+    """The 16 state values in layout order (floats, or arrays of samples) from the vehicle's position
+    ``p_W`` (m) and quaternion ``q_WB`` (w, x, y, z), its world-frame velocity ``v_W`` (m/s) and body
+    rates ``w_B`` (rad/s), the pendulum's quaternion in the vehicle frame ``q_BP`` and its rates in its
+    own frame ``w_P`` (rad/s), and the pivot-to-centre-of-mass length ``L`` (m). One formula for
+    :meth:`StateMap.to_state` (floats) and :func:`states_from_mujoco` (columns)."""
+    px, py, pz = p_W
+    vx, vy, vz = v_W
+    wx, wy, wz = w_B
+    ux, uy, uz = w_P
+    w, x, y, z = q_WB  # R_WB of the (normalised) quaternion
+    n = f.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    w, x, y, z = q_BP  # R_BP
+    n = f.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    b00, b01, b02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    b10, b11, b12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    b20, b21, b22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    beta = -f.asin(f.clip1(r20))  # Z-Y-X Euler angles of R_WB
+    gamma = f.atan2(r21, r22)
+    alpha = f.atan2(r10, r00)
+    cg, sg = f.cos(gamma), f.sin(gamma)
+    yaw_part = sg * wy + cg * wz  # closed-form inverse of the Euler-rate matrix E
+    gdot = wx + f.tan(beta) * yaw_part
+    bdot = cg * wy - sg * wz
+    adot = yaw_part / f.cos(beta)
+    # the pendulum's angular velocity: omega_B + R_BP omega_P (vehicle frame), then world frame
+    ax, ay, az = wx + b00 * ux + b01 * uy + b02 * uz, wy + b10 * ux + b11 * uy + b12 * uz, wz + b20 * ux + b21 * uy + b22 * uz
+    ox, oy, oz = r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az, r20 * ax + r21 * ay + r22 * az
+    # the pendulum's centre of mass minus the pivot, world frame: L R_WB R_BP e_z
+    dx = L * (r00 * b02 + r01 * b12 + r02 * b22)
+    dy = L * (r10 * b02 + r11 * b12 + r12 * b22)
+    dz = L * (r20 * b02 + r21 * b12 + r22 * b22)
+    out = [0.0] * STATES.size
+    out[_R], out[_RDOT] = dx, oy * dz - oz * dy  # (omega_P x dp)_x
+    out[_S], out[_SDOT] = -dy, -(oz * dx - ox * dz)
+    out[_X], out[_Y], out[_Z] = px, py, pz
+    out[_XDOT], out[_YDOT], out[_ZDOT] = vx, vy, vz
+    out[_ALPHA], out[_BETA], out[_GAMMA] = alpha, beta, gamma
+    out[_ALPHADOT], out[_BETADOT], out[_GAMMADOT] = adot, bdot, gdot
+    return out
 
 
 def states_from_mujoco(smap: StateMap, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """Vectorised :meth:`StateMap.to_state`: (T, nq), (T, nv) -> (T, 16)."""
-    R_WB = _quat_to_matrix_batch(qpos[:, smap.q_quat_WB])
-    beta = -np.arcsin(np.clip(R_WB[:, 2, 0], -1.0, 1.0))
-    gamma = np.arctan2(R_WB[:, 2, 1], R_WB[:, 2, 2])
-    alpha = np.arctan2(R_WB[:, 1, 0], R_WB[:, 0, 0])
-    w = qvel[:, smap.v_ang_B]
-    cg, sg, cb, tb = np.cos(gamma), np.sin(gamma), np.cos(beta), np.tan(beta)
-    yaw_part = sg * w[:, 1] + cg * w[:, 2]
-    gdot = w[:, 0] + tb * yaw_part  # closed-form inverse of the Euler-rate matrix E
-    bdot = cg * w[:, 1] - sg * w[:, 2]
-    adot = yaw_part / cb
-    R_WP = R_WB @ _quat_to_matrix_batch(qpos[:, smap.q_quat_BP])
-    dp = smap.L * R_WP[:, :, 2]
-    omega_P = np.einsum("tij,tj->ti", R_WB, w) + np.einsum("tij,tj->ti", R_WP, qvel[:, smap.v_ang_P])
-    dp_dot = np.cross(omega_P, dp)
+    """Vectorised :meth:`StateMap.to_state`: (T, nq), (T, nv) -> (T, 16), the same formula on columns."""
+    qp, qv = np.ascontiguousarray(qpos.T), np.ascontiguousarray(qvel.T)  # one contiguous row per coordinate
+    vals = _state_values(_ARRAY, qp[smap.q_pos_W], qp[smap.q_quat_WB], qv[smap.v_lin_W], qv[smap.v_ang_B],
+                         qp[smap.q_quat_BP], qv[smap.v_ang_P], smap.L)
     X = np.empty((qpos.shape[0], STATES.size))
-    X[:, _I["r"]], X[:, _I["rdot"]] = dp[:, 0], dp_dot[:, 0]
-    X[:, _I["s"]], X[:, _I["sdot"]] = -dp[:, 1], -dp_dot[:, 1]
-    X[:, _I["x"]], X[:, _I["y"]], X[:, _I["z"]] = qpos[:, smap.q_pos_W].T
-    X[:, _I["xdot"]], X[:, _I["ydot"]], X[:, _I["zdot"]] = qvel[:, smap.v_lin_W].T
-    X[:, _I["alpha"]], X[:, _I["beta"]], X[:, _I["gamma"]] = alpha, beta, gamma
-    X[:, _I["alphadot"]], X[:, _I["betadot"]], X[:, _I["gammadot"]] = adot, bdot, gdot
+    for i, v in enumerate(vals):
+        X[:, i] = v
     return X

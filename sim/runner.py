@@ -74,6 +74,8 @@ class Episode:
         lo_r, hi_r = self.thrust_lim_N[0] - self.hover, self.thrust_lim_N[1] - self.hover
         self.lo_eff = np.where(lo_r > self.lo + 1e-9, lo_r, self.lo)  # (not for a rounding difference)
         self.hi_eff = np.where(hi_r < self.hi - 1e-9, hi_r, self.hi)
+        # can a command within the band leave the rotors' range? (if not, apply() skips that check)
+        self._rotors_narrower = bool(np.any(self.lo < lo_r - 1e-10) or np.any(self.hi > hi_r + 1e-10))
         self.cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
         self.bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
         self.pend_id = plant.model.body("pendulum").id
@@ -119,7 +121,7 @@ class Episode:
         here (the true state is non-finite or beyond a bound)."""
         setup, t, k = self.setup, self.t_s, self.k
         x = setup.plant.state()
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             self.end("diverged", f"non-finite state at t = {t:.2f} s")
             return None
         out = [STATES.names[i] for i, b in self.bounds if abs(x[i]) > b]
@@ -140,7 +142,7 @@ class Episode:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
         control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
         k, spc = self.k, self.spc
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             self.end("error", f"controller returned a non-finite command at t = {self.t_s:.2f} s")
             return
         self.compute[k] = compute_s
@@ -157,11 +159,11 @@ class Episode:
                 self.latency.appendleft(self._u_last.copy())
         self.latency.append(u)
         # the band, then the rotors' own limits (the truth plant's; MuJoCo would clamp silently)
-        ua = np.clip(self.latency.popleft(), self.lo, self.hi)
+        ua = np.minimum(np.maximum(self.latency.popleft(), self.lo), self.hi)
         thrust = self.hover + ua
         tmin, tmax = self.thrust_lim_N
-        if thrust.min() < tmin - 1e-9 or thrust.max() > tmax + 1e-9:  # only under model mismatch (not rounding)
-            thrust = np.clip(thrust, tmin, tmax)
+        if self._rotors_narrower and (thrust.min() < tmin - 1e-9 or thrust.max() > tmax + 1e-9):
+            thrust = np.clip(thrust, tmin, tmax)  # only under model mismatch (not for rounding)
             ua = thrust - self.hover
         self._u_last = ua
         self.u_app[k] = ua
@@ -202,7 +204,7 @@ class Episode:
         self.n_rec = (k + 1) * spc + 1
         self.k = k + 1
         data = plant.data
-        if self._warnings[BADQACC] or not np.all(np.isfinite(data.qacc)):
+        if self._warnings[BADQACC] or not np.isfinite(data.qacc).all():
             self.end("diverged", f"MuJoCo reported bad accelerations at t = {data.time:.2f} s")
         elif data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall:
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
