@@ -177,7 +177,8 @@ class QuadpendEnv(gym.Env):
         """:meth:`step` with the command given as rotor-thrust deviations (4,) in N (not scaled; the
         runner clips them to the band as for any controller)."""
         if self._over:
-            raise RuntimeError("the episode is over (terminated or truncated): call reset()")
+            raise RuntimeError("no episode has started: call reset() first" if self._episodes == 0 else
+                               "the episode is over (terminated or truncated): call reset()")
         u = np.asarray(u_N, dtype=float)
         if u.shape != (INPUTS.size,) or not np.all(np.isfinite(u)):
             raise ValueError(f"command must be {INPUTS.size} finite thrust deviations in N, got {u_N!r}")
@@ -222,10 +223,18 @@ class QuadpendEnv(gym.Env):
                 if not (os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY")):
                     raise RuntimeError("render_mode='rgb_array' needs an OpenGL context: headless, set MUJOCO_GL=egl "
                                        "(Debian: libegl1) or MUJOCO_GL=osmesa (libosmesa6) before importing mujoco")
-                self._renderer = mujoco.Renderer(plant.model, self.size[1], self.size[0])
+                try:
+                    self._renderer = mujoco.Renderer(plant.model, self.size[1], self.size[0])
+                except Exception as e:  # e.g. PyOpenGL's NullFunctionError when libOSMesa is missing
+                    gl = os.environ.get("MUJOCO_GL", "the display")
+                    raise RuntimeError(f"render_mode='rgb_array': no OpenGL context with {gl} ({type(e).__name__}: "
+                                       f"{e}); headless, install libegl1 for MUJOCO_GL=egl or libosmesa6 for "
+                                       f"MUJOCO_GL=osmesa") from None
                 self._camera = mujoco.MjvCamera()
                 self._camera.distance, self._camera.elevation, self._camera.azimuth = 3.0, -20.0, 135.0
-            self._camera.lookat[:] = plant.data.qpos[plant.map.q_pos_W]
+            # aimed at the middle of the rod (rod and vehicle in view), following the vehicle
+            g = self.setup.geometry
+            self._camera.lookat[:] = plant.data.qpos[plant.map.q_pos_W] + [0.0, 0.0, g["pivot_offset_m"] + 0.5 * g["rod_length_m"]]
             self._renderer.update_scene(plant.data, self._camera)
             return self._renderer.render()
         if self.render_mode == "rerun":

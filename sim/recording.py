@@ -212,7 +212,8 @@ def blueprint(layout: Layout | None = None):
                                   axis_y=rrb.ScalarAxis(range=fit) if fit else None)
 
     def states(title: str, unit: str, names: tuple[str, ...]):
-        return ts(f"{title} ({unit})", [f"+ /states/{n}/{k}" for n in names for k in kinds], title)
+        return ts(f"{title} ({unit})", [f"+ /states/{n}/{k}" for n in names for k in kinds
+                                        if k != "ref" or n in REFERENCED], title)  # only what is logged
 
     main = [states(*p) for p in STATE_PANELS[:3]]
     rates = rrb.Tabs(*[states(*p) for p in STATE_PANELS[3:]])

@@ -234,6 +234,12 @@ def _faults(scn: Scenario, source: str, ctx: FaultContext) -> FaultSet:
             f.check(ctx)
         except ValueError as e:
             raise ScenarioError(source, f"faults[{i}]", str(e)) from None
+        dt_s, instants = (ctx.physics_dt_s, "physics step") if f.stage == "actuator" else (ctx.ctrl_dt_s, "control instant")
+        first, end = f.steps(dt_s)
+        if f.until_s is not None and first >= end:
+            raise ScenarioError(source, f"faults[{i}].until_s",
+                                f"the window [{f.at_s:g}, {f.until_s:g}) s holds no {instants} (one every {dt_s:g} s): "
+                                f"the fault would never act")
         if getattr(f, "latency_steps", 0) * scn.timing.ctrl_dt_s >= scn.timing.duration_s:
             raise ScenarioError(source, f"faults[{i}].latency_steps", "is not shorter than the run: no command would act")
     return FaultSet(list(scn.faults), ctx, scn.timing.duration_s)

@@ -2,6 +2,7 @@
 ``quadpend run``, rendering."""
 
 import json
+import ctypes.util
 import os
 import subprocess
 import sys
@@ -113,13 +114,15 @@ def test_vector_envs(vector):
 
 
 def test_rgb_array_render():
-    code = ("import quadpend.envs as E; env = E.QuadpendEnv('lqr_hover', render_mode='rgb_array', width=160, height=120);"
-            "env.reset(seed=0); img = env.render(); print(img.shape, int(img.std() > 1))")
+    # the whole vehicle and rod in the frame: the lit rows (the black background is ~0) start and end inside it
+    code = ("import quadpend.envs as E, numpy as np; env = E.QuadpendEnv('lqr_hover', render_mode='rgb_array', width=160,"
+            " height=120); env.reset(seed=0); img = env.render(); rows = np.nonzero(img.max(axis=2) > 40)[0];"
+            " print(img.shape, int(img.std() > 1), int(rows.min() > 5 and rows.max() < 115 and np.ptp(rows) > 40))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     if out.returncode and ("EGL" in out.stderr or "OpenGL" in out.stderr or "gl" in out.stderr.lower()):
         pytest.skip(f"no OpenGL context here (install libegl1 / libosmesa6): {out.stderr.strip().splitlines()[-1]}")
-    assert out.stdout.split() == ["(120,", "160,", "3)", "1"], out.stderr[-1500:]
+    assert out.stdout.split() == ["(120,", "160,", "3)", "1", "1"], out.stderr[-1500:]
 
 
 def test_rerun_render_writes_a_recording(tmp_path):
@@ -224,6 +227,26 @@ def test_rendering_needs_a_context_and_rerun_a_path():
     code = "import quadpend.envs as E; e = E.QuadpendEnv('lqr_hover', render_mode='rgb_array'); e.reset(seed=0); e.render()"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 1 and "MUJOCO_GL=egl" in out.stderr, out.stderr[-1000:]
+
+
+@pytest.mark.parametrize("gl", ["osmesa", "glfw"])
+def test_a_backend_without_its_library_says_what_to_install(gl):
+    """MUJOCO_GL=osmesa without libOSMesa (PyOpenGL's NullFunctionError) or glfw without a display (MuJoCo's
+    FatalError): one RuntimeError naming the backend and what to install, not the library's own error."""
+    if gl == "osmesa" and ctypes.util.find_library("OSMesa"):
+        pytest.skip("libOSMesa is installed here")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM")}
+    code = "import quadpend.envs as E; e = E.QuadpendEnv('lqr_hover', render_mode='rgb_array'); e.reset(seed=0); e.render()"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**env, "MUJOCO_GL": gl})
+    last = out.stderr.strip().splitlines()[-1]
+    assert out.returncode == 1 and last.startswith("RuntimeError: render_mode='rgb_array': no OpenGL context with " + gl), last
+    assert "libosmesa6" in last and "libegl1" in last
+
+
+def test_step_before_any_reset_says_so():
+    env = E.QuadpendEnv("lqr_hover")
+    with pytest.raises(RuntimeError, match="no episode has started: call reset"):
+        env.step(env.hover_action)
 
 
 def test_reset_options_are_checked_and_an_observed_reference_is_appended():

@@ -271,6 +271,21 @@ def test_recorded_thrust_is_what_mujoco_applies(faults, gain):
     assert applied[i] == pytest.approx(expect, abs=1e-12)
 
 
+@pytest.mark.parametrize("fault, what", [
+    ({"type": "sensor_bias", "bias": {"x": 0.01}, "at_s": 0.31, "until_s": 0.35}, "control instant (one every 0.1 s)"),
+    ({"type": "latency_step", "latency_steps": 2, "at_s": 0.45, "until_s": 0.5}, "control instant"),
+    ({"type": "rotor_loss", "rotor": 1, "effectiveness": 0.5, "at_s": 0.5001, "until_s": 0.5015}, "physics step"),
+])
+def test_a_fault_window_between_two_instants_is_an_error_naming_its_line(tmp_path, fault, what):
+    """A window that holds no control instant (sensor, timing faults) or physics step (rotor faults) would
+    never act: a ScenarioError at build naming the entry's until_s and its line, not a silent no-op."""
+    path = write_yaml(tmp_path, scn(timing={"duration_s": 1.0, "ctrl_dt_s": 0.1}, faults=[fault]))
+    with pytest.raises(ScenarioError) as e:
+        build(load_scenario(path), str(path))
+    assert e.value.field == "faults[0].until_s" and what in str(e.value) and "never act" in str(e.value)
+    assert str(e.value).startswith(f"{path}:{e.value.line}: ") and "until_s" in path.read_text().splitlines()[e.value.line - 1]
+
+
 def test_events_are_stamped_where_the_fault_acts_and_only_if_it_does():
     res = quadpend.simulate(scn(timing={"duration_s": 1.0, "ctrl_dt_s": 0.1}, faults=[
         {"type": "rotor_loss", "rotor": 1, "effectiveness": 0.9, "at_s": 0.9999},   # after the last physics step
