@@ -14,8 +14,6 @@ physics alone; the MPC episode with recording at >= 400x real time.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import tempfile
 import time
@@ -28,6 +26,8 @@ from quadpend.pipeline import build, run
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
 from quadpend.sim.scenario import scenario_from_dict
+
+from machine import machine  # benchmarks/machine.py
 
 LQR = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
 MPC = {"name": "bench_mpc", "timing": {"duration_s": 20.0},
@@ -84,8 +84,7 @@ def main() -> None:
     base = med["physics only (baseline)"]
     goals = {"LQR, run only": ("<= 1.1x physics", lambda m: m["cpu"] / base["cpu"] <= 1.1),
              "MPC, run + metrics + .rrd": (">= 400x real time", lambda m: sim_s / m["wall"] >= 400)}
-    print(f"20 s episodes, {a.repeats} interleaved repeats, medians; {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+    print(f"20 s episodes, {a.repeats} interleaved repeats, medians; machine: {machine()}")
     print(f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s}  goal")
     for k, m in med.items():
         goal = goals.get(k)

@@ -21,13 +21,15 @@ import numpy as np
 import quadpend.envs as E
 from quadpend.pipeline import build, load_scenario, run
 
+from machine import machine  # benchmarks/machine.py
+
 SCENARIO = "lqr_hover"
 
 
 def _policy(setup):
     pol = E.controller_policy(setup.controller)
     lo, hi = setup.context.u_lower_N, setup.context.u_upper_N
-    return lambda obs, info: 2.0 * (pol(obs, info) - lo) / (hi - lo) - 1.0
+    return lambda obs, info: 2.0 * (pol(obs, info).u_N - lo) / (hi - lo) - 1.0  # a Command's thrusts, N
 
 
 def runner_s(setup) -> float:
@@ -48,12 +50,16 @@ def env_s(env, policy) -> float:
     return time.perf_counter() - t
 
 
+def _one(infos: dict, i: int) -> dict:
+    """Env ``i``'s info out of a vector env's stacked infos (a nested dict is stacked per key)."""
+    return {k: (_one(v, i) if isinstance(v, dict) else v[i]) for k, v in infos.items() if not k.startswith("_")}
+
+
 def vector_s(venv, policies, n_steps: int) -> float:
     t = time.perf_counter()
     obs, infos = venv.reset(seed=[0, 1])
     for _ in range(n_steps):
-        acts = np.stack([p(o, {k: v[i] for k, v in infos.items() if not k.startswith("_")})
-                         for i, (p, o) in enumerate(zip(policies, obs))])
+        acts = np.stack([p(o, _one(infos, i)) for i, (p, o) in enumerate(zip(policies, obs))])
         obs, _, _, _, infos = venv.step(acts)
     return time.perf_counter() - t
 
@@ -78,7 +84,8 @@ def main() -> None:
         res["vector x2 (per env)"].append(vector_s(venv, vpols, K - 1) / (2 * (K - 1)))
     venv.close()
     base = statistics.median(res["runner (baseline)"])
-    print(f"{SCENARIO}: {K} control periods of {scn.timing.ctrl_dt_s:g} s, {a.repeats} repeats, medians")
+    print(f"{SCENARIO}: {K} control periods of {scn.timing.ctrl_dt_s:g} s, {a.repeats} repeats, medians; "
+          f"machine: {machine()}")
     print(f"{'case':22s} {'us / period':>12s} {'steps/s':>9s} {'vs runner':>10s}  goal")
     for k, v in res.items():
         med = statistics.median(v)
