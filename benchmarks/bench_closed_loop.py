@@ -72,6 +72,7 @@ def main() -> None:
             "LQR, run only": lambda: episode(lqr, False, None),
             "LQR, run + metrics": lambda: episode(lqr, True, None),
             "LQR, run + metrics + .rrd": lambda: episode(lqr, True, out),
+            "MPC, run only": lambda: episode(mpc, False, None),
             "MPC, run + metrics + .rrd": lambda: episode(mpc, True, out),
         }
         for fn in cases.values():  # warm up imports and caches

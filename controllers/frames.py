@@ -55,19 +55,20 @@ def rotate_pairs(v: np.ndarray, psi: float, pairs: list[tuple[int, int, int]] = 
     """A copy of ``v`` with each planar pair expressed in the frame turned by ``psi`` (rad) from the
     frame ``v`` is in (``psi`` > 0: world -> yaw frame; ``-psi``: back)."""
     c, s = math.cos(psi), math.sin(psi)
-    out = np.array(v, dtype=float, copy=True)
+    vals = np.asarray(v, dtype=float).tolist()  # plain floats: this runs every control step
+    out = list(vals)
     for i, j, sign in pairs:
-        a, b = v[i], v[j]
+        a, b = vals[i], vals[j]
         out[i] = c * a + sign * s * b
         out[j] = -sign * s * a + c * b
-    return out
+    return np.array(out)
 
 
 def yaw_error(x_hat: np.ndarray, x_ref: np.ndarray, max_yaw_error_rad: float = math.inf) -> np.ndarray:
     """The 16-state error ``x_hat - x_ref`` (world frame) in the yaw frame of the current heading
     ``x_hat[alpha]``, with the yaw error wrapped to (-pi, pi] and limited (:func:`clip_yaw`)."""
-    e = rotate_pairs(np.asarray(x_hat, float) - np.asarray(x_ref, float), float(x_hat[ALPHA]))
-    e[ALPHA] = clip_yaw(wrap_angle(e[ALPHA]), max_yaw_error_rad)
+    e = rotate_pairs(np.subtract(x_hat, x_ref, dtype=float), float(x_hat[ALPHA]))
+    e[ALPHA] = clip_yaw(wrap_angle(float(e[ALPHA])), max_yaw_error_rad)
     return e
 
 
