@@ -1,42 +1,89 @@
-"""Adaptive MPC cost per control step (issue 6): re-linearisation (cache misses) plus the solve, over
-the 40 s Fig 14 ramp, median and p95; and the cost of one cache miss. Goal: <= 1 ms median.
-The scenario as shipped (the paper's P = 20 I at 10 Hz), then the default DARE terminal cost at
-10 and 50 Hz (a DARE per design).
+"""Adaptive MPC cost (issue: the Fig 14 episode at >= 100x real time without ``precompute``).
 
-First (issue: a design <= 2 ms, Fig 14 >= 100x real time without ``precompute``): the cost of one new
-(R, Omega) design by the fast path (the default) and by the original construction
-(``AdaptiveCircleMPC.reference_design``: scipy hybr nominal, scalar finite differences, scipy DARE,
-PredictionQP), interleaved on the same grid points; the Fig 14 episode through ``quadpend.simulate``
-(load, build, run, score) against the same run with every design built beforehand (the floor: physics
-and solves only); the largest command difference against the original construction over the whole
-episode; and the memory (peak RSS of a fresh process per variant, tracemalloc peak of the run).
+1. One new (R, Omega) design by the fast path against the original construction
+   (``AdaptiveCircleMPC.reference_design``), interleaved blocks on the same grid points.
+2. The Fig 14 episode as a user runs it, ``quadpend.simulate`` (load, build, run, score: a fresh
+   setup and design cache every repeat, no ``precompute``), with the default ``design_grid:
+   interpolate`` and with the former default ``nearest``, against the floor, the run alone with
+   every design built beforehand (the former default's, and the interpolation's), all interleaved in
+   the same loop: medians of ``--repeats``, real-time factors and ratios to the floor. Then where the
+   floor's time goes (controller step vs runner + physics, from the runner's own ``compute_s``).
+3. The interpolation error bound: the command difference against exact per-step designs
+   (``design_grid: exact``) *on the same states* (:class:`~quadpend.controllers.design_grid.CommandComparison`:
+   the exact controller flies, the others are stepped on its measurements), max and rms over whole
+   episodes, for node spacings 0.2 .. 0.025 rad/s and the former default, on Fig 14, the physical rig
+   (50 Hz, latency, motor lag, Omega to 4.17 rad/s), R = 0.5 m at 50 Hz and an R ramp; the ratio per
+   halving (second order: ~4). And the closed-loop effect on Fig 14: commands and checked metrics of
+   whole episodes, interpolate / nearest against exact.
 
-    python benchmarks/bench_adaptive.py [--repeats 3] [--skip-reference]
+    python benchmarks/bench_adaptive.py [--repeats 5] [--skip-reference] [--skip-error]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import time
 
 import numpy as np
-from quadpend.core.paths import scenarios_dir
-from quadpend.sim.scenario import load_scenario
 
+import quadpend
+from quadpend.controllers.adaptive_mpc import AdaptiveMPCConfig
+from quadpend.controllers.design_grid import CommandComparison
+from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run
+from quadpend.sim.scenario import load_scenario, scenario_from_dict
 
 FIG14 = "paper/fig14_adaptive_circle"
+DEFAULT = AdaptiveMPCConfig()  # what a scenario without the new fields gets: what section 2 measures
+SPACINGS = (0.2, 0.1, 0.05, 0.025)  # rad/s, halvings
 
 
+def shipped(name: str) -> dict:
+    return load_scenario(scenarios_dir() / f"{name}.yaml").model_dump(mode="json")
+
+
+def _circle(preset, dt, R, Om, dur, **ctrl) -> dict:
+    return {"model": {"preset": preset}, "timing": {"duration_s": dur, "ctrl_dt_s": dt}, "x0": {"r": 0.02},
+            "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+            "controller": {"type": "adaptive_mpc", **ctrl}}
+
+
+#: the circles of the error table: (name, scenario data, spacing varied: "omega" or "R")
+ERROR_CASES = (
+    ("fig14 (paper, 10 Hz, R 2 m, Omega 0.5-1.2)", lambda: shipped(FIG14), "omega"),
+    ("circle_physical_rig (50 Hz, latency, lag, Omega 1-4.17)", lambda: shipped("circle_physical_rig"), "omega"),
+    ("physical, 50 Hz, R 0.5 m, Omega 2-3.5", lambda: _circle("physical", 0.02, 0.5, {"ramp": {
+        "start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0), "omega"),
+    ("paper, 10 Hz, R ramp 1-2 m, Omega 1", lambda: _circle("paper", 0.1, {"ramp": {
+        "start": 1.0, "end": 2.0, "t0_s": 2.0, "t1_s": 18.0}}, 1.0, 20.0, terminal_cost=20.0), "R"),
+)
+R_SPACINGS = (0.5, 0.25, 0.125, 0.0625)  # m (the R-ramp case)
+
+
+def with_controller(d: dict, **ctrl) -> dict:
+    d = {**d, "controller": {**d["controller"], **ctrl}, "recording": {**d.get("recording", {}), "enabled": False}}
+    d.pop("expect", None)
+    return d
+
+
+def fig14_setup(variant: str):
+    """A fresh Setup of Fig 14: ``default`` (the shipped scenario as is), ``nearest`` (the former
+    default), ``floor`` / ``floor_nearest`` (every design built beforehand: ``precompute``)."""
+    d = shipped(FIG14)
+    ctrl = {"default": {}, "nearest": {"design_grid": "nearest"}, "floor": {"precompute": True},
+            "floor_nearest": {"precompute": True, "design_grid": "nearest"}}[variant]
+    d["controller"].update(ctrl)
+    return build(scenario_from_dict(d))
+
+
+# ---- 1. one design ----------------------------------------------------------------------------------
 def design_costs(n_points: int = 30, rounds: int = 2) -> tuple[list[float], list[float]]:
-    """(fast, reference) wall times (s) of one new design at ``n_points`` grid points of the Fig 14
-    schedule: blocks of fast designs and of original constructions, alternating ``rounds`` times (a
-    busy machine shows up in both; not interleaved point by point, because scipy's threaded LAPACK
-    in the original construction leaves OpenBLAS threads spinning into whatever runs next)."""
-    import time
-
-    setup = build(load_scenario(scenarios_dir() / f"{FIG14}.yaml"))
-    c = setup.controller
+    """(fast, reference) wall times (s) of one new design at ``n_points`` quantum-grid points of the
+    Fig 14 schedule: blocks of fast designs and of original constructions, alternating ``rounds``
+    times (not point by point: scipy's threaded LAPACK in the original construction leaves OpenBLAS
+    threads spinning into whatever runs next)."""
+    c = fig14_setup("nearest").controller
     keys = sorted({c._key(2.0, float(Om)) for Om in np.linspace(0.5, 1.2, n_points)})
     fast, ref = [], []
     for _ in range(rounds):
@@ -44,166 +91,155 @@ def design_costs(n_points: int = 30, rounds: int = 2) -> tuple[list[float], list
             c.cache.pop(key, None)
             c._nominals.pop(key, None)
             t = time.perf_counter()
-            c.design(key[0] * c.quantum[0], key[1] * c.quantum[1])
+            c.design(*c._point(key))
             fast.append(time.perf_counter() - t)
         for key in keys:
             t = time.perf_counter()
-            c.reference_design(key[0] * c.quantum[0], key[1] * c.quantum[1])
+            c.reference_design(*c._point(key))
             ref.append(time.perf_counter() - t)
     return fast, ref
-
-
-def _memory_child(variant: str, q) -> None:
-    """One Fig 14 episode in a fresh process: peak RSS (MB) after it, and the tracemalloc peak (MB) of
-    a second build + run."""
-    import resource
-    import tracemalloc
-
-    from quadpend.sim.setup import build as build_setup
-
-    import quadpend
-
-    if variant == "reference":  # the original construction for every design
-        import quadpend.controllers.adaptive_mpc as am
-
-        am.AdaptiveCircleMPC.design_path = "reference"
-    quadpend.simulate(FIG14)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    tracemalloc.start()
-    setup = build_setup(load_scenario(scenarios_dir() / f"{FIG14}.yaml"))
-    run(setup)
-    peak = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
-    q.put((rss, peak))
-
-
-def memory_in_fresh_process(variant: str) -> tuple[float, float]:
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    p = ctx.Process(target=_memory_child, args=(variant, q))
-    p.start()
-    out = q.get()
-    p.join()
-    return out
 
 
 def _ms(v) -> str:
     return f"median {statistics.median(v) * 1e3:.2f} ms (min {min(v) * 1e3:.2f}, p95 {np.percentile(v, 95) * 1e3:.2f})"
 
 
-def fig14_speed(repeats: int, skip_reference: bool) -> None:
-    import time
-
-    import quadpend.controllers.adaptive_mpc as am
-    from quadpend.sim.scenario import scenario_from_dict
-
-    import quadpend
-
-    fast, ref = design_costs()
-    mf, mr = statistics.median(fast) * 1e3, statistics.median(ref) * 1e3
-    print(f"One new (R, Omega) design, {len(fast) // 2} grid points of the Fig 14 schedule, two alternating blocks each:")
-    print(f"  fast path {_ms(fast)}; original construction {_ms(ref)}")
-    print(f"  ratio of medians {mr / mf:.1f}x, of minima {min(ref) / min(fast):.1f}x; goal <= 2 ms: "
-          f"{'ok' if mf <= 2 else 'MISS'} (median), {'ok' if min(fast) * 1e3 <= 2 else 'MISS'} (min)")
-    # the episode: as a user runs it (simulate: load, build, run, score; no precompute), the run alone
-    # on a fresh setup, and the floor: the run with every design built beforehand (physics, solves)
-    path = scenarios_dir() / f"{FIG14}.yaml"
-    d = load_scenario(path).model_dump(mode="json")
-    d["controller"]["precompute"] = True
-    floor_setup = build(scenario_from_dict(d))
-    sims, runs, floors = [], [], []
+# ---- 2. the episode ----------------------------------------------------------------------------------
+def fig14_speed(repeats: int) -> dict:
+    """Interleaved medians (s) of simulate (default, nearest) and of the floors; prints the table."""
+    floors = {v: fig14_setup(v) for v in ("floor", "floor_nearest")}
+    quadpend.simulate(FIG14)  # imports and first-call costs out of the way
+    T: dict[str, list[float]] = {k: [] for k in ("simulate, interpolate (default)", "simulate, nearest (before)",
+                                                 "floor: run, nearest, all designs prebuilt",
+                                                 "floor: run, interpolate, all nodes prebuilt")}
+    keys = list(T)
+    res = {}
     for _ in range(repeats):
         t = time.perf_counter()
-        res = quadpend.simulate(FIG14)
-        sims.append(time.perf_counter() - t)
-        setup = build(load_scenario(path), str(path))
+        res["default"] = quadpend.simulate(FIG14)
+        T[keys[0]].append(time.perf_counter() - t)
         t = time.perf_counter()
-        run(setup)
-        runs.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        run(floor_setup)
-        floors.append(time.perf_counter() - t)
-    s_, r_, f_ = (statistics.median(v) for v in (sims, runs, floors))
-    print(f"Fig 14 episode (40 s, 141 designs), medians of {repeats}, without precompute:")
-    print(f"  quadpend.simulate {s_:.3f} s = {40 / s_:.0f}x real time (goal >= 100x: {'ok' if 40 / s_ >= 100 else 'MISS'}); "
-          f"run() alone {r_:.3f} s = {40 / r_:.0f}x; run() with every design built beforehand (the floor) "
-          f"{f_:.3f} s = {40 / f_:.0f}x: the designs add {(r_ - f_) / 141 * 1e3:.1f} ms each in the loop")
-    if not skip_reference:  # the same episode by the original construction, once, for its commands and time
-        am.AdaptiveCircleMPC.design_path = "reference"
-        try:
+        res["nearest"] = quadpend.simulate(FIG14, overrides={"controller.design_grid": "nearest"})
+        T[keys[1]].append(time.perf_counter() - t)
+        for k, v in zip(keys[2:], ("floor_nearest", "floor")):
             t = time.perf_counter()
-            ref_res = quadpend.simulate(FIG14)
-            t_ref = time.perf_counter() - t
-        finally:
-            am.AdaptiveCircleMPC.design_path = "fast"
-        du = np.abs(res.trajectory.u_cmd_N - ref_res.trajectory.u_cmd_N).max()
-        print(f"  original construction: quadpend.simulate {t_ref:.2f} s = {40 / t_ref:.1f}x ({t_ref / s_:.1f}x the fast path); "
-              f"largest command difference over the episode {du:.1e} N (bound 1e-6 N); metrics: peak pendulum angle "
-              f"{res.metrics['peak_pendulum_angle_deg']:.6f} vs {ref_res.metrics['peak_pendulum_angle_deg']:.6f} deg, "
-              f"radial RMS {res.metrics['controller']['radial_error_m']['rms']:.6f} vs "
-              f"{ref_res.metrics['controller']['radial_error_m']['rms']:.6f} m")
-    for variant in ("fast",) + (() if skip_reference else ("reference",)):
-        rss, peak = memory_in_fresh_process(variant)
-        print(f"  memory, fresh process, {variant}: peak RSS {rss:.0f} MB after simulate; tracemalloc peak of a "
-              f"build + run {peak:.1f} MB")
+            res[v] = run(floors[v])
+            T[k].append(time.perf_counter() - t)
+    med = {k: statistics.median(v) for k, v in T.items()}
+    base = med[keys[2]]
+    n_default = len(res["default"].setup.controller.cache)
+    n_nearest = len(res["nearest"].setup.controller.cache)
+    print(f"Fig 14 episode (40 s simulated), medians of {repeats}, interleaved, same run:")
+    print("| case | wall | real time | vs floor (nearest, prebuilt) | designs |")
+    print("|---|---|---|---|---|")
+    for k, n in zip(keys, (n_default, n_nearest, n_nearest, n_default)):
+        print(f"| {k} | {med[k]:.3f} s | {40 / med[k]:.0f}x | {med[k] / base:.2f}x | {n} |")
+    rt = 40 / med[keys[0]]
+    print(f"goal: quadpend.simulate >= 100x real time without precompute: {rt:.0f}x -> {'met' if rt >= 100 else 'MISSED'} "
+          f"(before, the former default in the same run: {40 / med[keys[1]]:.0f}x)")
+    # where the floor goes: the controller's own step time (the runner's compute_s) vs the rest
+    for v, k in (("floor_nearest", keys[2]), ("floor", keys[3])):
+        ctrl_s = float(np.sum(res[v].compute_s))
+        print(f"  {k}: controller steps {ctrl_s * 1e3:.0f} ms ({ctrl_s / med[k]:.0%}; {ctrl_s / len(res[v].compute_s) * 1e3:.3f} ms "
+              f"a step), runner + physics + trajectory {(med[k] - ctrl_s) * 1e3:.0f} ms")
+    m0, m1 = res["default"].metrics, res["nearest"].metrics
+    print(f"  metrics, default vs nearest: peak angle {m0['peak_pendulum_angle_deg']:.4f} vs "
+          f"{m1['peak_pendulum_angle_deg']:.4f} deg, radial RMS {m0['controller']['radial_error_m']['rms']:.6f} vs "
+          f"{m1['controller']['radial_error_m']['rms']:.6f} m, altitude RMS {m0['controller']['altitude_error_m']['rms']:.6f} "
+          f"vs {m1['controller']['altitude_error_m']['rms']:.6f} m; expect failures {m0['expect']['failures']} / "
+          f"{m1['expect']['failures']}")
+    return med
+
+
+def reference_episode(skip: bool) -> None:
+    if skip:
+        return
+    import quadpend.controllers.adaptive_mpc as am
+
+    res = quadpend.simulate(FIG14, overrides={"controller.design_grid": "nearest"})
+    am.AdaptiveCircleMPC.design_path = "reference"
+    try:
+        t = time.perf_counter()
+        ref_res = quadpend.simulate(FIG14, overrides={"controller.design_grid": "nearest"})
+        t_ref = time.perf_counter() - t
+    finally:
+        am.AdaptiveCircleMPC.design_path = "fast"
+    du = np.abs(res.trajectory.u_cmd_N - ref_res.trajectory.u_cmd_N).max()
+    print(f"  original construction (nearest): quadpend.simulate {t_ref:.2f} s = {40 / t_ref:.1f}x; largest command "
+          f"difference to the fast path over the episode {du:.1e} N (bound 1e-6 N)")
+
+
+# ---- 3. the error bound ------------------------------------------------------------------------------
+def same_state_errors(d: dict, candidates: list[dict]) -> list[tuple[float, float, int]]:
+    """(max, rms of the per-step max-rotor command difference (N), designs built) of each candidate
+    controller block against exact per-step designs, on the exact controller's states."""
+    setup = build(scenario_from_dict(with_controller(d, design_grid="exact")))
+    cands = [build(scenario_from_dict(with_controller(d, **c))).controller for c in candidates]
+    setup.controller = CommandComparison(setup.controller, *cands)
+    tr = run(setup)
+    assert tr.status == "ok", tr.message
+    out = []
+    for i, c in enumerate(cands):
+        du = setup.controller.difference(i)
+        out.append((float(du.max()), float(np.sqrt(np.mean(du ** 2))), len(c.cache)))
+    return out
+
+
+def error_table() -> None:
+    print("\nInterpolation error: command difference against exact per-step designs on the same states "
+          "(max / rms over the episode, N; designs built), ratio of max per halving:")
+    print("| circle | spacing | max | rms | ratio | designs |")
+    print("|---|---|---|---|---|---|")
+    for name, data, axis in ERROR_CASES:
+        d = data()
+        sp = SPACINGS if axis == "omega" else R_SPACINGS
+        field = "grid_omega_radps" if axis == "omega" else "grid_R_m"
+        unit = "rad/s" if axis == "omega" else "m"
+        cands = [{"design_grid": "interpolate", field: h} for h in sp] + [{"design_grid": "nearest"}]
+        rows = same_state_errors(d, cands)
+        prev = None
+        q = d["controller"].get("quantum_omega_radps" if axis == "omega" else "quantum_R_m",
+                                DEFAULT.quantum_omega_radps if axis == "omega" else DEFAULT.quantum_R_m)
+        for h, (mx, rms, n) in zip(list(sp) + [None], rows):
+            default = h == (DEFAULT.grid_omega_radps if axis == "omega" else DEFAULT.grid_R_m)
+            label = f"nearest ({q:g} {unit} quantum, before)" if h is None else f"{h:g} {unit}" + (" (default)" if default else "")
+            ratio = f"{prev / mx:.1f}" if prev and h is not None and mx > 0 else ""
+            print(f"| {name} | {label} | {mx:.2e} | {rms:.2e} | {ratio} | {n} |")
+            prev = mx if h is not None else prev
+
+
+def closed_loop_effect() -> None:
+    """Whole episodes, each flying its own law: commands and checked metrics against exact designs."""
+    res = {g: quadpend.simulate(FIG14, overrides={"controller.design_grid": g}) for g in ("exact", "interpolate", "nearest")}
+    ex = res["exact"]
+    print("\nFig 14, whole episodes each flying its own law (closed loop):")
+    for g in ("interpolate", "nearest"):
+        du = np.abs(res[g].trajectory.u_cmd_N - ex.trajectory.u_cmd_N).max(axis=1)
+        m, me = res[g].metrics, ex.metrics
+        print(f"  {g} vs exact: commands max {du.max():.2e} N, rms {np.sqrt(np.mean(du ** 2)):.2e} N; peak angle "
+              f"{m['peak_pendulum_angle_deg']:.4f} vs {me['peak_pendulum_angle_deg']:.4f} deg, radial RMS "
+              f"{m['controller']['radial_error_m']['rms']:.6f} vs {me['controller']['radial_error_m']['rms']:.6f} m, "
+              f"altitude RMS {m['controller']['altitude_error_m']['rms']:.6f} vs "
+              f"{me['controller']['altitude_error_m']['rms']:.6f} m")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--skip-reference", action="store_true", help="skip the episode by the original construction")
+    ap.add_argument("--skip-error", action="store_true", help="skip the error table (~1 min)")
     a = ap.parse_args()
-    fig14_speed(a.repeats, a.skip_reference)
-    print()
-    path = scenarios_dir() / f"{FIG14}.yaml"
-    med, p95, miss, hit_rate = [], [], [], []
-    for _ in range(a.repeats):
-        setup = build(load_scenario(path), str(path))  # a fresh cache each time
-        tr = run(setup)
-        assert tr.status == "ok", tr.message
-        step = tr.info["relin_ms"] + tr.info["solve_ms"]
-        med.append(float(np.median(step)))
-        p95.append(float(np.percentile(step, 95)))
-        misses = tr.info["relin_ms"][tr.info["cache_hit"] == 0]
-        miss.append(float(np.median(misses)))
-        hit_rate.append(float(np.mean(tr.info["cache_hit"])))
-    m = statistics.median(med)
-    print(f"Fig 14 ramp (Omega 0.5 -> 1.2 rad/s, 400 steps), medians of {a.repeats} runs:")
-    print(f"  per step, re-linearisation + solve: median {m:.3f} ms, p95 {statistics.median(p95):.1f} ms "
-          f"(goal median <= 1 ms: {'ok' if m <= 1 else 'MISS'})")
-    print(f"  cache hit rate {statistics.median(hit_rate):.0%}; one miss (nominal + linearise + ZOH + DARE + QP build): "
-          f"{statistics.median(miss):.1f} ms")
-    # with every design of the schedule built at start-up (controller.precompute: true)
-    import time
-
-    from quadpend.sim.scenario import scenario_from_dict
-
-    d = load_scenario(path).model_dump(mode="json")
-    d["controller"]["precompute"] = True
-    scn = scenario_from_dict(d)
-    t0 = time.perf_counter()
-    setup = build(scn)
-    t_build = time.perf_counter() - t0
-    tr = run(setup)
-    step = tr.info["relin_ms"] + tr.info["solve_ms"]
-    print(f"  precompute: true -> {len(setup.controller.cache)} designs built in {t_build:.1f} s; per step median "
-          f"{np.median(step):.3f} ms, p95 {np.percentile(step, 95):.3f} ms, max {step.max():.3f} ms")
-    # the default terminal cost (the DARE of each design) at 10 and 50 Hz, one run each
-    for dt in (0.1, 0.02):
-        d = load_scenario(path).model_dump(mode="json")
-        d["controller"]["terminal_cost"] = "dare"
-        d["timing"]["ctrl_dt_s"] = dt
-        setup = build(scenario_from_dict(d))
-        tr = run(setup)
-        step = tr.info["relin_ms"] + tr.info["solve_ms"]
-        misses = tr.info["relin_ms"][tr.info["cache_hit"] == 0]
-        late = tr.tc_s >= 10.0
-        rms = float(np.sqrt(np.mean(tr.info["radial_error_m"][late] ** 2)))
-        print(f"  terminal_cost: dare at {1 / dt:.0f} Hz ({len(step)} steps): {tr.status}, per step median "
-              f"{np.median(step):.3f} ms, p95 {np.percentile(step, 95):.1f} ms; one miss {np.median(misses):.1f} ms; "
-              f"radial RMS after 10 s {rms * 1e3:.1f} mm")
+    print(f"default: design_grid {DEFAULT.design_grid}, nodes every {DEFAULT.grid_R_m:g} m x "
+          f"{DEFAULT.grid_omega_radps:g} rad/s")
+    fast, ref = design_costs()
+    mf, mr = statistics.median(fast) * 1e3, statistics.median(ref) * 1e3
+    print(f"One new (R, Omega) design, {len(fast) // 2} grid points of the Fig 14 schedule, two alternating blocks each:")
+    print(f"  fast path {_ms(fast)}; original construction {_ms(ref)}; ratio of medians {mr / mf:.1f}x")
+    fig14_speed(a.repeats)
+    reference_episode(a.skip_reference)
+    if not a.skip_error:
+        error_table()
+        closed_loop_effect()
 
 
 if __name__ == "__main__":

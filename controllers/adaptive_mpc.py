@@ -2,11 +2,16 @@
 
 Every step the controller takes (R, Omega, theta) from the reference, maps the state into frame C,
 and regulates the deviation from the nominal circle with an MPC whose prediction matrices belong
-to the current (R, Omega). Linearisations are cached on a (R, Omega) grid (``quantum``): a cache
-miss solves the nominal, linearises, discretises, solves the DARE and builds the QP (~1-2 ms on the
-fast path below, ~24 ms by the original construction, which :meth:`AdaptiveCircleMPC.reference_design`
-keeps); a hit costs only the solve. The non-adaptive variant keeps the model and nominal of the
-initial (R, Omega).
+to the current (R, Omega). Designs are cached on a grid: a cache miss solves the nominal, linearises,
+discretises, solves the DARE and builds the QP (~2-3 ms on the fast path below, ~24 ms by the original
+construction, which :meth:`AdaptiveCircleMPC.reference_design` keeps); a hit costs only the solve.
+By default (``design_grid="interpolate"``) the designs sit on the nodes of a coarse grid (0.01 m x
+0.05 rad/s) and the command is the bilinear interpolation of the nodes' commands
+(:mod:`quadpend.controllers.design_grid`: 15 designs for Fig 14 instead of 141, and closer to the
+exact per-step design than the former nearest-point design); ``"nearest"`` is the former behaviour
+(the design at the nearest point of the fine ``quantum`` grid), ``"exact"`` a design at exactly
+(R, Omega) whenever it changes (the reference of the error measurement). The non-adaptive variant
+keeps the model and nominal of the initial (R, Omega).
 
 Per design (one grid point):
 
@@ -37,6 +42,7 @@ them up to 4.17 rad/s (a step costs ~4 ms instead of 0.2 ms at 10 Hz, 1.1 ms at 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -52,12 +58,13 @@ from pydantic import Field, PositiveFloat
 import quadpend.controllers.nonlinear_model as nlm
 from quadpend.controllers.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
 from quadpend.controllers.circle import (CircleError, Nominal, linearize_C, nominal, nominal_and_linearization,
-                                         world_to_C)
+                                         world_to_C_point)
 from quadpend.controllers.config import InputWeight, PredictiveDesign, StateWeight
 from quadpend.controllers.design import DesignContext, horizon_steps, pad_states, weight_matrix
+from quadpend.controllers.design_grid import DesignGrid
 from quadpend.controllers.linear_model import LinearModel, zoh
 from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.qp import PredictionQP, QPSolution
 from quadpend.controllers.registry import register
 from quadpend.core import schedule
 from quadpend.core.interface import Command, Diagnostic, Measurement, PassThroughEstimator, ReferenceSample
@@ -209,9 +216,38 @@ class CircleQP(PredictionQP):
         self._Gws = scipy.sparse.csc_matrix(self._Gw) if st.sparse else None
         self._Iws = scipy.sparse.identity(N * m, format="csc") if st.sparse else None
         self._toeplitz = st.toeplitz
+        # the interior shortcut in two products of x0 (see solve): the unconstrained optimum's inputs
+        # U = (Mx - Mv L^-T Fw) x0 and its decision vector z = -L^-T Fw x0
+        self._Zint = -(self._LinvT @ self._Fw)
+        Kint = Mx + Mv @ self._Zint
+        self._Sint = np.vstack([Kint, -Kint])
         self.set_bounds(u_lower, u_upper)
         if hasattr(self, "native_backend"):  # the setup-once backend, as PredictionQP sets it up
             self.native_backend()
+
+    def set_bounds(self, u_lower, u_upper, x_lower=None, x_upper=None) -> None:
+        super().set_bounds(u_lower, u_upper, x_lower, x_upper)
+        self._h_int = self._h0 + 1e-12  # the rows [U <= ub; -U <= -lb] of the interior test
+
+    def solve(self, x0: np.ndarray, interior_shortcut: bool | None = None) -> QPSolution:
+        """:meth:`PredictionQP.solve`, with the interior shortcut's test ``G z <= h`` at the
+        unconstrained optimum written as what it is, the band on ``U = Kint x0`` (one 160 x 16 product
+        instead of five products up to 160 x 80: the adaptive MPC solves 1-4 QPs per step, most of
+        them interior); a constrained step goes to the backend as before."""
+        if interior_shortcut is False or (interior_shortcut is None and not self.interior_shortcut):
+            return super().solve(x0, interior_shortcut=False)
+        t0 = time.perf_counter()
+        x0 = np.asarray(x0, float)
+        V = self._Sint @ x0
+        if not (V <= self._h_int).all():
+            sol = super().solve(x0, interior_shortcut=False)
+            return dataclasses.replace(sol, solve_s=time.perf_counter() - t0)
+        be = self.__dict__.get("_native")
+        if be is not None:
+            be.forget()  # the next constrained step does not follow this one's solution
+        z = self._Zint @ x0
+        U = V[:self.nv].reshape(self.N, self.m)
+        return QPSolution(U[0], U, z[self.nv:], True, time.perf_counter() - t0, z, True, "interior")
 
     # Two matrices only states() and residuals() read, rebuilt on demand: they are 45 % of a design's
     # memory (0.3 of 0.7 MB; the Fig 14 run keeps 141 designs)
@@ -240,11 +276,31 @@ class Design:
     hi: np.ndarray
 
 
+#: How the adaptive MPC gets the law of the current (R, Omega) (``design_grid``):
+#: ``interpolate``: the bilinear interpolation of the commands of designs at the nodes of a coarse grid
+#: (:mod:`quadpend.controllers.design_grid`); ``nearest``: the design at the nearest point of the fine
+#: ``quantum`` grid (the former default); ``exact``: a design at exactly (R, Omega) whenever it changes
+#: (the measurement's reference: a design on almost every step of a ramp).
+DESIGN_GRIDS = ("interpolate", "nearest", "exact")
+#: Default node spacing of ``interpolate`` (m, rad/s), chosen from the measured command error against
+#: exact per-step designs on the same states (benchmarks/bench_adaptive.py, tests/test_design_grid.py):
+#: the coarsest spacing (halving from 0.2 rad/s, 0.04 m) whose error is no larger than that of the
+#: former default (``nearest`` on the 0.01 m x 0.005 rad/s quantum grid, the design of the shipped
+#: goldens) on every circle measured. In Omega, max error (N): Fig 14 1.4e-3 (nearest 2.0e-3; at
+#: 0.1 rad/s 5.4e-3), circle_physical_rig 2.2e-3 (nearest at its 0.02 rad/s quantum: 4.2e-2),
+#: R = 0.5 m, Omega 2 -> 3.5 rad/s at 50 Hz 1.2e-3 (nearest 6.2e-3); second order (/4 per halving).
+#: In R the sensitivity grows steeply with Omega: at Omega = 4.15 rad/s, R = 0.105 m the error is
+#: 2.1e-2 / 3.4e-3 / 1.2e-3 N at 0.04 / 0.02 / 0.01 m (nearest: 6.3e-2), at R = 0.505 m, Omega =
+#: 3.8 rad/s (50 Hz) 1.6e-1 / 6.1e-2 / 2.1e-2 (nearest 1.1e-1); so R keeps the quantum's 0.01 m
+#: (a constant radius at a multiple of 1 cm is a node: no interpolation in R at all).
+GRID_R_M, GRID_OMEGA_RADPS = 0.01, 0.05
+
+
 class AdaptiveCircleMPC:
     """Diagnostics per step: ``euler_C`` (yaw, pitch, roll in C, rad), ``p_nominal_m``,
     ``p_actual_m`` (radial pendulum offset in C), ``radial_error_m``, ``altitude_error_m``,
     ``relin_ms`` (0 on a cache hit), ``solve_ms``, ``cache_hit``, ``qp_failed``, ``qp_interior``,
-    ``omega_model_radps`` (see :attr:`diagnostics`).
+    ``omega_model_radps``, ``n_designs`` (see :attr:`diagnostics`).
 
     Args:
         Q, R: (16, 16), (4, 4) stage weights (Q is padded with zeros on the motor states).
@@ -255,6 +311,9 @@ class AdaptiveCircleMPC:
         latency_steps: control periods between computing a command and its reaching the motors.
         predictor: how the state is advanced through the commands in flight: ``"linear"`` (the
             current design's model) or ``"nonlinear"`` (the numpy model, world frame).
+        design_grid: one of :data:`DESIGN_GRIDS`; ``grid``: (m, rad/s) node spacing of ``interpolate``;
+            ``quantum``: (m, rad/s) the grid of ``nearest`` (and of the non-adaptive variant, and of
+            the fallback of ``interpolate`` where a node has no admissible circle).
     """
 
     diagnostics = {
@@ -264,11 +323,12 @@ class AdaptiveCircleMPC:
         "radial_error_m": Diagnostic("m", description="distance from the axis minus the reference radius"),
         "altitude_error_m": Diagnostic("m", description="z minus the reference altitude"),
         "relin_ms": Diagnostic("ms", description="re-linearisation time (0 on a cache hit)"),
-        "solve_ms": Diagnostic("ms", description="QP solve time"),
-        "cache_hit": Diagnostic(description="1: the (R, Omega) design came from the cache"),
-        "qp_failed": Diagnostic(description="1: the QP failed"),
-        "qp_interior": Diagnostic(description="1: the unconstrained optimum was feasible"),
+        "solve_ms": Diagnostic("ms", description="QP solve time (the sum over the designs in use)"),
+        "cache_hit": Diagnostic(description="1: every (R, Omega) design in use came from the cache"),
+        "qp_failed": Diagnostic(description="1: a QP failed"),
+        "qp_interior": Diagnostic(description="1: the unconstrained optimum was feasible (every design in use)"),
         "omega_model_radps": Diagnostic("rad/s", description="the Omega of the design in use"),
+        "n_designs": Diagnostic(description="designs whose commands were interpolated (1: one design)"),
     }
 
     #: how a new design is built: "fast" (~1 ms) or "reference" (the original construction, ~24 ms:
@@ -280,7 +340,8 @@ class AdaptiveCircleMPC:
                  quantum: tuple[float, float] = (0.01, 0.005), initial: tuple[float, float] = (0.0, 0.0),
                  max_pendulum_angle_deg: float = 50.0, solver: str = "daqp",
                  u_lower=None, u_upper=None, motor_lag: bool = False, latency_steps: int = 0,
-                 predictor: str = "linear", u_initial=None):
+                 predictor: str = "linear", u_initial=None, design_grid: str = "interpolate",
+                 grid: tuple[float, float] = (GRID_R_M, GRID_OMEGA_RADPS)):
         self.params, self.dt_s, self.N = params, dt_s, horizon
         self.motor_lag = bool(motor_lag)
         if self.motor_lag and not params.motor_tau_s > 0:
@@ -295,17 +356,24 @@ class AdaptiveCircleMPC:
             self.terminal = float(terminal)
         if predictor not in ("linear", "nonlinear"):
             raise ValueError(f"predictor must be 'linear' or 'nonlinear', got {predictor!r}")
+        if design_grid not in DESIGN_GRIDS:
+            raise ValueError(f"design_grid must be one of {', '.join(DESIGN_GRIDS)}, got {design_grid!r}")
         self.predictor = predictor
+        self.design_grid = design_grid
+        self.grid = DesignGrid(*grid)
         self.estimator = estimator
         self.adaptive = adaptive
         self.quantum = quantum
         self.initial = initial
         self.max_angle = max_pendulum_angle_deg
         self.solver = solver
-        self.cache: dict[tuple[int, int], Design] = {}
-        # per grid point: the nominal and the continuous (A, B) about it (computed together; the
-        # build-time checks fill it, design() reuses them)
-        self._nominals: dict[tuple[int, int], tuple[Nominal, np.ndarray, np.ndarray]] = {}
+        # designs by key: (i, j) a point of the quantum grid, ("node", i, j) a node of ``grid``,
+        # ("exact",) the last exact design (design_grid "exact" keeps one)
+        self.cache: dict[tuple, Design] = {}
+        # per key: the nominal and the continuous (A, B) about it (computed together; the build-time
+        # checks fill it, the designs reuse them), or the CircleError of a point without a circle
+        self._nominals: dict[tuple, tuple[Nominal, np.ndarray, np.ndarray] | CircleError] = {}
+        self._exact_point: tuple[float, float] | None = None
         self._structure = CondensingStructure(self.n, INPUTS.size, horizon, self.Q, self.R, solver)
         self.hover = params.hover_thrust_N
         self.u_lower = np.full(4, params.input_lower_N) if u_lower is None else np.asarray(u_lower, float)
@@ -325,20 +393,51 @@ class AdaptiveCircleMPC:
     def _key(self, R: float, Om: float) -> tuple[int, int]:
         return round(R / self.quantum[0]), round(Om / self.quantum[1])
 
+    def _point(self, key: tuple) -> tuple[float, float]:
+        """(R, Omega) of a quantum-grid key ``(i, j)`` or a node key ``("node", i, j)``."""
+        if key[0] == "node":
+            return self.grid.point(key[1:])
+        return key[0] * self.quantum[0], key[1] * self.quantum[1]
+
     def check(self, R: float, Om: float) -> Nominal:
-        """The nominal of (R, Omega) at the grid point the controller would use; raises
-        :class:`CircleError` when it does not exist or its rotor thrusts leave the scenario's band."""
+        """The nominal of (R, Omega) at the grid point the controller would use (for ``interpolate``:
+        every node around it, or the fallback's quantum point); raises :class:`CircleError` when it
+        does not exist or its rotor thrusts leave the scenario's band."""
+        if self.design_grid == "exact":
+            return self._check_band(nominal(self.params, R, Om, 0.0, self.max_angle), R, Om)
+        if self.design_grid == "interpolate":
+            keys = self._node_keys(R, Om)
+            if keys is not None:
+                return self._grid_nominal(keys[0][0])[0]
         return self._grid_nominal(self._key(R, Om))[0]
 
-    def _grid_nominal(self, key: tuple[int, int]) -> tuple[Nominal, np.ndarray, np.ndarray]:
-        """(nominal, continuous A, B) at the grid point ``key``, cached."""
+    def _grid_nominal(self, key: tuple) -> tuple[Nominal, np.ndarray, np.ndarray]:
+        """(nominal, continuous A, B) at the grid point ``key``, cached (so is a CircleError: raised
+        again on every later call)."""
         out = self._nominals.get(key)
         if out is None:
-            R, Om = key[0] * self.quantum[0], key[1] * self.quantum[1]
-            out = nominal_and_linearization(self.params, R, Om, 0.0, self.max_angle)
-            self._check_band(out[0], R, Om)
+            R, Om = self._point(key)
+            try:
+                out = nominal_and_linearization(self.params, R, Om, 0.0, self.max_angle)
+                self._check_band(out[0], R, Om)
+            except CircleError as e:
+                out = e
             self._nominals[key] = out
+        if isinstance(out, CircleError):
+            raise CircleError(str(out))
         return out
+
+    def _node_keys(self, R: float, Om: float) -> list[tuple[tuple, float]] | None:
+        """The grid nodes around (R, Omega) with their weights, or None when one of them has no
+        admissible circle (no equilibrium, or a nominal outside the band: the fallback is the
+        nearest quantum point)."""
+        keys = [(("node", *node), w) for node, w in self.grid.nodes(R, Om)]
+        for key, _ in keys:
+            try:
+                self._grid_nominal(key)
+            except CircleError:
+                return None
+        return keys
 
     def _nominal(self, R: float, Om: float, method: str = "newton") -> Nominal:
         return self._check_band(nominal(self.params, R, Om, 0.0, self.max_angle, method=method), R, Om)
@@ -352,16 +451,47 @@ class AdaptiveCircleMPC:
                 f"[{lo_abs.max():.4g}, {hi_abs.min():.4g}] N per rotor (actuators:)")
         return nom
 
+    def _cached(self, key: tuple) -> tuple[Design, bool]:
+        """(design at the grid point ``key``, cache hit), built now on a miss."""
+        d = self.cache.get(key)
+        if d is not None:
+            return d, True
+        if self.design_path == "reference":
+            d = self.reference_design(*self._point(key))
+        else:
+            d = self._fast_design(*self._grid_nominal(key))
+        self.cache[key] = d
+        return d, False
+
     def design(self, R: float, Om: float) -> tuple[Design, bool]:
-        """(design, cache hit) for the grid point nearest (R, Omega), from the cache or built now."""
-        key = self._key(R, Om)
-        hit = key in self.cache
-        if not hit:
-            if self.design_path == "reference":
-                self.cache[key] = self.reference_design(key[0] * self.quantum[0], key[1] * self.quantum[1])
-            else:
-                self.cache[key] = self._fast_design(*self._grid_nominal(key))
-        return self.cache[key], hit
+        """(design, cache hit) for the point of the quantum grid nearest (R, Omega), from the cache or
+        built now."""
+        return self._cached(self._key(R, Om))
+
+    def designs(self, R: float, Om: float) -> tuple[list[tuple[Design, float]], bool]:
+        """The designs whose commands are combined at (R, Omega), with their weights (summing to 1),
+        and whether all came from the cache; by ``design_grid``."""
+        if self.design_grid == "interpolate":
+            keys = self._node_keys(R, Om)
+            if keys is not None:
+                out, hit = [], True
+                for key, w in keys:
+                    d, h = self._cached(key)
+                    out.append((d, w))
+                    hit = hit and h
+                return out, hit
+        elif self.design_grid == "exact":
+            hit = self._exact_point == (R, Om)
+            if not hit:
+                self.cache.pop(("exact",), None)
+                nom, A, B = nominal_and_linearization(self.params, R, Om, 0.0, self.max_angle)
+                self._check_band(nom, R, Om)
+                self.cache[("exact",)] = (self.reference_design(R, Om) if self.design_path == "reference"
+                                          else self._fast_design(nom, A, B))
+                self._exact_point = (R, Om)
+            return [(self.cache[("exact",)], 1.0)], hit
+        d, hit = self.design(R, Om)
+        return [(d, 1.0)], hit
 
     def _discrete(self, A: np.ndarray, B: np.ndarray, exp=zoh) -> tuple[np.ndarray, np.ndarray]:
         """The design model at the control period: (A, B) continuous, with the motor lag if modelled."""
@@ -399,14 +529,19 @@ class AdaptiveCircleMPC:
         qp = PredictionQP(Ad, Bd, self.Q, self.R, P, self.N, gain.K, lo, hi, solver=self.solver)
         return Design(nom, Ad, Bd, gain.K, P, qp, lo, hi)
 
-    def _error(self, x: np.ndarray, theta: float, Om: float, R: float, z_ref: float, nom: Nominal):
-        """(C-frame state (16,), deviation from the design's nominal (16,)) of the world state ``x``."""
-        xc = world_to_C(x, theta, Om)
+    def _deviation(self, xc: np.ndarray, R: float, z_ref: float, nom: Nominal) -> np.ndarray:
+        """(16,) deviation of the C-frame state ``xc`` from the nominal ``nom`` (position about the
+        reference radius and altitude, yaw wrapped)."""
         e = xc - nom.x
         e[_I["z"]] = xc[_I["z"]] - z_ref
         e[_I["x"]] = xc[_I["x"]] - (R if self.adaptive else nom.R)
         e[_I["alpha"]] = wrap_angle(e[_I["alpha"]])
-        return xc, e
+        return e
+
+    def _error(self, x: np.ndarray, theta: float, Om: float, R: float, z_ref: float, nom: Nominal):
+        """(C-frame state (16,), deviation from the design's nominal (16,)) of the world state ``x``."""
+        xc = world_to_C_point(x, theta, Om)
+        return xc, self._deviation(xc, R, z_ref, nom)
 
     def _predict_world(self, x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World state and motor thrusts (hover deviations) after the pending commands, by RK4 on
@@ -437,32 +572,47 @@ class AdaptiveCircleMPC:
         R, Om, th = ex.get("radius_m", 0.0), ex.get("omega_radps", 0.0), ex.get("theta_rad", 0.0)
         z_ref = ref.x_ref[_I["z"]]
         t0 = time.perf_counter()
-        d, hit = self.design(R, Om) if self.adaptive else self.design(*self.initial)
-        relin = 0.0 if hit else time.perf_counter() - t0
-        nom = d.nom
-        Om_model = Om if self.adaptive else self.initial[1]
-        du = nom.thrust_N - self.hover  # this design's input origin in hover-deviation coordinates
-        f = self.pipeline.augment(np.zeros(STATES.size))[STATES.size:]  # modelled motor thrusts now (hover deviations)
-        xc, e = self._error(x, th, Om, R, z_ref, nom)
-        if self.predictor == "nonlinear" and self.pipeline.L:
-            x_p, f = self._predict_world(x, f)
-            e = self._error(x_p, th + Om * self.dt_s * self.pipeline.L, Om, R, z_ref, nom)[1]
-            if self.motor_lag:
-                e = np.concatenate([e, f - du])
+        if self.adaptive:
+            designs, hit = self.designs(R, Om)
         else:
-            if self.motor_lag:  # the modelled motor thrusts, relative to this design's nominal
-                e = np.concatenate([e, f - du])
-            for u_h in self.pipeline.pending:  # to the instant the new command reaches the motors
-                e = d.A @ e + d.B @ (u_h - du)
-        sol = d.qp.solve(e)
-        u = np.clip(sol.u0 + du, self.u_lower, self.u_upper)  # the QP's bounds are the band; clip its round-off
+            d0, hit = self.design(*self.initial)
+            designs = [(d0, 1.0)]
+        relin = 0.0 if hit else time.perf_counter() - t0
+        Om_model = Om if self.adaptive else self.initial[1]
+        f = self.pipeline.augment(np.zeros(STATES.size))[STATES.size:]  # modelled motor thrusts now (hover deviations)
+        xc = world_to_C_point(x, th, Om)
+        nonlinear = self.predictor == "nonlinear" and self.pipeline.L
+        if nonlinear:  # the state when the new command lands, the same for every design
+            x_p, f_p = self._predict_world(x, f)
+            xc_p = world_to_C_point(x_p, th + Om * self.dt_s * self.pipeline.L, Om)
+        u = np.zeros(INPUTS.size)
+        p_nom, solve_s, failed, interior = 0.0, 0.0, False, True
+        for d, w in designs:  # the commands of the designs in use, combined with their weights
+            nom = d.nom
+            du = nom.thrust_N - self.hover  # this design's input origin in hover-deviation coordinates
+            if nonlinear:
+                e = self._deviation(xc_p, R, z_ref, nom)
+                if self.motor_lag:
+                    e = np.concatenate([e, f_p - du])
+            else:
+                e = self._deviation(xc, R, z_ref, nom)
+                if self.motor_lag:  # the modelled motor thrusts, relative to this design's nominal
+                    e = np.concatenate([e, f - du])
+                for u_h in self.pipeline.pending:  # to the instant the new command reaches the motors
+                    e = d.A @ e + d.B @ (u_h - du)
+            sol = d.qp.solve(e)
+            u += w * (sol.u0 + du)
+            p_nom += w * nom.p0_m
+            solve_s += sol.solve_s
+            failed, interior = failed or not sol.ok, interior and sol.interior
+        u = np.clip(u, self.u_lower, self.u_upper)  # the QP's bounds are the band; clip its round-off
         self.pipeline.push(u)
         return Command(u, x_hat=x, info={
             "euler_C": np.array([xc[_I["alpha"]], xc[_I["beta"]], xc[_I["gamma"]]]),
-            "p_nominal_m": nom.p0_m, "p_actual_m": xc[_I["r"]], "radial_error_m": xc[_I["x"]] - R,
-            "altitude_error_m": xc[_I["z"]] - z_ref, "relin_ms": relin * 1e3, "solve_ms": sol.solve_s * 1e3,
-            "cache_hit": float(hit), "qp_failed": float(not sol.ok), "qp_interior": float(sol.interior),
-            "omega_model_radps": Om_model,
+            "p_nominal_m": p_nom, "p_actual_m": xc[_I["r"]], "radial_error_m": xc[_I["x"]] - R,
+            "altitude_error_m": xc[_I["z"]] - z_ref, "relin_ms": relin * 1e3, "solve_ms": solve_s * 1e3,
+            "cache_hit": float(hit), "qp_failed": float(failed), "qp_interior": float(interior),
+            "omega_model_radps": Om_model, "n_designs": float(len(designs)),
         })
 
 
@@ -478,8 +628,20 @@ class AdaptiveMPCConfig(PredictiveDesign):
                             "N = 20 steps suffice at 10-100 Hz; p: P = p I (the paper: 20 I, which needs a horizon "
                             "of ~2 s: it falls at 50 Hz with N = 20)")
     adaptive: bool = Field(True, description="false: keep the model of the initial (R, Omega)")
-    quantum_R_m: PositiveFloat = 0.01
-    quantum_omega_radps: PositiveFloat = 0.005
+    design_grid: Literal["interpolate", "nearest", "exact"] = Field(
+        "interpolate", description="'interpolate': designs at the nodes of the grid grid_R_m x grid_omega_radps, "
+                                   "built when first needed, and the command interpolated (bilinear) between the "
+                                   "nodes' commands; 'nearest': the design at the nearest point of the quantum grid "
+                                   "(a new design every 0.005 rad/s); 'exact': a design at exactly (R, Omega) "
+                                   "whenever it changes (the reference the interpolation error is measured against)")
+    grid_R_m: PositiveFloat = Field(GRID_R_M, description="node spacing in R of design_grid: interpolate, m")
+    grid_omega_radps: PositiveFloat = Field(
+        GRID_OMEGA_RADPS, description="node spacing in Omega of design_grid: interpolate, rad/s (measured command "
+                                      "error against exact designs: see benchmarks/bench_adaptive.py)")
+    quantum_R_m: PositiveFloat = Field(0.01, description="grid of design_grid: nearest (and of the non-adaptive "
+                                                         "design, and where a node of the interpolation grid has no "
+                                                         "admissible circle), m")
+    quantum_omega_radps: PositiveFloat = Field(0.005, description="the same in Omega, rad/s")
     precompute: bool = Field(False, description="build every (R, Omega) design the schedule visits at start-up, "
                                                 "so no control step pays for a re-linearisation (~1-2 ms each)")
     latency_predictor: Literal["linear", "nonlinear"] = Field(
@@ -513,18 +675,23 @@ def build_adaptive_mpc(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> AdaptiveCi
                              (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver,
                              ctx.u_lower_N, ctx.u_upper_N, ctx.motor_lag(cfg.model_motor_lag),
                              ctx.latency_steps if cfg.compensate_latency else 0, cfg.latency_predictor,
-                             ctx.u_initial_N)
-    ctrl.design(*initial)  # build the first model now: errors surface at build time
+                             ctx.u_initial_N, cfg.design_grid, (cfg.grid_R_m, cfg.grid_omega_radps))
+    # build the first model(s) now: errors surface at build time
+    ctrl.designs(*initial) if cfg.adaptive else ctrl.design(*initial)
     if cfg.adaptive:  # every circle of the schedule must have a nominal inside the band (sampled + breakpoints)
         t = _schedule_times(c, ctx.duration_s)
         Rs = np.broadcast_to(schedule.evaluate(c.radius_m, t), t.shape)
         Oms = np.broadcast_to(schedule.evaluate(c.omega_radps, t), t.shape) * (t >= c.start_s)
-        for key in sorted({ctrl._key(float(R_), float(O_)) for R_, O_ in zip(Rs, Oms)}):
-            ctrl.check(key[0] * cfg.quantum_R_m, key[1] * cfg.quantum_omega_radps)
-    if cfg.precompute and cfg.adaptive:
+        if cfg.design_grid == "nearest":  # one check per quantum point
+            for key in sorted({ctrl._key(float(R_), float(O_)) for R_, O_ in zip(Rs, Oms)}):
+                ctrl.check(key[0] * cfg.quantum_R_m, key[1] * cfg.quantum_omega_radps)
+        else:  # interpolate: the nodes around each sample (their nominals are reused by the designs)
+            for R_, O_ in sorted({(float(R_), float(O_)) for R_, O_ in zip(Rs, Oms)}):
+                ctrl.check(R_, O_)
+    if cfg.precompute and cfg.adaptive and cfg.design_grid != "exact":  # exact keeps one design: nothing to precompute
         t = np.arange(0.0, ctx.duration_s + ctx.ctrl_dt_s, ctx.ctrl_dt_s)
-        Rs = schedule.evaluate(c.radius_m, t)
+        Rs = np.broadcast_to(schedule.evaluate(c.radius_m, t), t.shape)
         Oms = schedule.evaluate(c.omega_radps, t) * (t >= c.start_s)
         for R_, Om_ in zip(np.atleast_1d(Rs), np.atleast_1d(Oms)):
-            ctrl.design(float(R_), float(Om_))
+            ctrl.designs(float(R_), float(Om_))
     return ctrl

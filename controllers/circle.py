@@ -181,6 +181,35 @@ def world_to_C_batch(X: np.ndarray, theta, Omega: float) -> np.ndarray:
     return out
 
 
+_W2C = tuple(_I[n] for n in ("x", "y", "z", "xdot", "ydot", "zdot", "r", "s", "rdot", "sdot", "alpha", "beta",
+                             "gamma", "alphadot", "betadot", "gammadot"))
+_W2C_IDX = np.array(_W2C)
+
+
+def world_to_C_point(x: np.ndarray, theta: float, Omega: float) -> np.ndarray:
+    """:func:`world_to_C` of one (16,) world state, in scalar ``math`` (the formulas of
+    :func:`world_to_C_batch`): ~8 us instead of ~75 us, the controller's per-step frame map (it was
+    40 % of the adaptive MPC's step). Equal to :func:`world_to_C` to ~1e-15 (tests/test_design_grid.py)."""
+    (px, py, pz, vx, vy, vz, r, s, rd, sd, al, be, ga, ad, bd, gd) = (float(x[i]) for i in _W2C)
+    c, sn = math.cos(theta), -math.sin(theta)  # Rz(-theta)
+    u, v = c * px - sn * py, sn * px + c * py
+    du, dv = c * vx - sn * vy, sn * vx + c * vy
+    rc, msc = c * r + sn * s, sn * r - c * s  # (r, -s) rotated
+    rdc, msdc = c * rd + sn * sd, sn * rd - c * sd
+    ca, sa, cb, sb, cg, sg = math.cos(al), math.sin(al), math.cos(be), math.sin(be), math.cos(ga), math.sin(ga)
+    r00, r10 = c * ca * cb - sn * sa * cb, sn * ca * cb + c * sa * cb
+    row0, row1, row2 = -sb, cb * sg, cb * cg  # third row of R_WB (unchanged by the rotation about z)
+    a2, b2, g2 = math.atan2(r10, r00), -math.asin(min(1.0, max(-1.0, row0))), math.atan2(row1, row2)
+    w0, w1, w2 = gd - sb * ad, cg * bd + sg * cb * ad, -sg * bd + cg * cb * ad  # body rates
+    w0, w1, w2 = w0 - Omega * row0, w1 - Omega * row1, w2 - Omega * row2  # relative to frame C
+    cb2, sb2, cg2, sg2 = math.cos(b2), math.sin(b2), math.cos(g2), math.sin(g2)
+    ad2 = (sg2 * w1 + cg2 * w2) / cb2
+    out = np.empty(STATES.size)
+    out[_W2C_IDX] = (u, v, pz, du + Omega * v, dv - Omega * u, vz, rc, -msc, rdc + Omega * msc,
+                       -(msdc - Omega * rc), a2, b2, g2, ad2, cg2 * w1 - sg2 * w2, w0 + sb2 * ad2)
+    return out
+
+
 def C_to_world_batch(XC: np.ndarray, theta, Omega: float) -> np.ndarray:
     """:func:`C_to_world` of (k, 16) C-frame states (``theta`` a scalar or one per row)."""
     c, s = np.cos(theta), np.sin(theta)

@@ -136,16 +136,19 @@ def test_recording_shows_the_circle(adaptive, tmp_path):
         assert e in paths, e
 
 
-def test_precomputed_designs_leave_no_cache_miss_in_the_loop():
+@pytest.mark.parametrize("design_grid, expected", [("nearest", 21), ("interpolate", 2)])
+def test_precomputed_designs_leave_no_cache_miss_in_the_loop(design_grid, expected):
     scn = scenario_from_dict({"timing": {"duration_s": 3},
                               "references": {"circle": {"radius_m": 1.0, "omega_radps": {"ramp": {"start": 0.5, "end": 0.6, "t1_s": 3.0}},
                                                         "altitude_m": 1.0, "start_on_circle": True}},
-                              "controller": {"type": "adaptive_mpc", "precompute": True}})
+                              "controller": {"type": "adaptive_mpc", "precompute": True, "design_grid": design_grid,
+                                             "grid_omega_radps": 0.1}})
     setup = build(scn)
     n_designs = len(setup.controller.cache)
     tr = run(setup)
     assert tr.status == "ok" and np.all(tr.info["cache_hit"] == 1) and np.all(tr.info["relin_ms"] == 0)
-    assert n_designs == len(setup.controller.cache) >= 15  # 0.1 rad/s at 0.005 rad/s per design
+    # 0.1 rad/s at 0.005 rad/s per design (nearest), or the two nodes 0.5 and 0.6 rad/s (interpolate)
+    assert n_designs == len(setup.controller.cache) == expected
 
 
 # ---- actuator band, terminal cost, motor lag, latency ---------------------------------------------
@@ -370,7 +373,8 @@ def test_episode_commands_match_the_from_scratch_designs():
          "references": {"circle": {"radius_m": 2.0, "omega_radps": {"ramp": {"start": 0.5, "end": 0.62, "t0_s": 0.5,
                                                                               "t1_s": 2.5}},
                                    "altitude_m": 1.0, "start_on_circle": True}},
-         "controller": {"type": "adaptive_mpc", "horizon": 20, "Q": 15.0, "R": 0.8, "terminal_cost": 20.0},
+         "controller": {"type": "adaptive_mpc", "horizon": 20, "Q": 15.0, "R": 0.8, "terminal_cost": 20.0,
+                        "design_grid": "nearest"},
          "recording": {"enabled": False}}
     runs = []
     for path in ("fast", "reference"):

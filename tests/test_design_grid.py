@@ -1,0 +1,203 @@
+"""The adaptive MPC's interpolation between designs on a coarse (R, Omega) grid
+(:mod:`quadpend.controllers.design_grid`, ``design_grid: interpolate``, the default): its measured error
+bound against exact per-step designs on the same states (real plant, real solvers), second-order
+refinement at cell midpoints, determinism, the fallback where a node has no circle, and that the
+default is what ``benchmarks/bench_adaptive.py`` measures.
+
+Measured (benchmarks/bench_adaptive.py; the bounds below leave ~1.4x): max command difference over the
+episode against exact designs on the same states, at the default 0.05 rad/s: Fig 14 1.4e-3 N (the
+former default ``nearest`` 2.0e-3 N), R = 0.5 m at 50 Hz 1.2e-3 N (nearest 6.2e-3 N), the physical rig
+2.2e-3 N (nearest at its 0.02 rad/s quantum 4.2e-2 N).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+import quadpend
+from quadpend.controllers.adaptive_mpc import GRID_OMEGA_RADPS, GRID_R_M, AdaptiveMPCConfig
+from quadpend.controllers.circle import world_to_C, world_to_C_point
+from quadpend.controllers.design_grid import CommandComparison, DesignGrid
+from quadpend.core.paths import scenarios_dir
+from quadpend.pipeline import build, run
+from quadpend.sim.scenario import load_scenario, scenario_from_dict
+
+FIG14 = "paper/fig14_adaptive_circle"
+BOUND_FIG14_N, BOUND_50HZ_N, BOUND_RIG_N = 2.0e-3, 1.7e-3, 3.0e-3
+
+
+def _shipped(name: str) -> dict:
+    return load_scenario(scenarios_dir() / f"{name}.yaml").model_dump(mode="json")
+
+
+def _with(d: dict, **ctrl) -> dict:
+    d = {**d, "controller": {**d["controller"], **ctrl}, "recording": {"enabled": False}}
+    d.pop("expect", None)
+    return d
+
+
+def _circle(preset, dt, R, Om, dur, x0=None, **ctrl) -> dict:
+    return {"model": {"preset": preset}, "timing": {"duration_s": dur, "ctrl_dt_s": dt},
+            "x0": {"r": 0.03} if x0 is None else x0,
+            "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+            "controller": {"type": "adaptive_mpc", **ctrl}, "recording": {"enabled": False}}
+
+
+def same_state_errors(d: dict, *candidates: dict) -> list[np.ndarray]:
+    """Per candidate controller block: (K,) max-rotor command difference (N) per control step against
+    exact per-step designs, stepped on the exact controller's states."""
+    setup = build(scenario_from_dict(_with(d, design_grid="exact")))
+    cands = [build(scenario_from_dict(_with(d, **c))).controller for c in candidates]
+    setup.controller = CommandComparison(setup.controller, *cands)
+    tr = run(setup)
+    assert tr.status == "ok", tr.message
+    return [setup.controller.difference(i) for i in range(len(cands))]
+
+
+# ---- the grid ---------------------------------------------------------------------------------------
+def test_grid_nodes_and_bilinear_weights():
+    g = DesignGrid(0.01, 0.05)
+    assert g.nodes(2.0, 1.0) == [((200, 20), 1.0)]  # on a node: that node alone
+    on_edge = g.nodes(2.0, 1.02)
+    assert [k for k, _ in on_edge] == [(200, 20), (200, 21)]
+    cell = g.nodes(1.003, 0.51)
+    assert len(cell) == 4 and all(w > 0 for _, w in cell)
+    for R, Om in [(2.0, 1.02), (1.003, 0.51), (0.0, 0.0), (0.1, 4.17)]:
+        nodes = g.nodes(R, Om)
+        w = np.array([w for _, w in nodes])
+        pts = np.array([g.point(k) for k, _ in nodes])
+        assert w.sum() == pytest.approx(1.0, abs=1e-14)
+        np.testing.assert_allclose(w @ pts, [R, Om], atol=1e-14)  # reproduces a linear function
+
+
+def test_scalar_frame_map_equals_world_to_C():
+    rng = np.random.default_rng(4)
+    for x in rng.normal(size=(100, 16)) * 0.3:
+        np.testing.assert_allclose(world_to_C_point(x, 0.7, 1.3), world_to_C(x, 0.7, 1.3), rtol=0, atol=1e-14)
+
+
+# ---- the measured error bound ---------------------------------------------------------------------------
+def test_on_a_node_the_interpolation_is_the_exact_design():
+    d = _circle("paper", 0.1, 2.0, 1.0, 3.0, terminal_cost=20.0)
+    (du,) = same_state_errors(d, {"design_grid": "interpolate"})
+    assert np.all(du == 0.0)
+
+
+def test_fig14_interpolation_error_bound_and_it_beats_the_former_default():
+    """The whole Fig 14 episode: the default interpolation's commands on the exact controller's
+    states are within the bound, and closer to exact than the former default (nearest on the fine
+    quantum grid), with ~10x fewer designs."""
+    interp, nearest = same_state_errors(_shipped(FIG14), {}, {"design_grid": "nearest"})
+    assert interp.max() <= BOUND_FIG14_N  # measured 1.4e-3 N
+    assert interp.max() < nearest.max()  # measured 2.0e-3 N: the rule that chose the default spacing
+    assert np.sqrt(np.mean(interp ** 2)) <= 7e-4  # measured 5.0e-4 N
+    assert interp.max() > 1e-5  # the interpolation is in use (Omega ramps between nodes)
+
+
+def test_50hz_circle_interpolation_error_bound():
+    d = _circle("physical", 0.02, 0.5, {"ramp": {"start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0,
+                x0={"r": 0.02})
+    (du,) = same_state_errors(d, {})
+    assert du.max() <= BOUND_50HZ_N  # measured 1.2e-3 N
+
+
+@pytest.mark.slow
+def test_physical_rig_interpolation_error_bound():
+    """50 Hz, one period of latency, 15 ms motor lag, Omega to 4.17 rad/s (the pendulum leans 46 deg)."""
+    interp, nearest = same_state_errors(_shipped("circle_physical_rig"), {}, {"design_grid": "nearest"})
+    assert interp.max() <= BOUND_RIG_N  # measured 2.2e-3 N
+    assert interp.max() < nearest.max()  # nearest at the scenario's 0.02 rad/s quantum: 4.2e-2 N
+
+
+def test_error_at_cell_midpoints_shrinks_second_order_with_the_spacing():
+    """At the midpoint of a cell (the worst place for linear interpolation), halving the node spacing
+    divides the command error by ~4 (measured 3.7-4.0); asserted >= 3 (first order would give 2). A
+    5 mm push keeps the band inactive: where the QP's active set changes with Omega the law is only
+    Lipschitz (from the 3 cm push of Fig 14, 0.2 -> 0.1 rad/s divides it by 2.7 only)."""
+    errs = []
+    for h in (0.2, 0.1, 0.05):
+        d = _circle("paper", 0.1, 2.0, 1.0 + h / 2, 3.0, x0={"r": 0.005}, terminal_cost=20.0)
+        (du,) = same_state_errors(d, {"grid_omega_radps": h})
+        errs.append(du.max())
+    assert errs[0] / errs[1] >= 3 and errs[1] / errs[2] >= 3, errs
+    errs_R = []
+    for h in (0.04, 0.02):  # in R (at Omega on a node)
+        d = _circle("paper", 0.1, 1.0 + h / 2, 1.0, 3.0, x0={"r": 0.005}, terminal_cost=20.0)
+        (du,) = same_state_errors(d, {"grid_R_m": h})
+        errs_R.append(du.max())
+    assert errs_R[0] / errs_R[1] >= 3, errs_R
+
+
+# ---- behaviour -------------------------------------------------------------------------------------------
+def test_interpolated_commands_stay_in_the_band_and_fig14_expectations_hold():
+    res = quadpend.simulate(FIG14)
+    assert res.ok, res.failures
+    tr, c = res.trajectory, res.setup.controller
+    assert c.design_grid == "interpolate" and len(c.cache) == 15  # nodes 0.5, 0.55, ..., 1.2 rad/s
+    assert np.array_equal(tr.u_cmd_N, tr.u_applied_N)  # nothing clipped behind the controller's back
+    assert np.all(tr.u_cmd_N >= -0.1 - 1e-12) and np.all(tr.u_cmd_N <= 0.1 + 1e-12)
+    assert np.max(tr.info["n_designs"]) == 2 and np.sum(tr.info["cache_hit"] == 0) <= 15
+
+
+def test_determinism_same_seed_and_reset_controller():
+    a, b = quadpend.simulate(FIG14), quadpend.simulate(FIG14)
+    assert np.array_equal(a.trajectory.u_cmd_N, b.trajectory.u_cmd_N)
+    assert np.array_equal(a.trajectory.x_true, b.trajectory.x_true)
+    for k in ("peak_pendulum_angle_deg",):
+        assert a.metrics[k] == b.metrics[k]
+    for k in ("radial_error_m", "altitude_error_m"):
+        assert a.metrics["controller"][k] == b.metrics["controller"][k]
+    # a reset controller (its designs cached, warm starts forgotten) repeats its episode bit for bit
+    setup = a.setup
+    again = run(setup)
+    assert np.all(again.info["cache_hit"] == 1)
+    assert np.array_equal(again.u_cmd_N, a.trajectory.u_cmd_N)
+    assert np.array_equal(again.x_true, a.trajectory.x_true)
+
+
+def test_a_node_without_a_circle_falls_back_to_the_nearest_design():
+    """R = 2 m, Omega = 2.72 rad/s (physical): the node at 2.75 rad/s would lean > 50 deg; the
+    controller uses the design at the nearest quantum point instead."""
+    setup = build(scenario_from_dict(_circle("physical", 0.02, 2.0, 2.72, 0.2, x0={})))
+    tr = run(setup)
+    assert tr.status == "ok" and np.all(tr.info["n_designs"] == 1)
+    assert list(setup.controller.cache) == [(200, 544)]
+
+
+def test_precompute_and_reference_path_still_work_with_interpolation():
+    d = _circle("paper", 0.1, 2.0, {"ramp": {"start": 0.5, "end": 0.62, "t0_s": 0.5, "t1_s": 2.5}}, 3.0,
+                terminal_cost=20.0)
+    pre = build(scenario_from_dict(_with(d, precompute=True)))
+    assert len(pre.controller.cache) == 4  # nodes 0.5, 0.55, 0.6, 0.65
+    fast = run(pre)
+    assert np.all(fast.info["cache_hit"] == 1)
+    setup = build(scenario_from_dict(d))
+    setup.controller.design_path = "reference"
+    setup.controller.cache.clear()
+    ref = run(setup)
+    assert np.abs(fast.u_cmd_N - ref.u_cmd_N).max() <= 1e-6
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_adaptive", scenarios_dir().parent / "benchmarks" / "bench_adaptive.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_benchmark_measures_the_default_path():
+    bench = _bench()
+    cfg = AdaptiveMPCConfig()
+    assert cfg.design_grid == "interpolate" and (cfg.grid_R_m, cfg.grid_omega_radps) == (GRID_R_M, GRID_OMEGA_RADPS)
+    assert bench.DEFAULT == cfg and GRID_OMEGA_RADPS in bench.SPACINGS
+    # the shipped Fig 14 sets none of the new fields: simulate (what the benchmark times) flies the default
+    import yaml
+    raw = yaml.safe_load((scenarios_dir() / f"{FIG14}.yaml").read_text())["controller"]
+    assert not {"design_grid", "grid_R_m", "grid_omega_radps", "precompute"} & set(raw)
+    c = bench.fig14_setup("default").controller
+    assert c.design_grid == "interpolate" and (c.grid.spacing_R_m, c.grid.spacing_omega_radps) == (GRID_R_M, GRID_OMEGA_RADPS)
+    assert len(c.cache) == 1  # not precomputed: only the first node, built at build time
+    assert len(bench.fig14_setup("floor").controller.cache) == 15
