@@ -64,7 +64,7 @@ from quadpend.controllers.design import DesignContext, horizon_steps, pad_states
 from quadpend.controllers.design_grid import DesignGrid
 from quadpend.controllers.linear_model import LinearModel, zoh
 from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.qp import PredictionQP, QPSolution
+from quadpend.controllers.qp import PredictionQP, QPSolution, solver_settings
 from quadpend.controllers.registry import register
 from quadpend.core import schedule
 from quadpend.core.interface import Command, Diagnostic, Measurement, PassThroughEstimator, ReferenceSample
@@ -144,13 +144,10 @@ class CondensingStructure:
     and an identity. Builds :class:`CircleQP` instances (no state constraints, no terminal set)."""
 
     def __init__(self, n: int, m: int, N: int, Q: np.ndarray, R: np.ndarray, solver: str):
-        # solver checks, options and the sparse-backend choice exactly as PredictionQP makes them: from
-        # one trivial instance (A = 0, B = 0, K = 0; ~3 ms once per controller)
-        template = PredictionQP(np.zeros((n, n)), np.zeros((n, m)), Q, R, Q, N, np.zeros((m, n)),
-                                -np.ones(m), np.ones(m), solver=solver)
-        self.n, self.m, self.N, self.solver = n, m, N, template.solver
-        self.options = dict(template.options)
-        self.sparse = template._Gws is not None
+        # the solver's options and sparse-backend choice as PredictionQP makes them (once a trivial
+        # PredictionQP as the template: 3 ms, and 60 ms when OpenBLAS threads contended)
+        self.n, self.m, self.N, self.solver = n, m, N, solver
+        self.options, self.sparse = solver_settings(solver)
         k, j = np.meshgrid(np.arange(N + 1), np.arange(N), indexing="ij")
         self.toeplitz = np.where(j < k, k - 1 - j, N)  # Z block (k, j) = A_K^(k-1-j) B, else the zero block N
         self.Qs = np.repeat(np.asarray(Q, float)[None], N + 1, axis=0)  # the last one is replaced by P

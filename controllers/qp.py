@@ -108,15 +108,22 @@ def fallback_solution(K: np.ndarray, x0: np.ndarray, u_lower, u_upper, N: int, n
                       fell_back=True)
 
 
+def solver_settings(solver: str, solver_options: dict | None = None) -> tuple[dict, bool]:
+    """(the options a QP passes to backend ``solver``: the defaults above updated by ``solver_options``,
+    whether it takes the sparse constraint matrix); raises ValueError for an unknown solver."""
+    check_solver(solver)
+    name = qpsolvers_name(solver)
+    return {**SOLVER_OPTIONS.get(name, {}), **(solver_options or {})}, name in SPARSE_SOLVERS
+
+
 def _init_common(qp, B, N: int, K, solver: str, solver_options: dict | None) -> tuple[int, int]:
     """Checks and fields shared by both formulations; returns (n, m)."""
     if N < 1:
         raise ValueError(f"horizon must be >= 1, got {N}")
-    check_solver(solver)
+    qp.options, _ = solver_settings(solver, solver_options)
     n, m = B.shape
     qp.n, qp.m, qp.N, qp.K = n, m, N, np.asarray(K, float)
     qp.solver = solver
-    qp.options = {**SOLVER_OPTIONS.get(qpsolvers_name(solver), {}), **(solver_options or {})}
     return n, m
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 from typing import Union
 
 import numpy as np
@@ -50,6 +51,8 @@ Schedule = Union[float, RampSchedule, StepsSchedule]
 
 def evaluate(s: Schedule, t_s: float | np.ndarray) -> float | np.ndarray:
     """Value of a schedule at time(s) ``t_s``."""
+    if isinstance(t_s, (float, int)):  # one instant (the reference, every control step): plain floats
+        return _evaluate_at(s, float(t_s))
     t = np.asarray(t_s, dtype=float)
     if isinstance(s, (int, float)):
         out = np.full(t.shape, float(s))
@@ -61,6 +64,17 @@ def evaluate(s: Schedule, t_s: float | np.ndarray) -> float | np.ndarray:
         vs = np.array([p[1] for p in s.steps])
         out = vs[np.clip(np.searchsorted(ts, t, side="right") - 1, 0, None)]
     return float(out) if out.ndim == 0 else out
+
+
+def _evaluate_at(s: Schedule, t: float) -> float:
+    """:func:`evaluate` at one instant, the same arithmetic in floats."""
+    if isinstance(s, (int, float)):
+        return float(s)
+    if isinstance(s, RampSchedule):
+        r = s.ramp
+        return r.start + (r.end - r.start) * min(max((t - r.t0_s) / (r.t1_s - r.t0_s), 0.0), 1.0)
+    i = bisect.bisect_right([p[0] for p in s.steps], t) - 1
+    return float(s.steps[max(i, 0)][1])
 
 
 def rate(s: Schedule, t_s: float) -> float:

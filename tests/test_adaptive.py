@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from helpers import run_paper
 
@@ -386,3 +388,16 @@ def test_episode_commands_match_the_from_scratch_designs():
     assert fast.status == ref.status == "ok"
     assert np.sum(fast.info["cache_hit"] == 0) >= 20
     assert np.abs(fast.u_cmd_N - ref.u_cmd_N).max() <= TOL_U
+
+
+@settings(max_examples=300, deadline=None)
+@given(t=st.floats(-10.0, 60.0), kind=st.sampled_from(["constant", "ramp", "steps"]))
+def test_a_schedule_at_one_instant_equals_the_array_evaluation(t, kind):
+    """The scalar path (the reference evaluates three schedules every control step) gives the same bits
+    as the array path, on and off the ramp and the step times."""
+    from quadpend.core import schedule as S
+    sch = {"constant": 1.5, "ramp": S.RampSchedule(ramp=S.Ramp(start=0.5, end=1.2, t0_s=5.0, t1_s=35.0)),
+           "steps": S.StepsSchedule(steps=[(0.0, 1.0), (2.0, 3.0), (5.5, -1.0)])}[kind]
+    for ti in (t, 5.0, 35.0, 2.0, 5.5):
+        got = S.evaluate(sch, ti)
+        assert type(got) is float and got == float(S.evaluate(sch, np.array([ti]))[0])
