@@ -101,10 +101,11 @@ class ActuatorFault(FaultConfig):
             raise ValueError("give the rotor's number, 1-4")
         return v
 
-    def act(self, made_N: np.ndarray, gain: np.ndarray, memory: dict) -> None:
-        """Change ``made_N`` (4,) (the thrust the rotors make, N) and ``gain`` (4,) (thrust made per
-        newton commanded, relative to the plant's own) in place while active; ``memory``: this
-        fault's own state within a run."""
+    def act(self, made_N: np.ndarray, gain: np.ndarray, memory: dict, now_N: np.ndarray | None = None) -> None:
+        """Change ``made_N`` (4,) (the thrust the rotors are driven to make, N) and ``gain`` (4,) (thrust
+        made per newton commanded, relative to the plant's own) in place while active; ``memory``: this
+        fault's own state within a run; ``now_N`` (4,): the thrust the rotors make at this instant when
+        it lags what they are driven to (motor lag), else None."""
         raise NotImplementedError
 
 
@@ -117,13 +118,14 @@ class RotorLoss(ActuatorFault):
     def describe(self) -> str:
         return f"rotor {self.rotor} at {100 * self.effectiveness:g} % effectiveness"
 
-    def act(self, made_N, gain, memory) -> None:
+    def act(self, made_N, gain, memory, now_N=None) -> None:
         gain[self.rotor - 1] *= self.effectiveness
         made_N[self.rotor - 1] *= self.effectiveness
 
 
 class RotorStuck(ActuatorFault):
-    """Rotor ``rotor`` holds ``thrust_N`` (default: the thrust it was driven to at the onset)."""
+    """Rotor ``rotor`` holds ``thrust_N`` (default: the thrust it makes at the onset; with motor lag
+    its motor's thrust then, not the command it was lagging behind)."""
 
     type: Literal["rotor_stuck"]
     order: ClassVar[int] = 2
@@ -139,10 +141,10 @@ class RotorStuck(ActuatorFault):
         at = f"{self.thrust_N:g} N" if self.thrust_N is not None else "its thrust at the onset"
         return f"rotor {self.rotor} stuck at {at}"
 
-    def act(self, made_N, gain, memory) -> None:
+    def act(self, made_N, gain, memory, now_N=None) -> None:
         i = self.rotor - 1
         if "value" not in memory:
-            memory["value"] = float(made_N[i]) if self.thrust_N is None else self.thrust_N
+            memory["value"] = self.thrust_N if self.thrust_N is not None else float((made_N if now_N is None else now_N)[i])
         made_N[i] = memory["value"]
 
 
@@ -161,7 +163,7 @@ class ThrustBias(ActuatorFault):
     def describe(self) -> str:
         return f"rotor {self.rotor} thrust biased by {self.bias_N:+g} N"
 
-    def act(self, made_N, gain, memory) -> None:
+    def act(self, made_N, gain, memory, now_N=None) -> None:
         made_N[self.rotor - 1] += self.bias_N
 
 
@@ -319,17 +321,20 @@ class FaultSet:
                 return e
         return _NEVER
 
-    def actuation(self, n: int, thrust_N: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def actuation(self, n: int, thrust_N: np.ndarray, now_N: np.ndarray | None = None,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At physics step ``n``, for the thrusts ``thrust_N`` (4,) N the runner commands: (the
         command MuJoCo gets (4,) N, the actuator gain relative to the plant's own (4,), the thrust the
-        rotors make (4,) N = gain x plant gain x command, which MuJoCo applies without motor lag)."""
+        rotors are driven to make (4,) N = gain x plant gain x command, which MuJoCo applies without
+        motor lag). ``now_N``: what the rotors make at this instant under motor lag (a rotor that
+        gets stuck now holds that)."""
         lo, hi = self.range_N
         cmd = np.clip(np.asarray(thrust_N, float), lo, hi)
         gain = np.ones(4)
         made = cmd * self.plant_gain
         for f, a, b in self.actuator:
             if a <= n < b:
-                f.act(made, gain, self._mem[id(f)])
+                f.act(made, gain, self._mem[id(f)], now_N)
         g = gain * self.plant_gain
         made = np.clip(made, g * lo, g * hi)  # a rotor never leaves its own (scaled) range
         ctrl = np.divide(made, g, out=cmd.copy(), where=g > 0)

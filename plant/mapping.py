@@ -88,7 +88,8 @@ class _Ops:
         self.sqrt, self.asin, self.atan2, self.cos, self.sin, self.tan, self.clip1 = sqrt, asin, atan2, cos, sin, tan, clip1
 
 
-_SCALAR = _Ops(math.sqrt, math.asin, math.atan2, math.cos, math.sin, math.tan, lambda a: max(-1.0, min(1.0, a)))
+_SCALAR = _Ops(math.sqrt, math.asin, math.atan2, math.cos, math.sin, math.tan,
+               lambda a: a if -1.0 <= a <= 1.0 else (1.0 if a > 1.0 else -1.0 if a < -1.0 else a))  # NaN stays NaN
 _ARRAY = _Ops(np.sqrt, np.arcsin, np.arctan2, np.cos, np.sin, np.tan, lambda a: np.clip(a, -1.0, 1.0))
 
 
@@ -148,3 +149,15 @@ def states_from_mujoco(smap: StateMap, qpos: np.ndarray, qvel: np.ndarray) -> np
     for i, v in enumerate(vals):
         X[:, i] = v
     return X
+
+
+def pendulum_cos_tilt(smap: StateMap, qpos: np.ndarray) -> np.ndarray:
+    """(T,) cosine of the pendulum's tilt from the world vertical, ``(R_WB R_BP e_z)_z``, of (T, nq)
+    ``qpos`` rows (the quantity of the fall check)."""
+    def unit(q):
+        return q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = unit(qpos[:, smap.q_quat_WB]).T
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    w, x, y, z = unit(qpos[:, smap.q_quat_BP]).T
+    b02, b12, b22 = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
+    return r20 * b02 + r21 * b12 + r22 * b22

@@ -66,6 +66,13 @@ class Plant:
             raise RuntimeError("set_thrust_gain needs Plant(..., private_model=True): the compiled model is shared")
         self.model.actuator_gear[self._act] = self._gear0 * np.asarray(gain, float)[:, None]
 
+    def thrust_now_N(self) -> np.ndarray | None:
+        """The thrust each rotor makes now (4,) N, rotors 1..4: its motor state times its current gain
+        (after :meth:`set_thrust_gain`); None without motor lag, where it is the command times the gain."""
+        if not self.model.na:
+            return None
+        return self.data.act[self.model.actuator_actadr[self._act]] * self.model.actuator_gear[self._act, 2]
+
     def set_wrench(self, force_W: np.ndarray, torque_W: np.ndarray | None = None) -> None:
         """External force (N) and torque (N*m) on the vehicle, world frame, at its centre of mass; held."""
         self.data.xfrc_applied[self._vehicle, XFRC_FORCE] = force_W

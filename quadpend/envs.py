@@ -317,8 +317,8 @@ def evaluate(policy: Callable[[np.ndarray, dict], Any], scenario: Any = "lqr_hov
         done = terminated or truncated
     ep.wall_s = perf() - wall0
     tr = env.trajectory()
-    res = Result(env.scenario, env.setup.source, env.setup, tr, metrics_document(env.scenario, env.setup.source,
-                                                                                   score(env.setup, tr)))
+    scn = env.setup.scenario  # with the seed the episode ran with
+    res = Result(scn, env.setup.source, env.setup, tr, metrics_document(scn, env.setup.source, score(env.setup, tr)))
     env.close()
     if out is not None:
         res.save(out, recording=record)

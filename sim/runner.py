@@ -13,13 +13,18 @@ from mujoco import rollout as mj_rollout
 
 from quadpend.core.interface import declared_diagnostics, diagnostic_key_problem
 from quadpend.core.layout import INPUTS, STATES
-from quadpend.plant.mapping import states_from_mujoco
+from quadpend.plant.mapping import pendulum_cos_tilt, states_from_mujoco
 from quadpend.sim.setup import Setup
 from quadpend.sim.trajectory import Trajectory
 
 #: R[2, 2] in MuJoCo's row-major ``xmat`` (9,) of a body: for the pendulum, the cosine of its tilt from vertical
 XMAT_ZZ = 8
-BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: what MuJoCo's warnings mean, for the message of a run that ends at one
+WARNING_TEXT = {int(mujoco.mjtWarning.mjWARN_BADQACC): "bad accelerations",
+                int(mujoco.mjtWarning.mjWARN_BADQVEL): "bad velocities",
+                int(mujoco.mjtWarning.mjWARN_BADQPOS): "bad positions",
+                int(mujoco.mjtWarning.mjWARN_INERTIA): "a singular inertia matrix",
+                int(mujoco.mjtWarning.mjWARN_BADCTRL): "bad controls"}
 #: the shortest run of physics steps with constant inputs that one ``mujoco.rollout`` call takes (shorter
 #: runs, e.g. under turbulence that changes every step, are stepped in a Python loop: cheaper there)
 ROLLOUT_MIN_STEPS = 4
@@ -95,7 +100,6 @@ class Episode:
         if setup.faults.actuator:
             plant.set_thrust_gain(np.ones(INPUTS.size))
         mujoco.mj_getState(plant.model, plant.data, self.full[0], self._spec_full)
-        self._python_steps = False  # after a MuJoCo warning, steps are taken one by one in Python
         self.k, self.n_rec = 0, 1
         self.status, self.message = "ok", ""
         self.infos = []
@@ -122,11 +126,21 @@ class Episode:
         setup, t, k = self.setup, self.t_s, self.k
         x = setup.plant.state()
         if not np.isfinite(x).all():
-            self.end("diverged", f"non-finite state at t = {t:.2f} s")
+            self.end("diverged", f"non-finite state at t = {self._t(self.n_rec - 1)} s")
             return None
         out = [STATES.names[i] for i, b in self.bounds if abs(x[i]) > b]
-        if out:
-            self.end("diverged", f"{out[0]} beyond its bound at t = {t:.2f} s")
+        if out:  # the run ends at the first physics step beyond a bound, searched back to the last check
+            first = self.n_rec - 1
+            if k:
+                lo = first - self.spc + 1
+                X = states_from_mujoco(setup.plant.map, self.full[lo:first + 1, self._q], self.full[lo:first + 1, self._v])
+                beyond = np.flatnonzero(np.any([np.abs(X[:, i]) > b for i, b in self.bounds], axis=0))
+                first = lo + int(beyond[0]) if beyond.size else first
+                name = next(STATES.names[i] for i, b in self.bounds if abs(X[first - lo, i]) > b)
+            else:
+                name = out[0]
+            self.n_rec = first + 1
+            self.end("diverged", f"{name} beyond its bound at t = {self._t(first)} s")
             return None
         meas = setup.faults.sense(k, setup.sensors.measure(t, x))
         ref = setup.reference.at(t)
@@ -174,7 +188,7 @@ class Episode:
         faulty, n0 = bool(faults.actuator), k * spc
         end = fault_change = n0 + spc
         if faulty:  # what the rotors make from this command (a rotor fault acts per physics step)
-            ctrl, gain, self.thrust[k] = faults.actuation(n0, thrust)
+            ctrl, gain, self.thrust[k] = faults.actuation(n0, thrust, plant.thrust_now_N())
             plant.set_thrust_gain(gain)
             plant.set_thrust(ctrl)
             fault_change = faults.next_change(n0)
@@ -191,46 +205,72 @@ class Episode:
                 F, Tq, change = dist.segment(n, v_W)
                 plant.set_wrench(F, Tq)
             if faulty and n >= fault_change:
-                ctrl, gain, _ = faults.actuation(n, self.hover + ua)
+                ctrl, gain, _ = faults.actuation(n, self.hover + ua, plant.thrust_now_N())
                 plant.set_thrust(ctrl)
                 plant.set_thrust_gain(gain)
                 fault_change = faults.next_change(n)
             stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
             if disturbed:
                 force[n:stop], torque[n:stop] = F, Tq
-            self._advance(n, stop)
+            bad = self._advance(n, stop)
+            if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
+                self._F, self._Tq, self._change = F, Tq, change
+                self.n_rec, self.k = bad + 1, k + 1
+                self.end("diverged", f"MuJoCo reported {self._warning_text()} at t = {self._t(bad)} s")
+                return
             n = stop
         self._F, self._Tq, self._change = F, Tq, change
         self.n_rec = (k + 1) * spc + 1
         self.k = k + 1
         data = plant.data
-        if self._warnings[BADQACC] or not np.isfinite(data.qacc).all():
-            self.end("diverged", f"MuJoCo reported bad accelerations at t = {data.time:.2f} s")
+        if not np.isfinite(data.qacc).all():
+            self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
         elif data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall:
+            # the run ends at the first physics step of this period past the limit
+            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0 + 1:end + 1, self._q]) >= self.cos_fall))
+            first = n0 + 1 + int(past[0]) if past.size else end
+            self.n_rec = first + 1
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
-                             f"at t = {data.time:.2f} s")
+                             f"at t = {self._t(first)} s")
 
-    def _advance(self, n: int, stop: int) -> None:
+    def _t(self, n: int) -> str:
+        """The start time of physics step ``n``, s, for a message (to the physics step's precision)."""
+        return f"{round(n * self.setup.plant.dt_s, 6):g}"
+
+    def _warning_text(self) -> str:
+        names = [WARNING_TEXT.get(i, f"warning {i}") for i in np.flatnonzero(self._warnings)]
+        return " and ".join(names) or "a warning"
+
+    def _advance(self, n: int, stop: int) -> int | None:
         """Physics steps ``n .. stop-1`` with the inputs now set in MuJoCo's data (``full[n]`` is its
         state): one rollout call in C for a run of at least ``ROLLOUT_MIN_STEPS`` steps, else a loop of
-        ``mj_step`` (bit-identical: both take the same ``mj_step`` calls from the same state)."""
-        model, data, full = self.setup.plant.model, self.setup.plant.data, self.full
-        if stop - n >= ROLLOUT_MIN_STEPS and not self._python_steps:
+        ``mj_step`` (bit-identical: both take the same ``mj_step`` calls from the same state). Returns
+        None, or the first step MuJoCo warned on (bad accelerations, velocities or positions of the
+        state it starts from): the run ends at that state; the rows after it are not kept."""
+        model, data, full, spec = self.setup.plant.model, self.setup.plant.data, self.full, self._spec_full
+        get_state, mj_step, warnings = mujoco.mj_getState, mujoco.mj_step, self._warnings
+        if stop - n >= ROLLOUT_MIN_STEPS:
             inputs = self._inputs[:, : stop - n]
-            mujoco.mj_getState(model, data, inputs[0, 0], self._spec_in)
+            get_state(model, data, inputs[0, 0], self._spec_in)
             inputs[0, 1:] = inputs[0, 0]
             self._rollout.rollout([model], [data], full[n : n + 1], inputs, control_spec=self._spec_in,
                                   skip_checks=True, nstep=stop - n, state=full[None, n + 1 : stop + 1])
-            if not self._warnings.any():
-                return
-            # a rollout clears MuJoCo's warning counters and stops stepping at a warning: from here on,
-            # one step at a time, as MuJoCo alone would (the run ends as diverged after this period)
-            self._python_steps = True
-            mujoco.mj_setState(model, data, full[n], self._spec_full)
-        get_state, mj_step, spec = mujoco.mj_getState, mujoco.mj_step, self._spec_full
+        else:
+            for i in range(n, stop):
+                mj_step(model, data)
+                get_state(model, data, full[i + 1], spec)
+        if not warnings.any():
+            return None
+        # a warning in this run of steps (a rollout stops at one and repeats its last state): again from
+        # its start, one step at a time, to find the step (rare: the run ends there)
+        mujoco.mj_setState(model, data, full[n], spec)
+        warnings[:] = 0
         for i in range(n, stop):
             mj_step(model, data)
             get_state(model, data, full[i + 1], spec)
+            if warnings.any():  # MuJoCo checks the state and its accelerations at the start of a step
+                return i
+        return None
 
     def trajectory(self) -> Trajectory:
         """The arrays of what was simulated so far (physics steps ``0..n_rec-1``, control steps ``0..k-1``)."""

@@ -25,8 +25,10 @@ class Trajectory:
         tc_s (K,) s; y (K, ny) measurements with names ``meas_names``, ``valid`` (K, ny);
         x_ref (K, 16) reference; x_hat (K, 16) the controller's state estimate (NaN if it reports none);
         u_cmd_N (K, 4) command (deviation); u_applied_N (K, 4) deviation actually applied after latency
-        and clipping; thrust_N (K, 4) absolute thrust the rotors make at the start of each period
-        (after rotor faults: what a stuck rotor holds, a weak one's share); compute_s (K,) controller wall time;
+        and clipping; thrust_N (K, 4) absolute thrust the rotors are driven to at the start of each
+        period (after the rotor faults active then: what a stuck rotor holds, a weak one's share; a fault
+        that starts or ends inside a period shows from the next one, and with motor lag the thrust
+        made lags this, N); compute_s (K,) controller wall time;
         info: per-step diagnostics reported by the controller, name -> (K,) or (K, m);
         diagnostics: what the controller declared about them (unit, kind, names), name -> Diagnostic.
     """

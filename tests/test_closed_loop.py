@@ -317,3 +317,49 @@ def test_ctrl_c_keeps_what_was_recorded(tmp_path):
     rows = sum(c.num_rows for c in RrdReader(str(tmp_path / "long.rrd")).store().stream().filter(is_static=False)
                if c.entity_path == "/states/x/true")
     assert rows == round(m["sim_time_s"] * 50) + 1
+
+
+# ---- where a run ends (an independent audit: a diverging run lost its metrics to NaN rows) ----------
+def test_a_diverging_run_ends_at_the_step_mujoco_warns_on_with_finite_metrics():
+    """A 1e12 N push at 0.503 s (between control instants): the run ends as diverged at the physics step
+    where MuJoCo reports bad accelerations, its trajectory stops at that (finite) state and its metrics
+    are numbers, not nulls."""
+    from quadpend.sim.score import score
+    setup = build(scenario_from_dict({"model": {"preset": "physical"}, "x0": {"r": 0.01, "x": 0.2},
+                                      "timing": {"duration_s": 3.0},
+                                      "disturbances": [{"type": "step", "at_s": 0.503, "force_N": {"x": 1e12}}]}))
+    tr = run(setup)
+    assert tr.status == "diverged" and "bad accelerations at t = 0.504 s" in tr.message, tr.message
+    assert tr.t_s[-1] == pytest.approx(0.504) and np.isfinite(tr.x_true).all()
+    m = score(setup, tr)
+    assert m["peak_pendulum_angle_deg"] is not None and all(v is not None for v in m["final_abs_error"].values())
+
+
+@pytest.mark.parametrize("ctrl_dt_s", [0.1, 0.02])
+def test_a_fall_and_a_bound_end_the_run_at_the_physics_step_they_happen(ctrl_dt_s):
+    """The fall and the termination bounds are checked every control period, and the run ends at the
+    first physics step past them, whatever the control rate: the trajectory's last state is past the
+    limit and the one before it is not."""
+    from quadpend.plant.mapping import pendulum_cos_tilt
+    base = {"model": {"preset": "physical"}, "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 3.0, "ctrl_dt_s": ctrl_dt_s}}
+    push = {"disturbances": [{"type": "step", "at_s": 0.5, "force_N": {"x": 3.0}}]}
+    setup = build(scenario_from_dict({**base, **push, "termination": {"max_abs": {"x": 0.3}}}))
+    tr = run(setup)
+    assert tr.status == "diverged" and "x beyond its bound" in tr.message
+    x = tr.state("x")
+    assert abs(x[-1]) > 0.3 >= np.abs(x[:-1]).max() and f"t = {round(tr.t_s[-1], 6):g} s" in tr.message
+    from quadpend.core.interface import Command
+
+    class Hover:  # holds the hover thrust: the pendulum falls freely from its 5 cm offset
+        def reset(self):
+            pass
+
+        def step(self, meas, ref):
+            return Command(np.zeros(4))
+
+    setup = build(scenario_from_dict({**base, "x0": {"r": 0.05}}), controller=Hover())
+    tr = run(setup)
+    cos_fall = math.cos(math.radians(setup.scenario.termination.max_pendulum_angle_deg))
+    c = pendulum_cos_tilt(setup.plant.map, tr.qpos)
+    assert tr.status == "fell" and c[-1] < cos_fall <= c[:-1].min(), (tr.message, c[-3:])
+    assert f"t = {round(tr.t_s[-1], 6):g} s" in tr.message

@@ -279,3 +279,14 @@ def test_controller_policy_reproduces_simulate_off_the_shipped_scenarios(label, 
     assert ref.status == res.status == "ok", (ref.trajectory.message, res.trajectory.message)
     assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)
     assert _stable(res.metrics) == _stable(ref.metrics)
+
+
+def test_evaluate_records_the_seed_it_ran_with(tmp_path):
+    """``evaluate(..., seed=s)`` equals ``simulate(seed=s)`` and says so in its metrics and scenario."""
+    from quadpend.pipeline import build
+    policy = E.controller_policy(build(quadpend.load_scenario("lqr_noisy_gusts")).controller)
+    res = E.evaluate(policy, "lqr_noisy_gusts", seed=3, out=tmp_path)
+    ref = quadpend.simulate("lqr_noisy_gusts", seed=3)
+    assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)
+    assert res.metrics["seed"] == 3 == res.scenario.seed
+    assert json.loads((tmp_path / "lqr_noisy_gusts.metrics.json").read_text())["seed"] == 3

@@ -86,6 +86,30 @@ def test_rotor_loss_of_one_is_no_fault_and_of_zero_brings_the_vehicle_down():
     assert dead.metrics["events"][0]["t_s"] == 0.5 and dead.metrics["events"][0]["type"] == "rotor_loss"
 
 
+@pytest.mark.parametrize("at_s", [0.105, 0.5])
+def test_with_motor_lag_a_stuck_rotor_holds_what_its_motor_made_at_the_onset(at_s):
+    """Under a 30 ms motor lag a rotor that sticks (on or between control instants) keeps the thrust its
+    motor made at that physics step, not the command it was lagging behind: MuJoCo's thrust of that rotor
+    (motor state x gear) is constant from the onset on, while the others keep moving (an audit found it
+    drifting 18 mN after the onset)."""
+    setup = build(scenario_from_dict(scn(model={"preset": "physical", "overrides": {"motor_tau_s": 0.03}},
+                                         x0={"r": 0.02, "x": 0.3},
+                                         faults=[{"type": "rotor_stuck", "rotor": 2, "at_s": at_s}])))
+    ep = Episode(setup)
+    ctrl, plant = setup.controller, setup.plant
+    ctrl.reset()
+    made, m = [], plant.model
+    i2 = INPUTS.index("u2")
+    while not ep.done and ep.t_s < 1.0 - 1e-12:
+        cmd = ctrl.step(*ep.observe())
+        ep.apply(np.asarray(cmd.u_N, float), cmd.info, cmd.x_hat)
+        made.append(plant.thrust_now_N())
+    made = np.array(made)
+    k_on = int(np.ceil(at_s / 0.02 - 1e-9))  # the first control instant at or after the onset
+    assert ep.status == "ok"
+    assert np.ptp(made[k_on:, i2]) < 1e-12 and np.ptp(made[k_on:, INPUTS.index("u1")]) > 1e-3
+
+
 def test_rotor_stuck_holds_its_onset_thrust_and_thrust_bias_adds():
     setup = build(scenario_from_dict(scn(faults=[{"type": "rotor_stuck", "rotor": 1, "at_s": 0.5},
                                                  {"type": "thrust_bias", "rotor": 4, "bias_N": -0.05, "at_s": 0.5}])))
