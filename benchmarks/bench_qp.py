@@ -14,8 +14,12 @@ violates a constraint (with the shortcut on, the steps where the backend is call
 over the repeats of each statistic; ratios against the baseline (``qpsolvers:daqp``, the former
 default path), measured in the same repeat.
 
+Every start is an episode: the backend is ``reset()`` before it (as the runner resets a controller),
+so warm starts never cross from one start to the next.
+
 Goals: default backend constrained steps median <= 0.1 ms, max <= 1 ms; OSQP every step <= 0.2 ms,
-constrained <= 0.5 ms; no failed solve; first input within 1e-5 N for every backend.
+constrained <= 0.5 ms, answered by OSQP itself (the share the DAQP fallback answered is printed);
+no failed solve; first input within 1e-5 N for every backend.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from quadpend.controllers.linear_model import discretize, hover_model
 from quadpend.controllers.lqr import dlqr
 from quadpend.controllers.qp import PredictionQP
 from quadpend.controllers.qp_backends import PAPER_START, start_states
-from quadpend.controllers.sparse_qp import SparseQP
+from quadpend.controllers.sparse_qp import SPARSE_OSQP_OPTIONS, SparseQP
 from quadpend.core.layout import STATES
 from quadpend.core.params import make_params
 
@@ -87,23 +91,35 @@ def _cold(qp):
     return qp
 
 
+def _osqp_iterations(qp) -> float:
+    """OSQP's iterations in the last solve of an ``osqp`` SparseQP (NaN for other backends / no OSQP call)."""
+    info = getattr(qp, "last_info", None) if isinstance(qp, SparseQP) and qp.solver == "osqp" else None
+    return float(info.iter) if info is not None else np.nan
+
+
 def closed_loop(make, shortcut: bool, X0: np.ndarray, dm, probe):
-    """Per-step wall and thread-CPU times (ms), visited states, first inputs, constrained mask, ok and fell-back flags."""
+    """Per-step wall and thread-CPU times (ms), visited states, first inputs, constrained mask, ok and
+    fell-back flags, OSQP iterations (NaN: not an OSQP solve)."""
     qp, fallback = make()
     if not shortcut:
         qp.interior_shortcut = False
         if fallback is not None:
             fallback.interior_shortcut = False
-    ms, cpu, xs, us, con, ok, fb = [], [], [], [], [], [], []
+    ms, cpu, xs, us, con, ok, fb, its = [], [], [], [], [], [], [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for x0 in X0:
             x = x0.copy()
+            for q in (qp, fallback):  # a new episode
+                if q is not None and hasattr(q, "reset"):
+                    q.reset()
             for _ in range(STEPS):
                 t0, c0 = time.perf_counter(), time.thread_time()
                 sol = qp.solve(x)
+                it = np.nan if sol.interior else _osqp_iterations(qp)
                 if not sol.ok and fallback is not None:
                     sol = fallback.solve(x)
+                    it += _osqp_iterations(fallback)
                 cpu.append((time.thread_time() - c0) * 1e3)
                 ms.append((time.perf_counter() - t0) * 1e3)
                 xs.append(x)
@@ -113,8 +129,10 @@ def closed_loop(make, shortcut: bool, X0: np.ndarray, dm, probe):
                 con.append(not sol.interior if shortcut else not probe.solve(x).interior)
                 ok.append(sol.ok)
                 fb.append(sol.fell_back and sol.ok)
+                its.append(it)
                 x = dm.A @ x + dm.B @ sol.u0
-    return (np.array(ms), np.array(cpu), np.array(xs), np.array(us), np.array(con), np.array(ok), np.array(fb))
+    return (np.array(ms), np.array(cpu), np.array(xs), np.array(us), np.array(con), np.array(ok), np.array(fb),
+            np.array(its))
 
 
 def machine() -> str:
@@ -144,7 +162,7 @@ def main() -> None:
     for rep in range(a.repeats):
         for name, (make, shortcut, n_states) in table.items():
             try:
-                wall, ms, xs, us, con, ok, fb = closed_loop(make, shortcut, X0[:n_states + 1], dm, ref)
+                wall, ms, xs, us, con, ok, fb, its = closed_loop(make, shortcut, X0[:n_states + 1], dm, ref)
             except ImportError as e:
                 stats[name]["error"] = [str(e)]
                 continue
@@ -158,6 +176,11 @@ def main() -> None:
                              ("wall_max", wall.max())):
                 s.setdefault(key, []).append(float(val))
             if rep == 0:
+                s["u_first"] = [us]
+            else:  # the same starts, a fresh backend: the same inputs, bit for bit?
+                s["same"] = [s.get("same", [True])[0] and us.shape == s["u_first"][0].shape
+                             and bool(np.array_equal(us, s["u_first"][0]))]
+            if rep == 0:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     u_ref = np.array([ref.solve(x, interior_shortcut=False).u0 for x in xs])
@@ -165,6 +188,8 @@ def main() -> None:
                 s["err"] = [float(err[ok].max()) if ok.any() else np.nan]
                 s["fail"] = [float(np.mean(~ok))]
                 s["fb"] = [float(np.mean(fb[con])) if con.any() else 0.0]
+                ci = its[con & np.isfinite(its)]
+                s["its"] = [f"{np.median(ci):.0f} / {np.percentile(ci, 90):.0f} / {ci.max():.0f}" if ci.size else "—"]
                 s["n"] = [f"{n_states + 1} x {STEPS} ({int(con.sum())} constrained)"]
         print(f"repeat {rep + 1}/{a.repeats} done", flush=True)
 
@@ -177,20 +202,23 @@ def main() -> None:
           f"adds descheduling, its median and max are the last columns), medians of {a.repeats} repeats; "
           f"ratio: constrained median / the baseline's ({BASELINE}), repeat by repeat")
     hdr = ("| backend | steps | all: median | p99 | max | constrained: median | p99 | max | vs baseline | "
-           "first-input error [N] | failed | fell back | wall: median / constrained median / max |")
+           "first-input error [N] | failed | fell back | OSQP iterations, constrained: median / p90 / max | "
+           "repeats bit-identical | wall: median / constrained median / max |")
     print(hdr)
-    print("|" + "---|" * 13)
+    print("|" + "---|" * 15)
     for name, s in stats.items():
         if "error" in s:
-            print(f"| {name} | not installable: {s['error'][0]} |" + " |" * 11)
+            print(f"| {name} | not installable: {s['error'][0]} |" + " |" * 13)
             continue
         print(f"| {name} | {s['n'][0]} | {med(s, 'median'):.3f} | {med(s, 'p99'):.3f} | {med(s, 'max'):.2f} | "
               f"{med(s, 'c_median'):.3f} | {med(s, 'c_p99'):.3f} | {med(s, 'c_max'):.2f} | {med(s, 'ratio'):.2f}x | "
               f"{s['err'][0]:.1e}{'' if s['err'][0] <= U_TOL else ' (> 1e-5)'} | {100 * s['fail'][0]:.1f} % | "
-              f"{100 * s['fb'][0]:.0f} % | {med(s, 'wall_median'):.3f} / {med(s, 'wall_c_median'):.3f} / "
+              f"{100 * s['fb'][0]:.1f} % | {s['its'][0]} | {('yes' if s['same'][0] else 'no') if 'same' in s else '—'} | "
+              f"{med(s, 'wall_median'):.3f} / {med(s, 'wall_c_median'):.3f} / "
               f"{med(s, 'wall_max'):.1f} |")
     print("\nfailed: no backend answered (the saturated LQR was sent); fell back: share of the constrained steps "
-          "the condensed DAQP answered after the OSQP backend gave up (3 ms / 4000-iteration budget)")
+          "the condensed DAQP answered after the OSQP backend gave up (no certified polish within its "
+          f"{SPARSE_OSQP_OPTIONS['max_iter']}-iteration budget); OSQP iterations: per constrained step, all chunks")
 
 
 if __name__ == "__main__":

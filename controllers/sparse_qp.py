@@ -1,7 +1,9 @@
 """The MPC problem of :class:`~quadpend.controllers.qp.PredictionQP` in the sparse (non-condensed)
 form, for OSQP and the other sparse backends and as the tests' independent formulation. It carries a
 condensed DAQP :class:`~quadpend.controllers.qp.PredictionQP` that answers when its backend fails;
-:attr:`~quadpend.controllers.qp.QPSolution.backend` says which one did."""
+:attr:`~quadpend.controllers.qp.QPSolution.backend` says which one did. ``solver="osqp"`` runs OSQP
+through its own API on the pre-stabilised, whitened sparse form of :mod:`quadpend.controllers.osqp_qp`
+(warm-started, an iteration budget, a certified polish)."""
 
 from __future__ import annotations
 
@@ -10,8 +12,15 @@ import time
 import numpy as np
 import qpsolvers
 import scipy.sparse as sp
-
-from quadpend.controllers.qp import PredictionQP, QPSolution, SOLVER_OPTIONS, SPARSE_SOLVERS, _init_common, fallback_solution, solve_safely
+from quadpend.controllers.osqp_qp import OSQP_SETTINGS, OsqpMPC
+from quadpend.controllers.qp import (
+    SPARSE_SOLVERS,
+    PredictionQP,
+    QPSolution,
+    _init_common,
+    fallback_solution,
+    solve_safely,
+)
 from quadpend.controllers.qp_backends import qpsolvers_name
 
 
@@ -25,26 +34,19 @@ def _sparse(M, rel: float = 1e-14) -> sp.csc_matrix:
     return M
 
 
-#: SparseQP's own OSQP settings, on top of ``SOLVER_OPTIONS["osqp"]`` (a caller's options override
-#: both): a budget. ADMM needs 100-300 iterations on most constrained states of this plant (2-5 ms),
-#: but thousands where the band is active along much of the horizon (median iterations: ~250 with 5
-#: of the 80 input bounds active, ~1800 with 30, ~4000 with 43; no OSQP setting of scaling, rho,
-#: alpha or adaptive rho changes that much), and it never converges on the softened (exact-penalty)
-#: QP in time. A solve that gives up hands over to the condensed DAQP fallback (< 1 ms). ``time_limit`` is wall
-#: time in seconds (osqp >= 1.0), the bound that holds on a loaded machine; ``max_iter`` the one
-#: that does not depend on it.
-SPARSE_OSQP_OPTIONS: dict = {"max_iter": 4000, "time_limit": 3e-3}
-#: ... and for the softened QP a short try: OSQP does not converge on its exact penalty (weight 1e6)
-#: in any budget that fits a control period. The weight clips OSQP's cost scaling at 1e-4, so ADMM
-#: sees an LP: after 20000 iterations (~0.5 s) 46 of the 200 (hard-feasible) test states report
-#: "solved", and 115 of the 200 first inputs are off by more than 1e-5 N.
-SPARSE_OSQP_SOFT_OPTIONS: dict = {"time_limit": 1e-3}
-#: An OSQP "solved" is accepted when its own residuals, recomputed in the problem's units, meet
-#: this many times OSQP's tolerance ``eps_abs + eps_rel * scale``, with the stationarity residual taken on
-#: the inputs and states only and its scale leaving out the linear cost. OSQP's own relative dual
-#: tolerance scales with ``|q|_inf``, i.e. with the 1e6 exact-penalty weight of the softened QP: there
-#: "solved" could leave the first input wrong by 1e-2 N.
-SPARSE_CHECK_FACTOR = 10.0
+#: SparseQP's OSQP budget, on top of :data:`~quadpend.controllers.osqp_qp.OSQP_SETTINGS` (a caller's
+#: options override both): ``max_iter`` is the whole iteration budget of a solve, spent in chunks with
+#: a certified polish after each (:mod:`~quadpend.controllers.osqp_qp`); a solve that spends it
+#: without a certified active set hands over to the condensed DAQP fallback. Iterations, not wall
+#: time, so that a solve (and an episode) does not depend on the machine's load. On 101 of the hard
+#: starts of ``benchmarks/bench_qp.py`` the DAQP fallback answered 1.7 % of the constrained steps with
+#: 300 iterations (worst step 8 ms), 1.6 % with 500 (13 ms), 1.2 % with 1000 (23 ms), 0.9 % with 2000
+#: (44 ms): the first constrained step of an episode (no warm start) needs a median of 150.
+SPARSE_OSQP_OPTIONS: dict = {"max_iter": 300}
+#: ... and for the softened QP a shorter one: "hard first" calls it only on hard-infeasible steps,
+#: cold, where OSQP rarely finds the active set of the exact penalty (see
+#: :data:`~quadpend.controllers.osqp_qp.SURROGATE_WEIGHT`) and DAQP answers.
+SPARSE_OSQP_SOFT_OPTIONS: dict = {"max_iter": 200}
 
 
 class SparseQP:
@@ -63,24 +65,30 @@ class SparseQP:
     Riccati feedback ``u_k = -K_k x_k`` (exact for any terminal weight ``P``), and calls the backend
     only when that violates a constraint.
 
-    With ``solver="osqp"`` the solver is set up (and its KKT matrix factorised) once through osqp's
-    own API, with the budget of ``SPARSE_OSQP_OPTIONS``; a solve only updates the bounds ``A x0`` of
-    the first equality rows (qpsolvers would set up and factorise a new solver on every call). A
-    solve counts as failed (and the fallback answers) when OSQP's status is not "solved" (max_iter /
-    time_limit reached, inaccurate, infeasible, ...), when its output is not finite, or when the
-    solution fails the residual check of ``SPARSE_CHECK_FACTOR``. A hard QP that is infeasible for DAQP too is
-    reported with ``ok=False`` (the "hard first" softening then moves on to the softened QP).
+    With ``solver="osqp"`` OSQP is set up (and its KKT matrix factorised) once per design through
+    osqp's own API, on the Riccati-pre-stabilised, whitened sparse form of
+    :class:`~quadpend.controllers.osqp_qp.OsqpMPC` (not this class's ``H``, ``Aeq``, ``G``, which the
+    other sparse backends get); a solve only updates the bounds, warm-starts from the previous
+    step's shifted iterate (``warm_start``; None: on for the hard QP, off for the softened one, which
+    "hard first" calls only when the hard one fails and which the controller does not reset) and runs
+    ADMM in chunks of an iteration budget (``SPARSE_OSQP_OPTIONS``), polishing each chunk's active set
+    on the condensed problem. A solve counts as failed (and the condensed DAQP fallback answers, cold)
+    when no polished answer passes the KKT certificate within the budget, when OSQP reports
+    infeasibility or crashes. A hard QP that is infeasible for DAQP too is reported with ``ok=False``
+    (the "hard first" softening then moves on to the softened QP). Deterministic: no wall-time limit.
     """
 
     interior_shortcut = True
 
     def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
                  terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "osqp",
-                 solver_options: dict | None = None, soft: bool = True, fallback: str | None = "auto"):
+                 solver_options: dict | None = None, soft: bool = True, fallback: str | None = "auto",
+                 warm_start: bool | None = None):
         n, m = _init_common(self, B, N, K, solver, solver_options)
         if solver == "osqp":
-            self.options = {**SOLVER_OPTIONS["osqp"], **SPARSE_OSQP_OPTIONS,
+            self.options = {**OSQP_SETTINGS, **SPARSE_OSQP_OPTIONS,
                             **(SPARSE_OSQP_SOFT_OPTIONS if soft else {}), **(solver_options or {})}
+        self.warm_start = (not soft) if warm_start is None else bool(warm_start)
         self.A, self.B = np.asarray(A, float), np.asarray(B, float)
         self.Q, self.R, self.P = (np.asarray(M, float) for M in (Q, R, P))
         self.terminal, self.soft_weight, self.soft_quadratic = terminal, float(soft_weight), float(soft_quadratic)
@@ -143,24 +151,28 @@ class SparseQP:
             self.fallback_qp = PredictionQP(A, B, Q, R, P, N, K, u_lower, u_upper, state_idx, x_lower, x_upper,
                                             terminal=terminal, soft_weight=soft_weight,
                                             soft_quadratic=soft_quadratic, solver=fallback, soft=soft)
-        self._osqp = self._osqp_rows = None
-        self.last_info = None  # OSQP's info of the last backend call (status, iter, run_time, ...)
+        self._osqp = None
         self.set_bounds(u_lower, u_upper, x_lower, x_upper)
+        if solver == "osqp":
+            # the condensed data the polish runs on: the fallback's, or the same problem built for it
+            cond = self.fallback_qp or PredictionQP(A, B, Q, R, P, N, K, u_lower, u_upper, state_idx, x_lower,
+                                                    x_upper, terminal=terminal, soft_weight=soft_weight,
+                                                    soft_quadratic=soft_quadratic, solver="daqp", soft=soft)
+            self._osqp = OsqpMPC(self.A, self.B, self.Q, self.R, self.P, N, self.state_idx, terminal, soft,
+                                 self.soft_weight, self.soft_quadratic, cond, self.options,
+                                 warm_start=self.warm_start)
 
-    def __getstate__(self):  # the OSQP workspace does not pickle: rebuilt on load
-        state = self.__dict__.copy()
-        state["_osqp"] = state["_osqp_rows"] = state["last_info"] = None
-        return state
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        if self.solver == "osqp":
-            self._setup_osqp()
+    @property
+    def last_info(self):
+        """OSQP's info of the last backend call (status, iter: total iterations, polishes, certified,
+        rho_updates, ...), None before one."""
+        return None if self._osqp is None else self._osqp.last_info
 
     def reset(self) -> None:
-        """Forget the DAQP fallback's warm start. (OSQP's own budget is wall time, ``time_limit``: on
-        constrained steps its answer, and so the trajectory, depends on the machine's load; the
-        condensed DAQP default is deterministic.)"""
+        """Forget the warm starts (OSQP's shifted iterate and adaptive rho, the DAQP fallback's active
+        set): the next episode repeats the first one bit for bit."""
+        if self._osqp is not None:
+            self._osqp.reset()
         if self.fallback_qp is not None:
             self.fallback_qp.reset()
 
@@ -188,66 +200,20 @@ class SparseQP:
         self._h = np.concatenate(h) if h else None
         if self.fallback_qp is not None:
             self.fallback_qp.set_bounds(u_lower, u_upper, x_lower, x_upper)
-        if self.solver == "osqp":
-            self._setup_osqp()
+        if self._osqp is not None:
+            if self._osqp.cond is not self.fallback_qp:
+                self._osqp.cond.set_bounds(u_lower, u_upper, x_lower, x_upper)
+            self._osqp.set_bounds(u_lower, u_upper, x_lower, x_upper)
 
     # ---- OSQP through its own API -------------------------------------------------------------
-    def _setup_osqp(self) -> None:
-        """``l <= C y <= u`` with ``C = [G; Aeq; I_box]`` (box rows only for variables with a finite
-        bound: qpsolvers adds the whole identity), set up once; a solve updates ``l``, ``u``."""
-        import osqp
-
-        box = np.flatnonzero(np.isfinite(self.lb) | np.isfinite(self.ub))
-        n_g = 0 if self.G is None else self.G.shape[0]
-        neq = self.Aeq.shape[0]
-        if self._osqp is None or not np.array_equal(box, self._osqp_rows):
-            rows = ([self.G] if n_g else []) + [self.Aeq, sp.identity(self.H.shape[0], format="csc")[box]]
-            self._C = sp.vstack(rows, format="csc")
-            self._CT = self._C.T.tocsr()
-            self._osqp, self._osqp_rows = None, box
-        self._l = np.concatenate([np.full(n_g, -np.inf), np.zeros(neq), self.lb[box]])
-        self._u = np.concatenate([self._h if n_g else np.zeros(0), np.zeros(neq), self.ub[box]])
-        self._eq0 = n_g
-        if self._osqp is None:
-            solver = osqp.OSQP()
-            solver.setup(P=self.H, q=self._q, A=self._C, l=self._l, u=self._u,
-                         **{"verbose": False, **self.options})
-            self._osqp = solver
-        else:
-            self._osqp.update(l=self._l, u=self._u)
-
     def _solve_osqp(self, x0: np.ndarray) -> np.ndarray | None:
-        """OSQP's solution, or None when it failed (see the class docstring)."""
-        import osqp
-
-        l, u = self._l.copy(), self._u.copy()
-        e = slice(self._eq0, self._eq0 + self.n)
-        l[e] = u[e] = self.A @ x0
-        try:
-            self._osqp.update(l=l, u=u)
-            res = self._osqp.solve()
-        except Exception:  # noqa: BLE001 - a backend crash must not end the control loop
-            self.last_info = None
+        """OSQP's certified solution in this class's layout ``[U; X; slacks]``, or None."""
+        w = self._osqp.solve(x0)
+        if w is None:
             return None
-        self.last_info = res.info
-        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or res.x is None:
-            return None
-        y, lam = res.x, res.y
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(lam))):
-            return None
-        eps_abs, eps_rel = float(self.options.get("eps_abs", 1e-3)), float(self.options.get("eps_rel", 1e-3))
-        Cy = self._C @ y
-        fin_l, fin_u = np.isfinite(l), np.isfinite(u)
-        scale_p = max(np.max(np.abs(Cy)), np.max(np.abs(l[fin_l]), initial=0.0), np.max(np.abs(u[fin_u]), initial=0.0))
-        viol = max(np.max(l[fin_l] - Cy[fin_l], initial=0.0), np.max(Cy[fin_u] - u[fin_u], initial=0.0))
-        if viol > SPARSE_CHECK_FACTOR * (eps_abs + eps_rel * scale_p):
-            return None
-        k = self.nu + self.nxv  # stationarity on the inputs and states (their linear cost is 0)
-        Hy, Cl = self._H_full @ y, self._CT @ lam
-        r = np.max(np.abs(Hy[:k] + Cl[:k]))
-        if r > SPARSE_CHECK_FACTOR * (eps_abs + eps_rel * max(np.max(np.abs(Hy[:k])), np.max(np.abs(Cl[:k])))):
-            return None
-        return y
+        cond = self._osqp.cond
+        z = cond._LinvT @ w
+        return np.concatenate([cond.inputs(z, x0).ravel(), cond.states(z, x0)[1:].ravel(), z[cond.nv:]])
 
     # ---- per-call --------------------------------------------------------------------------------
     def problem(self, x0: np.ndarray) -> qpsolvers.Problem:
@@ -279,6 +245,8 @@ class SparseQP:
         if interior_shortcut:
             U, X = self.unconstrained(x0)
             if self._feasible(U, X):
+                if self._osqp is not None:
+                    self._osqp.forget()  # the next constrained step starts from the unconstrained optimum
                 y = np.concatenate([U.ravel(), X.ravel(), np.zeros(self.nc + self.nt)])
                 return QPSolution(U[0], U, y[self.nu + self.nxv:], True, time.perf_counter() - t0, y, True,
                                   "interior")
@@ -291,6 +259,7 @@ class SparseQP:
             return QPSolution(U[0], U, y[self.nu + self.nxv:], True, time.perf_counter() - t0, y,
                               backend=self.solver)
         if self.fallback_qp is not None:
+            self.fallback_qp.reset()  # cold: its last solve was not necessarily the last step's
             sol = self.fallback_qp.solve(x0, interior_shortcut=False)
             if sol.ok:
                 # y = [U; X; slacks] of the condensed solution (same decision, same layout)

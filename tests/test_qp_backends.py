@@ -198,8 +198,8 @@ def test_missing_package_names_the_extra(monkeypatch):
         _controller("piqp_native")
 
 
-# (not "osqp": its budget is wall time, so its constrained steps depend on the machine's load)
-@pytest.mark.parametrize("solver", ["daqp", "qpsolvers:daqp",
+# (osqp too: its budget is iterations, not wall time, so its constrained steps do not depend on the load)
+@pytest.mark.parametrize("solver", ["daqp", "qpsolvers:daqp", "osqp",
                                     pytest.param("piqp_native", marks=pytest.mark.skipif(not installed("piqp"),
                                                                                            reason="piqp not installed")),
                                     pytest.param("tinympc", marks=pytest.mark.skipif(not installed("tinympc"),
