@@ -2,7 +2,7 @@
 the paper's approach of rebuilding a cvxpy problem every step (the baseline, same states, same run),
 plus the real-time factor of a 20 s MPC episode with recording.
 
-    pip install -e ".[bench]"; python benchmarks/bench_mpc.py
+    pip install -e ".[bench]"; python benchmarks/bench_mpc.py [--repeats 7]
 
 Goals on the 2-core machine: default backend median <= 0.1 ms and p95 <= 0.2 ms; OSQP median <= 1 ms;
 default >= 300x faster than the rebuild; 20 s episode >= 100x real time with recording.
@@ -10,6 +10,7 @@ default >= 300x faster than the rebuild; 20 s episode >= 100x real time with rec
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import tempfile
 import time
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from bench_closed_loop import physics_only
+from machine import machine  # benchmarks/machine.py
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
 from quadpend.pipeline import build, run
@@ -79,6 +81,10 @@ def cvxpy_rebuild(states: np.ndarray, setup) -> np.ndarray:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=7, help="repeats of the 20 s episode")
+    repeats = ap.parse_args().repeats
+    print(f"machine: {machine()}")
     rows, constrained = {}, {}
     states = interior = None
     for name, ctrl in CASES.items():
@@ -110,14 +116,16 @@ def main() -> None:
     setup = build(scenario({"type": "mpc"}, 20.0))
     walls, base_walls = [], []
     with tempfile.TemporaryDirectory() as d:
-        for _ in range(7):
-            base_walls.append(physics_only(setup))
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            physics_only(setup)
+            base_walls.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             tr = run(setup)
             save_recording(Path(d) / "b.rrd", tr, "bench", compute_metrics(tr), {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
             walls.append(time.perf_counter() - t0)
     med, bmed = statistics.median(walls), statistics.median(base_walls)
-    print(f"20 s regulation-MPC episode with recording: {med*1e3:.0f} ms median of 7 -> {20/med:.0f}x real time "
+    print(f"20 s regulation-MPC episode with recording: {med*1e3:.0f} ms median of {repeats} -> {20/med:.0f}x real time "
           f"(goal 100x); physics alone {bmed*1e3:.0f} ms ({20/bmed:.0f}x): the episode costs {med/bmed:.2f}x the physics")
 
 

@@ -25,13 +25,13 @@ no failed solve; first input within 1e-5 N for every backend.
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import statistics
 import time
 import warnings
 
 import numpy as np
+from machine import machine  # benchmarks/machine.py
 from quadpend.controllers.linear_model import discretize, hover_model
 from quadpend.controllers.lqr import dlqr
 from quadpend.controllers.qp import PredictionQP
@@ -133,17 +133,6 @@ def closed_loop(make, shortcut: bool, X0: np.ndarray, dm, probe):
                 x = dm.A @ x + dm.B @ sol.u0
     return (np.array(ms), np.array(cpu), np.array(xs), np.array(us), np.array(con), np.array(ok), np.array(fb),
             np.array(its))
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, load average {load:.1f}"
 
 
 def main() -> None:

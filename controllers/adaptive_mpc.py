@@ -291,6 +291,10 @@ DESIGN_GRIDS = ("interpolate", "nearest", "exact")
 #: 3.8 rad/s (50 Hz) 1.6e-1 / 6.1e-2 / 2.1e-2 (nearest 1.1e-1); so R keeps the quantum's 0.01 m
 #: (a constant radius at a multiple of 1 cm is a node: no interpolation in R at all).
 GRID_R_M, GRID_OMEGA_RADPS = 0.01, 0.05
+#: The coarsest node spacing a scenario may ask for (m, rad/s): the command error grows with the square
+#: of the spacing (2e-2 N at 0.2 rad/s on Fig 14), and a spacing beyond the circle itself interpolates
+#: towards hover.
+MAX_GRID = 0.5
 
 
 class AdaptiveCircleMPC:
@@ -309,8 +313,8 @@ class AdaptiveCircleMPC:
         predictor: how the state is advanced through the commands in flight: ``"linear"`` (the
             current design's model) or ``"nonlinear"`` (the numpy model, world frame).
         design_grid: one of :data:`DESIGN_GRIDS`; ``grid``: (m, rad/s) node spacing of ``interpolate``;
-            ``quantum``: (m, rad/s) the grid of ``nearest`` (and of the non-adaptive variant, and of
-            the fallback of ``interpolate`` where a node has no admissible circle).
+            ``quantum``: (m, rad/s) the grid of ``nearest`` (and of the non-adaptive variant); where a
+            node of ``interpolate`` has no admissible circle, the exact design at (R, Omega) is used.
     """
 
     diagnostics = {
@@ -371,6 +375,8 @@ class AdaptiveCircleMPC:
         # checks fill it, the designs reuse them), or the CircleError of a point without a circle
         self._nominals: dict[tuple, tuple[Nominal, np.ndarray, np.ndarray] | CircleError] = {}
         self._exact_point: tuple[float, float] | None = None
+        # per design's QP (by id): the thrusts (bytes) of the operating point its bounds are about now
+        self._bounds_about: dict[int, bytes | None] = {}
         self._structure = CondensingStructure(self.n, INPUTS.size, horizon, self.Q, self.R, solver)
         self.hover = params.hover_thrust_N
         self.u_lower = np.full(4, params.input_lower_N) if u_lower is None else np.asarray(u_lower, float)
@@ -398,14 +404,14 @@ class AdaptiveCircleMPC:
 
     def check(self, R: float, Om: float) -> Nominal:
         """The nominal of (R, Omega) at the grid point the controller would use (for ``interpolate``:
-        every node around it, or the fallback's quantum point); raises :class:`CircleError` when it
+        every node around it, or the point itself where a node has no circle); raises :class:`CircleError` when it
         does not exist or its rotor thrusts leave the scenario's band."""
-        if self.design_grid == "exact":
-            return self._check_band(nominal(self.params, R, Om, 0.0, self.max_angle), R, Om)
         if self.design_grid == "interpolate":
             keys = self._node_keys(R, Om)
             if keys is not None:
                 return self._grid_nominal(keys[0][0])[0]
+        if self.design_grid in ("exact", "interpolate"):  # interpolate: a node has no circle; the point's own
+            return self._check_band(nominal(self.params, R, Om, 0.0, self.max_angle), R, Om)
         return self._grid_nominal(self._key(R, Om))[0]
 
     def _grid_nominal(self, key: tuple) -> tuple[Nominal, np.ndarray, np.ndarray]:
@@ -426,8 +432,8 @@ class AdaptiveCircleMPC:
 
     def _node_keys(self, R: float, Om: float) -> list[tuple[tuple, float]] | None:
         """The grid nodes around (R, Omega) with their weights, or None when one of them has no
-        admissible circle (no equilibrium, or a nominal outside the band: the fallback is the
-        nearest quantum point)."""
+        admissible circle (no equilibrium, or a nominal outside the band: the controller then uses the
+        exact design at (R, Omega))."""
         keys = [(("node", *node), w) for node, w in self.grid.nodes(R, Om)]
         for key, _ in keys:
             try:
@@ -477,10 +483,12 @@ class AdaptiveCircleMPC:
                     out.append((d, w))
                     hit = hit and h
                 return out, hit
-        elif self.design_grid == "exact":
-            hit = self._exact_point == (R, Om)
+        if self.design_grid in ("exact", "interpolate"):  # interpolate: where a node around (R, Omega) has
+            hit = self._exact_point == (R, Om)             # no admissible circle, the exact design there
             if not hit:
-                self.cache.pop(("exact",), None)
+                old = self.cache.pop(("exact",), None)
+                if old is not None:
+                    self._bounds_about.pop(id(old.qp), None)
                 nom, A, B = nominal_and_linearization(self.params, R, Om, 0.0, self.max_angle)
                 self._check_band(nom, R, Om)
                 self.cache[("exact",)] = (self.reference_design(R, Om) if self.design_path == "reference"
@@ -525,6 +533,23 @@ class AdaptiveCircleMPC:
         lo, hi = self._bounds(nom)
         qp = PredictionQP(Ad, Bd, self.Q, self.R, P, self.N, gain.K, lo, hi, solver=self.solver)
         return Design(nom, Ad, Bd, gain.K, P, qp, lo, hi)
+
+    @staticmethod
+    def _operating_point(designs: list[tuple[Design, float]]) -> Nominal:
+        """The weighted nominal of the designs in use: state, thrusts and (R, Omega)."""
+        n0 = designs[0][0].nom
+        return dataclasses.replace(
+            n0, R=sum(w * d.nom.R for d, w in designs), Omega=sum(w * d.nom.Omega for d, w in designs),
+            x=sum(w * d.nom.x for d, w in designs), thrust_N=sum(w * d.nom.thrust_N for d, w in designs))
+
+    def _use_bounds(self, d: Design, nom: Nominal) -> None:
+        """Set design ``d``'s QP bounds to the band about ``nom``'s thrusts (its own, unless it is
+        interpolated about an operating point), if they are not set so already."""
+        key = None if nom is d.nom else nom.thrust_N.tobytes()
+        if self._bounds_about.get(id(d.qp)) != key:  # (None: about its own nominal, as built)
+            lo, hi = (d.lo, d.hi) if nom is d.nom else self._bounds(nom)
+            d.qp.set_bounds(lo, hi)
+            self._bounds_about[id(d.qp)] = key
 
     def _deviation(self, xc: np.ndarray, R: float, z_ref: float, nom: Nominal) -> np.ndarray:
         """(16,) deviation of the C-frame state ``xc`` from the nominal ``nom`` (position about the
@@ -584,8 +609,15 @@ class AdaptiveCircleMPC:
             xc_p = world_to_C_point(x_p, th + Om * self.dt_s * self.pipeline.L, Om)
         u = np.zeros(INPUTS.size)
         p_nom, solve_s, failed, interior = 0.0, 0.0, False, True
+        # Between grid nodes every node's law acts about one operating point, the interpolated nominal
+        # (state and thrusts: second-order close to the exact one), with the band about its thrusts.
+        # About its own nominal each node would see a first-order deviation and answer with a
+        # first-order correction; those cancel in the weighted sum only while no node meets the band
+        # (an audit found 23 mm of altitude offset on the paper's +-0.1 N band).
+        op = self._operating_point(designs) if len(designs) > 1 else None
         for d, w in designs:  # the commands of the designs in use, combined with their weights
-            nom = d.nom
+            nom = d.nom if op is None else op
+            self._use_bounds(d, nom)
             du = nom.thrust_N - self.hover  # this design's input origin in hover-deviation coordinates
             if nonlinear:
                 e = self._deviation(xc_p, R, z_ref, nom)
@@ -631,10 +663,12 @@ class AdaptiveMPCConfig(PredictiveDesign):
                                    "nodes' commands; 'nearest': the design at the nearest point of the quantum grid "
                                    "(a new design every 0.005 rad/s); 'exact': a design at exactly (R, Omega) "
                                    "whenever it changes (the reference the interpolation error is measured against)")
-    grid_R_m: PositiveFloat = Field(GRID_R_M, description="node spacing in R of design_grid: interpolate, m")
+    grid_R_m: PositiveFloat = Field(GRID_R_M, le=MAX_GRID, description="node spacing in R of design_grid: "
+                                    "interpolate, m (at most 0.5: the error grows with its square)")
     grid_omega_radps: PositiveFloat = Field(
-        GRID_OMEGA_RADPS, description="node spacing in Omega of design_grid: interpolate, rad/s (measured command "
-                                      "error against exact designs: see benchmarks/bench_adaptive.py)")
+        GRID_OMEGA_RADPS, le=MAX_GRID, description="node spacing in Omega of design_grid: interpolate, rad/s, at "
+                                                   "most 0.5 (measured command error against exact designs: see "
+                                                   "benchmarks/bench_adaptive.py)")
     quantum_R_m: PositiveFloat = Field(0.01, description="grid of design_grid: nearest (and of the non-adaptive "
                                                          "design, and where a node of the interpolation grid has no "
                                                          "admissible circle), m")

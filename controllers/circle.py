@@ -41,6 +41,9 @@ def pendulum_offset_exact(R: float, Omega: float, L: float, g: float) -> float:
         return 0.0
     f = lambda p: Omega**2 * (R + p) + g * p / math.sqrt(L * L - p * p)  # noqa: E731
     lo = -min(R, L) * (1 - 1e-12)
+    if f(lo) > 0:  # no root in (-min(R, L), 0): the pendulum would have to lean past horizontal
+        raise CircleError(f"no equilibrium: at R = {R:g} m, Omega = {Omega:g} rad/s the pendulum would lean "
+                          f"past horizontal")
     return float(scipy.optimize.brentq(f, lo, 0.0, xtol=1e-15, rtol=1e-15))
 
 

@@ -13,6 +13,7 @@ from helpers import REPO
     ("bench_closed_loop.py", ["physics only (baseline)", "LQR, run only", "LQR, run + metrics + .rrd",
                               "MPC, run + metrics + .rrd"]),
     ("bench_env.py", ["runner (baseline)", "env ", "vector x2 (per env)"]),
+    ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
 ])
 def test_a_quick_benchmark_runs_and_prints_its_rows(script, rows):
     out = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), "--repeats", "1"], capture_output=True,

@@ -158,13 +158,49 @@ def test_determinism_same_seed_and_reset_controller():
     assert np.array_equal(again.x_true, a.trajectory.x_true)
 
 
-def test_a_node_without_a_circle_falls_back_to_the_nearest_design():
+def test_a_node_without_a_circle_falls_back_to_the_exact_design():
     """R = 2 m, Omega = 2.72 rad/s (physical): the node at 2.75 rad/s would lean > 50 deg; the
-    controller uses the design at the nearest quantum point instead."""
+    controller uses the exact design at the point instead."""
     setup = build(scenario_from_dict(_circle("physical", 0.02, 2.0, 2.72, 0.2, x0={})))
     tr = run(setup)
     assert tr.status == "ok" and np.all(tr.info["n_designs"] == 1)
-    assert list(setup.controller.cache) == [(200, 544)]
+    assert list(setup.controller.cache) == [("exact",)] and setup.controller._exact_point == (2.0, 2.72)
+
+
+def test_at_the_band_edge_interpolation_flies_what_the_exact_design_flies():
+    """Paper preset, R = 1.995 m, Omega = 1.405 rad/s: a node's nominal leaves the +-0.1 N band (the former
+    fallback, the nearest quantum point, did too: the build was refused); the exact design at the point
+    flies it like design_grid: exact (the audit's case)."""
+    d = {"model": {"preset": "paper"}, "timing": {"duration_s": 4.0}, "x0": {"r": 0.01},
+         "references": {"circle": {"radius_m": 1.995, "omega_radps": 1.405, "altitude_m": 1.0, "start_on_circle": True}},
+         "controller": {"type": "adaptive_mpc", "Q": 15.0, "R": 0.8}}
+    a = quadpend.simulate(d)
+    b = quadpend.simulate(_with(d, design_grid="exact"))
+    assert a.metrics["status"] == b.metrics["status"] == "ok"
+    assert np.array_equal(a.trajectory.x_true, b.trajectory.x_true)
+
+
+@pytest.mark.parametrize("R, Om", [(0.205, 3.775), (0.255, 3.525), (1.995, 1.375)])
+def test_between_nodes_on_the_paper_band_the_interpolated_law_holds_the_circle(R, Om):
+    """Inside a grid cell on the paper's +-0.1 N band, started exactly on the circle: every node's law
+    acts about the interpolated nominal, so no node meets the band and the altitude stays within 1 mm of
+    the exact design's (an audit measured 17-23 mm with each node about its own nominal, where the nodes'
+    corrections were clipped before they could cancel; nearest, the former default, holds 4-61 mm)."""
+    d = {"model": {"preset": "paper"}, "timing": {"duration_s": 8.0},
+         "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+         "controller": {"type": "adaptive_mpc", "Q": 15.0, "R": 0.8}}
+    a, b = quadpend.simulate(d).metrics["controller"], quadpend.simulate(_with(d, design_grid="exact")).metrics["controller"]
+    assert a["n_designs"]["max"] >= 2  # interpolated, not on a node
+    assert abs(a["altitude_error_m"]["rms"] - b["altitude_error_m"]["rms"]) < 1e-3
+    assert a["qp_interior"]["sum"] == b["qp_interior"]["sum"]
+
+
+@pytest.mark.parametrize("field, value", [("grid_R_m", 1e9), ("grid_omega_radps", 0.6), ("grid_R_m", 0.0),
+                                          ("grid_omega_radps", -1.0)])
+def test_a_grid_spacing_out_of_range_is_an_error_naming_it(field, value):
+    from quadpend.sim.scenario import ScenarioError
+    with pytest.raises(ScenarioError, match=f"controller.{field}"):
+        build(scenario_from_dict(_with(_shipped(FIG14), **{field: value})))
 
 
 def test_precompute_and_reference_path_still_work_with_interpolation():
