@@ -280,20 +280,19 @@ class Design:
 #: (the measurement's reference: a design on almost every step of a ramp).
 DESIGN_GRIDS = ("interpolate", "nearest", "exact")
 #: Default node spacing of ``interpolate`` (m, rad/s), chosen from the measured command error against
-#: exact per-step designs on the same states (benchmarks/bench_adaptive.py, tests/test_design_grid.py):
-#: the coarsest spacing (halving from 0.2 rad/s, 0.04 m) whose error is no larger than that of the
-#: former default (``nearest`` on the 0.01 m x 0.005 rad/s quantum grid, the design of the shipped
-#: goldens) on every circle measured. In Omega, max error (N): Fig 14 1.4e-3 (nearest 2.0e-3; at
-#: 0.1 rad/s 5.4e-3), circle_physical_rig 2.2e-3 (nearest at its 0.02 rad/s quantum: 4.2e-2),
-#: R = 0.5 m, Omega 2 -> 3.5 rad/s at 50 Hz 1.2e-3 (nearest 6.2e-3); second order (/4 per halving).
-#: In R the sensitivity grows steeply with Omega: at Omega = 4.15 rad/s, R = 0.105 m the error is
-#: 2.1e-2 / 3.4e-3 / 1.2e-3 N at 0.04 / 0.02 / 0.01 m (nearest: 6.3e-2), at R = 0.505 m, Omega =
-#: 3.8 rad/s (50 Hz) 1.6e-1 / 6.1e-2 / 2.1e-2 (nearest 1.1e-1); so R keeps the quantum's 0.01 m
-#: (a constant radius at a multiple of 1 cm is a node: no interpolation in R at all).
+#: exact per-step designs on the same states (benchmarks/bench_adaptive.py, tests/test_design_grid.py),
+#: every node's law acting about the interpolated nominal: the error is second order (/4 per halving)
+#: and at 0.05 rad/s 4-50x below that of the former default (``nearest`` on the 0.01 m x 0.005 rad/s
+#: quantum grid, the design of the shipped goldens) on every circle measured; 0.1 rad/s would still be
+#: no worse than it, 0.2 rad/s is (Fig 14 2.6e-3 N). In Omega, max error (N) at 0.05 rad/s: Fig 14
+#: 1.5e-4 (nearest 2.0e-3), circle_physical_rig 8.3e-4 (nearest at its 0.02 rad/s quantum: 4.2e-2),
+#: R = 0.5 m, Omega 2 -> 3.5 rad/s at 50 Hz 3.6e-4 (nearest 6.2e-3). In R the sensitivity grows with
+#: Omega: at Omega = 4.15 rad/s, R = 0.105 m (10 Hz) 7.3e-3 / 1.3e-3 / 4.6e-4 N at 0.04 / 0.02 /
+#: 0.01 m (nearest 5.8e-2), at R = 0.505 m, Omega = 3.8 rad/s (50 Hz) 2.1e-3 / 4.3e-4 / 1.4e-4
+#: (nearest 1.1e-1); R keeps 0.01 m (a constant radius at a whole centimetre is a node).
 GRID_R_M, GRID_OMEGA_RADPS = 0.01, 0.05
 #: The coarsest node spacing a scenario may ask for (m, rad/s): the command error grows with the square
-#: of the spacing (2e-2 N at 0.2 rad/s on Fig 14), and a spacing beyond the circle itself interpolates
-#: towards hover.
+#: of the spacing, and a spacing beyond the circle itself interpolates towards hover.
 MAX_GRID = 0.5
 
 

@@ -5,9 +5,9 @@ refinement at cell midpoints, determinism, the fallback where a node has no circ
 default is what ``benchmarks/bench_adaptive.py`` measures.
 
 Measured (benchmarks/bench_adaptive.py; the bounds below leave ~1.4x): max command difference over the
-episode against exact designs on the same states, at the default 0.05 rad/s: Fig 14 1.4e-3 N (the
-former default ``nearest`` 2.0e-3 N), R = 0.5 m at 50 Hz 1.2e-3 N (nearest 6.2e-3 N), the physical rig
-2.2e-3 N (nearest at its 0.02 rad/s quantum 4.2e-2 N).
+episode against exact designs on the same states, at the default 0.05 rad/s, every node's law about the
+interpolated nominal: Fig 14 1.5e-4 N (the former default ``nearest`` 2.0e-3 N), R = 0.5 m at 50 Hz
+3.6e-4 N (nearest 6.2e-3 N), the physical rig 8.3e-4 N (nearest at its 0.02 rad/s quantum 4.2e-2 N).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from quadpend.pipeline import build, run
 from quadpend.sim.scenario import load_scenario, scenario_from_dict
 
 FIG14 = "paper/fig14_adaptive_circle"
-BOUND_FIG14_N, BOUND_50HZ_N, BOUND_RIG_N = 2.0e-3, 1.7e-3, 3.0e-3
+BOUND_FIG14_N, BOUND_50HZ_N, BOUND_RIG_N = 2.1e-4, 5.0e-4, 1.2e-3
 
 
 def _shipped(name: str) -> dict:
@@ -91,9 +91,9 @@ def test_fig14_interpolation_error_bound_and_it_beats_the_former_default():
     states are within the bound, and closer to exact than the former default (nearest on the fine
     quantum grid), with ~10x fewer designs."""
     interp, nearest = same_state_errors(_shipped(FIG14), {}, {"design_grid": "nearest"})
-    assert interp.max() <= BOUND_FIG14_N  # measured 1.4e-3 N
+    assert interp.max() <= BOUND_FIG14_N  # measured 1.5e-4 N
     assert interp.max() < nearest.max()  # measured 2.0e-3 N: the rule that chose the default spacing
-    assert np.sqrt(np.mean(interp ** 2)) <= 7e-4  # measured 5.0e-4 N
+    assert np.sqrt(np.mean(interp ** 2)) <= 9e-5  # measured 6.2e-5 N
     assert interp.max() > 1e-5  # the interpolation is in use (Omega ramps between nodes)
 
 
@@ -101,14 +101,14 @@ def test_50hz_circle_interpolation_error_bound():
     d = _circle("physical", 0.02, 0.5, {"ramp": {"start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0,
                 x0={"r": 0.02})
     (du,) = same_state_errors(d, {})
-    assert du.max() <= BOUND_50HZ_N  # measured 1.2e-3 N
+    assert du.max() <= BOUND_50HZ_N  # measured 3.6e-4 N
 
 
 @pytest.mark.slow
 def test_physical_rig_interpolation_error_bound():
     """50 Hz, one period of latency, 15 ms motor lag, Omega to 4.17 rad/s (the pendulum leans 46 deg)."""
     interp, nearest = same_state_errors(_shipped("circle_physical_rig"), {}, {"design_grid": "nearest"})
-    assert interp.max() <= BOUND_RIG_N  # measured 2.2e-3 N
+    assert interp.max() <= BOUND_RIG_N  # measured 8.3e-4 N
     assert interp.max() < nearest.max()  # nearest at the scenario's 0.02 rad/s quantum: 4.2e-2 N
 
 
