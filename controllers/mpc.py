@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal, Optional
 
 import numpy as np
-from pydantic import Field, PositiveFloat
+from pydantic import Field, PositiveFloat, ValidationInfo, field_validator
 
 from quadpend.controllers.config import PredictiveDesign
 from quadpend.controllers.design import DesignContext, cost_design, horizon_steps, hover_design_model
@@ -89,6 +89,19 @@ class MPCConfig(PredictiveDesign):
                                                        "(exact: it is then the QP's solution)")
     terminal_constraint: Literal["none", "xf"] = Field(
         "none", description="xf: x_N in X_f (Algorithm 1, cached), softened like the state constraints")
+
+    @field_validator("formulation")
+    @classmethod
+    def _osqp_needs_the_sparse_form(cls, v, info: ValidationInfo):
+        try:
+            name = qpsolvers_name(str(info.data.get("solver", "")))
+        except (ValueError, ImportError):
+            return v  # an unknown solver is reported by the solver check
+        if v == "condensed" and name == "osqp":
+            raise ValueError("formulation: condensed with solver osqp: OSQP's ADMM on the condensed problem (dense "
+                             "rows) does not reach the accuracy the MPC needs (measured: failed solves, first "
+                             "inputs off by up to 0.15 N); use formulation: sparse, or a condensed backend (daqp)")
+        return v
 
 
 @register("mpc", config=MPCConfig)

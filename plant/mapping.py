@@ -154,10 +154,15 @@ def states_from_mujoco(smap: StateMap, qpos: np.ndarray, qvel: np.ndarray) -> np
 def pendulum_cos_tilt(smap: StateMap, qpos: np.ndarray) -> np.ndarray:
     """(T,) cosine of the pendulum's tilt from the world vertical, ``(R_WB R_BP e_z)_z``, of (T, nq)
     ``qpos`` rows (the quantity of the fall check)."""
+    return cos_tilt_of(qpos, smap.q_quat_WB, smap.q_quat_BP)
+
+
+def cos_tilt_of(qpos: np.ndarray, q_WB: slice, q_BP: slice) -> np.ndarray:
+    """:func:`pendulum_cos_tilt` with the two quaternions' columns given as slices of ``qpos``."""
     def unit(q):
         return q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = unit(qpos[:, smap.q_quat_WB]).T
+    w, x, y, z = unit(qpos[:, q_WB]).T
     r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    w, x, y, z = unit(qpos[:, smap.q_quat_BP]).T
+    w, x, y, z = unit(qpos[:, q_BP]).T
     b02, b12, b22 = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
     return r20 * b02 + r21 * b12 + r22 * b22

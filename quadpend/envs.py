@@ -162,7 +162,7 @@ class QuadpendEnv(gym.Env):
         x = self.setup.plant.state()
         if not np.all(np.isfinite(x)):
             return np.zeros(len(self.channels))
-        return self.setup.sensors.measure(self.episode.t_s, x).y.copy()
+        return self.setup.sensors.measure(self.episode.t_end_s, x).y.copy()
 
     def step(self, action):
         a = np.asarray(action, dtype=float)
@@ -210,7 +210,7 @@ class QuadpendEnv(gym.Env):
         ep = self.episode
         k = max(ep.k - 1, 0)
         return {"x_true": self.setup.plant.state() if x_true is None else x_true, "x_ref": self._ref.x_ref.copy(),
-                "reference_extras": dict(self._ref.extras), "t_s": ep.k * self.scenario.timing.ctrl_dt_s,
+                "reference_extras": dict(self._ref.extras), "t_s": ep.t_end_s if ep.status != "ok" else ep.k * self.scenario.timing.ctrl_dt_s,
                 "u_applied_N": ep.u_app[k].copy(), "valid": ep.valid[min(ep.k, ep.K - 1)].copy(),
                 "channels": self.channels, "status": ep.status, "message": ep.message}
 

@@ -20,6 +20,7 @@ import numpy as np
 from quadpend.core.interface import DISTURBANCE_ESTIMATE_N
 from quadpend.core.layout import STATES
 from quadpend.core.rotations import wrap_angle
+from quadpend.plant.mapping import cos_tilt_of
 from quadpend.sim.trajectory import Trajectory
 
 #: The states a circle reference defines (:class:`quadpend.plant.references.Reference`); the only ones scored
@@ -219,7 +220,11 @@ def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = No
     m["settling_time_s"], m["overshoot_pct"], m["steps"] = _settling(tr, names, step_times or [], circle, band)
     L = tr.pendulum_length_m
     rr = np.hypot(tr.state("r"), tr.state("s"))
-    m["peak_pendulum_angle_deg"] = float(np.degrees(np.arcsin(np.clip(rr / L, 0, 1))).max())
+    tilt = np.degrees(np.arcsin(np.clip(rr / L, 0, 1)))  # from the vertical, for the pendulum above its pivot
+    if {"q_WB", "q_BP"} <= set(tr.coordinates) and tr.qpos.size:  # below it (a limit beyond 90 deg): 180 - that
+        below = cos_tilt_of(tr.qpos, tr.coordinates["q_WB"], tr.coordinates["q_BP"]) < 0
+        tilt = np.where(below, 180.0 - tilt, tilt)
+    m["peak_pendulum_angle_deg"] = float(tilt.max())
     viol = {}
     for name, b in (constraints or {}).items():
         viol[name] = float(max(0.0, np.max(np.abs(tr.state(name))) - b))

@@ -341,8 +341,11 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     import rerun as rr
 
     log_scene(rec, geometry)
-    # the trajectory holds every physics step; the recording keeps every steps_per_record-th
-    every = slice(None, None, max(1, tr.steps_per_record))
+    # the trajectory holds every physics step; the recording keeps every steps_per_record-th, and the
+    # last one (where a run that fell or diverged inside a period ended)
+    every = np.arange(0, tr.t_s.size, max(1, tr.steps_per_record))
+    if tr.t_s.size and every[-1] != tr.t_s.size - 1:
+        every = np.append(every, tr.t_s.size - 1)
     t, qpos, x_true = tr.t_s[every], tr.qpos[every], tr.x_true[every]
     force_W, torque_W = tr.force_W[every], tr.torque_W[every]
     pos, q_wb, pivot, q_wp, tip = pendulum_pose(qpos, tr.coordinates, geometry)

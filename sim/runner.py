@@ -139,7 +139,7 @@ class Episode:
                 name = next(STATES.names[i] for i, b in self.bounds if abs(X[first - lo, i]) > b)
             else:
                 name = out[0]
-            self.n_rec = first + 1
+            self._cut(first)
             self.end("diverged", f"{name} beyond its bound at t = {self._t(first)} s")
             return None
         meas = setup.faults.sense(k, setup.sensors.measure(t, x))
@@ -215,7 +215,8 @@ class Episode:
             bad = self._advance(n, stop)
             if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
                 self._F, self._Tq, self._change = F, Tq, change
-                self.n_rec, self.k = bad + 1, k + 1
+                self.k = k + 1
+                self._cut(bad)
                 self.end("diverged", f"MuJoCo reported {self._warning_text()} at t = {self._t(bad)} s")
                 return
             n = stop
@@ -229,9 +230,23 @@ class Episode:
             # the run ends at the first physics step of this period past the limit
             past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0 + 1:end + 1, self._q]) >= self.cos_fall))
             first = n0 + 1 + int(past[0]) if past.size else end
-            self.n_rec = first + 1
+            self._cut(first)
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
                              f"at t = {self._t(first)} s")
+
+    def _cut(self, n: int) -> None:
+        """End the trajectory at physics step ``n`` and put MuJoCo back at that state (positions and
+        kinematics; what the plant reports, renders and a Gymnasium step returns), not at the end of
+        the period the physics ran on to."""
+        self.n_rec = n + 1
+        model, data = self.setup.plant.model, self.setup.plant.data
+        mujoco.mj_setState(model, data, self.full[n], self._spec_full)
+        mujoco.mj_kinematics(model, data)
+
+    @property
+    def t_end_s(self) -> float:
+        """The time of the last state simulated, s (a run that ended inside a period ends there)."""
+        return round((self.n_rec - 1) * self.setup.plant.dt_s, 9)
 
     def _t(self, n: int) -> str:
         """The start time of physics step ``n``, s, for a message (to the physics step's precision)."""

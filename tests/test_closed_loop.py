@@ -363,3 +363,25 @@ def test_a_fall_and_a_bound_end_the_run_at_the_physics_step_they_happen(ctrl_dt_
     c = pendulum_cos_tilt(setup.plant.map, tr.qpos)
     assert tr.status == "fell" and c[-1] < cos_fall <= c[:-1].min(), (tr.message, c[-3:])
     assert f"t = {round(tr.t_s[-1], 6):g} s" in tr.message
+
+
+def test_the_peak_pendulum_angle_goes_past_90_degrees_with_a_limit_beyond_it():
+    """With termination.max_pendulum_angle_deg 120 the run ends past 120 deg, and the metric says so
+    (the pendulum below its pivot; it read 89.99 deg before)."""
+    from quadpend.core.interface import Command
+    from quadpend.sim.score import score
+
+    class Hover:
+        def reset(self):
+            pass
+
+        def step(self, meas, ref):
+            return Command(np.zeros(4))
+
+    setup = build(scenario_from_dict({"model": {"preset": "physical"}, "x0": {"r": 0.05}, "timing": {"duration_s": 5.0},
+                                      "termination": {"max_pendulum_angle_deg": 120,
+                                                      "max_abs": {"beta": 10.0, "gamma": 10.0}}}), controller=Hover())
+    tr = run(setup)
+    m = score(setup, tr)
+    assert tr.status == "fell" and "120 deg" in tr.message, tr.message
+    assert 120.0 < m["peak_pendulum_angle_deg"] < 125.0

@@ -290,3 +290,23 @@ def test_evaluate_records_the_seed_it_ran_with(tmp_path):
     assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)
     assert res.metrics["seed"] == 3 == res.scenario.seed
     assert json.loads((tmp_path / "lqr_noisy_gusts.metrics.json").read_text())["seed"] == 3
+
+
+@pytest.mark.parametrize("case", ["fall", "blow_up"])
+def test_the_last_step_returns_the_state_and_time_the_episode_ended_at(case):
+    """A fall or a blow-up ends the episode inside a control period: the last step's observation, info
+    and reward describe the trajectory's last state and time, not MuJoCo's state at the end of the period
+    (an audit found r 0.452 for 0.434, t 0.4 for 0.384 and rewards of -inf after a blow-up)."""
+    over = {"x0": {"r": 0.2, "x": 0.2}} if case == "fall" else \
+        {"disturbances": [{"type": "step", "at_s": 0.503, "force_N": {"x": 1e12}}], "x0": {"r": 0.01}}
+    env = E.QuadpendEnv({"model": {"preset": "paper"}, "timing": {"duration_s": 3.0}, **over})
+    obs, info = env.reset(seed=0)
+    terminated = False
+    while not terminated:
+        obs, reward, terminated, truncated, info = env.step(env.hover_action)
+        assert not truncated
+    tr = env.trajectory()
+    assert info["status"] == ("fell" if case == "fall" else "diverged") and tr.t_s[-1] < info["t_s"] + 1e-12
+    assert info["t_s"] == pytest.approx(tr.t_s[-1], abs=1e-12) and 0 < tr.t_s[-1] % 0.1 < 0.1 - 1e-9
+    np.testing.assert_allclose(info["x_true"], tr.x_true[-1], atol=1e-12)
+    assert np.isfinite(obs).all() and np.isfinite(reward)

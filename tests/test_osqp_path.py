@@ -317,3 +317,17 @@ def test_a_reset_osqp_controller_repeats_its_episode_bit_for_bit():
     constrained = info["qp_interior"] == 0
     assert np.sum((info["qp_fallback"] == 0) & constrained) >= 3  # OSQP answered steps (5 of the 30) ...
     assert np.sum(info["qp_fallback"] == 1) >= 1 and np.sum(info["slack_active"] == 1) >= 1  # ... and the others
+
+
+def test_osqp_without_state_constraints_runs_like_daqp():
+    """No ``constraints:`` (five shipped scenarios have none): the osqp path builds and gives daqp's
+    inputs (an audit found it raising AttributeError at build); condensed + osqp is refused at load."""
+    import quadpend
+    from quadpend.sim.scenario import ScenarioError
+
+    d = {"model": {"preset": "paper"}, "timing": {"duration_s": 2.0}, "x0": {"r": 0.05, "x": 0.3}}
+    a = quadpend.simulate({**d, "controller": {"type": "mpc", "solver": "osqp"}}).trajectory
+    b = quadpend.simulate({**d, "controller": {"type": "mpc", "solver": "daqp"}}).trajectory
+    assert a.status == b.status == "ok" and np.abs(a.u_cmd_N - b.u_cmd_N).max() < 1e-6
+    with pytest.raises(ScenarioError, match="controller.formulation"):
+        quadpend.simulate({**d, "controller": {"type": "mpc", "solver": "osqp", "formulation": "condensed"}})

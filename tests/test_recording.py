@@ -234,3 +234,17 @@ def test_pivot_offset_is_drawn_where_the_plant_has_it(tmp_path):
         d.qpos[:] = res.trajectory.qpos[i]
         mujoco.mj_kinematics(m, d)
         assert np.allclose(P[i], d.xanchor[jnt], atol=1e-9)
+
+
+def test_a_run_that_ends_inside_a_period_records_its_last_state(tmp_path):
+    """A fall between two recorded samples (50 Hz, the default): the recording still ends at the
+    trajectory's last state (an audit found it stopping at the sample before)."""
+    from quadpend.pipeline import simulate
+
+    res = simulate({"name": "fall", "model": {"preset": "paper"}, "x0": {"r": 0.2, "x": 0.2},
+                    "timing": {"duration_s": 3.0}, "controller": {"type": "saturated_lqr"}})
+    tr = res.trajectory
+    assert tr.status == "fell" and round(tr.t_s[-1] * 50) != tr.t_s[-1] * 50  # not on the 50 Hz grid
+    store = RrdReader(str(res.save(tmp_path).rrd_path)).store()
+    r = _series(store, "/states/r/true")
+    assert r[-1] == tr.state("r")[-1] and r.size == round(tr.t_s[-1] * 50 - 0.5) + 2
