@@ -65,4 +65,10 @@
     <general name="thrust_3" site="rotor_3_site" gear="0 0 1 0 0 0.0169" ctrlrange="0.2 3.8"/>
     <general name="thrust_4" site="rotor_4_site" gear="0 0 1 0 0 0.0169" ctrlrange="0.2 3.8"/>
   </actuator>
+
+  <!-- The pendulum's axis in the world frame: its z component is the cosine of the tilt the fall check
+       tests at every physics step (a rollout returns it per step in C). -->
+  <sensor>
+    <framezaxis name="pendulum_axis_W" objtype="body" objname="pendulum"/>
+  </sensor>
 </mujoco>

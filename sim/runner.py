@@ -62,6 +62,11 @@ class Episode:
         self._inputs = np.empty((1, self.spc, mujoco.mj_stateSize(plant.model, self._spec_in)))
         self._rollout = mj_rollout.Rollout(nthread=0)  # in this thread, no pool
         self._warnings = plant.data.warning.number  # a live view of MuJoCo's warning counters
+        # the MJCF's sensors per physics step: row n + 1 holds what MuJoCo computed when it stepped from
+        # state n (its position stage), so the z component of the pendulum's axis there is the cosine of
+        # state n's tilt, for the fall check at every step
+        self._sensors = np.empty((T, plant.model.nsensordata))
+        self._cos_tilt_col = int(plant.model.sensor("pendulum_axis_W").adr[0]) + 2
         self.force, self.torque = np.zeros((T, 3)), np.zeros((T, 3))
         self.Y, self.valid = np.full((self.K, ny), np.nan), np.zeros((self.K, ny), bool)
         self.x_ref, self.x_hat = np.full((self.K, nx), np.nan), np.full((self.K, nx), np.nan)
@@ -226,10 +231,11 @@ class Episode:
         data = plant.data
         if not np.isfinite(data.qacc).all():
             self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
-        elif data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall:
+        elif (self._sensors[n0 + 1:end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
+              or data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall):                    # and the last one
             # the run ends at the first physics step of this period past the limit
-            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0 + 1:end + 1, self._q]) >= self.cos_fall))
-            first = n0 + 1 + int(past[0]) if past.size else end
+            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0:end + 1, self._q]) >= self.cos_fall))
+            first = n0 + int(past[0]) if past.size else end
             self._cut(first)
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
                              f"at t = {self._t(first)} s")
@@ -263,17 +269,19 @@ class Episode:
         None, or the first step MuJoCo warned on (bad accelerations, velocities or positions of the
         state it starts from): the run ends at that state; the rows after it are not kept."""
         model, data, full, spec = self.setup.plant.model, self.setup.plant.data, self.full, self._spec_full
-        get_state, mj_step, warnings = mujoco.mj_getState, mujoco.mj_step, self._warnings
+        get_state, mj_step, warnings, sensors = mujoco.mj_getState, mujoco.mj_step, self._warnings, self._sensors
         if stop - n >= ROLLOUT_MIN_STEPS:
             inputs = self._inputs[:, : stop - n]
             get_state(model, data, inputs[0, 0], self._spec_in)
             inputs[0, 1:] = inputs[0, 0]
             self._rollout.rollout([model], [data], full[n : n + 1], inputs, control_spec=self._spec_in,
-                                  skip_checks=True, nstep=stop - n, state=full[None, n + 1 : stop + 1])
+                                  skip_checks=True, nstep=stop - n, state=full[None, n + 1 : stop + 1],
+                                  sensordata=sensors[None, n + 1 : stop + 1])
         else:
             for i in range(n, stop):
                 mj_step(model, data)
                 get_state(model, data, full[i + 1], spec)
+                sensors[i + 1] = data.sensordata
         if not warnings.any():
             return None
         # a warning in this run of steps (a rollout stops at one and repeats its last state): again from
@@ -283,6 +291,7 @@ class Episode:
         for i in range(n, stop):
             mj_step(model, data)
             get_state(model, data, full[i + 1], spec)
+            sensors[i + 1] = data.sensordata
             if warnings.any():  # MuJoCo checks the state and its accelerations at the start of a step
                 return i
         return None

@@ -385,3 +385,19 @@ def test_the_peak_pendulum_angle_goes_past_90_degrees_with_a_limit_beyond_it():
     m = score(setup, tr)
     assert tr.status == "fell" and "120 deg" in tr.message, tr.message
     assert 120.0 < m["peak_pendulum_angle_deg"] < 125.0
+
+
+def test_a_fall_between_two_control_instants_is_seen():
+    """The pendulum passes the limit and comes back inside one control period (Fig 4's MPC peaks at
+    6.845 deg at 0.29 s; the 0.3 s instant reads 6.839): the fall is checked at every physics step (the
+    pendulum's axis is a MuJoCo sensor a rollout returns per step), so a 6.842 deg limit ends the run at
+    0.284 s, the first step past it; the audit that found it saw status ok."""
+    import quadpend
+    free = quadpend.simulate("paper/fig4_mpc_outside_xf", overrides={"timing.duration_s": 1.0})
+    peak = free.metrics["peak_pendulum_angle_deg"]
+    limit = peak - 0.003
+    r = quadpend.simulate("paper/fig4_mpc_outside_xf", overrides={"timing.duration_s": 1.0,
+                                                                   "termination.max_pendulum_angle_deg": limit})
+    assert r.metrics["status"] == "fell" and r.trajectory.t_s[-1] % 0.1 > 1e-9  # inside a period
+    n = r.trajectory.t_s.size
+    assert np.array_equal(r.trajectory.qpos, free.trajectory.qpos[:n])  # the same run, cut where it passed
