@@ -13,14 +13,11 @@ import warnings
 import numpy as np
 import pytest
 from quadpend.controllers import osqp_qp
-from quadpend.controllers.linear_model import discretize, hover_model
-from quadpend.controllers.lqr import dlqr
 from quadpend.controllers.qp import PredictionQP
 from quadpend.controllers.qp_backends import start_states
 from quadpend.controllers.sparse_qp import SparseQP
-from quadpend.core.layout import STATES
 from quadpend.sim.scenario import scenario_from_dict
-from test_mpc import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL
+from test_mpc import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL, design  # noqa: F401  (design: the shared MPC design fixture)
 
 import quadpend
 from quadpend.pipeline import build, run, score
@@ -206,15 +203,6 @@ def test_osqp_prints_nothing(osqp_mpc, states_and_reference, capfd):
 
 
 # ---- closed loops on the benchmark's hard starts (the linear design model, as bench_qp.py) ----------
-@pytest.fixture(scope="module")
-def bench_design(paper):
-    dm = discretize(hover_model(paper), 0.1)
-    Q, R = 10 * np.eye(16), 0.1 * np.eye(4)
-    g = dlqr(dm, Q, R)
-    b = np.array(list(PAPER_BOUNDS.values()))
-    kw = {"state_idx": STATES.indices(PAPER_BOUNDS), "x_lower": -b, "x_upper": b}
-    return dm, (dm.A, dm.B, Q, R, g.P, 20, g.K, -0.1 * np.ones(4), 0.1 * np.ones(4)), kw
-
 
 def _bench_loops(qp, dm, X0, steps=30):
     """Closed loops ``x+ = A x + B u0`` from each start (the QP reset per start, as an episode):
@@ -234,12 +222,12 @@ def _bench_loops(qp, dm, X0, steps=30):
     return np.array(xs), np.array(us), np.array(con), np.array(backend), np.array(its)
 
 
-def test_bench_starts_osqp_answers_accurately_and_deterministically(bench_design):
+def test_bench_starts_osqp_answers_accurately_and_deterministically(design):
     """20 of the benchmark's hard starts, 30 steps each: every first input within 1e-5 N of quadprog
     at every visited state, no failed solve, OSQP itself answers >= 95 % of the constrained steps
     (bench_qp.py, all 201 starts: 99.2 %), a warm step takes a median of 5 iterations, and a second
     run of the same (reset) object repeats every input bit for bit."""
-    dm, args, kw = bench_design
+    dm, _, args, kw = design
     X0 = start_states()[:20]
     qp = SparseQP(*args, solver="osqp", soft=False, **kw)
     xs, us, con, backend, its = _bench_loops(qp, dm, X0)
