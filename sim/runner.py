@@ -299,7 +299,7 @@ class Episode:
     def trajectory(self) -> Trajectory:
         """The arrays of what was simulated so far (physics steps ``0..n_rec-1``, control steps ``0..k-1``)."""
         setup, plant, scn = self.setup, self.setup.plant, self.setup.scenario
-        nq, n_rec, k_done = plant.model.nq, self.n_rec, self.k
+        n_rec, k_done = self.n_rec, self.k
         qpos = np.ascontiguousarray(self.full[:n_rec, self._q])
         qvel = np.ascontiguousarray(self.full[:n_rec, self._v])
         sl = slice(0, k_done)
