@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import copy
 import math
-import re
 import statistics
 import sys
 from dataclasses import dataclass, field
@@ -48,7 +47,7 @@ from typing import Annotated, Any, Optional, Union
 import numpy as np
 from pydantic import Field, NonNegativeInt, PositiveInt, field_validator, model_validator
 
-from quadpend.apps.sweep import Results, Run, SweepError, _hash, execute, load_base
+from quadpend.apps.sweep import FOLDER_NAME, FolderName, Results, Run, SweepError, _hash, execute, load_base
 from quadpend.core.layout import STATES
 from quadpend.core.paths import robustness_dir
 from quadpend.core.schema import Strict
@@ -61,7 +60,7 @@ from quadpend.sim.scenario import (ExpectValue, Scenario, ScenarioError, line_of
 
 #: z of the two-sided 95 % normal quantile (``statistics.NormalDist().inv_cdf(0.975)``)
 Z_95 = 1.959963984540054
-_LABEL = re.compile(r"^[A-Za-z0-9][\w.\-]*$")
+_LABEL = FOLDER_NAME  # controller and axis labels are folder-name-like too
 #: most seeds a spec may ask for per cell
 MAX_SEEDS = 10_000
 #: the statuses a run ends with (``sim.runner.run``)
@@ -159,7 +158,7 @@ class ControllerEntry(Strict):
 
 
 class RobustnessSpec(Strict):
-    name: str = ""
+    name: FolderName = ""
     description: str = ""
     base: Union[str, dict]
     set: dict[str, Any] = Field(default_factory=dict, description="dotted overrides on the base")
@@ -175,12 +174,6 @@ class RobustnessSpec(Strict):
     quick_seeds: PositiveInt = Field(3, description="seeds under --quick (the first ones)")
     batch_size: Optional[PositiveInt] = Field(None, description="runs per dask task (default: automatic)")
 
-    @field_validator("name")
-    @classmethod
-    def _name(cls, v):
-        if v and not _LABEL.match(v):
-            raise ValueError("name is a folder name: letters, digits, _ . -")
-        return v
 
     @field_validator("controllers", "axes")
     @classmethod

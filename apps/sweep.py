@@ -29,12 +29,13 @@ import hashlib
 import itertools
 import json
 import math
+import re
 import time
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Annotated, Any, Optional, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.overrides import apply_overrides
@@ -61,9 +62,23 @@ class RandomSpec(BaseModel):
     vary_seed: bool = Field(False, description="each sample also gets its own scenario seed (sensor noise, gusts)")
 
 
+#: A folder name a spec may give its results (under ``--out``): no separators, no ``.``/``..``, not absolute.
+FOLDER_NAME = re.compile(r"^[A-Za-z0-9][\w.\-]*$")
+
+
+def folder_name(v: str) -> str:
+    """``v`` if it is a folder name (:data:`FOLDER_NAME`) or empty, else ValueError (for a spec's ``name``)."""
+    if v and not FOLDER_NAME.match(v):
+        raise ValueError("name is a folder name: letters, digits, _ . - (no path separators)")
+    return v
+
+
+FolderName = Annotated[str, AfterValidator(folder_name)]
+
+
 class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    name: str = ""
+    name: FolderName = ""
     description: str = ""
     base: Union[str, dict]
     grid: dict[str, list[Any]] = Field(default_factory=dict)
@@ -112,7 +127,7 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     spec = validate_mapping(SweepSpec, data, src, text, "sweep spec")
     base = load_base(spec.base, p, "base")
     if not spec.name:
-        spec.name = p.stem
+        spec.name = p.stem if FOLDER_NAME.match(p.stem) else "sweep"
     return spec, expand(spec, base, src)
 
 

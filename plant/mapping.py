@@ -53,6 +53,17 @@ class StateMap:
                                       qvel[self.v_lin_W].tolist(), qvel[self.v_ang_B].tolist(),
                                       qpos[self.q_quat_BP].tolist(), qvel[self.v_ang_P].tolist(), self.L))
 
+    def cos_tilt(self, qpos: np.ndarray) -> float:
+        """Cosine of the pendulum's tilt from the world vertical, ``(R_WB R_BP e_z)_z``, of ``qpos``
+        (nq,) (plain floats; :func:`pendulum_cos_tilt` for rows)."""
+        w, x, y, z = qpos[self.q_quat_WB].tolist()
+        n2 = w * w + x * x + y * y + z * z
+        r20, r21, r22 = 2 * (x * z - w * y) / n2, 2 * (y * z + w * x) / n2, 1 - 2 * (x * x + y * y) / n2
+        w, x, y, z = qpos[self.q_quat_BP].tolist()
+        n2 = w * w + x * x + y * y + z * z
+        b02, b12, b22 = 2 * (x * z + w * y) / n2, 2 * (y * z - w * x) / n2, 1 - 2 * (x * x + y * y) / n2
+        return r20 * b02 + r21 * b12 + r22 * b22
+
     # ---- 16-state -> MuJoCo --------------------------------------------------------------
     def to_mujoco(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(qpos, qvel) for a 16-state; raises ValueError if the pendulum offset exceeds L."""

@@ -17,8 +17,6 @@ from quadpend.plant.mapping import pendulum_cos_tilt, states_from_mujoco
 from quadpend.sim.setup import Setup
 from quadpend.sim.trajectory import Trajectory
 
-#: R[2, 2] in MuJoCo's row-major ``xmat`` (9,) of a body: for the pendulum, the cosine of its tilt from vertical
-XMAT_ZZ = 8
 #: what MuJoCo's warnings mean, for the message of a run that ends at one
 WARNING_TEXT = {int(mujoco.mjtWarning.mjWARN_BADQACC): "bad accelerations",
                 int(mujoco.mjtWarning.mjWARN_BADQVEL): "bad velocities",
@@ -88,7 +86,6 @@ class Episode:
         self._rotors_narrower = bool(np.any(self.lo < lo_r - 1e-10) or np.any(self.hi > hi_r + 1e-10))
         self.cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
         self.bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
-        self.pend_id = plant.model.body("pendulum").id
         self.reset()
 
     def reset(self) -> None:
@@ -106,6 +103,7 @@ class Episode:
             plant.set_thrust_gain(np.ones(INPUTS.size))
         mujoco.mj_getState(plant.model, plant.data, self.full[0], self._spec_full)
         self.k, self.n_rec = 0, 1
+        self._warned = np.zeros(0, int)  # the warnings MuJoCo raised at the step a diverging run ended on
         self.status, self.message = "ok", ""
         self.infos = []
         self.wall_s = 0.0
@@ -133,19 +131,7 @@ class Episode:
         if not np.isfinite(x).all():
             self.end("diverged", f"non-finite state at t = {self._t(self.n_rec - 1)} s")
             return None
-        out = [STATES.names[i] for i, b in self.bounds if abs(x[i]) > b]
-        if out:  # the run ends at the first physics step beyond a bound, searched back to the last check
-            first = self.n_rec - 1
-            if k:
-                lo = first - self.spc + 1
-                X = states_from_mujoco(setup.plant.map, self.full[lo:first + 1, self._q], self.full[lo:first + 1, self._v])
-                beyond = np.flatnonzero(np.any([np.abs(X[:, i]) > b for i, b in self.bounds], axis=0))
-                first = lo + int(beyond[0]) if beyond.size else first
-                name = next(STATES.names[i] for i, b in self.bounds if abs(X[first - lo, i]) > b)
-            else:
-                name = out[0]
-            self._cut(first)
-            self.end("diverged", f"{name} beyond its bound at t = {self._t(first)} s")
+        if self._beyond_bounds(x):
             return None
         meas = setup.faults.sense(k, setup.sensors.measure(t, x))
         ref = setup.reference.at(t)
@@ -232,13 +218,35 @@ class Episode:
         if not np.isfinite(data.qacc).all():
             self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
         elif (self._sensors[n0 + 1:end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
-              or data.xmat[self.pend_id, XMAT_ZZ] < self.cos_fall):                    # and the last one
+              or not plant.map.cos_tilt(self.full[end, self._q]) >= self.cos_fall):    # and the last one
             # the run ends at the first physics step of this period past the limit
             past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0:end + 1, self._q]) >= self.cos_fall))
             first = n0 + int(past[0]) if past.size else end
             self._cut(first)
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
                              f"at t = {self._t(first)} s")
+        if self.status == "ok" and self.k >= self.K:  # the last period's bounds: no control instant follows
+            self._beyond_bounds(plant.state())
+
+    def _beyond_bounds(self, x: np.ndarray) -> bool:
+        """Whether the true state ``x`` (16,) at the last physics step is beyond a ``termination.max_abs``
+        bound; if so the run ends at the first physics step beyond one, searched back over the last
+        control period."""
+        out = [STATES.names[i] for i, b in self.bounds if abs(x[i]) > b]
+        if not out:
+            return False
+        first = self.n_rec - 1
+        if self.k:
+            lo = first - self.spc + 1
+            X = states_from_mujoco(self.setup.plant.map, self.full[lo:first + 1, self._q], self.full[lo:first + 1, self._v])
+            beyond = np.flatnonzero(np.any([np.abs(X[:, i]) > b for i, b in self.bounds], axis=0))
+            first = lo + int(beyond[0]) if beyond.size else first
+            name = next(STATES.names[i] for i, b in self.bounds if abs(X[first - lo, i]) > b)
+        else:
+            name = out[0]
+        self._cut(first)
+        self.end("diverged", f"{name} beyond its bound at t = {self._t(first)} s")
+        return True
 
     def _cut(self, n: int) -> None:
         """End the trajectory at physics step ``n`` and put MuJoCo back at that state (positions and
@@ -259,7 +267,8 @@ class Episode:
         return f"{round(n * self.setup.plant.dt_s, 6):g}"
 
     def _warning_text(self) -> str:
-        names = [WARNING_TEXT.get(i, f"warning {i}") for i in np.flatnonzero(self._warnings)]
+        """What MuJoCo warned of at the step the run ended on."""
+        names = [WARNING_TEXT.get(int(i), f"warning {i}") for i in self._warned]
         return " and ".join(names) or "a warning"
 
     def _advance(self, n: int, stop: int) -> int | None:
@@ -287,12 +296,13 @@ class Episode:
         # a warning in this run of steps (a rollout stops at one and repeats its last state): again from
         # its start, one step at a time, to find the step (rare: the run ends there)
         mujoco.mj_setState(model, data, full[n], spec)
-        warnings[:] = 0
-        for i in range(n, stop):
+        for i in range(n, stop):  # (counters not zeroed: MuJoCo prints a warning only the first time it counts it)
+            seen = warnings.copy()
             mj_step(model, data)
             get_state(model, data, full[i + 1], spec)
             sensors[i + 1] = data.sensordata
-            if warnings.any():  # MuJoCo checks the state and its accelerations at the start of a step
+            if (warnings > seen).any():  # MuJoCo checks the state and its accelerations at the start of a step
+                self._warned = np.flatnonzero(warnings > seen)
                 return i
         return None
 

@@ -401,3 +401,25 @@ def test_a_fall_between_two_control_instants_is_seen():
     assert r.metrics["status"] == "fell" and r.trajectory.t_s[-1] % 0.1 > 1e-9  # inside a period
     n = r.trajectory.t_s.size
     assert np.array_equal(r.trajectory.qpos, free.trajectory.qpos[:n])  # the same run, cut where it passed
+
+
+def test_a_bound_crossed_in_the_last_control_period_ends_the_run():
+    """No control instant follows the last period, so its bounds are checked when the run ends (an audit's
+    case: x reached 0.57 m past a 0.45 m bound in the final period and the run said ok); the env reports
+    it as terminated, not truncated."""
+    import quadpend
+    import quadpend.envs as E
+    over = {"timing.duration_s": 0.5, "x0.x": 0.0, "x0.xdot": 1.0, "termination.max_abs": {"x": 0.45}}
+    r = quadpend.simulate("lqr_hover", overrides=over)
+    x = r.trajectory.state("x")
+    assert r.metrics["status"] == "diverged" and "x beyond its bound" in r.metrics["message"]
+    assert abs(x[-1]) > 0.45 >= np.abs(x[:-1]).max()
+    env = E.QuadpendEnv("lqr_hover", overrides=over)
+    env.reset(seed=0)
+    policy = E.controller_policy(build(quadpend.load_scenario("lqr_hover")).controller)
+    obs, info = env.reset(seed=0)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step_newtons(policy(obs, info).u_N)
+        done = terminated or truncated
+    assert terminated and not truncated and info["status"] == "diverged"

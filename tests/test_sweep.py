@@ -104,3 +104,15 @@ def test_record_keeps_a_recording_per_run(tmp_path):
     rows = sweep.Results(tmp_path / "o" / "rec").rows
     files = sorted((tmp_path / "o" / "rec" / "recordings").glob("*.rrd"))
     assert len(files) == 2 and {f.stem for f in files} == {row["run_id"] for row in rows}
+
+
+@pytest.mark.parametrize("name", ["../../escape", "/tmp/escape_abs", "..", "a/b", ".hidden"])
+def test_a_sweep_name_that_is_a_path_is_refused(tmp_path, capsys, name):
+    """A sweep file from a stranger cannot choose where its results go: ``name:`` is a folder name under
+    ``--out`` (an audit wrote ``--out/../../escape/results.parquet``): exit 2 naming the line, nothing written."""
+    from helpers import cli_in_process
+    spec = tmp_path / "s.yaml"
+    spec.write_text(f"name: '{name}'\nbase: lqr_hover\ngrid: {{x0.r: [0.01]}}\n")
+    r = cli_in_process(capsys, "sweep", str(spec), "--workers", "0", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "s.yaml:1: name: name is a folder name" in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists() and not (tmp_path.parent / "escape").exists()
