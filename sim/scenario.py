@@ -308,6 +308,17 @@ class Scenario(_Strict):
     def physics_dt(self, default_s: float) -> float:
         return self.timing.physics_dt_s or default_s
 
+    def n_ctrl(self) -> int:
+        """Control periods in the run; ValueError when ``duration_s`` is not a whole number of them (it
+        would be rounded silently)."""
+        t = self.timing
+        periods = t.duration_s / t.ctrl_dt_s
+        if abs(periods - round(periods)) > 1e-6 * max(1.0, periods):
+            lo, hi = math.floor(periods) * t.ctrl_dt_s, math.ceil(periods) * t.ctrl_dt_s
+            raise ValueError(f"duration_s = {t.duration_s:g} s is not a whole number of control periods "
+                             f"({t.ctrl_dt_s:g} s): use {round(lo, 9):g} or {round(hi, 9):g}")
+        return max(1, round(periods))
+
     def steps_per_ctrl(self, physics_dt_s: float) -> int:
         n = self.timing.ctrl_dt_s / physics_dt_s
         if not math.isfinite(n) or abs(n - round(n)) > 1e-9 or round(n) < 1:

@@ -160,7 +160,11 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
         spc = scn.steps_per_ctrl(params.timestep_s)
     except ValueError as e:
         raise ScenarioError(source, "timing.ctrl_dt_s", str(e)) from None
-    n_steps = round(scn.timing.duration_s / scn.timing.ctrl_dt_s) * spc
+    try:
+        n_ctrl = scn.n_ctrl()
+    except ValueError as e:
+        raise ScenarioError(source, "timing.duration_s", str(e)) from None
+    n_steps = n_ctrl * spc
     if n_steps > MAX_PHYSICS_STEPS:
         raise ScenarioError(source, "timing.duration_s",
                             f"{n_steps:.3g} physics steps ({scn.timing.duration_s:g} s at {params.timestep_s:g} s); "
@@ -218,7 +222,6 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
     except TypeError as e:
         raise ScenarioError(source, "controller", str(e)) from None
     reference = scn.references.build(scn.timing.duration_s)
-    n_ctrl = max(1, round(scn.timing.duration_s / scn.timing.ctrl_dt_s))
     disturbances = DisturbanceSum([d.build(rng) for d, rng in zip(scn.disturbances, dist_rngs)])
     disturbances.bind(plant.dt_s)
     faults = _faults(scn, source, FaultContext(plant.dt_s, scn.timing.ctrl_dt_s, sensors.names,

@@ -8,7 +8,7 @@ from helpers import cli, cli_in_process, write_yaml
 from quadpend.apps.cli import shipped_scenarios
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build
-from quadpend.sim.scenario import load_scenario
+from quadpend.sim.scenario import load_scenario, scenario_from_dict
 
 SHIPPED = sorted(scenarios_dir().rglob("*.yaml"))
 SLOW: set[str] = set()  # folders whose scenarios are long studies (none so far: the paper's run in ~0.1 s)
@@ -96,3 +96,14 @@ def test_check_fails_with_exit_1(tmp_path):
     assert "expect failed: peak_pendulum_angle_deg" in r.stdout
     r = cli("run", str(path), "--out", str(tmp_path), "--no-record")  # without --check it reports, exits 0
     assert r.returncode == 0 and "expect failed: peak_pendulum_angle_deg" in r.stdout
+
+
+def test_a_duration_that_is_not_a_whole_number_of_control_periods_is_an_error(tmp_path):
+    """1.05 s at 10 Hz used to run 1.0 s silently (an audit): now a one-line error naming the field, its
+    line and the two durations that would work."""
+    from quadpend.sim.scenario import ScenarioError
+    p = write_yaml(tmp_path, "name: d\ntiming:\n  duration_s: 1.05\n")
+    with pytest.raises(ScenarioError) as e:
+        build(load_scenario(p), str(p))
+    assert e.value.field == "timing.duration_s" and e.value.line == 3 and "use 1 or 1.1" in str(e.value)
+    assert build(scenario_from_dict({"timing": {"duration_s": 7.5, "ctrl_dt_s": 0.02}})).n_ctrl == 375
