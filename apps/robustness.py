@@ -60,7 +60,6 @@ from quadpend.sim.scenario import (ExpectValue, Scenario, ScenarioError, line_of
 
 #: z of the two-sided 95 % normal quantile (``statistics.NormalDist().inv_cdf(0.975)``)
 Z_95 = 1.959963984540054
-_LABEL = FOLDER_NAME  # controller and axis labels are folder-name-like too
 #: most seeds a spec may ask for per cell
 MAX_SEEDS = 10_000
 #: the statuses a run ends with (``sim.runner.run``)
@@ -181,7 +180,7 @@ class RobustnessSpec(Strict):
         if not d:
             raise ValueError("give at least one")
         for k in d:
-            if not _LABEL.match(k):
+            if not FOLDER_NAME.match(k):
                 raise ValueError(f"label {k!r}: letters, digits, _ . - only")
         return d
 
@@ -258,7 +257,7 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
     data, text = read_yaml(p)
     spec = validate_mapping(RobustnessSpec, data, src, text, "robustness spec")
     if not spec.name:
-        spec = spec.model_copy(update={"name": p.stem if _LABEL.match(p.stem) else "robustness"})
+        spec = spec.model_copy(update={"name": p.stem if FOLDER_NAME.match(p.stem) else "robustness"})
     def fail(where: tuple, message: str):
         raise ScenarioError(src, ".".join(str(w) for w in where), message, line_of(where, text)) from None
 

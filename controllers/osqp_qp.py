@@ -212,8 +212,7 @@ class OsqpMPC:
         src[off:] = np.arange(off, rows)  # terminal and slack rows: kept
         self._ysrc, self._ykeep = np.maximum(src, 0), (src >= 0).astype(float)
         self._osqp = None
-        self.set_bounds_vectors(*self._template_bounds(cond.u_lower, cond.u_upper, getattr(cond, "x_lower", None),
-                                                       getattr(cond, "x_upper", None)))  # (none without state constraints)
+        self.set_bounds_vectors(*self._template_bounds(cond.u_lower, cond.u_upper, cond.x_lower, cond.x_upper))
         self._setup()
 
     # ---- data ------------------------------------------------------------------------------------

@@ -260,6 +260,7 @@ class PredictionQP:
         N = self.N
         self.u_lower, self.u_upper = np.asarray(u_lower, float), np.asarray(u_upper, float)
         parts = [np.tile(self.u_upper, N), -np.tile(self.u_lower, N)]
+        self.x_lower = self.x_upper = None  # (none without constrained states)
         if self.n_con:
             self.x_lower = np.asarray(x_lower, float)
             self.x_upper = np.asarray(x_upper, float)

@@ -56,13 +56,7 @@ class StateMap:
     def cos_tilt(self, qpos: np.ndarray) -> float:
         """Cosine of the pendulum's tilt from the world vertical, ``(R_WB R_BP e_z)_z``, of ``qpos``
         (nq,) (plain floats; :func:`pendulum_cos_tilt` for rows)."""
-        w, x, y, z = qpos[self.q_quat_WB].tolist()
-        n2 = w * w + x * x + y * y + z * z
-        r20, r21, r22 = 2 * (x * z - w * y) / n2, 2 * (y * z + w * x) / n2, 1 - 2 * (x * x + y * y) / n2
-        w, x, y, z = qpos[self.q_quat_BP].tolist()
-        n2 = w * w + x * x + y * y + z * z
-        b02, b12, b22 = 2 * (x * z + w * y) / n2, 2 * (y * z - w * x) / n2, 1 - 2 * (x * x + y * y) / n2
-        return r20 * b02 + r21 * b12 + r22 * b22
+        return _cos_tilt(_SCALAR, qpos[self.q_quat_WB].tolist(), qpos[self.q_quat_BP].tolist())
 
     # ---- 16-state -> MuJoCo --------------------------------------------------------------
     def to_mujoco(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,6 +98,23 @@ _SCALAR = _Ops(math.sqrt, math.asin, math.atan2, math.cos, math.sin, math.tan,
 _ARRAY = _Ops(np.sqrt, np.arcsin, np.arctan2, np.cos, np.sin, np.tan, lambda a: np.clip(a, -1.0, 1.0))
 
 
+def _rotation(f: _Ops, q) -> tuple:
+    """The rows of the rotation matrix of the quaternion ``q`` (w, x, y, z), normalised first (floats, or
+    arrays of samples)."""
+    w, x, y, z = q
+    n = f.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+def _cos_tilt(f: _Ops, q_WB, q_BP):
+    """``(R_WB R_BP e_z)_z``: the cosine of the pendulum's tilt from the world vertical."""
+    r2, B = _rotation(f, q_WB)[2], _rotation(f, q_BP)
+    return r2[0] * B[0][2] + r2[1] * B[1][2] + r2[2] * B[2][2]
+
+
 def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> list:
     """The 16 state values in layout order (floats, or arrays of samples) from the vehicle's position
     ``p_W`` (m) and quaternion ``q_WB`` (w, x, y, z), its world-frame velocity ``v_W`` (m/s) and body
@@ -114,18 +125,8 @@ def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> list:
     vx, vy, vz = v_W
     wx, wy, wz = w_B
     ux, uy, uz = w_P
-    w, x, y, z = q_WB  # R_WB of the (normalised) quaternion
-    n = f.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    w, x, y, z = q_BP  # R_BP
-    n = f.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    b00, b01, b02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    b10, b11, b12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    b20, b21, b22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = _rotation(f, q_WB)  # R_WB
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = _rotation(f, q_BP)  # R_BP
     beta = -f.asin(f.clip1(r20))  # Z-Y-X Euler angles of R_WB
     gamma = f.atan2(r21, r22)
     alpha = f.atan2(r10, r00)
@@ -170,10 +171,5 @@ def pendulum_cos_tilt(smap: StateMap, qpos: np.ndarray) -> np.ndarray:
 
 def cos_tilt_of(qpos: np.ndarray, q_WB: slice, q_BP: slice) -> np.ndarray:
     """:func:`pendulum_cos_tilt` with the two quaternions' columns given as slices of ``qpos``."""
-    def unit(q):
-        return q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = unit(qpos[:, q_WB]).T
-    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    w, x, y, z = unit(qpos[:, q_BP]).T
-    b02, b12, b22 = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
-    return r20 * b02 + r21 * b12 + r22 * b22
+    q = np.ascontiguousarray(qpos.T)  # one contiguous row per coordinate
+    return _cos_tilt(_ARRAY, q[q_WB], q[q_BP])
