@@ -1,12 +1,16 @@
 """Real-time factor of 20 s episodes against MuJoCo alone (issues 3 and 17).
 
 Baseline, measured in the same run, interleaved with every case: MuJoCo stepping the same 10,000
-RK4 physics steps with nothing else (``mj_step(nstep=...)``, the ceiling for any closed loop). Cases:
-the LQR episode (``run`` only; then with its metrics; then with the ``.rrd`` recording), and a 20 s
-regulation-MPC episode with metrics and recording. Times are medians over repeats, in wall time and
-in the thread's CPU time (``time.thread_time``: on a shared machine the wall time adds descheduling,
-the CPU time does not). Goals (issue 17): the LQR episode without recording within 1.1x of the
-physics alone; the MPC episode with recording at >= 400x real time.
+RK4 physics steps with nothing else (``mj_step(nstep=...)`` at hover, the ceiling for any closed
+loop). A second one: the bare physics of the LQR episode itself, its applied commands replayed one
+``mj_step(nstep=steps per period)`` per period (the same trajectory, nothing else). Cases: the LQR
+episode (``run`` only; then with its metrics; then with the ``.rrd`` recording), the LQR at 100 Hz
+(5 physics steps a period: the runner's per-period cost shows most), and a 20 s regulation-MPC
+episode with metrics and recording. Times are medians over repeats, in wall time and in the
+thread's CPU time (``time.thread_time``: on a shared machine the wall time adds descheduling, the
+CPU time does not). The last column is what the closed loop adds per control period, in CPU time.
+Goals (issue 17): the LQR episode without recording within 1.1x of the physics alone; the MPC
+episode with recording at >= 400x real time.
 
     python benchmarks/bench_closed_loop.py [--repeats 7]
 """
@@ -37,11 +41,24 @@ MPC = {"name": "bench_mpc", "timing": {"duration_s": 20.0},
 CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
 
 
+LQR_100HZ = {**LQR, "name": "bench_100hz", "timing": {"duration_s": 20.0, "ctrl_dt_s": 0.01}}
+
+
 def physics_only(setup) -> None:
     plant = setup.plant
     plant.reset(setup.x0)
     plant.set_thrust(np.full(4, setup.params.hover_thrust_N))
     mujoco.mj_step(plant.model, plant.data, nstep=setup.n_ctrl * setup.steps_per_ctrl)
+
+
+def replay(setup, thrust_N: np.ndarray) -> None:
+    """The episode's physics and nothing else: its rotor thrusts (K, 4) N, one per period."""
+    plant, spc = setup.plant, setup.steps_per_ctrl
+    plant.reset(setup.x0)
+    m, d = plant.model, plant.data
+    for u in thrust_N:
+        plant.set_thrust(u)
+        mujoco.mj_step(m, d, nstep=spc)
 
 
 def episode(setup, metrics: bool, record_dir: Path | None) -> None:
@@ -64,14 +81,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
     lqr, mpc = build(scenario_from_dict(LQR)), build(scenario_from_dict(MPC))
+    lqr100 = build(scenario_from_dict(LQR_100HZ))
     sim_s = LQR["timing"]["duration_s"]
+    thrust = run(lqr).thrust_N  # what the LQR episode's rotors are driven to (no rotor fault: the command)
+    periods = {"LQR, run only": lqr.n_ctrl, "LQR, run + metrics": lqr.n_ctrl, "LQR, run + metrics + .rrd": lqr.n_ctrl,
+               "LQR at 100 Hz, run only": lqr100.n_ctrl, "MPC, run only": mpc.n_ctrl,
+               "MPC, run + metrics + .rrd": mpc.n_ctrl}
     with tempfile.TemporaryDirectory() as d:
         out = Path(d)
         cases = {
             "physics only (baseline)": lambda: physics_only(lqr),
+            "LQR's physics, replayed": lambda: replay(lqr, thrust),
             "LQR, run only": lambda: episode(lqr, False, None),
             "LQR, run + metrics": lambda: episode(lqr, True, None),
             "LQR, run + metrics + .rrd": lambda: episode(lqr, True, out),
+            "LQR at 100 Hz, run only": lambda: episode(lqr100, False, None),
             "MPC, run only": lambda: episode(mpc, False, None),
             "MPC, run + metrics + .rrd": lambda: episode(mpc, True, out),
         }
@@ -82,16 +106,19 @@ def main() -> None:
             for k, fn in cases.items():
                 res[k].append(timed(fn))
     med = {k: {c: statistics.median(r[c] for r in v) for c in CLOCKS} for k, v in res.items()}
-    base = med["physics only (baseline)"]
+    base, same = med["physics only (baseline)"], med["LQR's physics, replayed"]
     goals = {"LQR, run only": ("<= 1.1x physics", lambda m: m["cpu"] / base["cpu"] <= 1.1),
              "MPC, run + metrics + .rrd": (">= 400x real time", lambda m: sim_s / m["wall"] >= 400)}
     print(f"20 s episodes, {a.repeats} interleaved repeats, medians; machine: {machine()}")
-    print(f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s}  goal")
+    print(f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s} "
+          f"{'vs replay':>10s} {'per period':>11s}  goal")
     for k, m in med.items():
         goal = goals.get(k)
         flag = "" if goal is None else f"{goal[0]}: {'met' if goal[1](m) else 'MISSED'}"
+        vs_replay = f"{m['cpu'] / same['cpu']:9.2f}x" if k.startswith("LQR,") else " " * 10
+        added = f"{(m['cpu'] - base['cpu']) / periods[k] * 1e6:8.0f} us" if k in periods else " " * 11
         print(f"{k:28s} {m['wall'] * 1e3:10.1f} {m['cpu'] * 1e3:9.1f} {sim_s / m['wall']:8.0f}x "
-              f"{m['cpu'] / base['cpu']:16.2f}x  {flag}")
+              f"{m['cpu'] / base['cpu']:16.2f}x {vs_replay} {added}  {flag}")
 
 
 if __name__ == "__main__":

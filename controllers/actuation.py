@@ -108,7 +108,7 @@ class CommandPipeline:
     def push(self, u: np.ndarray) -> np.ndarray:
         """Queue the new command (clipped to the band, as the plant will); return the input the
         plant applies over the coming period, and advance the modelled motor thrusts by it."""
-        self._queue.append(np.clip(np.asarray(u, float), self.u_lower, self.u_upper))
+        self._queue.append(np.minimum(np.maximum(np.asarray(u, float), self.u_lower), self.u_upper))  # (np.clip, cheaper)
         self.applied = self._queue.popleft()
         if self._f.size:
             np_ = self.n_plant

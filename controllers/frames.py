@@ -54,22 +54,28 @@ STATE_PAIRS = pair_indices(STATES.names)
 def rotate_pairs(v: np.ndarray, psi: float, pairs: list[tuple[int, int, int]] = STATE_PAIRS) -> np.ndarray:
     """A copy of ``v`` with each planar pair expressed in the frame turned by ``psi`` (rad) from the
     frame ``v`` is in (``psi`` > 0: world -> yaw frame; ``-psi``: back)."""
+    return np.array(_rotated(np.asarray(v, dtype=float).tolist(), psi, pairs))
+
+
+def _rotated(vals: list[float], psi: float, pairs: list[tuple[int, int, int]]) -> list[float]:
+    """:func:`rotate_pairs` on plain floats (this runs every control step)."""
     c, s = math.cos(psi), math.sin(psi)
-    vals = np.asarray(v, dtype=float).tolist()  # plain floats: this runs every control step
     out = list(vals)
     for i, j, sign in pairs:
         a, b = vals[i], vals[j]
         out[i] = c * a + sign * s * b
         out[j] = -sign * s * a + c * b
-    return np.array(out)
+    return out
 
 
 def yaw_error(x_hat: np.ndarray, x_ref: np.ndarray, max_yaw_error_rad: float = math.inf) -> np.ndarray:
     """The 16-state error ``x_hat - x_ref`` (world frame) in the yaw frame of the current heading
     ``x_hat[alpha]``, with the yaw error wrapped to (-pi, pi] and limited (:func:`clip_yaw`)."""
-    e = rotate_pairs(np.subtract(x_hat, x_ref, dtype=float), float(x_hat[ALPHA]))
-    e[ALPHA] = clip_yaw(wrap_angle(float(e[ALPHA])), max_yaw_error_rad)
-    return e
+    xs = np.asarray(x_hat, dtype=float).tolist()
+    d = [a - b for a, b in zip(xs, np.asarray(x_ref, dtype=float).tolist(), strict=True)]  # (as numpy's, bit for bit)
+    e = _rotated(d, xs[ALPHA], STATE_PAIRS)
+    e[ALPHA] = clip_yaw(wrap_angle(e[ALPHA]), max_yaw_error_rad)
+    return np.array(e)
 
 
 def clip_yaw(e_alpha: float, max_yaw_error_rad: float) -> float:

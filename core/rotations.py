@@ -15,7 +15,7 @@ import numpy as np
 def wrap_angle(a):
     """Angle(s) in rad wrapped to (-pi, pi]: a float for a scalar (the controllers' per-step path,
     plain ``math``), else an array."""
-    if np.ndim(a) == 0:
+    if type(a) is float or np.ndim(a) == 0:
         w = math.remainder(float(a), 2.0 * math.pi)
         return math.pi if w == -math.pi else w
     w = np.remainder(np.asarray(a, dtype=float), 2 * np.pi)  # [0, 2 pi]; 2 pi itself by rounding

@@ -33,9 +33,10 @@ _NEVER = 1 << 62  # a step index no run reaches
 def time_to_step(t_s: float, dt_s: float) -> int:
     """The first physics step whose start time ``n * dt_s`` is >= ``t_s`` (robust to float sums:
     1.0 / 0.002 is step 500, not 501)."""
-    if math.isinf(t_s):
-        return _NEVER if t_s > 0 else 0
-    return max(0, math.ceil(t_s / dt_s - 1e-9))
+    steps = t_s / dt_s
+    if math.isinf(steps):  # (a finite 1e305 s overflows too)
+        return _NEVER if steps > 0 else 0
+    return min(_NEVER, max(0, math.ceil(steps - 1e-9)))
 
 
 class Disturbance(Protocol):

@@ -48,10 +48,15 @@ class StateMap:
     def to_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """16-state from ``qpos`` (nq,) and ``qvel`` (nv,) (free joint: world linear, body angular velocity;
         ball joint: child-frame angular velocity). Plain floats, no small numpy arrays: this runs every
-        control step (~6 us); :func:`states_from_mujoco` is the same formula on columns."""
-        return np.array(_state_values(_SCALAR, qpos[self.q_pos_W].tolist(), qpos[self.q_quat_WB].tolist(),
-                                      qvel[self.v_lin_W].tolist(), qvel[self.v_ang_B].tolist(),
-                                      qpos[self.q_quat_BP].tolist(), qvel[self.v_ang_P].tolist(), self.L))
+        control step (~4 us); :func:`states_from_mujoco` is the same formula on columns."""
+        return np.array(self.state_and_cos_tilt(qpos.tolist(), qvel.tolist())[0])
+
+    def state_and_cos_tilt(self, qpos: list[float], qvel: list[float]) -> tuple[list[float], float]:
+        """(the 16 state values in layout order, the cosine of the pendulum's tilt from the world
+        vertical) of ``qpos`` (nq,) and ``qvel`` (nv,) as plain float lists: the runner's per-period
+        path (one formula with :meth:`to_state` and :meth:`cos_tilt`, bit for bit)."""
+        return _state_values(_SCALAR, qpos[self.q_pos_W], qpos[self.q_quat_WB], qvel[self.v_lin_W],
+                             qvel[self.v_ang_B], qpos[self.q_quat_BP], qvel[self.v_ang_P], self.L)
 
     def cos_tilt(self, qpos: np.ndarray) -> float:
         """Cosine of the pendulum's tilt from the world vertical, ``(R_WB R_BP e_z)_z``, of ``qpos``
@@ -103,6 +108,8 @@ def _rotation(f: _Ops, q) -> tuple:
     arrays of samples)."""
     w, x, y, z = q
     n = f.sqrt(w * w + x * x + y * y + z * z)
+    if f is _SCALAR and n == 0.0:
+        n = math.nan  # no rotation: NaN, as for arrays (not a ZeroDivisionError)
     w, x, y, z = w / n, x / n, y / n, z / n
     return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
@@ -112,11 +119,12 @@ def _rotation(f: _Ops, q) -> tuple:
 def _cos_tilt(f: _Ops, q_WB, q_BP):
     """``(R_WB R_BP e_z)_z``: the cosine of the pendulum's tilt from the world vertical."""
     r2, B = _rotation(f, q_WB)[2], _rotation(f, q_BP)
-    return r2[0] * B[0][2] + r2[1] * B[1][2] + r2[2] * B[2][2]
+    return r2[0] * B[0][2] + r2[1] * B[1][2] + r2[2] * B[2][2]  # (the same sum as _state_values' cz)
 
 
-def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> list:
-    """The 16 state values in layout order (floats, or arrays of samples) from the vehicle's position
+def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> tuple[list, object]:
+    """(the 16 state values in layout order, the cosine of the pendulum's tilt ``(R_WB R_BP e_z)_z``,
+    bit for bit :func:`_cos_tilt`) (floats, or arrays of samples) from the vehicle's position
     ``p_W`` (m) and quaternion ``q_WB`` (w, x, y, z), its world-frame velocity ``v_W`` (m/s) and body
     rates ``w_B`` (rad/s), the pendulum's quaternion in the vehicle frame ``q_BP`` and its rates in its
     own frame ``w_P`` (rad/s), and the pivot-to-centre-of-mass length ``L`` (m). One formula for
@@ -141,7 +149,8 @@ def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> list:
     # the pendulum's centre of mass minus the pivot, world frame: L R_WB R_BP e_z
     dx = L * (r00 * b02 + r01 * b12 + r02 * b22)
     dy = L * (r10 * b02 + r11 * b12 + r12 * b22)
-    dz = L * (r20 * b02 + r21 * b12 + r22 * b22)
+    cz = r20 * b02 + r21 * b12 + r22 * b22
+    dz = L * cz
     out = [0.0] * STATES.size
     out[_R], out[_RDOT] = dx, oy * dz - oz * dy  # (omega_P x dp)_x
     out[_S], out[_SDOT] = -dy, -(oz * dx - ox * dz)
@@ -149,14 +158,14 @@ def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> list:
     out[_XDOT], out[_YDOT], out[_ZDOT] = vx, vy, vz
     out[_ALPHA], out[_BETA], out[_GAMMA] = alpha, beta, gamma
     out[_ALPHADOT], out[_BETADOT], out[_GAMMADOT] = adot, bdot, gdot
-    return out
+    return out, cz
 
 
 def states_from_mujoco(smap: StateMap, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
     """Vectorised :meth:`StateMap.to_state`: (T, nq), (T, nv) -> (T, 16), the same formula on columns."""
     qp, qv = np.ascontiguousarray(qpos.T), np.ascontiguousarray(qvel.T)  # one contiguous row per coordinate
     vals = _state_values(_ARRAY, qp[smap.q_pos_W], qp[smap.q_quat_WB], qv[smap.v_lin_W], qv[smap.v_ang_B],
-                         qp[smap.q_quat_BP], qv[smap.v_ang_P], smap.L)
+                         qp[smap.q_quat_BP], qv[smap.v_ang_P], smap.L)[0]
     X = np.empty((qpos.shape[0], STATES.size))
     for i, v in enumerate(vals):
         X[:, i] = v

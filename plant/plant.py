@@ -28,6 +28,9 @@ class Plant:
         self.data = mujoco.MjData(self.model)
         self.map = StateMap(self.model, params.pendulum_length_m)
         self._act = thrust_actuator_ids(self.model)
+        # where set_thrust writes: a slice when the rotors are consecutive actuators (cheaper per period)
+        a0 = int(self._act[0])
+        self._ctrl_at = slice(a0, a0 + self._act.size) if (self._act == np.arange(a0, a0 + self._act.size)).all() else self._act
         self._gear0 = self.model.actuator_gear[self._act].copy()  # (4, 6) thrust and yaw reaction per N
         self._private = private_model
         self._vehicle = self.model.body("vehicle").id
@@ -57,7 +60,7 @@ class Plant:
     # ---- inputs --------------------------------------------------------------------------
     def set_thrust(self, thrust_N: np.ndarray) -> None:
         """Absolute rotor thrusts (4,) N, rotors 1..4; held until changed (MuJoCo clamps to ctrlrange)."""
-        self.data.ctrl[self._act] = thrust_N
+        self.data.ctrl[self._ctrl_at] = thrust_N
 
     def set_thrust_gain(self, gain: np.ndarray) -> None:
         """Thrust made per newton commanded (4,), rotors 1..4, relative to the plant's own gains (a

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -27,6 +28,16 @@ class Reference:
     def __init__(self, setpoints: list[tuple[float, dict[str, float]]], circle=None, duration_s: float = 0.0):
         self.setpoints = sorted(setpoints, key=lambda p: p[0])
         self.circle = circle
+        # the setpoint in force from each step on, (16,) read-only: what at() starts from
+        self._times = [t0 for t0, _ in self.setpoints]
+        x = np.zeros(16)
+        self._held = [x.copy()]
+        for _, vals in self.setpoints:
+            for name, v in vals.items():
+                x[STATES.index(name)] = v
+            self._held.append(x.copy())
+        for h in self._held:
+            h.flags.writeable = False
         if circle is not None:
             t = np.arange(0.0, duration_s + 1.0, 1e-3)
             om = schedule.evaluate(circle.omega_radps, t) * (t >= circle.start_s)
@@ -38,24 +49,24 @@ class Reference:
         return [(t, list(v)) for t, v in self.setpoints if t > 0]
 
     def at(self, t_s: float) -> ReferenceSample:
-        x_ref = np.zeros(16)
-        for t0, vals in self.setpoints:
-            if t0 <= t_s:
-                for name, v in vals.items():
-                    x_ref[STATES.index(name)] = v
+        """The reference at ``t_s`` (s). Without a circle ``x_ref`` is read-only (shared between the
+        instants of one setpoint); with one, a fresh array."""
+        held = self._held[bisect.bisect_right(self._times, t_s)]  # the setpoints with t0 <= t_s, in order
         extras = {}
-        if self.circle is not None and t_s >= self.circle.start_s:
-            c = self.circle
-            R = schedule.evaluate(c.radius_m, t_s)
-            Om = schedule.evaluate(c.omega_radps, t_s)
-            Rd = schedule.rate(c.radius_m, t_s)
-            th = float(np.interp(t_s, self._t_tab, self._theta_tab))
-            ct, st = math.cos(th), math.sin(th)
-            x_ref[_X] += R * ct
-            x_ref[_Y] += R * st
-            x_ref[_Z] += schedule.evaluate(c.altitude_m, t_s)
-            x_ref[_XD] += Rd * ct - R * Om * st
-            x_ref[_YD] += Rd * st + R * Om * ct
-            x_ref[_ZD] += schedule.rate(c.altitude_m, t_s)
-            extras = {"radius_m": R, "omega_radps": Om, "theta_rad": th}
+        if self.circle is None or t_s < self.circle.start_s:
+            return ReferenceSample(t_s, held, extras)
+        x_ref = held.copy()
+        c = self.circle
+        R = schedule.evaluate(c.radius_m, t_s)
+        Om = schedule.evaluate(c.omega_radps, t_s)
+        Rd = schedule.rate(c.radius_m, t_s)
+        th = float(np.interp(t_s, self._t_tab, self._theta_tab))
+        ct, st = math.cos(th), math.sin(th)
+        x_ref[_X] += R * ct
+        x_ref[_Y] += R * st
+        x_ref[_Z] += schedule.evaluate(c.altitude_m, t_s)
+        x_ref[_XD] += Rd * ct - R * Om * st
+        x_ref[_YD] += Rd * st + R * Om * ct
+        x_ref[_ZD] += schedule.rate(c.altitude_m, t_s)
+        extras = {"radius_m": R, "omega_radps": Om, "theta_rad": th}
         return ReferenceSample(t_s, x_ref, extras)

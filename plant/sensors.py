@@ -38,6 +38,10 @@ class SensorSuite:
         self._si = np.array([c for c, _ in self._state_ch], dtype=int)
         self._sx = np.array([s for _, s in self._state_ch], dtype=int)
         self._noisy = bool(np.any(self.noise_std > 0))
+        # every state in layout order, no gyro: a channel's value is the state's (no gather per step)
+        self._whole_state = self.names == STATES.names
+        self._all_valid = np.ones(len(self.names), bool)  # shared, read-only: no dropout
+        self._all_valid.flags.writeable = False
         self._last: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -54,10 +58,13 @@ class SensorSuite:
         return y
 
     def measure(self, t_s: float, x: np.ndarray) -> Measurement:
-        y = self.clean(x) + self.bias
+        """The channels at time ``t_s`` (s) of the true state ``x`` (16,): clean value + bias + noise,
+        a dropped sample holding the last valid value. Without dropout ``valid`` is one shared read-only
+        array (all True)."""
+        y = (x if self._whole_state else self.clean(x)) + self.bias
         if self._noisy:
-            y = y + self.noise_std * self.rng.standard_normal(y.size)
-        valid = np.ones(y.size, bool)
+            y += self.noise_std * self.rng.standard_normal(y.size)
+        valid = self._all_valid
         if self.dropout_prob > 0:
             valid = self.rng.random(y.size) >= self.dropout_prob
             if self._last is not None:

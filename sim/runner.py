@@ -86,6 +86,7 @@ class Episode:
         self._rotors_narrower = bool(np.any(self.lo < lo_r - 1e-10) or np.any(self.hi > hi_r + 1e-10))
         self.cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
         self.bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
+        self._ctrl_dt_s = scn.timing.ctrl_dt_s
         self.reset()
 
     def reset(self) -> None:
@@ -102,6 +103,7 @@ class Episode:
         if setup.faults.actuator:
             plant.set_thrust_gain(np.ones(INPUTS.size))
         mujoco.mj_getState(plant.model, plant.data, self.full[0], self._spec_full)
+        self._last = None  # (n, state values, cos tilt) of physics step n (see _last_state)
         self.k, self.n_rec = 0, 1
         self._warned = np.zeros(0, int)  # the warnings MuJoCo raised at the step a diverging run ended on
         self.status, self.message = "ok", ""
@@ -111,7 +113,7 @@ class Episode:
     @property
     def t_s(self) -> float:
         """The current control instant, s."""
-        return self.k * self.setup.scenario.timing.ctrl_dt_s
+        return self.k * self._ctrl_dt_s
 
     @property
     def done(self) -> bool:
@@ -126,28 +128,43 @@ class Episode:
     def observe(self):
         """(Measurement, ReferenceSample) at the current control instant, or None when the run ends
         here (the true state is non-finite or beyond a bound)."""
-        setup, t, k = self.setup, self.t_s, self.k
-        x = setup.plant.state()
-        if not np.isfinite(x).all():
+        setup, k = self.setup, self.k
+        t = k * self._ctrl_dt_s
+        vals = self._last_state()[0]
+        if not all(map(math.isfinite, vals)):
             self.end("diverged", f"non-finite state at t = {self._t(self.n_rec - 1)} s")
             return None
-        if self._beyond_bounds(x):
+        if self.bounds and self._beyond_bounds(vals):
             return None
-        meas = setup.faults.sense(k, setup.sensors.measure(t, x))
+        meas = setup.faults.sense(k, setup.sensors.measure(t, np.array(vals)))
         ref = setup.reference.at(t)
         # recorded before the controller sees them, and handed over read-only: a controller that
         # writes into its inputs gets an error instead of silently changing the record
         self.Y[k], self.valid[k], self.x_ref[k] = meas.y, meas.valid, ref.x_ref
-        for a in (meas.y, meas.valid, ref.x_ref):
-            a.flags.writeable = False
+        meas.y.flags.writeable = meas.valid.flags.writeable = ref.x_ref.flags.writeable = False
         return meas, ref
+
+    def state(self) -> np.ndarray:
+        """The true 16-state at the last physics step simulated (a fresh array; what
+        :meth:`Plant.state` reads from MuJoCo, bit for bit)."""
+        return np.array(self._last_state()[0])
+
+    def _last_state(self) -> tuple[list[float], float]:
+        """(the 16 state values, the cosine of the pendulum's tilt) at physics step ``n_rec - 1``, the
+        last one kept: computed once per step (the fall check of a period and the next instant's
+        observation share it)."""
+        n = self.n_rec - 1
+        if self._last is None or self._last[0] != n:
+            row = self.full[n].tolist()
+            self._last = (n, *self.setup.plant.map.state_and_cos_tilt(row[self._q], row[self._v]))
+        return self._last[1:]
 
     def apply(self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None,
               compute_s: float = float("nan")) -> None:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
         control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
         k, spc = self.k, self.spc
-        if not np.isfinite(u).all():
+        if not all(map(math.isfinite, np.asarray(u, float).tolist())):  # (plain floats: ~4x cheaper than numpy's here)
             self.end("error", f"controller returned a non-finite command at t = {self.t_s:.2f} s")
             return
         self.compute[k] = compute_s
@@ -162,9 +179,10 @@ class Episode:
                 self.latency.popleft()
             while len(self.latency) < steps:
                 self.latency.appendleft(self._u_last.copy())
-        self.latency.append(u)
+        latency = self.latency
+        latency.append(u)
         # the band, then the rotors' own limits (the truth plant's; MuJoCo would clamp silently)
-        ua = np.minimum(np.maximum(self.latency.popleft(), self.lo), self.hi)
+        ua = np.minimum(np.maximum(latency.popleft(), self.lo), self.hi)
         thrust = self.hover + ua
         tmin, tmax = self.thrust_lim_N
         if self._rotors_narrower and (thrust.min() < tmin - 1e-9 or thrust.max() > tmax + 1e-9):
@@ -175,7 +193,8 @@ class Episode:
         plant = self.setup.plant
         dist, force, torque = self.setup.disturbances, self.force, self.torque
         disturbed, F, Tq, change = dist.active, self._F, self._Tq, self._change
-        v_W = plant.data.qvel[plant.map.v_lin_W]  # a live view: the vehicle's velocity, world frame, m/s
+        if disturbed:  # a live view: the vehicle's velocity, world frame, m/s (for the wind's airspeed)
+            v_W = plant.data.qvel[plant.map.v_lin_W]
         faulty, n0 = bool(faults.actuator), k * spc
         end = fault_change = n0 + spc
         if faulty:  # what the rotors make from this command (a rotor fault acts per physics step)
@@ -214,19 +233,18 @@ class Episode:
         self._F, self._Tq, self._change = F, Tq, change
         self.n_rec = (k + 1) * spc + 1
         self.k = k + 1
-        data = plant.data
-        if not np.isfinite(data.qacc).all():
+        if not all(map(math.isfinite, plant.data.qacc.tolist())):
             self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
         elif (self._sensors[n0 + 1:end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
-              or not plant.map.cos_tilt(self.full[end, self._q]) >= self.cos_fall):    # and the last one
+              or not self._last_state()[1] >= self.cos_fall):                         # and the last one
             # the run ends at the first physics step of this period past the limit
             past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0:end + 1, self._q]) >= self.cos_fall))
             first = n0 + int(past[0]) if past.size else end
             self._cut(first)
             self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
                              f"at t = {self._t(first)} s")
-        if self.status == "ok" and self.k >= self.K:  # the last period's bounds: no control instant follows
-            self._beyond_bounds(plant.state())
+        if self.bounds and self.status == "ok" and self.k >= self.K:  # the last period's: no instant follows
+            self._beyond_bounds(self._last_state()[0])
 
     def _beyond_bounds(self, x: np.ndarray) -> bool:
         """Whether the true state ``x`` (16,) at the last physics step is beyond a ``termination.max_abs``
@@ -291,7 +309,7 @@ class Episode:
                 mj_step(model, data)
                 get_state(model, data, full[i + 1], spec)
                 sensors[i + 1] = data.sensordata
-        if not warnings.any():
+        if not any(warnings.tolist()):
             return None
         # a warning in this run of steps (a rollout stops at one and repeats its last state): again from
         # its start, one step at a time, to find the step (rare: the run ends there)

@@ -12,6 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from quadpend.sim.runner import Episode
+
 from quadpend.controllers import registry
 from quadpend.controllers.design import weight_matrix
 from quadpend.controllers.linear_model import discretize, hover_model
@@ -140,6 +142,34 @@ def test_rollout_runs_equal_single_steps(monkeypatch, case):
     for a, b in [(fast.qpos, slow.qpos), (fast.qvel, slow.qvel), (fast.u_applied_N, slow.u_applied_N),
                  (fast.force_W, slow.force_W)]:
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("how", ["ok", "fell", "bound"])
+def test_the_episode_state_is_the_plant_state_at_every_instant(how):
+    """The runner computes each period's last state once (for the fall check and the next
+    observation): it is what MuJoCo holds, bit for bit, at every control instant and after the run
+    ends inside a period."""
+    d = {"x0": {"r": 0.01, "x": 0.2, "alpha": 2.0}, "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.02}, "seed": 3,
+         "sensors": {"noise_std": 0.001},
+         "disturbances": [{"type": "gust", "std_N": {"y": 0.05}, "tau_s": 0.3}]}
+    if how == "fell":
+        d.update(x0={"r": 0.3}, controller={"type": "lqr"})
+    if how == "bound":
+        d["termination"] = {"max_abs": {"x": 0.1}}
+        d["x0"] = {"x": 0.0, "xdot": 0.5}
+    setup = build(scenario_from_dict(d))
+    ep, ctrl = Episode(setup), setup.controller
+    ctrl.reset()
+    while not ep.done:
+        assert ep.state().tolist() == setup.plant.state().tolist()
+        obs = ep.observe()
+        if obs is None:
+            break
+        assert obs[0].y.tolist() != ep.state().tolist()  # (the sensors are noisy: a state, not a copy)
+        ep.apply(ctrl.step(*obs).u_N)
+    assert ep.status == how if how != "bound" else ep.status == "diverged", ep.message
+    assert ep.state().tolist() == setup.plant.state().tolist()
+    assert ep.state().tolist() == ep.trajectory().x_true[-1].tolist()
 
 
 def test_latency_delays_the_command():

@@ -173,6 +173,17 @@ def test_events_in_metrics_in_time_order_and_only_within_the_run():
     assert "rotor 4 at 90 % effectiveness" in ev[0]["text"] and ev[1]["bias"] == {"z": 0.01}
 
 
+def test_a_fault_far_beyond_the_run_never_acts():
+    """A finite but huge onset (1e305 s: its step count overflows a float, found by the schema fuzz)
+    is a fault that never starts, not an OverflowError."""
+    res = quadpend.simulate(scn(faults=[{"type": "rotor_loss", "rotor": 1, "effectiveness": 0.5, "at_s": 3.6e305},
+                                        {"type": "thrust_bias", "rotor": 2, "bias_N": 0.1, "at_s": 1.0, "until_s": 1e308}]))
+    assert res.status == "ok"
+    assert [e["kind"] for e in res.metrics["events"]] == ["fault"]  # only the bias starts; neither ends
+    only_bias = quadpend.simulate(scn(faults=[{"type": "thrust_bias", "rotor": 2, "bias_N": 0.1, "at_s": 1.0}]))
+    assert np.array_equal(res.trajectory.x_true, only_bias.trajectory.x_true)  # the far loss changes nothing
+
+
 @pytest.mark.parametrize("fault, field", [
     ({"type": "rotor_loss", "rotor": 1, "effectiveness": 1.5}, "faults[0].effectiveness"),
     ({"type": "rotor_loss", "rotor": 5, "effectiveness": 0.5}, "faults[0].rotor"),

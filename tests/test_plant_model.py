@@ -254,6 +254,36 @@ def test_batch_state_map_matches_single(physical, rng):
     np.testing.assert_allclose(states_from_mujoco(smap, np.array(Q), np.array(V)), X, atol=1e-12)
 
 
+def test_the_per_period_state_and_tilt_are_one_formula(physical, rng):
+    """The runner's per-period path (plain floats: the state and the tilt in one pass), ``to_state``
+    and ``cos_tilt`` agree bit for bit; the batch path over a trajectory is the same formula on
+    numpy's columns (its trigonometry may differ from ``math``'s in the last bit)."""
+    from quadpend.plant.mapping import pendulum_cos_tilt, states_from_mujoco
+    smap = StateMap(compile_model(physical), physical.pendulum_length_m)
+    Q, V = map(np.array, zip(*(smap.to_mujoco(x) for x in _random_states(rng, 50))))
+    Q[:, smap.q_quat_WB] *= 1.0 + 1e-3 * rng.standard_normal((50, 1))  # not normalised: both normalise
+    X, C = states_from_mujoco(smap, Q, V), pendulum_cos_tilt(smap, Q)
+    for q, v, x, c in zip(Q, V, X, C):
+        vals, cos_tilt = smap.state_and_cos_tilt(q.tolist(), v.tolist())
+        assert cos_tilt == smap.cos_tilt(q) and smap.to_state(q, v).tolist() == vals
+        np.testing.assert_allclose(vals, x, rtol=0, atol=1e-15)
+        assert abs(cos_tilt - c) <= 1e-15
+
+
+def test_a_zero_quaternion_maps_to_nan_not_an_exception(physical):
+    smap = StateMap(compile_model(physical), physical.pendulum_length_m)
+    q, v = smap.to_mujoco(np.zeros(16))
+    q[smap.q_quat_WB] = 0.0
+    assert np.isnan(smap.to_state(q, v)[STATES.index("alpha")]) and np.isnan(smap.cos_tilt(q))
+    assert np.isnan(states_from_mujoco_one(smap, q, v)[STATES.index("alpha")])
+
+
+def states_from_mujoco_one(smap, q, v):
+    from quadpend.plant.mapping import states_from_mujoco
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return states_from_mujoco(smap, q[None], v[None])[0]
+
+
 # ---- the pendulum's pivot above the centre of mass (the real rig: ~5 cm) --------------------------
 @pytest.mark.parametrize("preset", ["paper", "physical"])
 @pytest.mark.parametrize("offset_m", [0.05, -0.03, 0.2])
