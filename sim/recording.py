@@ -25,6 +25,7 @@ controller panel per diagnostic unit); the 3D camera frames the vehicle and tip 
 
 from __future__ import annotations
 
+import functools
 import json
 import socket
 import time
@@ -113,6 +114,15 @@ def pendulum_pose(qpos: np.ndarray, coordinates: Mapping[str, slice], geometry: 
     return pos, q_wb, np.ascontiguousarray(p_pivot), q_wp, p_pivot + rod * _z_axis(q_wp)
 
 
+def recorded_steps(tr: Trajectory) -> np.ndarray:
+    """The physics steps a recording keeps: the trajectory holds every one, the recording every
+    ``steps_per_record``-th and the last (where a run that fell or diverged inside a period ended)."""
+    every = np.arange(0, tr.t_s.size, max(1, tr.steps_per_record))
+    if tr.t_s.size and every[-1] != tr.t_s.size - 1:
+        every = np.append(every, tr.t_s.size - 1)
+    return every
+
+
 # ---- layout -------------------------------------------------------------------------------------
 
 @dataclass
@@ -144,14 +154,16 @@ class Layout:
             elif where.startswith("controller/"):
                 units.setdefault(d.unit, []).append(key)
         frame = None
+        shown = recorded_steps(tr)  # the physics steps the recording holds: what its views show
+        x_true = tr.x_true[shown]
         if geometry is not None and tr.qpos.size:
-            _, _, pivot, _, tip = pendulum_pose(tr.qpos, tr.coordinates, geometry)
+            _, _, pivot, _, tip = pendulum_pose(tr.qpos[shown], tr.coordinates, geometry)
             pts = [pivot, tip] + ([tr.x_ref[:, STATES.indices(["x", "y", "z"])]] if tr.tc_s.size else [])
             frame = frame_of(np.concatenate(pts))
         ranges = {}
         for title, _, names in STATE_PANELS:
             idx = STATES.indices(list(names))
-            parts = [tr.x_true[:, idx], tr.x_hat[:, idx]]
+            parts = [x_true[:, idx], tr.x_hat[:, idx]]
             if tr.tc_s.size:
                 parts.append(tr.x_ref[:, idx])
             parts += [arr[:, idx] for key, arr in tr.info.items()
@@ -242,8 +254,19 @@ def blueprint(layout: Layout | None = None):
 # ---- logging ------------------------------------------------------------------------------------
 
 def _style(rec, rr, path: str, names: list[str], colors, widths, step: bool = False) -> None:
-    rec.log(path, rr.SeriesLines(names=names, colors=colors, widths=widths,
-                                 interpolation_mode="StepAfter" if step else None), static=True)
+    rec.log(path, _series_lines(tuple(names), None if colors is None else tuple(map(tuple, colors)),
+                                None if widths is None else tuple(widths), step), static=True)
+
+
+@functools.lru_cache(maxsize=1024)
+def _series_lines(names: tuple[str, ...], colors, widths, step: bool):
+    """A series' static style (built once per process: its Arrow conversion costs as much as sending
+    the series' samples)."""
+    import rerun as rr
+
+    return rr.SeriesLines(names=list(names), colors=None if colors is None else [list(c) for c in colors],
+                          widths=None if widths is None else list(widths),
+                          interpolation_mode="StepAfter" if step else None)
 
 
 def _state_series(rec, rr, kind: str, name: str, t: np.ndarray, y: np.ndarray, style: bool = True) -> None:
@@ -341,11 +364,7 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     import rerun as rr
 
     log_scene(rec, geometry)
-    # the trajectory holds every physics step; the recording keeps every steps_per_record-th, and the
-    # last one (where a run that fell or diverged inside a period ended)
-    every = np.arange(0, tr.t_s.size, max(1, tr.steps_per_record))
-    if tr.t_s.size and every[-1] != tr.t_s.size - 1:
-        every = np.append(every, tr.t_s.size - 1)
+    every = recorded_steps(tr)
     t, qpos, x_true = tr.t_s[every], tr.qpos[every], tr.x_true[every]
     force_W, torque_W = tr.force_W[every], tr.torque_W[every]
     pos, q_wb, pivot, q_wp, tip = pendulum_pose(qpos, tr.coordinates, geometry)
