@@ -159,7 +159,7 @@ class QuadpendEnv(gym.Env):
 
     def _final_measurement(self) -> np.ndarray:
         """What the sensors read at the end of the episode (noise included; not recorded)."""
-        x = self.setup.plant.state()
+        x = self.episode.state()
         if not np.all(np.isfinite(x)):
             return np.zeros(len(self.channels))
         return self.setup.sensors.measure(self.episode.t_end_s, x).y.copy()
@@ -192,7 +192,7 @@ class QuadpendEnv(gym.Env):
             if got is not None:
                 meas, self._ref = got
                 obs = meas.y.copy()
-        x = self.setup.plant.state()
+        x = ep.state()  # (what MuJoCo holds, computed once per period)
         if obs is None:  # the episode ends here: the sensors' reading of the final state
             obs = self._final_measurement()
         e = state_error(x, self._ref.x_ref) if np.all(np.isfinite(x)) else np.full(STATES.size, 1e3)
@@ -209,7 +209,7 @@ class QuadpendEnv(gym.Env):
     def _info(self, x_true: np.ndarray | None = None) -> dict:
         ep = self.episode
         k = max(ep.k - 1, 0)
-        return {"x_true": self.setup.plant.state() if x_true is None else x_true, "x_ref": self._ref.x_ref.copy(),
+        return {"x_true": self.episode.state() if x_true is None else x_true, "x_ref": self._ref.x_ref.copy(),
                 "reference_extras": dict(self._ref.extras), "t_s": ep.t_end_s if ep.status != "ok" else ep.k * self.scenario.timing.ctrl_dt_s,
                 "u_applied_N": ep.u_app[k].copy(), "valid": ep.valid[min(ep.k, ep.K - 1)].copy(),
                 "channels": self.channels, "status": ep.status, "message": ep.message}

@@ -266,3 +266,38 @@ def test_max_abs_error_covers_the_final_error_of_a_run_that_falls():
     assert m["status"] == "fell"
     for name, final in m["final_abs_error"].items():
         assert m["max_abs_error"][name] >= final, name
+
+
+# ---- the reference at an instant: setpoints held per segment ---------------------------------------
+_SETPOINT = st.tuples(st.sampled_from([0.0, 0.05, 0.1, 0.3, 0.30000000000000004, 1.0, 2.5]),
+                      st.dictionaries(st.sampled_from(["x", "y", "z", "alpha"]),
+                                      st.floats(-3, 3, allow_nan=False), min_size=1, max_size=3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(setpoints=st.lists(_SETPOINT, max_size=6), t_s=st.sampled_from([0.0, 0.05, 0.1, 0.2, 0.3, 0.31, 1.0, 3.0]))
+def test_the_setpoint_at_an_instant_is_every_earlier_step_applied_in_order(setpoints, t_s):
+    """``Reference.at`` keeps one read-only array per setpoint segment: it equals applying, in time
+    order (ties in the order given), every setpoint whose time is at or before the instant; and a
+    caller cannot change what later instants get."""
+    ref = Reference(list(setpoints), None, 5.0)
+    naive = np.zeros(16)
+    for t0, vals in sorted(setpoints, key=lambda p: p[0]):
+        if t0 <= t_s:
+            for name, v in vals.items():
+                naive[I[name]] = v
+    got = ref.at(t_s)
+    assert got.x_ref.tolist() == naive.tolist() and got.t_s == t_s and got.extras == {}
+    with pytest.raises(ValueError):
+        got.x_ref[I["x"]] = 99.0
+    assert ref.at(t_s).x_ref.tolist() == naive.tolist()
+
+
+def test_on_a_circle_each_instant_gets_its_own_array():
+    circle = Circle(radius_m=1.0, omega_radps=1.0, altitude_m=0.5)
+    ref = Reference([(0.0, {"z": 0.2})], circle, 2.0)
+    a = ref.at(0.5)
+    a.x_ref[I["x"]] += 1.0  # a caller's scratch work on its own copy
+    b = ref.at(0.5)
+    assert b.x_ref[I["x"]] == pytest.approx(a.x_ref[I["x"]] - 1.0) and b.x_ref[I["z"]] == pytest.approx(0.7)
+    assert ref.at(0.0).x_ref[I["z"]] == pytest.approx(0.7)  # the held setpoint was not changed
