@@ -49,12 +49,16 @@ class Reference:
         return [(t, list(v)) for t, v in self.setpoints if t > 0]
 
     def at(self, t_s: float) -> ReferenceSample:
-        """The reference at ``t_s`` (s). Without a circle ``x_ref`` is read-only (shared between the
-        instants of one setpoint); with one, a fresh array."""
-        held = self._held[bisect.bisect_right(self._times, t_s)]  # the setpoints with t0 <= t_s, in order
+        """The reference at ``t_s`` (s). Before a circle starts ``x_ref`` is a read-only view (of the
+        one array a setpoint segment shares: numpy refuses to make it writeable); on a circle, a fresh
+        array."""
+        i = bisect.bisect_right(self._times, t_s) if t_s == t_s else 0  # the setpoints with t0 <= t_s (none at NaN)
+        held = self._held[i]
         extras = {}
-        if self.circle is None or t_s < self.circle.start_s:
-            return ReferenceSample(t_s, held, extras)
+        if self.circle is None or not t_s >= self.circle.start_s:
+            # a view of the read-only array: numpy refuses to make it writeable, so no caller can
+            # change what later instants get
+            return ReferenceSample(t_s, held.view(), extras)
         x_ref = held.copy()
         c = self.circle
         R = schedule.evaluate(c.radius_m, t_s)

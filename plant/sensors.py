@@ -59,12 +59,12 @@ class SensorSuite:
 
     def measure(self, t_s: float, x: np.ndarray) -> Measurement:
         """The channels at time ``t_s`` (s) of the true state ``x`` (16,): clean value + bias + noise,
-        a dropped sample holding the last valid value. Without dropout ``valid`` is one shared read-only
-        array (all True)."""
+        a dropped sample holding the last valid value. Without dropout ``valid`` is a read-only view of
+        one shared all-True array."""
         y = (x if self._whole_state else self.clean(x)) + self.bias
         if self._noisy:
             y += self.noise_std * self.rng.standard_normal(y.size)
-        valid = self._all_valid
+        valid = self._all_valid.view()  # (of a read-only base: it cannot be made writeable again)
         if self.dropout_prob > 0:
             valid = self.rng.random(y.size) >= self.dropout_prob
             if self._last is not None:

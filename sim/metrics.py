@@ -161,7 +161,9 @@ def circle_metrics(tr: Trajectory, circle, g_mps2: float = G_DEFAULT_MPS2) -> di
             for agg in ("rms", "max", "final")]
     out: dict[str, Any] = dict.fromkeys(keys)
     K = tr.tc_s.size
-    act = np.nonzero(tr.tc_s >= circle.start_s - 1e-9)[0] if K else np.zeros(0, int)
+    # the instants the reference flew the circle at: the same test as Reference.at's (tc_s is k * dt, the
+    # runner's instants bit for bit); a tolerance here counted an instant 1e-10 s before the start
+    act = np.nonzero(tr.tc_s >= circle.start_s)[0] if K else np.zeros(0, int)
     out["samples"] = int(act.size)
     if not act.size:
         return out

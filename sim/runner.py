@@ -145,8 +145,9 @@ class Episode:
         return meas, ref
 
     def state(self) -> np.ndarray:
-        """The true 16-state at the last physics step simulated (a fresh array; what
-        :meth:`Plant.state` reads from MuJoCo, bit for bit)."""
+        """The true 16-state at the last physics step kept, the trajectory's last row (a fresh array;
+        bit for bit what :meth:`Plant.state` reads from MuJoCo, which the runner puts back there
+        whenever a run ends inside a period)."""
         return np.array(self._last_state()[0])
 
     def _last_state(self) -> tuple[list[float], float]:
@@ -164,7 +165,8 @@ class Episode:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
         control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
         k, spc = self.k, self.spc
-        if not all(map(math.isfinite, np.asarray(u, float).tolist())):  # (plain floats: ~4x cheaper than numpy's here)
+        u = np.asarray(u, float)  # (the same array when it is one already)
+        if not all(map(math.isfinite, u.ravel().tolist())):  # (plain floats: cheaper than numpy's here)
             self.end("error", f"controller returned a non-finite command at t = {self.t_s:.2f} s")
             return
         self.compute[k] = compute_s
@@ -209,27 +211,35 @@ class Episode:
         # and faults are evaluated per physics step (integer counter, never per record sample) and the
         # true state is kept at every step, so neither the physics nor the metrics depend on the
         # recording rate (the recorder decimates)
-        n = n0
-        while n < end:
-            if disturbed and n >= change:
-                F, Tq, change = dist.segment(n, v_W)
-                plant.set_wrench(F, Tq)
-            if faulty and n >= fault_change:
-                ctrl, gain, _ = faults.actuation(n, self.hover + ua, plant.thrust_now_N())
-                plant.set_thrust(ctrl)
-                plant.set_thrust_gain(gain)
-                fault_change = faults.next_change(n)
-            stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
-            if disturbed:
-                force[n:stop], torque[n:stop] = F, Tq
-            bad = self._advance(n, stop)
-            if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
-                self._F, self._Tq, self._change = F, Tq, change
-                self.k = k + 1
-                self._cut(bad)
-                self.end("diverged", f"MuJoCo reported {self._warning_text()} at t = {self._t(bad)} s")
-                return
-            n = stop
+        try:
+            n = n0
+            while n < end:
+                if disturbed and n >= change:
+                    F, Tq, change = dist.segment(n, v_W)
+                    plant.set_wrench(F, Tq)
+                if faulty and n >= fault_change:
+                    ctrl, gain, _ = faults.actuation(n, self.hover + ua, plant.thrust_now_N())
+                    plant.set_thrust(ctrl)
+                    plant.set_thrust_gain(gain)
+                    fault_change = faults.next_change(n)
+                stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
+                if disturbed:
+                    force[n:stop], torque[n:stop] = F, Tq
+                bad = self._advance(n, stop)
+                if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
+                    self._F, self._Tq, self._change = F, Tq, change
+                    self.k = k + 1
+                    self._cut(bad)
+                    self.end("diverged", f"MuJoCo reported {self._warning_text()} at t = {self._t(bad)} s")
+                    return
+                n = stop
+        except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
+            self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
+            del self.infos[k:]
+            self.end("interrupted" if isinstance(e, KeyboardInterrupt) else "error",
+                     f"interrupted at t = {self.t_s:.2f} s" if isinstance(e, KeyboardInterrupt)
+                     else f"{type(e).__name__} while simulating t = {self.t_s:.2f} s: {e}")
+            raise
         self._F, self._Tq, self._change = F, Tq, change
         self.n_rec = (k + 1) * spc + 1
         self.k = k + 1
@@ -383,6 +393,7 @@ def run(setup: Setup, progress=None) -> Trajectory:
                 progress(ep.k, ep.K)
     except KeyboardInterrupt:
         ep.end("interrupted", f"interrupted at t = {ep.t_s:.2f} s")
+        ep._cut(ep.n_rec - 1)  # MuJoCo back at the last state kept (an interrupt may land inside a period)
     ep.wall_s = perf() - wall0
     return ep.trajectory()
 

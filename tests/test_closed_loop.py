@@ -12,6 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
+import quadpend
+
 from quadpend.sim.runner import Episode
 
 from quadpend.controllers import registry
@@ -170,6 +172,72 @@ def test_the_episode_state_is_the_plant_state_at_every_instant(how):
     assert ep.status == how if how != "bound" else ep.status == "diverged", ep.message
     assert ep.state().tolist() == setup.plant.state().tolist()
     assert ep.state().tolist() == ep.trajectory().x_true[-1].tolist()
+
+
+def test_a_controller_cannot_unfreeze_what_later_instants_share():
+    """The setpoint of a segment and the all-valid mask are shared between instants (one array each):
+    a controller that turns writing back on gets numpy's error, the run ends as ``error``, and the
+    record is what the reference and the sensors gave."""
+    class Unfreezer:
+        def __init__(self, what):
+            self.what, self.k = what, 0
+
+        def reset(self):
+            self.k = 0
+
+        def step(self, meas, ref):
+            self.k += 1
+            if self.k == 3:
+                arr = ref.x_ref if self.what == "x_ref" else meas.valid
+                arr.flags.writeable = True
+                arr[0] = 0.3
+            return quadpend.Command(np.zeros(4))
+
+    for what in ("x_ref", "valid"):
+        setup = build(scenario_from_dict({"timing": {"duration_s": 1.0}, "references": {"setpoints": [{"at_s": 0.5, "x": 0.5}]}}),
+                      controller=Unfreezer(what))
+        tr = run(setup)
+        assert tr.status == "error" and "WRITEABLE" in tr.message, tr.message
+        assert tr.x_ref[:, STATES.index("x")].tolist() == [0.0, 0.0] and tr.valid.all()  # (the third step raised)
+        assert setup.reference.at(0.2).x_ref[0] == 0.0 and setup.sensors.measure(0.0, np.zeros(16)).valid.all()
+
+
+@pytest.mark.parametrize("u", [0.01, [[0.01, 0.0, 0.0, -0.01]]])
+def test_episode_apply_broadcasts_a_command_as_numpy_does(u):
+    """Driving ``Episode`` directly (the env's code path): a scalar or a (1, 4) row is broadcast to the
+    four rotors, as before the per-period path went to plain floats."""
+    ep = Episode(build(scenario_from_dict({"timing": {"duration_s": 0.3}})))
+    ep.observe()
+    ep.apply(u)
+    assert ep.status == "ok" and ep.u_app[0].tolist() == np.broadcast_to(np.asarray(u, float), (1, 4))[0].tolist()
+
+
+def test_an_interrupt_inside_a_period_puts_mujoco_back_at_the_last_state_kept(monkeypatch):
+    """Ctrl-C lands where it lands; here inside the physics of the 6th period: the run ends as
+    ``interrupted`` and MuJoCo holds the trajectory's last state, not the half-stepped one."""
+    setup = build(scenario_from_dict({"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 2.0}}))
+    advance, calls = Episode._advance, []
+
+    def interrupted(self, n, stop):
+        advance(self, n, stop)  # MuJoCo has stepped the period
+        calls.append(n)
+        if len(calls) == 6:
+            raise KeyboardInterrupt
+        return None
+
+    monkeypatch.setattr(Episode, "_advance", interrupted)
+    tr = run(setup)
+    assert tr.status == "interrupted" and tr.tc_s.size == 5 and tr.t_s[-1] == pytest.approx(0.5)
+    assert setup.plant.state().tolist() == tr.x_true[-1].tolist()
+    # driving the Episode directly, the interrupt reaches the caller; the episode has ended consistently
+    calls.clear()
+    ep, ctrl = Episode(setup), setup.controller
+    ctrl.reset()
+    with pytest.raises(KeyboardInterrupt):
+        while not ep.done:
+            ep.apply(ctrl.step(*ep.observe()).u_N, {"k": float(ep.k)})
+    assert ep.done and ep.status == "interrupted" and ep.k == 5 and len(ep.infos) == 5
+    assert ep.state().tolist() == setup.plant.state().tolist() == ep.trajectory().x_true[-1].tolist()
 
 
 def test_latency_delays_the_command():

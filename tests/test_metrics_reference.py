@@ -301,3 +301,16 @@ def test_on_a_circle_each_instant_gets_its_own_array():
     b = ref.at(0.5)
     assert b.x_ref[I["x"]] == pytest.approx(a.x_ref[I["x"]] - 1.0) and b.x_ref[I["z"]] == pytest.approx(0.7)
     assert ref.at(0.0).x_ref[I["z"]] == pytest.approx(0.7)  # the held setpoint was not changed
+
+
+def test_a_circle_starting_just_after_an_instant_is_scored_from_the_next_one():
+    """A start 1e-10 s after the instant at 1.0 s (an audit: the circle score counted that instant,
+    where the reference had not started yet, and crashed with KeyError)."""
+    res = quadpend_simulate({"timing": {"duration_s": 2.0},
+                             "references": {"circle": {"radius_m": 0.5, "omega_radps": 0.5, "start_s": 1.0000000001}}})
+    assert res.status == "ok" and res.metrics["circle"]["samples"] == 9  # 1.1 .. 1.9 s
+
+
+def quadpend_simulate(d):
+    import quadpend
+    return quadpend.simulate(d)
