@@ -10,8 +10,8 @@ from helpers import REPO
 
 
 @pytest.mark.parametrize("script, rows", [
-    ("bench_closed_loop.py", ["physics only (baseline)", "LQR, run only", "LQR, run + metrics + .rrd",
-                              "MPC, run + metrics + .rrd"]),
+    ("bench_closed_loop.py", ["physics only (baseline)", "LQR's physics, replayed", "LQR, run only",
+                              "LQR, run + metrics + .rrd", "LQR at 100 Hz, run only", "MPC, run + metrics + .rrd"]),
     ("bench_env.py", ["runner (baseline)", "env ", "vector x2 (per env)"]),
     ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
 ])
