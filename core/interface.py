@@ -21,6 +21,13 @@ import numpy as np
 from quadpend.core.layout import STATES
 
 
+def frozen(a) -> np.ndarray:
+    """A copy of ``a`` on immutable memory (a bytes buffer): read-only, and numpy refuses to make it,
+    or any view or base of it, writeable, so one array can be handed to every control instant."""
+    a = np.ascontiguousarray(a)
+    return np.frombuffer(a.tobytes(), dtype=a.dtype).reshape(a.shape)
+
+
 @dataclass(frozen=True)
 class Measurement:
     """What the sensors report at one control instant.

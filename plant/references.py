@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from quadpend.core.interface import ReferenceSample
+from quadpend.core.interface import ReferenceSample, frozen
 from quadpend.core import schedule
 from quadpend.core.layout import STATES
 
@@ -28,16 +28,14 @@ class Reference:
     def __init__(self, setpoints: list[tuple[float, dict[str, float]]], circle=None, duration_s: float = 0.0):
         self.setpoints = sorted(setpoints, key=lambda p: p[0])
         self.circle = circle
-        # the setpoint in force from each step on, (16,) read-only: what at() starts from
+        # the setpoint in force from each step on, (16,) on immutable memory: what at() starts from
         self._times = [t0 for t0, _ in self.setpoints]
         x = np.zeros(16)
-        self._held = [x.copy()]
+        self._held = [frozen(x)]
         for _, vals in self.setpoints:
             for name, v in vals.items():
                 x[STATES.index(name)] = v
-            self._held.append(x.copy())
-        for h in self._held:
-            h.flags.writeable = False
+            self._held.append(frozen(x))
         if circle is not None:
             t = np.arange(0.0, duration_s + 1.0, 1e-3)
             om = schedule.evaluate(circle.omega_radps, t) * (t >= circle.start_s)
@@ -49,16 +47,14 @@ class Reference:
         return [(t, list(v)) for t, v in self.setpoints if t > 0]
 
     def at(self, t_s: float) -> ReferenceSample:
-        """The reference at ``t_s`` (s). Before a circle starts ``x_ref`` is a read-only view (of the
-        one array a setpoint segment shares: numpy refuses to make it writeable); on a circle, a fresh
-        array."""
+        """The reference at ``t_s`` (s). Before a circle starts ``x_ref`` is the one array a setpoint
+        segment shares, on immutable memory (numpy refuses to make it writeable); on a circle, a
+        fresh array."""
         i = bisect.bisect_right(self._times, t_s) if t_s == t_s else 0  # the setpoints with t0 <= t_s (none at NaN)
         held = self._held[i]
         extras = {}
         if self.circle is None or not t_s >= self.circle.start_s:
-            # a view of the read-only array: numpy refuses to make it writeable, so no caller can
-            # change what later instants get
-            return ReferenceSample(t_s, held.view(), extras)
+            return ReferenceSample(t_s, held, extras)  # (immutable: no caller can change later instants)
         x_ref = held.copy()
         c = self.circle
         R = schedule.evaluate(c.radius_m, t_s)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadpend.core.interface import Measurement
+from quadpend.core.interface import Measurement, frozen
 from quadpend.core.layout import STATES
 from quadpend.core.rotations import euler_rate_matrix
 
@@ -40,8 +40,7 @@ class SensorSuite:
         self._noisy = bool(np.any(self.noise_std > 0))
         # every state in layout order, no gyro: a channel's value is the state's (no gather per step)
         self._whole_state = self.names == STATES.names
-        self._all_valid = np.ones(len(self.names), bool)  # shared, read-only: no dropout
-        self._all_valid.flags.writeable = False
+        self._all_valid = frozen(np.ones(len(self.names), bool))  # shared by every instant without dropout
         self._last: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -59,15 +58,15 @@ class SensorSuite:
 
     def measure(self, t_s: float, x: np.ndarray) -> Measurement:
         """The channels at time ``t_s`` (s) of the true state ``x`` (16,): clean value + bias + noise,
-        a dropped sample holding the last valid value. Without dropout ``valid`` is a read-only view of
-        one shared all-True array."""
+        a dropped sample holding the last valid value. Without dropout ``valid`` is one all-True array
+        shared by every instant, on immutable memory (:func:`~quadpend.core.interface.frozen`)."""
         y = (x if self._whole_state else self.clean(x)) + self.bias
         if self._noisy:
             y += self.noise_std * self.rng.standard_normal(y.size)
-        valid = self._all_valid.view()  # (of a read-only base: it cannot be made writeable again)
+        valid = self._all_valid
         if self.dropout_prob > 0:
             valid = self.rng.random(y.size) >= self.dropout_prob
             if self._last is not None:
                 y = np.where(valid, y, self._last)
-        self._last = y
+            self._last = y.copy()  # what a dropped sample holds: its own copy (the receiver may write into y)
         return Measurement(t_s, self.names, y, valid)

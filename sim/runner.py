@@ -165,7 +165,7 @@ class Episode:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
         control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
         k, spc = self.k, self.spc
-        u = np.asarray(u, float)  # (the same array when it is one already)
+        u = np.array(u, float)  # a copy: the latency queue must not follow a controller that reuses its buffer
         if not all(map(math.isfinite, u.ravel().tolist())):  # (plain floats: cheaper than numpy's here)
             self.end("error", f"controller returned a non-finite command at t = {self.t_s:.2f} s")
             return
@@ -173,7 +173,40 @@ class Episode:
         self.u_cmd[k] = u
         if x_hat is not None:
             self.x_hat[k] = x_hat
-        self.infos.append(info or {})
+        self.infos.append(_snapshot(info))
+        try:
+            ended = self._simulate(k, u)
+        except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
+            self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
+            del self.infos[k:]
+            self.end("interrupted" if isinstance(e, KeyboardInterrupt) else "error",
+                     f"interrupted at t = {self.t_s:.2f} s" if isinstance(e, KeyboardInterrupt)
+                     else f"{type(e).__name__} while simulating t = {self.t_s:.2f} s: {e}")
+            raise
+        if ended:
+            return
+        n0 = k * spc
+        end = n0 + spc
+        plant = self.setup.plant
+        self.n_rec = (k + 1) * spc + 1
+        self.k = k + 1
+        if not all(map(math.isfinite, plant.data.qacc.tolist())):
+            self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
+        elif (self._sensors[n0 + 1:end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
+              or not self._last_state()[1] >= self.cos_fall):                         # and the last one
+            # the run ends at the first physics step of this period past the limit
+            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0:end + 1, self._q]) >= self.cos_fall))
+            first = n0 + int(past[0]) if past.size else end
+            self._cut(first)
+            self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
+                             f"at t = {self._t(first)} s")
+        if self.bounds and self.status == "ok" and self.k >= self.K:  # the last period's: no instant follows
+            self._beyond_bounds(self._last_state()[0])
+
+    def _simulate(self, k: int, u: np.ndarray) -> bool:
+        """Control period ``k`` with command ``u``: latency queue, band, rotor limits and faults, then
+        its physics steps. True when the run ended at a MuJoCo warning inside it."""
+        spc = self.spc
         faults = self.setup.faults
         if faults.timing:  # a latency step: the queue grows (repeating the last command) or drops the oldest
             steps = faults.latency(k, self.setup.scenario.timing.latency_steps)
@@ -211,50 +244,29 @@ class Episode:
         # and faults are evaluated per physics step (integer counter, never per record sample) and the
         # true state is kept at every step, so neither the physics nor the metrics depend on the
         # recording rate (the recorder decimates)
-        try:
-            n = n0
-            while n < end:
-                if disturbed and n >= change:
-                    F, Tq, change = dist.segment(n, v_W)
-                    plant.set_wrench(F, Tq)
-                if faulty and n >= fault_change:
-                    ctrl, gain, _ = faults.actuation(n, self.hover + ua, plant.thrust_now_N())
-                    plant.set_thrust(ctrl)
-                    plant.set_thrust_gain(gain)
-                    fault_change = faults.next_change(n)
-                stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
-                if disturbed:
-                    force[n:stop], torque[n:stop] = F, Tq
-                bad = self._advance(n, stop)
-                if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
-                    self._F, self._Tq, self._change = F, Tq, change
-                    self.k = k + 1
-                    self._cut(bad)
-                    self.end("diverged", f"MuJoCo reported {self._warning_text()} at t = {self._t(bad)} s")
-                    return
-                n = stop
-        except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
-            self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
-            del self.infos[k:]
-            self.end("interrupted" if isinstance(e, KeyboardInterrupt) else "error",
-                     f"interrupted at t = {self.t_s:.2f} s" if isinstance(e, KeyboardInterrupt)
-                     else f"{type(e).__name__} while simulating t = {self.t_s:.2f} s: {e}")
-            raise
+        n = n0
+        while n < end:
+            if disturbed and n >= change:
+                F, Tq, change = dist.segment(n, v_W)
+                plant.set_wrench(F, Tq)
+            if faulty and n >= fault_change:
+                ctrl, gain, _ = faults.actuation(n, self.hover + ua, plant.thrust_now_N())
+                plant.set_thrust(ctrl)
+                plant.set_thrust_gain(gain)
+                fault_change = faults.next_change(n)
+            stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
+            if disturbed:
+                force[n:stop], torque[n:stop] = F, Tq
+            bad = self._advance(n, stop)
+            if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
+                self._F, self._Tq, self._change = F, Tq, change
+                self.k = k + 1
+                self._cut(bad)
+                self.end("diverged", f"MuJoCo reported {self._warning_text()} at t = {self._t(bad)} s")
+                return True
+            n = stop
         self._F, self._Tq, self._change = F, Tq, change
-        self.n_rec = (k + 1) * spc + 1
-        self.k = k + 1
-        if not all(map(math.isfinite, plant.data.qacc.tolist())):
-            self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
-        elif (self._sensors[n0 + 1:end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
-              or not self._last_state()[1] >= self.cos_fall):                         # and the last one
-            # the run ends at the first physics step of this period past the limit
-            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0:end + 1, self._q]) >= self.cos_fall))
-            first = n0 + int(past[0]) if past.size else end
-            self._cut(first)
-            self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
-                             f"at t = {self._t(first)} s")
-        if self.bounds and self.status == "ok" and self.k >= self.K:  # the last period's: no instant follows
-            self._beyond_bounds(self._last_state()[0])
+        return False
 
     def _beyond_bounds(self, x: np.ndarray) -> bool:
         """Whether the true state ``x`` (16,) at the last physics step is beyond a ``termination.max_abs``
@@ -388,7 +400,10 @@ def run(setup: Setup, progress=None) -> Trajectory:
             except Exception as e:  # a controller bug ends the run, and the run keeps its data
                 ep.end("error", f"controller raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
                 break
-            ep.apply(u, info, xh, perf() - c0)
+            try:
+                ep.apply(u, info, xh, perf() - c0)
+            except Exception:  # noqa: BLE001 - a bug inside the period (a disturbance, a fault model): the
+                break          # episode has ended with status error and its message; the run keeps its data
             if progress is not None:
                 progress(ep.k, ep.K)
     except KeyboardInterrupt:
@@ -418,6 +433,15 @@ def _unpack(cmd, nu: int, nx: int) -> tuple[np.ndarray, dict, np.ndarray | None]
         if xh.shape != (nx,):
             raise ControllerOutputError(f"Command.x_hat has shape {xh.shape}, expected ({nx},)")
     return u, info, xh
+
+
+def _snapshot(info: dict | None) -> dict:
+    """What a step's diagnostics were when it returned them: a controller may reuse its dict or its
+    arrays from step to step (kept by reference, every step would read as the last)."""
+    if not info:
+        return {}
+    return {k: v.copy() if isinstance(v, np.ndarray) else list(v) if isinstance(v, list) else v
+            for k, v in info.items()}
 
 
 def _stack_info(infos: list[dict], K: int) -> tuple[dict[str, np.ndarray], str]:

@@ -202,6 +202,110 @@ def test_a_controller_cannot_unfreeze_what_later_instants_share():
         assert setup.reference.at(0.2).x_ref[0] == 0.0 and setup.sensors.measure(0.0, np.zeros(16)).valid.all()
 
 
+def test_what_later_instants_share_cannot_be_unfrozen_through_its_base():
+    """An audit un-froze the shared arrays through ``.base`` (a view of a read-only array that owned
+    its memory): they now live on immutable memory, refused at every level."""
+    setup = build(scenario_from_dict({"timing": {"duration_s": 0.3}, "references": {"setpoints": [{"at_s": 0.1, "x": 0.5}]}}))
+    shared = [setup.reference.at(0.0).x_ref, setup.reference.at(0.2).x_ref, setup.sensors.measure(0.0, np.zeros(16)).valid]
+    for arr in shared:
+        a = arr
+        while a is not None and isinstance(a, np.ndarray):
+            with pytest.raises(ValueError):
+                a.flags.writeable = True
+            a = a.base
+
+
+def test_a_controller_that_reuses_its_buffers_gets_what_it_returned_recorded_and_applied():
+    """A controller that returns the same command array and the same diagnostics dict every step,
+    rewriting them in place: the latency queue and the record hold what each step returned (an audit:
+    the queue followed the buffer, and every diagnostic read as the last step's)."""
+    class Reuser:
+        def __init__(self, inner):
+            self.inner, self.u, self.info, self.arr = inner, np.zeros(4), {}, np.zeros(2)
+
+        def reset(self):
+            self.inner.reset()
+
+        def step(self, meas, ref):
+            cmd = self.inner.step(meas, ref)
+            self.u[:] = cmd.u_N
+            self.arr[:] = meas.t_s, -meas.t_s
+            self.info["t"] = meas.t_s
+            self.info["pair"] = self.arr
+            return quadpend.Command(self.u, self.info)
+
+    d = {"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 2.0, "latency_steps": 2}}
+    fresh = run(build(scenario_from_dict(d)))
+    setup = build(scenario_from_dict(d))
+    setup.controller = Reuser(setup.controller)
+    reused = run(setup)
+    assert reused.status == fresh.status and np.array_equal(reused.x_true, fresh.x_true)
+    np.testing.assert_array_equal(reused.u_applied_N[2:], np.clip(reused.u_cmd_N[:-2], reused.u_lower_N, reused.u_upper_N))
+    np.testing.assert_array_equal(reused.info["t"], reused.tc_s)
+    np.testing.assert_array_equal(reused.info["pair"], np.column_stack([reused.tc_s, -reused.tc_s]))
+
+
+def test_a_controller_unfreezing_its_own_measurement_changes_nothing_kept():
+    """``meas.y`` is the controller's own copy: written into after un-freezing it (deliberately), it
+    changes neither the record nor what dropout holds for later instants."""
+    class Scribbler:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def reset(self):
+            self.inner.reset()
+
+        def step(self, meas, ref):
+            cmd = self.inner.step(meas, ref)
+            meas.y.flags.writeable = True
+            meas.y[:] = 5.0
+            return cmd
+
+    d = {"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 3.0}, "seed": 2,
+         "sensors": {"noise_std": 0.001, "dropout_prob": 0.3}, "controller": {"type": "output_mpc"}}
+    base = run(build(scenario_from_dict(d)))
+    setup = build(scenario_from_dict(d))
+    setup.controller = Scribbler(setup.controller)
+    tr = run(setup)
+    assert tr.status == base.status and np.array_equal(tr.y, base.y) and np.array_equal(tr.x_true, base.x_true)
+
+
+@pytest.mark.parametrize("where", ["disturbance", "fault at the period's start", "fault inside the period"])
+def test_an_exception_inside_a_period_ends_the_run_as_error_with_its_data(monkeypatch, where):
+    """A bug in a disturbance or a fault model (here an injected RuntimeError at 1.0 s or 1.034 s)
+    never escapes ``run``: the run ends as ``error`` at the last state kept, MuJoCo is put back there,
+    and the trajectory keeps what was simulated (an audit: it escaped quadpend.simulate)."""
+    d = {"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 2.0}}
+    if where == "disturbance":
+        d["disturbances"] = [{"type": "gust", "std_N": {"x": 0.02}}]
+    else:  # (a fault's model is called at each period's start, and at its own onset: 1.034 s, step 517)
+        d["faults"] = [{"type": "thrust_bias", "rotor": 1, "bias_N": 0.01, "at_s": 0.5 if "start" in where else 1.034}]
+    setup = build(scenario_from_dict(d))
+    at = 500 if where == "fault at the period's start" else 517
+    if where == "disturbance":
+        obj, name = setup.disturbances, "segment"
+    else:
+        obj, name = setup.faults, "actuation"
+    orig = getattr(obj, name)
+
+    def broken(n, *a, **k):
+        if n == at:
+            raise RuntimeError("injected")
+        return orig(n, *a, **k)
+
+    monkeypatch.setattr(obj, name, broken)
+    tr = run(setup)
+    assert tr.status == "error" and "RuntimeError" in tr.message and "injected" in tr.message, tr.message
+    assert tr.tc_s.size == 10 and tr.t_s[-1] == pytest.approx(1.0)
+    assert setup.plant.state().tolist() == tr.x_true[-1].tolist()
+    ep, ctrl = Episode(setup), setup.controller  # the same through the Episode: it ends, then raises
+    ctrl.reset()
+    with pytest.raises(RuntimeError):
+        while not ep.done:
+            ep.apply(ctrl.step(*ep.observe()).u_N)
+    assert ep.done and ep.status == "error" and ep.k == 10 and len(ep.infos) == 10
+
+
 @pytest.mark.parametrize("u", [0.01, [[0.01, 0.0, 0.0, -0.01]]])
 def test_episode_apply_broadcasts_a_command_as_numpy_does(u):
     """Driving ``Episode`` directly (the env's code path): a scalar or a (1, 4) row is broadcast to the
