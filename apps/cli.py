@@ -176,6 +176,10 @@ def cmd_run(args) -> int:
     print(_summary(rows, checked=args.check))
     if code:
         return code
+    errors = [r["name"] for r in rows if r["metrics"]["status"] == "error"]
+    if errors:  # a run that crashed (its controller or a model raised) is no result, whatever --check says
+        print(f"status error (data saved): {', '.join(errors)}", file=sys.stderr)
+        return 1
     if args.check and any(r["failures"] for r in rows):
         return 1
     return 0

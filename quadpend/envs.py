@@ -41,7 +41,7 @@ from quadpend.core.interface import Command, Measurement, ReferenceSample
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.pipeline import Result, _load, metrics_document
 from quadpend.sim.metrics import state_error
-from quadpend.sim.runner import Episode
+from quadpend.sim.runner import Episode, unpack_command
 from quadpend.sim.score import score
 from quadpend.sim.setup import build
 
@@ -299,19 +299,30 @@ def evaluate(policy: Callable[[np.ndarray, dict], Any], scenario: Any = "lqr_hov
     done = ep.status != "ok"
     while not done:
         k, c0 = ep.k, perf()
-        try:
+        try:  # a policy's bug ends the episode with status error, as a controller's does in quadpend run
             out_ = policy(obs, info)
-            if isinstance(out_, Command):
-                u, diag, xh = np.asarray(out_.u_N, float), out_.info, out_.x_hat
+        except Exception as e:  # noqa: BLE001
+            ep.end("error", f"policy raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
+            break
+        try:
+            if isinstance(out_, Command):  # the runner's own checks (shape, real numbers, info, x_hat)
+                u, diag, xh = unpack_command(out_, INPUTS.size, STATES.size)
             else:
-                a, diag, xh = np.asarray(out_, float), None, None
-                if a.shape != (INPUTS.size,) or not np.all(np.isfinite(a)):
-                    raise ValueError(f"the policy returned {out_!r}: not {INPUTS.size} finite numbers")
+                a, diag, xh = np.asarray(out_), None, None
+                if a.dtype.kind not in "fiu" or a.shape != (INPUTS.size,) or not np.all(np.isfinite(a)):
+                    raise ValueError(f"the policy returned {out_!r}: not {INPUTS.size} finite real numbers")
+                a = a.astype(float)
                 u = a if actions == "newtons" else env.lo + (np.clip(a, -1, 1) + 1.0) / 2.0 * (env.hi - env.lo)
-            compute_s = perf() - c0
-            obs, _, terminated, truncated, info = env.step_newtons(u, diag, xh)
-        except ValueError as e:
+        except (ValueError, TypeError) as e:
             ep.end("error", f"{e} at t = {ep.t_s:.2f} s")
+            break
+        compute_s = perf() - c0
+        try:
+            obs, _, terminated, truncated, info = env.step_newtons(u, diag, xh)
+        except ValueError as e:  # a command the env refuses
+            ep.end("error", f"{e} at t = {ep.t_s:.2f} s")
+            break
+        except Exception:  # noqa: BLE001 - a bug inside the period: the episode has ended as error, with its data
             break
         ep.compute[k] = compute_s
         done = terminated or truncated

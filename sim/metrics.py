@@ -307,14 +307,17 @@ def _control_rate(tr: Trajectory, names, circle) -> dict[str, Any]:
 
 
 def _diagnostic_summary(info: Mapping[str, np.ndarray]) -> dict[str, dict]:
-    """Per scalar controller diagnostic: sum (counts of flags), max, rms and median over the run."""
+    """Per scalar controller diagnostic: sum (counts of flags), max, rms and median over the steps where
+    it was finite, and how many those were (``finite_steps``: a step that did not report it, or
+    reported NaN or inf, is left out; with none, the summaries are None)."""
     ctrl = {}
     for key, arr in info.items():
         if arr.ndim == 1:
             a = arr[np.isfinite(arr)]
-            ctrl[key] = {"sum": float(a.sum()), "max": float(a.max()) if a.size else None,
-                         "rms": float(np.sqrt(np.mean(a**2))) if a.size else None,
-                         "median": float(np.median(a)) if a.size else None}
+            with np.errstate(over="ignore"):  # (a sum or square that overflows is not finite: None)
+                ctrl[key] = {"sum": float(a.sum()) if a.size else None, "max": float(a.max()) if a.size else None,
+                             "rms": float(np.sqrt(np.mean(a**2))) if a.size else None,
+                             "median": float(np.median(a)) if a.size else None, "finite_steps": int(a.size)}
     return ctrl
 
 

@@ -396,7 +396,7 @@ def run(setup: Setup, progress=None) -> Trajectory:
             c0 = perf()
             try:
                 cmd = ctrl.step(*obs)
-                u, info, xh = _unpack(cmd, nu, nx)
+                u, info, xh = unpack_command(cmd, nu, nx)
             except Exception as e:  # a controller bug ends the run, and the run keeps its data
                 ep.end("error", f"controller raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
                 break
@@ -417,31 +417,51 @@ class ControllerOutputError(TypeError):
     """A controller's ``step`` returned something that is not a valid :class:`Command`."""
 
 
-def _unpack(cmd, nu: int, nx: int) -> tuple[np.ndarray, dict, np.ndarray | None]:
-    """(u_N (nu,), info, x_hat (nx,) or None) of a command; ControllerOutputError says what is wrong."""
+def unpack_command(cmd, nu: int, nx: int) -> tuple[np.ndarray, dict, np.ndarray | None]:
+    """(u_N (nu,), info, x_hat (nx,) or None) of a controller's :class:`Command`, checked as the
+    runner checks it (shapes, real numbers, a dict of diagnostics); ControllerOutputError says what
+    is wrong."""
     try:
         u, info, xh = cmd.u_N, cmd.info, cmd.x_hat
     except AttributeError:
         raise ControllerOutputError(f"step() returned {type(cmd).__name__}, not a quadpend Command") from None
-    u = np.asarray(u, float)
+    u = _real(u, "Command.u_N")
     if u.shape != (nu,):
         raise ControllerOutputError(f"Command.u_N has shape {u.shape}, expected ({nu},)")
     if not isinstance(info, dict):
         raise ControllerOutputError(f"Command.info is a {type(info).__name__}, expected a dict")
     if xh is not None:
-        xh = np.asarray(xh, float)
+        xh = _real(xh, "Command.x_hat")
         if xh.shape != (nx,):
             raise ControllerOutputError(f"Command.x_hat has shape {xh.shape}, expected ({nx},)")
     return u, info, xh
 
 
+def _real(a, what: str) -> np.ndarray:
+    """``a`` as floats; a complex or boolean array is refused (numpy would drop an imaginary part, or
+    take True for 1 N)."""
+    kind = np.asarray(a).dtype.kind
+    if kind in "bc":
+        raise ControllerOutputError(f"{what} must be real numbers, got {'booleans' if kind == 'b' else 'complex numbers'}")
+    return np.asarray(a, float)
+
+
 def _snapshot(info: dict | None) -> dict:
-    """What a step's diagnostics were when it returned them: a controller may reuse its dict or its
-    arrays from step to step (kept by reference, every step would read as the last)."""
+    """What a step's diagnostics were when it returned them: a controller may reuse its dict, its
+    arrays or a list of them from step to step (kept by reference, every step would read as the last).
+    A value numpy cannot read as numbers is kept as it is (the trajectory names it as malformed)."""
     if not info:
         return {}
-    return {k: v.copy() if isinstance(v, np.ndarray) else list(v) if isinstance(v, list) else v
-            for k, v in info.items()}
+    out = {}
+    for k, v in info.items():
+        if v is None or isinstance(v, (float, int)):
+            out[k] = v
+        else:
+            try:
+                out[k] = np.array(v, dtype=float)  # a copy of whatever holds the values
+            except (TypeError, ValueError):
+                out[k] = v
+    return out
 
 
 def _stack_info(infos: list[dict], K: int) -> tuple[dict[str, np.ndarray], str]:

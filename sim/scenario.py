@@ -315,8 +315,9 @@ class Scenario(_Strict):
         periods = t.duration_s / t.ctrl_dt_s
         if abs(periods - round(periods)) > 1e-6 * max(1.0, periods):
             lo, hi = math.floor(periods) * t.ctrl_dt_s, math.ceil(periods) * t.ctrl_dt_s
+            use = f"{round(lo, 9):g} or {round(hi, 9):g}" if lo > 0 else f"{round(hi, 9):g}"  # (0 is refused)
             raise ValueError(f"duration_s = {t.duration_s:g} s is not a whole number of control periods "
-                             f"({t.ctrl_dt_s:g} s): use {round(lo, 9):g} or {round(hi, 9):g}")
+                             f"({t.ctrl_dt_s:g} s): use {use}")
         return max(1, round(periods))
 
     def steps_per_ctrl(self, physics_dt_s: float) -> int:

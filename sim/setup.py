@@ -217,6 +217,9 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
         raise ScenarioError(source, "controller", str(e)) from None
     except Exception as e:  # noqa: BLE001 - a user's controller that fails to construct is bad input too
         raise ScenarioError(source, "controller", f"building it raised {type(e).__name__}: {e}") from None
+    if not (callable(getattr(controller, "step", None)) and callable(getattr(controller, "reset", None))):
+        raise ScenarioError(source, "controller", f"the factory returned {type(controller).__name__}, not a "
+                                                  f"controller (an object with reset() and step(meas, ref))")
     try:
         declared_diagnostics(controller)
     except TypeError as e:
