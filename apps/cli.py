@@ -1,8 +1,9 @@
 """``quadpend`` command line: ``run`` scenarios, ``list`` the shipped ones.
 
-Exit codes: 0 success; 1 an ``expect:`` bound failed under ``--check``; 2 bad input (one line on
-stderr, no traceback), including nothing listening at ``--live``/``--connect``; 130 interrupted
-(what was simulated is still written).
+Exit codes (``run``, ``sweep``, ``robustness``): 0 success; 1 a run ended with status ``error`` (no
+result: its controller or a model raised; everything is still written) or, for ``run --check``, an
+``expect:`` bound failed; 2 bad input (one line on stderr, no traceback), including nothing listening
+at ``--live``/``--connect``; 130 interrupted (what was simulated is still written).
 
 ``run --live`` streams each run to the local Rerun viewer while it is simulated (``--connect URL``:
 to another; ``--realtime``: paced at one simulated second per second). A viewer that goes away
@@ -337,6 +338,11 @@ def cmd_sweep(args) -> int:
     axes = [a for a in list(spec.grid) + list(spec.zip)]
     print(sweep.summary(rows, axes))
     print(f"results: {results.path} ({len(rows)} rows)")
+    errors = sum(r.get("status") == "error" for r in rows)
+    if errors and not code:  # runs that produced no result (exit 1, as quadpend run); the rest are kept
+        print(f"{errors} of {len(rows)} runs have status error (see {results.path}; --retry-errors runs them again)",
+              file=sys.stderr)
+        return 1
     return code
 
 

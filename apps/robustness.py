@@ -545,8 +545,8 @@ def write_scorecard(plan: Plan, card: list[dict], folder: Path) -> dict[str, Pat
 def main(spec: str, out: str = "runs/robustness", workers: int | None = None, scheduler: str | None = None,
          retry_errors: bool = False, quick: bool = False, quiet: bool = False) -> int:
     """``quadpend robustness SPEC``: run what is not yet in ``OUT/<name>/results.parquet`` and write
-    the scorecard there. Returns the exit code (0, or 130 when interrupted: the scorecard then covers
-    what finished). Raises :class:`ScenarioError` for a bad spec and :class:`SweepError` for an
+    the scorecard there. Returns the exit code (0; 1 when runs ended with status error, which the
+    scorecard leaves out; 130 when interrupted: the scorecard then covers what finished). Raises :class:`ScenarioError` for a bad spec and :class:`SweepError` for an
     unreachable scheduler (both one line: the CLI prints them and exits 2)."""
     plan = load_spec(resolve_spec(spec), quick=quick)
     folder = Path(out) / plan.spec.name
@@ -568,11 +568,13 @@ def main(spec: str, out: str = "runs/robustness", workers: int | None = None, sc
     card = scorecard(plan, results.rows)
     paths = write_scorecard(plan, card, folder)
     print(success_matrix_markdown(plan, card))
-    errors = sum(r["errors"] for r in card)
-    if errors:
-        print(f"note: {errors} runs have status error (not counted; see {results.path}; --retry-errors runs them again)")
+    ids = {r.run_id for r in plan.runs}  # distinct runs (cells may share one)
+    errors = sum(1 for r in results.rows if r["run_id"] in ids and r.get("status") == "error")
     print(f"wrote {paths['md']}, {paths['parquet']}, {paths['png']}; results: {results.path}")
-    return code
+    if errors:  # runs that produced no result: the scorecard leaves them out; exit 1 (as quadpend run)
+        print(f"{errors} of {len(ids)} distinct runs have status error (not counted; see {results.path}; "
+              f"--retry-errors runs them again)", file=sys.stderr)
+    return code or (1 if errors else 0)
 
 
 def _cli(argv: list[str] | None = None) -> int:

@@ -40,6 +40,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, 
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.overrides import apply_overrides
 from quadpend.sim.scenario import ScenarioError, load_scenario, read_yaml, scenario_from_dict, validate_mapping, with_line
+from quadpend.sim.setup import check_timing
 
 
 class RandomAxis(BaseModel):
@@ -180,8 +181,9 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
                         d["seed"] = int(base.get("seed", 0)) + rep
                     try:
                         scn = scenario_from_dict(d, src)
+                        check_timing(scn, src)  # what build would refuse before running: bad input, exit 2
                     except ScenarioError as e:
-                        raise ScenarioError(src, e.field or "", f"{e.message} (from axis values {axes})") from None
+                        raise _axis_error(spec, src, e, axes) from None
                     resolved = scn.model_dump(mode="json")
                     rid = _hash(resolved)
                     if rid in seen:
@@ -191,6 +193,25 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
     if not runs:
         raise ScenarioError(src, "", "the sweep has no runs")
     return runs
+
+
+def _axis_error(spec: SweepSpec, src: str, e: ScenarioError, axes: dict) -> ScenarioError:
+    """A run's error named where the spec sets it: the axis whose path the error's field is on (its
+    line in the spec), else the field; the axis values of the run appended."""
+    field = e.field or ""
+    hit = next((k for k in axes if k != "repeat" and (field == k or field.startswith(k + ".") or k.startswith(field + "."))), None)
+    if hit is None:
+        return ScenarioError(src, field, f"{e.message} (from axis values {axes})")
+    section = "grid" if hit in spec.grid else "zip" if hit in spec.zip else "random.axes"
+    line = None
+    try:
+        for i, text in enumerate(Path(src).read_text(encoding="utf-8").splitlines(), start=1):
+            if text.strip().startswith((f"{hit}:", f"'{hit}':", f'"{hit}":')):
+                line = i
+                break
+    except (OSError, ValueError):
+        pass
+    return ScenarioError(src, f"{section}.{hit}", f"{e.message} (from axis values {axes})", line)
 
 
 # ---- execution -----------------------------------------------------------------------------------

@@ -114,12 +114,19 @@ def _in_current_folder_only(top: str) -> bool:
     """The top-level package ``top`` would be imported from the current folder, which is on the path
     only because of ``python -m``/``-c`` (not through PYTHONPATH)."""
     spec = importlib.util.find_spec(top)
-    origin = spec.origin if spec and spec.origin else (list(spec.submodule_search_locations or [None])[0] if spec else None)
-    if not origin:
+    if spec is None:
         return False
+    # the folder it is imported from: a package's parent folder, a single module's own folder (a module
+    # in a subfolder of the current folder, on PYTHONPATH, is not imported from the current folder)
+    locations = list(spec.submodule_search_locations or [])
+    if locations:
+        root = os.path.dirname(os.path.realpath(locations[0]))
+    elif spec.origin and os.path.isabs(spec.origin):
+        root = os.path.dirname(os.path.realpath(spec.origin))
+    else:
+        return False  # built in or frozen
     cwd = os.path.realpath(os.getcwd())
-    path = os.path.realpath(origin)
-    if os.path.dirname(path) != cwd and os.path.dirname(os.path.dirname(path)) != cwd:
+    if root != cwd:
         return False
     declared = [os.path.realpath(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     return cwd not in declared

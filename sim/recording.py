@@ -26,6 +26,7 @@ controller panel per diagnostic unit); the 3D camera frames the vehicle and tip 
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import socket
 import time
@@ -417,10 +418,17 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     rec.log("events", rr.TextLog(f"run ended: {tr.status} {tr.message}".strip(), level=level))
 
 
-def _stream(name: str):
+def recording_id(name: str, scenario_yaml: str) -> str:
+    """A run's recording id: its name and a digest of the scenario that ran (seed and overrides
+    included). Deterministic, and different for every distinct run: the viewer merges recordings that
+    share an id, so a sweep's runs of one scenario must not."""
+    return f"{name}-{hashlib.sha256(scenario_yaml.encode()).hexdigest()[:12]}"
+
+
+def _stream(name: str, scenario_yaml: str):
     import rerun as rr
 
-    rec = rr.RecordingStream("quadpend", recording_id=f"{name}")
+    rec = rr.RecordingStream("quadpend", recording_id=recording_id(name, scenario_yaml))
     rec.set_log_time_enabled(False)  # no wall-clock timeline: recordings stay deterministic
     return rec
 
@@ -432,7 +440,7 @@ def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics
     while it is simulated use :class:`LiveStream`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    rec = _stream(tr.name)
+    rec = _stream(tr.name, scenario_yaml)
     try:
         rec.save(str(path), default_blueprint=blueprint(Layout.of(tr, geometry)))
         log_run(rec, tr, scenario_yaml, metrics, geometry)
@@ -440,7 +448,7 @@ def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics
         rec.flush()
         rec.disconnect()
     if live:
-        error = LiveStream(live, tr.name, geometry).finish(tr, scenario_yaml, metrics)
+        error = LiveStream(live, tr.name, geometry, scenario_yaml=scenario_yaml).finish(tr, scenario_yaml, metrics)
         if error:
             raise LiveError(error)
     return path
@@ -483,10 +491,10 @@ class LiveStream:
     """
 
     def __init__(self, url: str, name: str, geometry: Mapping[str, float], *, setup=None,
-                 realtime: bool = False, flush_s: float = 0.25, layout: Layout | None = None):
+                 realtime: bool = False, flush_s: float = 0.25, layout: Layout | None = None, scenario_yaml: str = ""):
         check_listener(url)
         self.url, self.geometry, self.setup, self.realtime, self.flush_s = url, dict(geometry), setup, realtime, flush_s
-        self.rec = _stream(name)
+        self.rec = _stream(name, scenario_yaml)
         self.rec.connect_grpc(url, default_blueprint=blueprint(layout))
         log_scene(self.rec, geometry)
         self._rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -499,8 +507,11 @@ class LiveStream:
 
     @classmethod
     def for_setup(cls, url: str, setup, geometry: Mapping[str, float], realtime: bool = False) -> "LiveStream":
+        import yaml
+
         lay = Layout(disturbance=bool(setup.disturbances.active))
-        return cls(url, setup.scenario.name, geometry, setup=setup, realtime=realtime, layout=lay)
+        text = yaml.safe_dump(setup.scenario.model_dump(mode="json"), sort_keys=False)  # (as the run's .rrd)
+        return cls(url, setup.scenario.name, geometry, setup=setup, realtime=realtime, layout=lay, scenario_yaml=text)
 
     def progress(self, k: int, n: int) -> None:
         setup = self.setup

@@ -92,6 +92,40 @@ def scenario_params(scn: Scenario, source: str = "<scenario>") -> QuadParams:
     return params
 
 
+def check_timing(scn: Scenario, source: str = "<scenario>") -> tuple[QuadParams, int, int, int]:
+    """The checks of a scenario's parameters and timing that need no model or controller built (a
+    sweep runs them on every run before any starts): (parameters, physics steps per control period,
+    control periods, physics steps per recorded sample); errors are ScenarioErrors naming the field."""
+    params = scenario_params(scn, source)
+    if 0 < params.motor_tau_s < params.timestep_s:
+        # RK4 integrates act' = (u - act)/tau stably only for tau > ~dt/2.8; below one step it is no lag
+        raise ScenarioError(source, "model.overrides.motor_tau_s",
+                            f"{params.motor_tau_s:g} s is shorter than the physics step {params.timestep_s:g} s "
+                            "(use 0 for no lag, or a lag of at least one step)")
+    if params.motor_tau_s > 1.0:
+        raise ScenarioError(source, "model.overrides.motor_tau_s",
+                            f"{params.motor_tau_s:g} s is not a rotor's time constant (at most 1 s; hardware: ~0.015 s)")
+    try:
+        spc = scn.steps_per_ctrl(params.timestep_s)
+    except ValueError as e:
+        raise ScenarioError(source, "timing.ctrl_dt_s", str(e)) from None
+    try:
+        n_ctrl = scn.n_ctrl()
+    except ValueError as e:
+        raise ScenarioError(source, "timing.duration_s", str(e)) from None
+    n_steps = n_ctrl * spc
+    if n_steps > MAX_PHYSICS_STEPS:
+        many = f"{n_steps:.3g}" if n_steps < 10**300 else f"~1e{len(str(n_steps)) - 1}"  # (a 1e-308 s step: no float)
+        raise ScenarioError(source, "timing.duration_s",
+                            f"{many} physics steps ({scn.timing.duration_s:g} s at {params.timestep_s:g} s); "
+                            f"at most {MAX_PHYSICS_STEPS:.0e} per run (the trajectory keeps every step)")
+    try:
+        spr = scn.steps_per_record(params.timestep_s)
+    except ValueError as e:
+        raise ScenarioError(source, "recording.rate_hz", str(e)) from None
+    return params, spc, n_ctrl, spr
+
+
 def plant_params(scn: Scenario, nominal: QuadParams, source: str = "<scenario>") -> QuadParams:
     """The truth plant's parameters: ``nominal`` with ``model.plant_scale`` and ``model.plant_overrides``
     applied (model mismatch). The thrust limits stay the motors' own, so a plant too heavy for them
@@ -147,32 +181,7 @@ def build(scn: Scenario, source: str = "<scenario>", controller=None) -> Setup:
 
 
 def _build(scn: Scenario, source: str, controller) -> Setup:
-    params = scenario_params(scn, source)
-    if 0 < params.motor_tau_s < params.timestep_s:
-        # RK4 integrates act' = (u - act)/tau stably only for tau > ~dt/2.8; below one step it is no lag
-        raise ScenarioError(source, "model.overrides.motor_tau_s",
-                            f"{params.motor_tau_s:g} s is shorter than the physics step {params.timestep_s:g} s "
-                            "(use 0 for no lag, or a lag of at least one step)")
-    if params.motor_tau_s > 1.0:
-        raise ScenarioError(source, "model.overrides.motor_tau_s",
-                            f"{params.motor_tau_s:g} s is not a rotor's time constant (at most 1 s; hardware: ~0.015 s)")
-    try:
-        spc = scn.steps_per_ctrl(params.timestep_s)
-    except ValueError as e:
-        raise ScenarioError(source, "timing.ctrl_dt_s", str(e)) from None
-    try:
-        n_ctrl = scn.n_ctrl()
-    except ValueError as e:
-        raise ScenarioError(source, "timing.duration_s", str(e)) from None
-    n_steps = n_ctrl * spc
-    if n_steps > MAX_PHYSICS_STEPS:
-        raise ScenarioError(source, "timing.duration_s",
-                            f"{n_steps:.3g} physics steps ({scn.timing.duration_s:g} s at {params.timestep_s:g} s); "
-                            f"at most {MAX_PHYSICS_STEPS:.0e} per run (the trajectory keeps every step)")
-    try:
-        spr = scn.steps_per_record(params.timestep_s)
-    except ValueError as e:
-        raise ScenarioError(source, "recording.rate_hz", str(e)) from None
+    params, spc, n_ctrl, spr = check_timing(scn, source)
 
     # One generator from the seed; each random component gets its own child stream, spawned in a
     # fixed order, so adding a gust does not change the sensor noise.

@@ -2,6 +2,7 @@
 files from strangers, broken user controllers, and API misuse end in a clear error or a run status,
 never in code execution, a traceback, lost data or files outside ``--out``."""
 
+import os
 import subprocess
 import sys
 
@@ -44,6 +45,30 @@ def test_a_module_beside_the_scenario_is_not_imported_from_the_current_folder(tm
                          capture_output=True, text=True)
     assert api.returncode == 1 and "ScenarioError" in api.stderr and "current folder" in api.stderr
     assert not marker.exists()
+
+
+def test_a_package_in_the_current_folder_is_refused_but_a_module_in_a_subfolder_on_pythonpath_runs(tmp_path):
+    """The current folder's own modules and packages are refused (``python -m`` puts it on the path);
+    a single-module plugin in a subfolder that PYTHONPATH declares is not in the current folder (an
+    audit: it was refused, with a message telling the user to do what they had done)."""
+    marker = tmp_path / "PWNED"
+    (tmp_path / "evilpkg").mkdir()
+    (tmp_path / "evilpkg" / "__init__.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    write_yaml(tmp_path, {**SHORT, "controller": {"type": "evilpkg:X"}}, "evil.yaml")
+    _exit2(cli("run", "evil.yaml", "--out", str(tmp_path / "out"), cwd=tmp_path), "current folder", "PYTHONPATH")
+    assert not marker.exists()
+    plug = tmp_path / "plug"
+    plug.mkdir()
+    (plug / "hoverctl.py").write_text(
+        "import numpy as np\nimport quadpend\n\n\nclass ZeroConfig(quadpend.ControllerConfig):\n    pass\n\n\n"
+        "@quadpend.register('zero_hover', config=ZeroConfig)\nclass Zero:\n"
+        "    def __init__(self, cfg, ctx):\n        pass\n\n    def reset(self):\n        pass\n\n"
+        "    def step(self, meas, ref):\n        return quadpend.Command(np.zeros(4))\n")
+    write_yaml(tmp_path, {**SHORT, "controller": {"type": "hoverctl:Zero"}}, "ok.yaml")
+    env = dict(os.environ, PYTHONPATH=str(plug), PYTHONWARNINGS="ignore")
+    p = subprocess.run([sys.executable, "-m", "quadpend", "run", "ok.yaml", "--out", str(tmp_path / "out"), "--no-record"],
+                       cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0 and "short: ok" in p.stdout, p.stdout + p.stderr
 
 
 def test_imports_can_be_switched_off(tmp_path, monkeypatch):
@@ -234,7 +259,8 @@ def test_retry_errors_reruns_only_the_error_rows(tmp_path, capsys):
     spec = write_yaml(tmp_path, {"name": "retry", "base": SHORT, "grid": {"x0.r": [0.01, 0.7]}}, "sweep.yaml")
     first = cli_in_process(capsys, "sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "0")
     again = cli_in_process(capsys, "sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "0", "--retry-errors")
-    assert first.returncode == again.returncode == 0, first.stderr + again.stderr
+    assert first.returncode == again.returncode == 1, first.stderr + again.stderr  # (an error row: exit 1)
+    assert "1 of 2 runs have status error" in again.stderr
     assert "0 already done, 2 to run" in first.stdout and "1 already done, 1 to run" in again.stdout
     rows = Results(tmp_path / "sw" / "retry").rows
     assert sorted(r["status"] for r in rows) == ["error", "ok"]
@@ -286,3 +312,14 @@ def test_an_undeclared_info_key_that_would_clash_ends_the_run_as_error_and_keeps
     vals = [v for c in RrdReader(str(tmp_path / "d.rrd")).store().stream().filter(is_static=False)
             if c.entity_path == "/controller/compute_ms" for v in c.to_record_batch().column("Scalars:scalars").to_pylist()]
     assert vals and all((v[0] if isinstance(v, list) else v) < 999.0 for v in vals)
+
+
+@pytest.mark.parametrize("step_s", [1.1125369292536007e-308, 1e-300, 1e-12])
+def test_a_vanishing_physics_step_is_a_one_line_error(step_s):
+    """Found by the schema fuzz: a 1e-308 s step made the step count an integer too large for a
+    float, and the message itself raised OverflowError."""
+    from quadpend.sim.scenario import ScenarioError, scenario_from_dict
+    from quadpend.pipeline import build
+
+    with pytest.raises(ScenarioError, match="timing.duration_s: .* physics steps .* at most 1e\\+07 per run"):
+        build(scenario_from_dict({"model": {"overrides": {"timestep_s": step_s}}}))

@@ -248,3 +248,22 @@ def test_a_run_that_ends_inside_a_period_records_its_last_state(tmp_path):
     store = RrdReader(str(res.save(tmp_path).rrd_path)).store()
     r = _series(store, "/states/r/true")
     assert r[-1] == tr.state("r")[-1] and r.size == round(tr.t_s[-1] * 50 - 0.5) + 2
+
+
+def test_each_distinct_run_has_its_own_recording_id_and_a_repeat_the_same(tmp_path):
+    """The viewer merges recordings that share an id (an audit: every .rrd of one scenario carried its
+    name, so a sweep's runs, opened together, were interleaved). The id is the name and a digest of the
+    scenario that ran: other seeds differ, the same run repeats its id (recordings stay deterministic)."""
+    import quadpend
+
+    d = {"name": "ids", "timing": {"duration_s": 0.5}, "x0": {"x": 0.1}, "sensors": {"noise_std": 0.001}}
+    ids = []
+    for i, seed in enumerate([1, 2, 1]):
+        res = quadpend.simulate(d, seed=seed)
+        saved = res.save(tmp_path / str(i))
+        ids.append(RrdReader(str(saved.rrd_path)).recordings()[0].recording_id)
+    assert ids[0] != ids[1] and ids[0] == ids[2] and all(i.startswith("ids-") for i in ids)
+    out = tmp_path / "merged.rrd"
+    subprocess.run([shutil.which("rerun"), "rrd", "merge", str(tmp_path / "0" / "ids.rrd"), str(tmp_path / "1" / "ids.rrd"),
+                    "-o", str(out)], check=True, capture_output=True)
+    assert len(RrdReader(str(out)).recordings()) == 2  # two runs stay two recordings

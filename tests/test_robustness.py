@@ -314,3 +314,20 @@ def test_ctrl_c_inside_a_run_stops_and_the_run_runs_again_next_time(tmp_path):
     assert rb.main(str(p), str(out), workers=0, quiet=True) == 0
     rows = Results(out / "small").rows
     assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+
+
+def test_runs_that_end_as_error_are_left_out_and_exit_1(tmp_path, capsys, monkeypatch):
+    """A run that produced no result (here every run: an injected model bug) is left out of the
+    scorecard, counted once per distinct run, and the command exits 1 (as quadpend run does)."""
+    from quadpend.sim.runner import Episode
+
+    def broken(self, k, u):
+        raise RuntimeError("model bug")
+
+    monkeypatch.setattr(Episode, "_simulate", broken)
+    spec = _spec(tmp_path)
+    assert rb.main(str(spec), str(tmp_path / "out"), workers=0, quick=True, quiet=True) == 1
+    err = capsys.readouterr().err
+    rows = Results(tmp_path / "out" / "small").rows
+    assert rows and all(r["status"] == "error" and "model bug" in r["message"] for r in rows)
+    assert f"{len(rows)} of {len(rows)} distinct runs have status error" in err

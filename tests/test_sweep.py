@@ -32,10 +32,11 @@ def _stable(rows):
 def cluster_and_serial(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sweep")
     spec = _spec(tmp)
+    # (the r = 0.7 runs cannot start: error rows, so the sweep exits 1 with every row kept)
     r = cli("sweep", str(spec), "--out", str(tmp / "dask"), "--workers", "2", timeout=600)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 1 and "4 of 12 runs have status error" in r.stderr, r.stdout + r.stderr
     r2 = cli("sweep", str(spec), "--out", str(tmp / "serial"), "--workers", "0", timeout=600)
-    assert r2.returncode == 0, r2.stdout + r2.stderr
+    assert r2.returncode == 1, r2.stdout + r2.stderr
     return tmp, spec, r, sweep.Results(tmp / "dask" / "small").rows, sweep.Results(tmp / "serial" / "small").rows
 
 
@@ -58,7 +59,7 @@ def test_a_failing_run_is_an_error_row(cluster_and_serial):
 def test_resume_skips_finished_runs(cluster_and_serial):
     tmp, spec, _, rows, _ = cluster_and_serial
     r = cli("sweep", str(spec), "--out", str(tmp / "dask"), "--workers", "2")
-    assert r.returncode == 0 and "12 already done, 0 to run" in r.stdout
+    assert r.returncode == 1 and "12 already done, 0 to run" in r.stdout  # (its error rows are still there)
     assert len(sweep.Results(tmp / "dask" / "small").rows) == len(rows)
 
 
@@ -76,12 +77,18 @@ def test_seeds_differ_across_repeats(cluster_and_serial):
     ({"grid": {"controller.horizon": []}}, "is empty"),
     ({"grid": {}, "zip": {"x0.r": [0.01, 0.02], "x0.x": [0.1]}}, "equal lengths"),
     ({"grid": {"disturbances[0].force_N.x": [0.1]}}, "disturbances[0].force_N.x"),
+    # what only a build would refuse is refused before any run starts (an audit: these were error rows, exit 0)
+    ({"grid": {"timing.duration_s": [1.0, 2.05]}}, "sweep.yaml:{line}: grid.timing.duration_s: duration_s = 2.05 s"),
+    ({"grid": {"recording.rate_hz": [50, 1000]}}, "grid.recording.rate_hz: recording.rate_hz = 1000"),
 ])
 def test_bad_specs_exit_2(tmp_path, capsys, change, words):
     p = _spec(tmp_path, **change)
     r = cli_in_process(capsys, "sweep", str(p), "--out", str(tmp_path / "o"), "--workers", "0")
     assert r.returncode == 2, r.stdout + r.stderr
+    line = next((i for i, t in enumerate(p.read_text().splitlines(), 1) if t.strip().startswith("timing.duration_s:")), None)
+    words = words.replace("{line}", str(line))  # the axis's own line in the spec
     assert words in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
 
 
 def test_unreachable_scheduler_names_the_address(tmp_path):
