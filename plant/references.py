@@ -42,6 +42,10 @@ class Reference:
             self._t_tab = t
             self._theta_tab = np.concatenate([[0.0], np.cumsum(0.5 * (om[1:] + om[:-1]) * np.diff(t))])
 
+    def __setstate__(self, state):  # pickle and deepcopy give writeable copies: immutable again
+        self.__dict__.update(state)
+        self._held = [frozen(h) for h in self._held]
+
     def step_times(self) -> list[tuple[float, list[str]]]:
         """(time, changed state names) of each setpoint step."""
         return [(t, list(v)) for t, v in self.setpoints if t > 0]

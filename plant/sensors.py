@@ -43,6 +43,10 @@ class SensorSuite:
         self._all_valid = frozen(np.ones(len(self.names), bool))  # shared by every instant without dropout
         self._last: np.ndarray | None = None
 
+    def __setstate__(self, state):  # pickle and deepcopy give writeable copies: immutable again
+        self.__dict__.update(state)
+        self._all_valid = frozen(self._all_valid)
+
     def reset(self) -> None:
         self._last = None
 

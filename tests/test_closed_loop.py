@@ -207,6 +207,10 @@ def test_what_later_instants_share_cannot_be_unfrozen_through_its_base():
     its memory): they now live on immutable memory, refused at every level."""
     setup = build(scenario_from_dict({"timing": {"duration_s": 0.3}, "references": {"setpoints": [{"at_s": 0.1, "x": 0.5}]}}))
     shared = [setup.reference.at(0.0).x_ref, setup.reference.at(0.2).x_ref, setup.sensors.measure(0.0, np.zeros(16)).valid]
+    import copy
+    import pickle
+    ref2, sens2 = pickle.loads(pickle.dumps(setup.reference)), copy.deepcopy(setup.sensors)  # (copies stay immutable)
+    shared += [ref2.at(0.0).x_ref, ref2.at(0.2).x_ref, sens2.measure(0.0, np.zeros(16)).valid]
     for arr in shared:
         a = arr
         while a is not None and isinstance(a, np.ndarray):
