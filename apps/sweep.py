@@ -39,7 +39,8 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, 
 
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.overrides import apply_overrides
-from quadpend.sim.scenario import ScenarioError, load_scenario, read_yaml, scenario_from_dict, validate_mapping, with_line
+from quadpend.sim.scenario import (ScenarioError, line_of, load_scenario, read_yaml, scenario_from_dict, validate_mapping,
+                                   with_line)
 from quadpend.sim.setup import check_timing
 
 
@@ -202,16 +203,12 @@ def _axis_error(spec: SweepSpec, src: str, e: ScenarioError, axes: dict) -> Scen
     hit = next((k for k in axes if k != "repeat" and (field == k or field.startswith(k + ".") or k.startswith(field + "."))), None)
     if hit is None:
         return ScenarioError(src, field, f"{e.message} (from axis values {axes})")
-    section = "grid" if hit in spec.grid else "zip" if hit in spec.zip else "random.axes"
-    line = None
+    section = ("grid",) if hit in spec.grid else ("zip",) if hit in spec.zip else ("random", "axes")
     try:
-        for i, text in enumerate(Path(src).read_text(encoding="utf-8").splitlines(), start=1):
-            if text.strip().startswith((f"{hit}:", f"'{hit}':", f'"{hit}":')):
-                line = i
-                break
+        line = line_of((*section, hit), Path(src).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        pass
-    return ScenarioError(src, f"{section}.{hit}", f"{e.message} (from axis values {axes})", line)
+        line = None
+    return ScenarioError(src, ".".join((*section, hit)), f"{e.message} (from axis values {axes})", line)
 
 
 # ---- execution -----------------------------------------------------------------------------------

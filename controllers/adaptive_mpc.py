@@ -410,7 +410,7 @@ class AdaptiveCircleMPC:
             if keys is not None:
                 return self._grid_nominal(keys[0][0])[0]
         if self.design_grid in ("exact", "interpolate"):  # interpolate: a node has no circle; the point's own
-            return self._check_band(nominal(self.params, R, Om, 0.0, self.max_angle), R, Om)
+            return self._nominal(R, Om)
         return self._grid_nominal(self._key(R, Om))[0]
 
     def _grid_nominal(self, key: tuple) -> tuple[Nominal, np.ndarray, np.ndarray]:
@@ -559,11 +559,6 @@ class AdaptiveCircleMPC:
         e[_I["alpha"]] = wrap_angle(e[_I["alpha"]])
         return e
 
-    def _error(self, x: np.ndarray, theta: float, Om: float, R: float, z_ref: float, nom: Nominal):
-        """(C-frame state (16,), deviation from the design's nominal (16,)) of the world state ``x``."""
-        xc = world_to_C_point(x, theta, Om)
-        return xc, self._deviation(xc, R, z_ref, nom)
-
     def _predict_world(self, x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World state and motor thrusts (hover deviations) after the pending commands, by RK4 on
         the nonlinear model (substeps <= 10 ms; the motor lag ``f' = (u - f) / tau`` alongside)."""
@@ -614,20 +609,23 @@ class AdaptiveCircleMPC:
         # first-order correction; those cancel in the weighted sum only while no node meets the band
         # (an audit found 23 mm of altitude offset on the paper's +-0.1 N band).
         op = self._operating_point(designs) if len(designs) > 1 else None
+
+        def about(nom: Nominal):
+            """(input origin du in hover-deviation coordinates, the deviation from ``nom``, the pending
+            commands relative to du): what every design acting about ``nom`` shares."""
+            du = nom.thrust_N - self.hover
+            e = self._deviation(xc_p if nonlinear else xc, R, z_ref, nom)
+            if self.motor_lag:  # the modelled motor thrusts, relative to this nominal
+                e = np.concatenate([e, (f_p if nonlinear else f) - du])
+            return du, e, [] if nonlinear else [u_h - du for u_h in self.pipeline.pending]
+
+        shared = about(op) if op is not None else None  # between nodes: one operating point for all
         for d, w in designs:  # the commands of the designs in use, combined with their weights
             nom = d.nom if op is None else op
             self._use_bounds(d, nom)
-            du = nom.thrust_N - self.hover  # this design's input origin in hover-deviation coordinates
-            if nonlinear:
-                e = self._deviation(xc_p, R, z_ref, nom)
-                if self.motor_lag:
-                    e = np.concatenate([e, f_p - du])
-            else:
-                e = self._deviation(xc, R, z_ref, nom)
-                if self.motor_lag:  # the modelled motor thrusts, relative to this design's nominal
-                    e = np.concatenate([e, f - du])
-                for u_h in self.pipeline.pending:  # to the instant the new command reaches the motors
-                    e = d.A @ e + d.B @ (u_h - du)
+            du, e, pending = shared or about(nom)
+            for v in pending:  # to the instant the new command reaches the motors (linear predictor)
+                e = d.A @ e + d.B @ v
             sol = d.qp.solve(e)
             u += w * (sol.u0 + du)
             p_nom += w * nom.p0_m

@@ -89,12 +89,17 @@ def _subdiagonal(blocks: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix(M)
 
 
-def _csc(M) -> sp.csc_matrix:
+def sparse_without_roundoff(M, rel: float = 1e-14) -> sp.csc_matrix:
+    """``M`` as CSC without explicit zeros or round-off entries (|m| < rel * max|M|): a dense block
+    stored whole (or a discretised B with 1e-18 cross terms) would triple the solver's KKT system."""
     M = sp.csc_matrix(M, dtype=float, copy=True)
     if M.nnz:
-        M.data[np.abs(M.data) < 1e-14 * np.abs(M.data).max()] = 0.0
+        M.data[np.abs(M.data) < rel * np.abs(M.data).max()] = 0.0
     M.eliminate_zeros()
     return M
+
+
+_csc = sparse_without_roundoff
 
 
 class OsqpMPC:
@@ -113,7 +118,8 @@ class OsqpMPC:
     """
 
     def __init__(self, A, B, Q, R, P, N: int, state_idx, terminal, soft: bool, soft_weight: float,
-                 soft_quadratic: float, cond, options: dict | None = None, warm_start: bool = True):
+                 soft_quadratic: float, cond, options: dict | None = None, warm_start: bool = True,
+                 riccati: tuple[np.ndarray, np.ndarray] | None = None):
         A, B = np.asarray(A, float), np.asarray(B, float)
         n, m = B.shape
         self.n, self.m, self.N, self.cond, self.soft = n, m, N, cond, soft
@@ -127,7 +133,8 @@ class OsqpMPC:
         nc = idx.size
         ns = (nc + (1 if terminal is not None else 0)) if soft else 0
         self.nc, self.ns = nc, ns
-        K, S = riccati_gains(A, B, np.asarray(Q, float), np.asarray(R, float), P, N)
+        # (K_k, S_k) of :func:`riccati_gains`: the caller's when it has them already
+        K, S = riccati if riccati is not None else riccati_gains(A, B, np.asarray(Q, float), np.asarray(R, float), P, N)
         Lt = np.array([np.linalg.cholesky(2 * Sk).T for Sk in S])  # w_k = L_k' v_k
         Minv = np.array([np.linalg.inv(L) for L in Lt])  # v_k = L_k^-T w_k  (L_k' ^-1)
         self._K, self._Lt, self._M = K, Lt, Minv
@@ -320,16 +327,22 @@ class OsqpMPC:
         lam = np.zeros(self.C.shape[0])
         return y, lam
 
-    def polish(self, x0, Cy, lam, l, u):
-        """The exact optimum for the active set of OSQP's iterate (``Cy = C y``, duals ``lam``), in
-        ``cond``'s whitened variables, if its KKT certificate holds (else None)."""
-        cond, ne = self.cond, self.nx
-        z, y = Cy[ne:], lam[ne:]
-        rows = np.concatenate([self._up[((u[ne:] - z) < y) & self._has_up], self._lo[((z - l[ne:]) < -y) & self._has_lo]])
+    def _polish_data(self, x0):
+        """(q, h) of ``cond``'s whitened problem at ``x0``, h with the slack rows: what every polish of
+        one solve shares."""
+        cond = self.cond
         q = cond._Fw @ x0 + cond._qw_const
         h = cond._h0 + cond._W @ x0
-        if self.ns:
-            h = np.concatenate([h, self._ns_pad])
+        return q, (np.concatenate([h, self._ns_pad]) if self.ns else h)
+
+    def polish(self, x0, Cy, lam, l, u, data=None):
+        """The exact optimum for the active set of OSQP's iterate (``Cy = C y``, duals ``lam``), in
+        ``cond``'s whitened variables, if its KKT certificate holds (else None). ``data``: the solve's
+        :meth:`_polish_data` (computed here when not given)."""
+        ne = self.nx
+        z, y = Cy[ne:], lam[ne:]
+        rows = np.concatenate([self._up[((u[ne:] - z) < y) & self._has_up], self._lo[((z - l[ne:]) < -y) & self._has_lo]])
+        q, h = data if data is not None else self._polish_data(x0)
         G = self._Gext
         if rows.size:
             GA = G[rows]
@@ -359,6 +372,7 @@ class OsqpMPC:
         y0, lam0 = self._start(x0)
         w, total, polishes, info, res = None, 0, 0, None, None
         try:
+            data = self._polish_data(x0)
             s.update(l=l, u=u)
             s.warm_start(x=y0, y=lam0)
             for stop in self._stops():
@@ -373,7 +387,7 @@ class OsqpMPC:
                     res = None
                     break
                 polishes += 1
-                w = self.polish(x0, self.C @ res.x, res.y, l, u)
+                w = self.polish(x0, self.C @ res.x, res.y, l, u, data)
                 if w is not None or info.status_val not in self._go_on:
                     break
         except Exception:  # noqa: BLE001 - a backend crash must not end the control loop

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import qpsolvers
 import scipy.sparse as sp
-from quadpend.controllers.osqp_qp import OSQP_SETTINGS, OsqpMPC
+from quadpend.controllers.osqp_qp import OSQP_SETTINGS, OsqpMPC, riccati_gains, sparse_without_roundoff
 from quadpend.controllers.qp import (
     SPARSE_SOLVERS,
     PredictionQP,
@@ -24,14 +24,7 @@ from quadpend.controllers.qp import (
 from quadpend.controllers.qp_backends import qpsolvers_name
 
 
-def _sparse(M, rel: float = 1e-14) -> sp.csc_matrix:
-    """``M`` as CSC without explicit zeros or round-off entries (|m| < rel * max|M|): a dense block
-    stored whole (or a discretised B with 1e-18 cross terms) would triple the solver's KKT system."""
-    M = sp.csc_matrix(M, dtype=float, copy=True)
-    if M.nnz:
-        M.data[np.abs(M.data) < rel * np.abs(M.data).max()] = 0.0
-    M.eliminate_zeros()
-    return M
+_sparse = sparse_without_roundoff
 
 
 #: SparseQP's OSQP budget, on top of :data:`~quadpend.controllers.osqp_qp.OSQP_SETTINGS` (a caller's
@@ -99,10 +92,7 @@ class SparseQP:
         self.nu, self.nxv, self.nc, self.nt, self.n_con, self.soft = N * m, N * n, nc, nt, n_con, soft
         Qs, Rs, Ps, As, Bs = (_sparse(M) for M in (Q, R, P, A, B))
         blocks = [2 * Rs] * N + [2 * Qs] * (N - 1) + [2 * Ps] + ([soft_quadratic * sp.identity(nc + nt)] if nc + nt else [])
-        H = sp.block_diag(blocks, format="csc")
-        self._H_full = H  # for the residual check
-        # OSQP reads only the upper triangle (given a full P it converts on every call)
-        self.H = sp.triu(H, format="csc") if solver == "osqp" else H
+        self.H = sp.block_diag(blocks, format="csc")  # (osqp: only its shape; OsqpMPC builds its own)
         self._q = np.concatenate([np.zeros(N * m + N * n), np.full(nc + nt, float(soft_weight))])
         # equality: x_1 - B u_0 = A x0 ; x_{k+1} - A x_k - B u_k = 0
         eye_N = sp.identity(N, format="csc")
@@ -131,14 +121,9 @@ class SparseQP:
             self.G = None if self.G is None else self.G.toarray()
         # The unconstrained optimum is linear in x0: finite-horizon Riccati feedback u_k = -K_k x_k.
         # Its inputs and states as matrices of x0, for the interior shortcut.
-        Pk, gains = np.asarray(P, float), []
-        for _ in range(N):
-            Kk = np.linalg.solve(R + self.B.T @ Pk @ self.B, self.B.T @ Pk @ self.A)
-            Pk = Q + self.A.T @ Pk @ (self.A - self.B @ Kk)
-            Pk = (Pk + Pk.T) / 2
-            gains.append(Kk)
+        riccati = riccati_gains(self.A, self.B, self.Q, self.R, self.P, N)  # (K_k, S_k), k = 0..N-1
         Phi, Mu, Mx = np.eye(n), [], []
-        for Kk in gains[::-1]:  # K_0 .. K_{N-1}
+        for Kk in riccati[0]:
             Mu.append(-Kk @ Phi)
             Phi = (self.A - self.B @ Kk) @ Phi
             Mx.append(Phi)
@@ -160,7 +145,7 @@ class SparseQP:
                                                     soft_quadratic=soft_quadratic, solver="daqp", soft=soft)
             self._osqp = OsqpMPC(self.A, self.B, self.Q, self.R, self.P, N, self.state_idx, terminal, soft,
                                  self.soft_weight, self.soft_quadratic, cond, self.options,
-                                 warm_start=self.warm_start)
+                                 warm_start=self.warm_start, riccati=riccati)
 
     @property
     def last_info(self):

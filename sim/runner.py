@@ -440,10 +440,10 @@ def unpack_command(cmd, nu: int, nx: int) -> tuple[np.ndarray, dict, np.ndarray 
 def _real(a, what: str) -> np.ndarray:
     """``a`` as floats; a complex or boolean array is refused (numpy would drop an imaginary part, or
     take True for 1 N)."""
-    kind = np.asarray(a).dtype.kind
-    if kind in "bc":
-        raise ControllerOutputError(f"{what} must be real numbers, got {'booleans' if kind == 'b' else 'complex numbers'}")
-    return np.asarray(a, float)
+    a = np.asarray(a)
+    if a.dtype.kind in "bc":
+        raise ControllerOutputError(f"{what} must be real numbers, got {'booleans' if a.dtype.kind == 'b' else 'complex numbers'}")
+    return a.astype(float, copy=False)
 
 
 def _snapshot(info: dict | None) -> dict:
