@@ -232,8 +232,11 @@ def log_slice(sl: Slice, path: Path, name: str) -> Path:
 
     rec = rr.RecordingStream("quadpend", recording_id=f"{name}-xn")
     rec.set_log_time_enabled(False)
+    from quadpend.core import fsio
+
+    staged = fsio.Staged(path, ".rrd")
     try:
-        rec.save(str(path))
+        rec.save(str(staged.tmp))
         A, B = np.meshgrid(sl.a, sl.b, indexing="ij")
         pts = np.c_[A.ravel(), B.ravel()]
         colors = np.where(sl.feasible.ravel()[:, None], [[40, 170, 60]], [[210, 50, 50]])
@@ -243,7 +246,11 @@ def log_slice(sl: Slice, path: Path, name: str) -> Path:
         if sl.basin is not None:
             rec.log("xn/basin", rr.Points2D(pts[sl.basin.ravel()], colors=[[0, 0, 0]],
                                             radii=0.006 * max(np.ptp(sl.a), np.ptp(sl.b))), static=True)
-    finally:
+    except BaseException:
         rec.flush()
         rec.disconnect()
-    return path
+        staged.discard()
+        raise
+    rec.flush()
+    rec.disconnect()
+    return staged.commit()

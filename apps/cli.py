@@ -155,8 +155,8 @@ def cmd_run(args) -> int:
         scns = [(load_scenario(p, seed=args.seed), str(p)) for p in paths]
     except ScenarioError as e:
         raise UsageError(str(e)) from None
-    out = Path(args.out)
-    _check_writable(out)  # before anything runs: an unwritable --out is bad input, not a lost run
+    files = [f"{scn.name}{ext}" for scn, _ in scns for ext in (".metrics.json", "" if args.no_record else ".rrd") if ext]
+    out = _check_writable(args.out, files)  # before anything runs: bad output is bad input, not a lost run
     rows, code = [], 0
     for scn, source in scns:
         try:
@@ -275,8 +275,9 @@ def cmd_analyze_xn(args) -> int:
     with tqdm(total=args.grid, desc="X_N grid", unit="row", delay=2.0, leave=False) as bar:
         sl = analysis.slice_xn(design, xf, names, x_base, args.grid, exact=args.exact,
                                progress=lambda k, n: bar.update(1))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from quadpend.core import fsio
+
+    out = fsio.out_folder(args.out)
     stem = out / f"{scn.name}.xn_{names[0]}_{names[1]}"
     if args.basin:
         from quadpend.apps.sweep import SweepError
@@ -286,7 +287,7 @@ def cmd_analyze_xn(args) -> int:
                                           args.workers, progress=bar.update)
             except SweepError as e:
                 raise UsageError(str(e)) from None
-    np.savez(f"{stem}.npz", a=sl.a, b=sl.b, feasible=sl.feasible,
+    fsio.save_npz(f"{stem}.npz", a=sl.a, b=sl.b, feasible=sl.feasible,
              polygon=sl.polygon if sl.polygon is not None else np.zeros((0, 2)),
              basin=sl.basin if sl.basin is not None else np.zeros((0, 0), bool))
     analysis.plot_slice(sl, Path(f"{stem}.png"), f"{scn.name}: X_N slice ({names[0]}, {names[1]}), N = {design.N}")
@@ -309,17 +310,16 @@ def cmd_sweep(args) -> int:
         spec, runs = sweep.load_spec(path)
     except ScenarioError as e:
         raise UsageError(str(e)) from None
-    out = Path(args.out) / spec.name
+    from quadpend.core import fsio
+
     try:
+        out = fsio.out_folder(args.out, spec.name)
         results = sweep.Results(out)
-    except sweep.SweepError as e:
+        record_dir = str(fsio.out_folder(args.out, spec.name, "recordings").resolve()) if args.record else None
+    except (sweep.SweepError, fsio.OutputError) as e:
         raise UsageError(str(e)) from None
     done = results.done_ids(args.retry_errors)
     todo = sum(r.run_id not in done for r in runs)
-    record_dir = None
-    if args.record:
-        record_dir = str((out / "recordings").resolve())
-        Path(record_dir).mkdir(parents=True, exist_ok=True)
     where = args.scheduler or ("serial" if args.workers == 0 else f"local cluster, {args.workers or 'all'} workers")
     print(f"{spec.name}: {len(runs)} runs, {len(runs) - todo} already done, {todo} to run ({where})")
     from tqdm import tqdm
@@ -369,23 +369,43 @@ def cmd_report(args) -> int:
     return 0
 
 
-def _check_writable(out: Path) -> None:
-    """``out`` is (or can be made) a writable folder; created only when something is written."""
+def _check_writable(out: str | Path, files: list[str] = (), what: str = "--out") -> Path:
+    """``out`` is (or can be made) a writable folder that is no link, and none of ``files`` in it is a
+    folder: checked before anything runs, so bad output is bad input, not a lost run. Created only
+    when something is written."""
     import os
 
+    from quadpend.core import fsio
+
+    try:
+        out = fsio.check_path_text(out, what)
+    except fsio.OutputError as e:
+        raise UsageError(str(e)) from None
+    if out.is_symlink():
+        raise UsageError(f"{what} {out}: is a symbolic link (to {os.readlink(out)}); quadpend does not write "
+                         "through links: name the real folder")
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder")
+        raise UsageError(f"{what} {out}: exists and is not a folder")
     p = out
-    while not p.exists():
+    while not p.exists() and not p.is_symlink():
         p = p.parent
     if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
-        raise UsageError(f"--out {out}: {p} is not a writable folder")
+        raise UsageError(f"{what} {out}: {p} is not a writable folder")
+    for f in files:
+        if (out / f).is_dir() and not (out / f).is_symlink():
+            raise UsageError(f"{what} {out}: {out / f} is a folder, where the run's file goes; move it away")
+    return out
 
 
 def _seed(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text}: a seed is an integer >= 0")
+    from quadpend.sim.scenario import MAX_SEED
+
+    try:
+        value = int(text) if len(text) <= 30 else -1
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"{text[:40]!r}: a seed is a whole number from 0 to 2**63 - 1")
     return value
 
 
@@ -470,10 +490,15 @@ def _cluster_arguments(p) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from quadpend.core.fsio import OutputError
+
     args = parser().parse_args(argv)
     try:
         return args.func(args)
     except UsageError as e:
+        print(f"quadpend: error: {e}", file=sys.stderr)
+        return 2
+    except OutputError as e:  # a destination refused while writing (e.g. a link planted meanwhile)
         print(f"quadpend: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -31,6 +31,10 @@ def pixel_size() -> tuple[int, int]:
 
 
 def _pyplot():
+    """matplotlib's pyplot on the Agg backend, its font cache in quadpend's cache folder."""
+    from quadpend.core.paths import use_cache_for_matplotlib
+
+    use_cache_for_matplotlib()
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,7 +69,10 @@ def styled_figure(path: str | Path | None, title: str | None = None, *, nrows: i
             if title:
                 fig.suptitle(title)
             if path is not None:
-                fig.savefig(path, dpi=DPI)
+                from quadpend.core import fsio
+
+                with fsio.replacing(path, Path(path).suffix) as tmp:
+                    fig.savefig(tmp, dpi=DPI, format=Path(path).suffix.lstrip(".") or "png")
         finally:
             plt.close(fig)
             if keep is not None:

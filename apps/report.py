@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from quadpend.apps.figures import mark_end, plot_run, styled_figure
+from quadpend.core import fsio
 from quadpend.core.interface import DISTURBANCE_ESTIMATE_N
 from quadpend.core.layout import INPUTS, STATE_UNITS, STATES
 from quadpend.pipeline import Result, simulate
@@ -62,7 +63,7 @@ class Report:
             data = draw(axes) or {}
         if kept:
             self.figure_objects[num] = kept[0]
-        np.savez(self.out / f"fig{num:02d}.npz", **{k: np.asarray(v) for k, v in data.items()})
+        fsio.save_npz(self.out / f"fig{num:02d}.npz", **{k: np.asarray(v) for k, v in data.items()})
         self.figures.append(path.name)
         return data
 
@@ -146,8 +147,7 @@ def build_report(out: str | Path, quick: bool = False, overrides: dict | None = 
     unknown = [n for n in names if n not in SECTIONS]
     if unknown:
         raise ValueError(f"unknown report section(s) {', '.join(unknown)}; available: {', '.join(SECTIONS)}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = fsio.out_folder(out)
     rep = Report(out, quick, overrides or {}, keep_figures=keep_figures)
     say = progress or (lambda *a: None)
     for name in names:
@@ -175,7 +175,7 @@ def _figs_stability(rep: Report, say) -> None:
     analysis.plot_slice(sl, out / "fig01.png", "Fig 1: X_N slice (r, rdot), exact polygon and MuJoCo basin", keep=kept)
     if kept:
         rep.figure_objects[1] = kept[0]
-    np.savez(out / "fig01.npz", a=sl.a, b=sl.b, feasible=sl.feasible, polygon=sl.polygon, basin=sl.basin)
+    fsio.save_npz(out / "fig01.npz", a=sl.a, b=sl.b, feasible=sl.feasible, polygon=sl.polygon, basin=sl.basin)
     rep.figures.append("fig01.png")
     rep.claim("Fig 1", "X_N: initial states steered into X_f in N = 20 steps (grid)",
               f"exact slice: {len(sl.polygon)} vertices; grid {sl.feasible.mean():.0%} feasible, "
@@ -520,6 +520,6 @@ def write_markdown(rep: Report) -> Path:
     lines += [f"- **{k}**: {v}." for k, v in DIFFERENCES]
     lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in rep.figures]
     p = rep.out / "report.md"
-    p.write_text("\n".join(lines) + "\n")
-    (rep.out / "claims.json").write_text(json.dumps(rep.claims, indent=2))
+    fsio.write_text(p, "\n".join(lines) + "\n")
+    fsio.write_text(rep.out / "claims.json", json.dumps(rep.claims, indent=2))
     return p

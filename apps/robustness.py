@@ -47,7 +47,8 @@ from typing import Annotated, Any, Optional, Union
 import numpy as np
 from pydantic import Field, NonNegativeInt, PositiveInt, field_validator, model_validator
 
-from quadpend.apps.sweep import FOLDER_NAME, FolderName, Results, Run, SweepError, _hash, execute, load_base
+from quadpend.apps.sweep import (FOLDER_NAME, MAX_SWEEP_RUNS, FolderName, Results, Run, SweepError, _hash, execute,
+                                 load_base)
 from quadpend.core.layout import STATES
 from quadpend.core.paths import robustness_dir
 from quadpend.core.schema import Strict
@@ -55,7 +56,7 @@ from quadpend.pipeline import resolve_named
 from quadpend.sim.metrics import KNOWN_METRICS
 from quadpend.sim.overrides import apply_overrides
 from quadpend.sim.setup import build
-from quadpend.sim.scenario import (ExpectValue, Scenario, ScenarioError, line_of, read_yaml, scenario_from_dict,
+from quadpend.sim.scenario import (MAX_SEED, ExpectValue, Scenario, ScenarioError, line_of, read_yaml, scenario_from_dict,
                                    validate_mapping)
 
 #: z of the two-sided 95 % normal quantile (``statistics.NormalDist().inv_cdf(0.975)``)
@@ -162,7 +163,7 @@ class RobustnessSpec(Strict):
     base: Union[str, dict]
     set: dict[str, Any] = Field(default_factory=dict, description="dotted overrides on the base")
     controllers: dict[str, ControllerEntry]
-    seeds: Union[Annotated[int, Field(strict=True, ge=1, le=MAX_SEEDS)], list[NonNegativeInt]] = Field(
+    seeds: Union[Annotated[int, Field(strict=True, ge=1, le=MAX_SEEDS)], list[Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]]] = Field(
         20, description="n (seeds 0..n-1) or a list")
     x0_jitter: dict[str, Annotated[float, Field(gt=0.0, le=10.0)]] = Field(
         default_factory=dict, description="x0 += U(-a, a) per seed (a <= 10, SI units)")
@@ -180,7 +181,7 @@ class RobustnessSpec(Strict):
         if not d:
             raise ValueError("give at least one")
         for k in d:
-            if not FOLDER_NAME.match(k):
+            if not FOLDER_NAME.fullmatch(k):
                 raise ValueError(f"label {k!r}: letters, digits, _ . - only")
         return d
 
@@ -257,7 +258,7 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
     data, text = read_yaml(p)
     spec = validate_mapping(RobustnessSpec, data, src, text, "robustness spec")
     if not spec.name:
-        spec = spec.model_copy(update={"name": p.stem if FOLDER_NAME.match(p.stem) else "robustness"})
+        spec = spec.model_copy(update={"name": p.stem if FOLDER_NAME.fullmatch(p.stem) else "robustness"})
     def fail(where: tuple, message: str):
         raise ScenarioError(src, ".".join(str(w) for w in where), message, line_of(where, text)) from None
 
@@ -267,6 +268,10 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
     except KeyError as e:
         fail(("set",), f"unknown path ({e.args[0]})")
     seeds = spec.seed_list(quick)
+    n_cells = len(spec.controllers) * sum(len(a.cases()) for a in spec.axes.values())
+    if n_cells * len(seeds) > MAX_SWEEP_RUNS:  # from the spec's arithmetic, before anything is resolved
+        fail(("seeds",), f"the spec expands to {n_cells * len(seeds)} runs ({len(spec.controllers)} controllers x "
+                         f"{n_cells // len(spec.controllers)} levels x {len(seeds)} seeds); at most {MAX_SWEEP_RUNS} per spec")
     jitter = {s: _jitter(spec, s) for s in seeds}
     plan = Plan(spec, src, seeds, [], {}, quick)
     seen: set[str] = set()
@@ -480,18 +485,19 @@ def write_parquet(card: list[dict], path: Path) -> None:
              "n": pa.int64(), "balanced": pa.int64(), "successes": pa.int64(), "errors": pa.int64(), "missing": pa.int64(), "settled": pa.int64()}
     cols = list(card[0]) if card else list(types)
     table = pa.table({c: pa.array([r.get(c) for r in card], type=types.get(c, pa.float64())) for c in cols})
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(table, tmp)
-    tmp.replace(path)
+    from quadpend.core import fsio
+
+    with fsio.replacing(path, ".parquet") as tmp:
+        pq.write_table(table, tmp)
 
 
 def plot_heatmap(plan: Plan, card: list[dict], path: Path) -> None:
     """Success rate as a heat-map: controllers (rows) x levels (columns) grouped by axis, each cell
     annotated with its rate in %; cells without runs are grey."""
-    import matplotlib
+    from quadpend.apps.figures import _pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
+    import matplotlib
 
     ctrls = list(plan.spec.controllers)
     cols = [(a, lev) for a, ax in plan.spec.axes.items() for lev, _ in ax.cases()]
@@ -524,18 +530,23 @@ def plot_heatmap(plan: Plan, card: list[dict], path: Path) -> None:
     fig.colorbar(im, ax=ax, fraction=0.025, pad=0.01, label="success rate")
     ax.set_title(f"{plan.spec.name}: success rate in % over {len(plan.seeds)} seeds per cell", fontsize=10, pad=22)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    from quadpend.core import fsio
+
+    try:
+        with fsio.replacing(path, ".png") as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
 
 
 def write_scorecard(plan: Plan, card: list[dict], folder: Path) -> dict[str, Path]:
     """``scorecard.{md,parquet,png}`` (``scorecard_quick.*`` for a --quick plan) in ``folder``."""
-    folder.mkdir(parents=True, exist_ok=True)
+    from quadpend.core import fsio
+
+    folder = fsio.out_folder(folder)
     stem = "scorecard_quick" if plan.quick else "scorecard"
     paths = {"md": folder / f"{stem}.md", "parquet": folder / f"{stem}.parquet", "png": folder / f"{stem}.png"}
-    paths["md"].write_text(scorecard_markdown(plan, card), encoding="utf-8")
+    fsio.write_text(paths["md"], scorecard_markdown(plan, card))
     write_parquet(card, paths["parquet"])
     plot_heatmap(plan, card, paths["png"])
     return paths
@@ -549,7 +560,12 @@ def main(spec: str, out: str = "runs/robustness", workers: int | None = None, sc
     scorecard leaves out; 130 when interrupted: the scorecard then covers what finished). Raises :class:`ScenarioError` for a bad spec and :class:`SweepError` for an
     unreachable scheduler (both one line: the CLI prints them and exits 2)."""
     plan = load_spec(resolve_spec(spec), quick=quick)
-    folder = Path(out) / plan.spec.name
+    from quadpend.core import fsio
+
+    try:
+        folder = fsio.out_folder(out, plan.spec.name)
+    except fsio.OutputError as e:
+        raise SweepError(str(e)) from None
     results = Results(folder)
     done = results.done_ids(retry_errors)
     todo = sum(r.run_id not in done for r in plan.runs)

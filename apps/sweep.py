@@ -38,8 +38,8 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
-from quadpend.sim.overrides import apply_overrides
-from quadpend.sim.scenario import (ScenarioError, line_of, load_scenario, read_yaml, scenario_from_dict, validate_mapping,
+from quadpend.sim.overrides import apply_overrides, path_problem
+from quadpend.sim.scenario import (ScenarioError, line_of, load_scenario, read_text, read_yaml, scenario_from_dict, validate_mapping,
                                    with_line)
 from quadpend.sim.setup import check_timing
 
@@ -53,29 +53,42 @@ class RandomAxis(BaseModel):
     def _one(self):
         if (self.uniform is None) == (self.normal is None):
             raise ValueError("give exactly one of uniform: [low, high] or normal: [mean, std]")
+        a, b = self.uniform or self.normal
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise ValueError(f"the bounds must be finite numbers, got [{a}, {b}]")
+        if self.uniform is not None and not a <= b:
+            raise ValueError(f"uniform: [low, high] needs low <= high, got [{a}, {b}]")
+        if self.normal is not None and not b >= 0:
+            raise ValueError(f"normal: [mean, std] needs std >= 0, got {b}")
         return self
 
 
 class RandomSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    n: PositiveInt
-    seed: int = 0
+    n: Annotated[int, Field(strict=True, ge=1)]
+    seed: Annotated[int, Field(strict=True, ge=0, le=2**32 - 1)] = 0
     axes: dict[str, RandomAxis]
     vary_seed: bool = Field(False, description="each sample also gets its own scenario seed (sensor noise, gusts)")
 
 
 #: A folder name a spec may give its results (under ``--out``): no separators, no ``.``/``..``, not absolute.
-FOLDER_NAME = re.compile(r"^[A-Za-z0-9][\w.\-]*$")
+FOLDER_NAME = re.compile(r"[A-Za-z0-9][\w.\-]{0,99}")
 
 
 def folder_name(v: str) -> str:
     """``v`` if it is a folder name (:data:`FOLDER_NAME`) or empty, else ValueError (for a spec's ``name``)."""
-    if v and not FOLDER_NAME.match(v):
-        raise ValueError("name is a folder name: letters, digits, _ . - (no path separators)")
+    if v and not FOLDER_NAME.fullmatch(v):
+        raise ValueError("name is a folder name: 1 to 100 letters, digits, _ . - starting with a letter or digit (no path separators)")
     return v
 
 
 FolderName = Annotated[str, AfterValidator(folder_name)]
+
+
+#: the most runs one sweep (or robustness spec) may expand to: each resolved run is held in memory
+#: (~20 kB) and validated (~0.5 ms) before the first starts; split a larger study into several specs
+#: (given one name, they share a results table)
+MAX_SWEEP_RUNS = 20_000
 
 
 class SweepSpec(BaseModel):
@@ -86,7 +99,7 @@ class SweepSpec(BaseModel):
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     zip: dict[str, list[Any]] = Field(default_factory=dict)
     random: Optional[RandomSpec] = None
-    repeat: PositiveInt = 1
+    repeat: Annotated[int, Field(strict=True, ge=1)] = 1
     batch_size: Optional[PositiveInt] = Field(None, description="runs per dask task (default: automatic)")
 
     @field_validator("grid")
@@ -96,6 +109,35 @@ class SweepSpec(BaseModel):
             if not v:
                 raise ValueError(f"axis {k!r} is empty")
         return g
+
+    @model_validator(mode="after")
+    def _paths(self):
+        for k in [*self.grid, *self.zip, *(self.random.axes if self.random else {})]:
+            problem = path_problem(k)
+            if problem:
+                raise ValueError(f"axis {problem}")
+        return self
+
+    @model_validator(mode="after")
+    def _size(self):
+        """The run count, from the spec's arithmetic, before anything is expanded."""
+        n, parts = 1, []
+        for k, v in self.grid.items():
+            n *= len(v)
+            parts.append(f"grid {k}: {len(v)}")
+        if self.zip:
+            n *= len(next(iter(self.zip.values())))
+            parts.append(f"zip: {len(next(iter(self.zip.values())))}")
+        if self.random is not None:
+            n *= self.random.n
+            parts.append(f"random.n: {self.random.n}")
+        n *= self.repeat
+        if self.repeat > 1:
+            parts.append(f"repeat: {self.repeat}")
+        if n > MAX_SWEEP_RUNS:
+            raise ValueError(f"the sweep expands to {n:.4g} runs ({' x '.join(parts)}); at most {MAX_SWEEP_RUNS} "
+                             "per spec (split the study into several specs; one name shares a results table)")
+        return self
 
     @field_validator("zip")
     @classmethod
@@ -129,7 +171,7 @@ def load_spec(path: str | Path) -> tuple[SweepSpec, list[Run]]:
     spec = validate_mapping(SweepSpec, data, src, text, "sweep spec")
     base = load_base(spec.base, p, "base")
     if not spec.name:
-        spec.name = p.stem if FOLDER_NAME.match(p.stem) else "sweep"
+        spec.name = p.stem if FOLDER_NAME.fullmatch(p.stem) else "sweep"
     return spec, expand(spec, base, src)
 
 
@@ -173,7 +215,7 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
                     axes = {**dict(zip(grid_keys, g)), **dict(zip(zkeys, z)), **r}
                     if spec.repeat > 1:
                         axes["repeat"] = rep
-                    d = copy.deepcopy(base)
+                    d = _copy(base)
                     try:
                         apply_overrides(d, {k: v for k, v in axes.items() if k != "repeat"})
                     except KeyError as e:
@@ -196,6 +238,16 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
     return runs
 
 
+def _copy(o: Any) -> Any:
+    """A copy of plain data (dicts, lists, scalars: what ``model_dump(mode="json")`` gives), ~3x
+    faster than ``copy.deepcopy``."""
+    if type(o) is dict:
+        return {k: _copy(v) for k, v in o.items()}
+    if type(o) is list:
+        return [_copy(v) for v in o]
+    return copy.deepcopy(o) if isinstance(o, (dict, list, set)) else o
+
+
 def _axis_error(spec: SweepSpec, src: str, e: ScenarioError, axes: dict) -> ScenarioError:
     """A run's error named where the spec sets it: the axis whose path the error's field is on (its
     line in the spec), else the field; the axis values of the run appended."""
@@ -205,8 +257,8 @@ def _axis_error(spec: SweepSpec, src: str, e: ScenarioError, axes: dict) -> Scen
         return ScenarioError(src, field, f"{e.message} (from axis values {axes})")
     section = ("grid",) if hit in spec.grid else ("zip",) if hit in spec.zip else ("random", "axes")
     try:
-        line = line_of((*section, hit), Path(src).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        line = line_of((*section, hit), read_text(Path(src), src))
+    except (ScenarioError, OSError, ValueError):
         line = None
     return ScenarioError(src, ".".join((*section, hit)), f"{e.message} (from axis values {axes})", line)
 
@@ -271,13 +323,24 @@ def _run_one(item: dict, record_dir: str | None, simulate) -> dict:
     return row
 
 
+#: the largest results table a sweep reads back to resume (Parquet or CSV), bytes
+MAX_RESULTS_BYTES = 512 * 1024 * 1024
+_RUN_ID = re.compile(r"[0-9a-f]{16}")
+
+
 class Results:
-    """The results table of a sweep: ``results.parquet`` (pyarrow) or ``results.csv``, rewritten
-    atomically after every finished batch, read back to resume."""
+    """The results table of a sweep: ``results.parquet`` (pyarrow) or ``results.csv`` in ``folder``
+    (refused if it, or the table, is a link), read back to resume. Each finished batch is merged into
+    the table under the folder's lock and the table replaced atomically: two sweeps writing one
+    folder at once keep every finished row of both."""
 
     def __init__(self, folder: Path):
-        self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
+        from quadpend.core import fsio
+
+        try:
+            self.folder = fsio.out_folder(folder, what="results folder")
+        except fsio.OutputError as e:
+            raise SweepError(str(e)) from None
         try:
             import pyarrow  # noqa: F401
             self.path = self.folder / "results.parquet"
@@ -286,18 +349,37 @@ class Results:
         self.rows: list[dict] = self._read()
 
     def _read(self) -> list[dict]:
-        if not self.path.exists():
+        """The rows of the table on disk (none if there is none); a table that cannot be read, or
+        whose rows lack a run id, is a SweepError (before any run: nothing is lost)."""
+        p = self.path
+        if p.is_symlink():
+            raise SweepError(f"the results table {p} is a symbolic link; move it away (quadpend does not read "
+                             "or write through links)")
+        if not p.exists():
             return []
+        if not p.is_file():
+            raise SweepError(f"the results table {p} is not a file; move it away to start afresh")
+        size = p.stat().st_size
+        if size > MAX_RESULTS_BYTES:
+            raise SweepError(f"the results table {p} is {size / 2**20:.0f} MB; at most {MAX_RESULTS_BYTES // 2**20} MB "
+                             "(move it away, or split the sweep)")
         try:
-            if self.path.suffix == ".parquet":
+            if p.suffix == ".parquet":
                 import pyarrow.parquet as pq
-                return pq.read_table(self.path).to_pylist()
-            import csv
-            with self.path.open() as f:
-                return [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
+                rows = pq.read_table(p).to_pylist()
+            else:
+                import csv
+                with p.open(newline="", encoding="utf-8") as f:
+                    rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
         except Exception as e:  # noqa: BLE001 - a damaged table is bad input: say so in one line
-            raise SweepError(f"cannot read the results table {self.path} ({type(e).__name__}: "
+            raise SweepError(f"cannot read the results table {p} ({type(e).__name__}: "
                              f"{' '.join(str(e).split())[:200]}); move it away to start afresh") from None
+        for i, r in enumerate(rows):
+            rid = r.get("run_id")
+            if not (isinstance(rid, str) and _RUN_ID.fullmatch(rid)):
+                raise SweepError(f"the results table {p}: row {i + 1} has {'no run_id' if rid is None else f'run_id {rid!r}'}"
+                                 " (16 hex digits, as quadpend writes); move the table away to start afresh")
+        return rows
 
     def done_ids(self, retry_errors: bool = False) -> set[str]:
         """Runs already in the table; with ``retry_errors``, not those with status ``error`` (a run
@@ -306,34 +388,42 @@ class Results:
                 and not (retry_errors and r.get("status") == "error")}
 
     def add(self, rows: list[dict]) -> None:
-        """Add finished rows (replacing an earlier row of the same run) and rewrite the file."""
-        new = {r["run_id"] for r in rows}
-        self.rows = [r for r in self.rows if r["run_id"] not in new] + list(rows)
-        self.write()
+        """Add finished rows (replacing an earlier row of the same run): under the folder's lock, the
+        table on disk (which another process may have grown) is read, merged and replaced."""
+        from quadpend.core import fsio
+
+        with fsio.locked(self.folder):
+            disk = self._read()
+            new = {r["run_id"] for r in rows}
+            known = {r["run_id"] for r in disk}
+            mine = [r for r in self.rows if r["run_id"] not in known and r["run_id"] not in new]
+            self.rows = [r for r in disk if r["run_id"] not in new] + mine + list(rows)
+            self.write()
 
     def write(self) -> None:
+        """Replace the table on disk with :attr:`rows` (atomically; take the lock around it: :meth:`add`)."""
+        from quadpend.core import fsio
+
         cols = sorted({k for r in self.rows for k in r}, key=lambda k: (not k.startswith(("run_id", "axis:")), k))
-        tmp = self.path.with_suffix(self.path.suffix + ".tmp")
-        if self.path.suffix == ".parquet":
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-            columns = {}
-            for c in cols:
-                vals = [r.get(c) for r in self.rows]
-                t = _type(vals)
-                if t == pa.string():  # mixed columns (e.g. 'dare' and 1.0) are stored as text
-                    vals = [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in vals]
-                columns[c] = pa.array(vals, type=t)
-            table = pa.table(columns)
-            pq.write_table(table, tmp)
-        else:
-            import csv
-            with tmp.open("w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=cols)
-                w.writeheader()
-                for r in self.rows:
-                    w.writerow({c: "" if r.get(c) is None else r.get(c) for c in cols})
-        tmp.replace(self.path)
+        with fsio.replacing(self.path, self.path.suffix) as tmp:
+            if self.path.suffix == ".parquet":
+                import pyarrow as pa
+                import pyarrow.parquet as pq
+                columns = {}
+                for c in cols:
+                    vals = [r.get(c) for r in self.rows]
+                    t = _type(vals)
+                    if t == pa.string():  # mixed columns (e.g. 'dare' and 1.0) are stored as text
+                        vals = [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in vals]
+                    columns[c] = pa.array(vals, type=t)
+                pq.write_table(pa.table(columns), tmp)
+            else:
+                import csv
+                with tmp.open("w", newline="", encoding="utf-8") as f:
+                    w = csv.DictWriter(f, fieldnames=cols)
+                    w.writeheader()
+                    for r in self.rows:
+                        w.writerow({c: "" if r.get(c) is None else r.get(c) for c in cols})
 
 
 def _type(vals):

@@ -110,6 +110,59 @@ def entry_of(obj) -> Entry | None:
     return next((e for e in REGISTRY.values() if e.factory is obj), None)
 
 
+def _stdlib_folders() -> tuple[str, ...]:
+    """The interpreter's standard-library folders (``sysconfig``'s stdlib and platstdlib, resolved),
+    and the installed-package folders that may sit inside them (a venv's site-packages is inside its
+    platstdlib) to tell them apart."""
+    import sysconfig
+
+    paths = sysconfig.get_paths()
+    return tuple(os.path.realpath(paths[k]) for k in ("stdlib", "platstdlib") if paths.get(k))
+
+
+def _site_folders() -> tuple[str, ...]:
+    import site
+    import sysconfig
+
+    paths = sysconfig.get_paths()
+    found = [paths.get(k) for k in ("purelib", "platlib")]
+    try:
+        found += site.getsitepackages() + [site.getusersitepackages()]
+    except AttributeError:  # (an embedded interpreter without site's helpers)
+        pass
+    return tuple(os.path.realpath(p) for p in found if p)
+
+
+def _inside(path: str, folder: str) -> bool:
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
+
+
+def _in_stdlib(top: str) -> bool:
+    """The top-level module or package ``top`` would be imported from the standard library: a
+    built-in module, or one found in the interpreter's stdlib folders (not their site-packages).
+    Decided by where the module lives, not by a list of names (``sys.stdlib_module_names`` leaves out
+    packages such as CPython's own ``test``, whose import runs a test suite). Found without importing it."""
+    if top in sys.builtin_module_names:
+        return True
+    try:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError):
+        return False
+    if spec is None:
+        return False
+    where = list(spec.submodule_search_locations or []) or ([spec.origin] if spec.origin else [])
+    if not where or spec.origin in ("built-in", "frozen"):
+        return spec.origin in ("built-in", "frozen")
+    stdlib, site_dirs = _stdlib_folders(), _site_folders()
+    for w in where:
+        real = os.path.realpath(w)
+        if any(_inside(real, s) for s in site_dirs):
+            continue
+        if any(_inside(real, d) for d in stdlib):
+            return True
+    return False
+
+
 def _in_current_folder_only(top: str) -> bool:
     """The top-level package ``top`` would be imported from the current folder, which is on the path
     only because of ``python -m``/``-c`` (not through PYTHONPATH)."""
@@ -138,7 +191,7 @@ def _import_ref(ref: str) -> Entry:
     if not (_DOTTED.match(mod_name) and _DOTTED.match(attr)):
         raise UnknownControllerError(f"controller {ref!r}: expected package.module:Name (no part starting with '_')")
     top = mod_name.split(".")[0]
-    if top in sys.stdlib_module_names:
+    if top in sys.stdlib_module_names or _in_stdlib(top):
         raise UnknownControllerError(f"controller {ref!r}: standard-library modules are not controllers")
     if mod_name not in sys.modules:
         if os.environ.get("QUADPEND_IMPORT_CONTROLLERS", "1") == "0":

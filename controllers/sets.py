@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -140,11 +141,19 @@ def remove_redundancy(H: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 # ---- caching ---------------------------------------------------------------------------------
-def cache_dir() -> Path:
-    """Where computed sets are kept (``QUADPEND_CACHE``, default ``~/.cache/quadpend``)."""
-    import os
+#: version of the cache entries' layout (a newer layout ignores older entries, which are recomputed)
+CACHE_FORMAT = 2
+#: the largest cache entry read back, bytes (a set of 10,000 inequalities over 16 states is ~4 MB)
+MAX_CACHE_ENTRY_BYTES = 32 * 2**20
+#: the most inequalities a cached set may hold (the paper's design has 148)
+MAX_CACHED_ROWS = 100_000
 
-    return Path(os.environ.get("QUADPEND_CACHE", Path.home() / ".cache" / "quadpend")) / "sets"
+
+def cache_dir() -> Path:
+    """Where computed sets are kept: ``sets/`` in :func:`quadpend.core.paths.cache_root`."""
+    from quadpend.core.paths import cache_root
+
+    return cache_root() / "sets"
 
 
 def terminal_set_for(A_K: np.ndarray, K: np.ndarray, u_max: np.ndarray, state_idx, state_bounds,
@@ -156,7 +165,7 @@ def terminal_set_for(A_K: np.ndarray, K: np.ndarray, u_max: np.ndarray, state_id
     compute = lambda: maximal_admissible_set(A_K, C, b, names)  # noqa: E731
     if not use_cache:
         return compute()
-    return cached_terminal_set(cache_dir(), cache_key(A_K, C, b), compute)
+    return cached_terminal_set(cache_dir(), cache_key(A_K, C, b), compute, n_states=A_K.shape[0])
 
 
 def cache_key(*arrays: np.ndarray, extra: dict | None = None) -> str:
@@ -169,23 +178,79 @@ def cache_key(*arrays: np.ndarray, extra: dict | None = None) -> str:
     return h.hexdigest()[:16]
 
 
-def cached_terminal_set(folder: Path, key: str, compute) -> TerminalSet:
-    """Load ``<folder>/xf-<key>.npz`` (+ ``.json`` summary) or compute and save it."""
-    folder.mkdir(parents=True, exist_ok=True)
-    npz, js = folder / f"xf-{key}.npz", folder / f"xf-{key}.json"
-    if npz.exists() and js.exists():
-        try:  # a damaged entry (half-written, edited) is recomputed, never trusted or fatal
-            with np.load(npz, allow_pickle=False) as d:
-                H, h = d["H"], d["h"]
-            s = json.loads(js.read_text())
-            return TerminalSet(H, h, s["k_star"], s["n_inequalities_before"], s["n_inequalities_after"],
-                               s["seconds"], {"cached": True, "key": key})
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
+def _digest(H: np.ndarray, h: np.ndarray) -> str:
+    """sha256 of a set's inequalities (float64, C order, shape included)."""
+    d = hashlib.sha256()
+    for a in (H, h):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        d.update(str(a.shape).encode())
+        d.update(a.tobytes())
+    return d.hexdigest()
+
+
+def read_cache_entry(path: Path, key: str, n_states: int | None = None) -> TerminalSet | None:
+    """The set in a cache entry, or None when the entry is missing or not one this version wrote
+    intact. Every byte is treated as hostile: the file's size is checked before it is read (a link
+    is not followed), then the layout, the key, the shapes and types, finiteness (h > 0: the origin
+    inside) and the content digest."""
+    from quadpend.core import fsio
+
+    try:
+        raw = fsio.read_bytes_capped(path, MAX_CACHE_ENTRY_BYTES, "X_f cache entry")
+        doc = json.loads(raw.decode("utf-8"))
+    except (OSError, ValueError, RecursionError):  # missing, a link, too big, not UTF-8 / JSON, nested too deep
+        return None
+    try:
+        if not (isinstance(doc, dict) and doc.get("format") == CACHE_FORMAT and doc.get("key") == key):
+            return None
+        Hl, hl = doc["H"], doc["h"]
+        if not (isinstance(Hl, list) and isinstance(hl, list) and 0 < len(Hl) == len(hl) <= MAX_CACHED_ROWS):
+            return None
+        n = len(Hl[0]) if isinstance(Hl[0], list) else -1
+        if n < 1 or (n_states is not None and n != n_states):
+            return None
+        if not all(isinstance(row, list) and len(row) == n for row in Hl):
+            return None
+        if not all(type(v) in (float, int) for row in Hl for v in row) or not all(type(v) in (float, int) for v in hl):
+            return None  # (bool, strings, null, nested lists: not numbers)
+        H, h = np.array(Hl, dtype=np.float64), np.array(hl, dtype=np.float64)
+        if not (np.isfinite(H).all() and np.isfinite(h).all() and (h > 0).all()):
+            return None
+        if doc.get("digest") != _digest(H, h):
+            return None
+        ints = [doc["k_star"], doc["n_inequalities_before"], doc["n_inequalities_after"]]
+        if not all(type(v) is int and v >= 0 for v in ints) or ints[2] != len(hl):
+            return None
+        seconds = doc["seconds"]
+        if type(seconds) not in (float, int) or not math.isfinite(seconds):
+            return None
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return None
+    return TerminalSet(H, h, ints[0], ints[1], ints[2], float(seconds), {"cached": True, "key": key})
+
+
+def cached_terminal_set(folder: Path, key: str, compute, n_states: int | None = None) -> TerminalSet:
+    """The set of ``<folder>/xf-<key>.json`` if it is intact (:func:`read_cache_entry`), else
+    ``compute()`` it and keep it there (atomically, never through a link). A cache that cannot be
+    written (its folder is a file, a link, read-only) costs the caching, never the set:
+    ``info["cache_error"]`` says why."""
+    from quadpend.core import fsio
+
+    entry = folder / f"xf-{key}.json"
+    xf = read_cache_entry(entry, key, n_states)
+    if xf is not None:
+        return xf
     xf = compute()
-    np.savez(npz, H=xf.H, h=xf.h)
-    js.write_text(json.dumps({**xf.summary(), "key": key}, indent=2))
     xf.info.update(cached=False, key=key)
+    doc = {"format": CACHE_FORMAT, "key": key, "k_star": int(xf.k_star),
+           "n_inequalities_before": int(xf.n_before), "n_inequalities_after": int(xf.n_after),
+           "seconds": float(xf.seconds), "digest": _digest(xf.H, xf.h),
+           "H": np.asarray(xf.H, float).tolist(), "h": np.asarray(xf.h, float).tolist()}
+    try:
+        fsio.out_folder(folder, what="X_f cache folder")
+        fsio.write_text(entry, json.dumps(doc))
+    except OSError as e:
+        xf.info["cache_error"] = str(e)
     return xf
 
 

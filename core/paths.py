@@ -46,3 +46,19 @@ def robustness_dir() -> Path:
 def model_xml() -> Path:
     """Path of the truth-plant MJCF, ``assets/quadpend.xml``."""
     return assets_dir() / "quadpend.xml"
+
+
+def cache_root() -> Path:
+    """The one folder quadpend writes outside ``--out``: computed sets (``sets/``) and matplotlib's
+    font cache (``matplotlib/``). ``$QUADPEND_CACHE``, else ``$XDG_CACHE_HOME/quadpend``, else
+    ``~/.cache/quadpend``."""
+    root = os.environ.get("QUADPEND_CACHE")
+    if root:
+        return Path(root)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "quadpend"
+
+
+def use_cache_for_matplotlib() -> None:
+    """Point matplotlib's config and font cache at ``cache_root()/matplotlib`` (unless the user set
+    ``MPLCONFIGDIR``); call before matplotlib is imported."""
+    os.environ.setdefault("MPLCONFIGDIR", str(cache_root() / "matplotlib"))

@@ -241,10 +241,13 @@ class QuadpendEnv(gym.Env):
             import rerun as rr
 
             if self._rec is None:
-                self.rerun_path.parent.mkdir(parents=True, exist_ok=True)
+                from quadpend.core import fsio
+
+                fsio.out_folder(self.rerun_path.parent, what="rerun_path's folder")
+                self._staged = fsio.Staged(self.rerun_path, ".rrd")  # in place at close(), whole
                 self._rec = rr.RecordingStream("quadpend-env", recording_id=f"{self.scenario.name}-{uuid.uuid4().hex[:8]}")
                 self._rec.set_log_time_enabled(False)
-                self._rec.save(str(self.rerun_path))
+                self._rec.save(str(self._staged.tmp))
             plant, rec = self.setup.plant, self._rec
             q = plant.data.qpos
             rec.set_time("episode", sequence=self._episodes)
@@ -265,6 +268,7 @@ class QuadpendEnv(gym.Env):
             self._rec.flush()
             self._rec.disconnect()
             self._rec = None
+            self._staged.commit()
 
     # ---- scoring ------------------------------------------------------------------------------
     def trajectory(self):

@@ -26,7 +26,7 @@ from quadpend.core.paths import scenarios_dir, sweeps_dir
 from quadpend.sim.metrics import check_expect
 from quadpend.sim.overrides import apply_overrides
 from quadpend.sim.runner import run
-from quadpend.sim.scenario import Scenario, ScenarioError, load_scenario as _load_file, scenario_from_dict
+from quadpend.sim.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario as _load_file, scenario_from_dict
 from quadpend.sim.score import score, score_trajectory
 from quadpend.sim.setup import Setup, build
 from quadpend.sim.trajectory import Trajectory
@@ -91,8 +91,9 @@ def _as_config(controller) -> ControllerConfig | dict | None:
 
 
 def _load(scenario, seed, overrides, source) -> tuple[Scenario, str]:
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-        raise TypeError(f"seed= takes a non-negative integer, got {seed!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                             or not 0 <= seed <= MAX_SEED):
+        raise TypeError(f"seed= takes an integer from 0 to 2**63 - 1, got {seed!r}")
     if overrides is not None and not isinstance(overrides, Mapping):
         raise TypeError(f"overrides= takes a mapping {{dotted path: value}}, got {type(overrides).__name__}")
     if not isinstance(scenario, (Scenario, Mapping, str, Path)):
@@ -171,20 +172,36 @@ class Result:
         defaults to the scenario's name. ``live`` (a gRPC URL): also send the finished run to a viewer
         there (``simulate(live=...)`` streams it while it runs instead); raises
         :class:`~quadpend.sim.recording.LiveError` when nothing listens there."""
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        stem = name or self.name
-        if "/" in stem or "\\" in stem or stem in ("", ".", ".."):
-            raise ValueError(f"run name {stem!r} is not a file name")
-        mpath = rpath = None
-        if metrics_file:
-            mpath = out / f"{stem}.metrics.json"
-            mpath.write_text(json.dumps(self.metrics, indent=2) + "\n")
-        if recording:
-            from quadpend.sim.recording import save_recording
+        from quadpend.core import fsio
 
-            rpath = save_recording(out / f"{stem}.rrd", self.trajectory, self.scenario_yaml(), self.metrics,
-                                   self.setup.geometry, live=live)
+        stem = name or self.name
+        problem = fsio.name_problem(stem) if isinstance(stem, str) else "a run name is a text"
+        if problem:
+            raise ValueError(f"run name {stem!r}: {problem}")
+        out = fsio.out_folder(out)
+        staged: list[fsio.Staged] = []
+        try:
+            if recording:
+                from quadpend.sim.recording import save_recording
+
+                staged.append(fsio.Staged(out / f"{stem}.rrd", ".rrd"))
+                save_recording(staged[-1].tmp, self.trajectory, self.scenario_yaml(), self.metrics,
+                               self.setup.geometry)
+            if metrics_file:
+                staged.append(fsio.Staged(out / f"{stem}.metrics.json"))
+                staged[-1].tmp.write_text(json.dumps(self.metrics, indent=2) + "\n", encoding="utf-8")
+            with fsio.locked(out):  # a second process saving the same name: each pair stays one run's
+                paths = [s.commit() for s in staged]
+        except BaseException:
+            for s in staged:
+                s.discard()
+            raise
+        rpath = paths[0] if recording else None
+        mpath = paths[-1] if metrics_file else None
+        if live:  # after the files are saved: a viewer that is not there costs no file
+            from quadpend.sim.recording import send_live
+
+            send_live(live, self.trajectory, self.scenario_yaml(), self.metrics, self.setup.geometry)
         return SavedRun(mpath, rpath)
 
     def scenario_yaml(self) -> str:

@@ -81,7 +81,25 @@ def rerun_executable() -> str:
             return str(exe)
     except ImportError:
         pass
-    found = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    return str(Path(sys.executable).parent / "rerun")  # this interpreter's own, activated or not
+
+
+#: where the Vulkan loader looks for drivers (ICD manifests) on Linux, unless told otherwise
+ICD_DIRS = ("/usr/share/vulkan/icd.d", "/usr/local/share/vulkan/icd.d", "/etc/vulkan/icd.d")
+
+
+def vulkan_drivers(dirs=None) -> list[Path]:
+    """The Vulkan driver manifests the loader would find: the files named in ``VK_DRIVER_FILES`` /
+    ``VK_ICD_FILENAMES`` when set (they replace the search), else ``*.json`` in ``dirs`` (default
+    :data:`ICD_DIRS`). Empty: the viewer cannot render headless (install mesa-vulkan-drivers)."""
+    import os
+
+    named = os.environ.get("VK_DRIVER_FILES") or os.environ.get("VK_ICD_FILENAMES")
+    if named and dirs is None:
+        return [Path(p) for p in named.split(os.pathsep) if p and Path(p).is_file()]
+    found: list[Path] = []
+    for d in (ICD_DIRS if dirs is None else dirs):
+        found += sorted(Path(d).glob("*.json")) if Path(d).is_dir() else []
     return found
 
 

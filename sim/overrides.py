@@ -7,10 +7,29 @@ import re
 from typing import Any, Mapping
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+#: a dotted path: names (a letter or _, then letters, digits, _) joined by dots, list items as [i]
+_PATH = re.compile(r"[A-Za-z_]\w{0,99}(\[\d{1,6}\])*(\.[A-Za-z_]\w{0,99}(\[\d{1,6}\])*)*")
+MAX_PATH_CHARS = 300
+
+
+def path_problem(path: Any) -> str | None:
+    """Why ``path`` is not a dotted path (None: it is one)."""
+    if not isinstance(path, str):
+        return f"a dotted path is a text, got {type(path).__name__}"
+    if len(path) > MAX_PATH_CHARS:
+        return f"a dotted path of {len(path)} characters; at most {MAX_PATH_CHARS}"
+    if not _PATH.fullmatch(path):
+        return (f"{path!r} is not a dotted path such as controller.horizon or disturbances[0].force_N.x "
+                "(names of letters, digits and _, joined by dots; list items as [i])")
+    return None
 
 
 def parse_path(path: str) -> list[str | int]:
-    """``disturbances[0].force_N.x`` -> ``["disturbances", 0, "force_N", "x"]``."""
+    """``disturbances[0].force_N.x`` -> ``["disturbances", 0, "force_N", "x"]`` (KeyError for
+    anything that is not a dotted path)."""
+    problem = path_problem(path)
+    if problem:
+        raise KeyError(problem)
     return [int(idx) if idx else name for name, idx in _PART.findall(path)]
 
 

@@ -435,11 +435,10 @@ def _stream(name: str, scenario_yaml: str):
 
 def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
                    geometry: Mapping[str, float], live: str | None = None) -> Path:
-    """Write ``path`` (.rrd, with the run's default blueprint). ``live`` (a gRPC URL) also sends the
-    finished run there (checked first: :class:`LiveError` when nothing listens); to stream a run
-    while it is simulated use :class:`LiveStream`."""
+    """Write ``path`` (.rrd, with the run's default blueprint) as it is named: callers that write into
+    a user's folder stage it (:class:`quadpend.core.fsio.Staged`). ``live`` (a gRPC URL) also sends the
+    finished run there (:func:`send_live`)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     rec = _stream(tr.name, scenario_yaml)
     try:
         rec.save(str(path), default_blueprint=blueprint(Layout.of(tr, geometry)))
@@ -448,10 +447,17 @@ def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics
         rec.flush()
         rec.disconnect()
     if live:
-        error = LiveStream(live, tr.name, geometry, scenario_yaml=scenario_yaml).finish(tr, scenario_yaml, metrics)
-        if error:
-            raise LiveError(error)
+        send_live(live, tr, scenario_yaml, metrics, geometry)
     return path
+
+
+def send_live(live: str, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
+              geometry: Mapping[str, float]) -> None:
+    """Send a finished run to the viewer at ``live`` (checked first: :class:`LiveError` when nothing
+    answers there)."""
+    error = LiveStream(live, tr.name, geometry, scenario_yaml=scenario_yaml).finish(tr, scenario_yaml, metrics)
+    if error:
+        raise LiveError(error)
 
 
 # ---- live ---------------------------------------------------------------------------------------

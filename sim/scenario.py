@@ -17,6 +17,7 @@ from pydantic import Field, NonNegativeInt, PositiveFloat, ValidationError, fiel
 from quadpend.controllers import registry
 from quadpend.controllers.config import ControllerConfig
 from quadpend.core import yamlio
+from quadpend.core.fsio import name_problem
 from quadpend.core.layout import STATES
 from quadpend.core.schedule import Schedule
 from quadpend.core.schema import Strict as _Strict
@@ -25,6 +26,10 @@ from quadpend.plant.disturbances import DisturbanceSpec
 from quadpend.plant.faults import FaultSpec
 from quadpend.plant.references import Reference
 from quadpend.plant.sensors import SensorSuite
+
+
+#: the largest seed (results tables store seeds as 64-bit integers)
+MAX_SEED = 2**63 - 1
 
 
 class ScenarioError(ValueError):
@@ -246,7 +251,8 @@ ExpectValue = Union[Bound, str, bool]
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
-    seed: NonNegativeInt = Field(0, strict=True, description="one numpy Generator; sensors and each disturbance get child streams")
+    seed: int = Field(0, strict=True, ge=0, le=MAX_SEED,
+                      description="one numpy Generator; sensors and each disturbance get child streams (0 .. 2**63 - 1)")
     model: ModelSection = ModelSection()
     timing: Timing = Timing()
     x0: dict[str, float] = Field(default_factory=dict, description="initial 16-state by name")
@@ -266,9 +272,9 @@ class Scenario(_Strict):
     @field_validator("name")
     @classmethod
     def _file_name(cls, v):
-        if len(v) > 100 or v in (".", "..") or any(c in v for c in '/\\\0') or v.strip() != v:
-            raise ValueError("name is used as a file name: at most 100 characters, no path separators, "
-                             "not '.' or '..', no leading or trailing spaces")
+        problem = name_problem(v) if v else None
+        if problem:
+            raise ValueError(problem)
         return v
 
     @field_validator("x0", "constraints")
@@ -422,8 +428,8 @@ def with_line(e: ScenarioError) -> ScenarioError:
     if e.line is not None or not e.field:
         return e
     try:
-        text = Path(e.source).read_text(encoding="utf-8")
-    except (OSError, ValueError):
+        text = read_text(Path(e.source), e.source)
+    except (ScenarioError, OSError, ValueError):
         return e
     line = line_of(_parse_field(e.field), text)
     return ScenarioError(e.source, e.field, e.message, line) if line else e
@@ -453,20 +459,38 @@ def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None =
     """Validate a mapping into a :class:`Scenario`; errors become one-line :class:`ScenarioError`."""
     scn = validate_mapping(Scenario, data, source, text)
     if not scn.name:
-        scn = scn.model_copy(update={"name": Path(source).stem if source != "<scenario>" else "scenario"})
+        stem = Path(source).stem if source != "<scenario>" else "scenario"
+        problem = name_problem(stem)
+        if problem:
+            raise ScenarioError(source, "name", f"the file's name {stem!r} cannot name the run ({problem}); "
+                                "give the scenario a name:", line_of(("name",), text))
+        scn = scn.model_copy(update={"name": stem})
     return scn
 
 
 def read_text(p: Path, src: str) -> str:
-    """The text of a scenario or sweep file; unreadable or non-UTF-8 files are a :class:`ScenarioError`."""
+    """The text of a scenario or sweep file (a regular file of at most ``yamlio.MAX_FILE_BYTES``, UTF-8);
+    anything else is a :class:`ScenarioError`."""
+    from quadpend.core import fsio
+
     try:
-        return p.read_text(encoding="utf-8")
+        raw = fsio.read_bytes_capped(p, yamlio.MAX_FILE_BYTES, "scenario file", follow_links=True)
     except FileNotFoundError:
         raise ScenarioError(src, "", "file not found") from None
+    except fsio.OutputError as e:
+        why = str(e).split(": ", 1)[-1]
+        if "bytes" in why:
+            why = f"{why} (a scenario or spec is a few kB)"
+        raise ScenarioError(src, "", why) from None
+    except IsADirectoryError:
+        raise ScenarioError(src, "", "a folder, not a file") from None
+    except OSError as e:
+        raise ScenarioError(src, "", f"cannot read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise ScenarioError(src, "", f"not UTF-8 text (byte {e.start})") from None
-    except OSError as e:
-        raise ScenarioError(src, "", f"cannot read: {e.strerror}") from None
+    return text.removeprefix("\ufeff")  # a byte-order mark is not part of the YAML
 
 
 def read_yaml(path: str | Path) -> tuple[Any, str]:
@@ -480,6 +504,8 @@ def read_yaml(path: str | Path) -> tuple[Any, str]:
         mark = getattr(e, "problem_mark", None)
         raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}",
                             mark.line + 1 if mark else None) from None
+    except (ValueError, OverflowError) as e:  # PyYAML's own conversions, e.g. an integer of over 4300 digits
+        raise ScenarioError(src, "", f"invalid YAML value: {str(e)[:200]}") from None
     return (data if data is not None else {}), text
 
 

@@ -3,6 +3,7 @@ sensors, disturbances, reference, controller); errors name the field that cannot
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,14 +82,22 @@ def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray
 
 def scenario_params(scn: Scenario, source: str = "<scenario>") -> QuadParams:
     """The plant parameters of a scenario (preset, overrides, physics step); errors name the field."""
+    key = (scn.model.preset, tuple(sorted(scn.model.overrides.items())), scn.timing.physics_dt_s)
     try:
-        params = make_params(scn.model.preset, **scn.model.overrides)
-        if scn.timing.physics_dt_s:
-            params = params.replace(timestep_s=scn.timing.physics_dt_s)
+        return _params_of(key)
     except (ParameterError, TypeError) as e:
         named = [k for k in scn.model.overrides if str(e).startswith(k)]
         field = "model.preset" if "preset" in str(e) else (f"model.overrides.{named[0]}" if named else "model.overrides")
         raise ScenarioError(source, field, str(e)) from None
+
+
+@functools.lru_cache(maxsize=256)
+def _params_of(key: tuple) -> QuadParams:
+    """The parameters of (preset, overrides, physics step): a sweep's runs share a few (QuadParams is frozen)."""
+    preset, overrides, physics_dt_s = key
+    params = make_params(preset, **dict(overrides))
+    if physics_dt_s:
+        params = params.replace(timestep_s=physics_dt_s)
     return params
 
 

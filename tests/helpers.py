@@ -13,6 +13,14 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 
 
+def rerun_exe() -> str:
+    """The ``rerun`` CLI of this interpreter's environment (found whether or not the venv is activated:
+    never through PATH)."""
+    exe = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    assert exe.exists(), f"rerun-sdk's CLI is not installed beside {sys.executable}"
+    return str(exe)
+
+
 def write_yaml(tmp_path: Path, data: dict | str, name: str = "scn.yaml") -> Path:
     p = tmp_path / name
     p.write_text(data if isinstance(data, str) else yaml.safe_dump(data, sort_keys=False))

@@ -200,8 +200,34 @@ def test_summary_has_a_legend_and_check_only_with_check(tmp_path, capsys):
 SCREENSHOT = REPO / "scripts" / "screenshot.py"
 
 
-def _lavapipe() -> bool:
-    return any(Path(d).glob("lvp_icd*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
+def _screenshot_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("screenshot", SCREENSHOT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _vulkan_driver() -> bool:
+    return bool(_screenshot_module().vulkan_drivers())
+
+
+def test_vulkan_driver_detection_finds_nothing_in_empty_folders_and_a_driver_where_one_is(tmp_path, monkeypatch):
+    """The skip check of the render test is real: empty (or missing) folders hold no driver, a
+    manifest is found, and the loader's own variables replace the search (as the loader does)."""
+    mod = _screenshot_module()
+    monkeypatch.delenv("VK_DRIVER_FILES", raising=False)
+    monkeypatch.delenv("VK_ICD_FILENAMES", raising=False)
+    (tmp_path / "empty").mkdir()
+    assert mod.vulkan_drivers([tmp_path / "empty", tmp_path / "missing"]) == []
+    (tmp_path / "icd").mkdir()
+    (tmp_path / "icd" / "lvp_icd.x86_64.json").write_text("{}")
+    assert mod.vulkan_drivers([tmp_path / "empty", tmp_path / "icd"]) == [tmp_path / "icd" / "lvp_icd.x86_64.json"]
+    monkeypatch.setenv("VK_ICD_FILENAMES", "/nonexistent.json")
+    assert mod.vulkan_drivers() == []
+    monkeypatch.setenv("VK_ICD_FILENAMES", str(tmp_path / "icd" / "lvp_icd.x86_64.json"))
+    assert mod.vulkan_drivers() == [tmp_path / "icd" / "lvp_icd.x86_64.json"]
 
 
 def test_screenshot_says_clearly_when_the_viewer_cannot_render(tmp_path):
@@ -219,7 +245,7 @@ def test_screenshot_says_clearly_when_the_viewer_cannot_render(tmp_path):
     assert missing.returncode == 2 and "no such recording" in missing.stderr
 
 
-@pytest.mark.skipif(not _lavapipe(), reason="needs a Vulkan driver (the system package mesa-vulkan-drivers)")
+@pytest.mark.skipif(not _vulkan_driver(), reason="needs a Vulkan driver (the system package mesa-vulkan-drivers)")
 def test_screenshot_renders_a_recording_with_its_plots_drawn(tmp_path):
     import importlib.util
 

@@ -233,12 +233,13 @@ def test_overriding_the_controller_type_starts_its_section_afresh():
 
 
 def test_sweep_error_rows_can_be_retried_on_resume(tmp_path):
+    a, b = "a" * 16, "b" * 16  # run ids: 16 hex digits, as a sweep writes them
     res = Results(tmp_path)
-    res.add([{"run_id": "a", "status": "error", "message": "cannot import"}, {"run_id": "b", "status": "fell"}])
+    res.add([{"run_id": a, "status": "error", "message": "cannot import"}, {"run_id": b, "status": "fell"}])
     again = Results(tmp_path)
-    assert again.done_ids() == {"a", "b"} and again.done_ids(retry_errors=True) == {"b"}
-    again.add([{"run_id": "a", "status": "ok"}])
-    assert sorted((r["run_id"], r["status"]) for r in Results(tmp_path).rows) == [("a", "ok"), ("b", "fell")]
+    assert again.done_ids() == {a, b} and again.done_ids(retry_errors=True) == {b}
+    again.add([{"run_id": a, "status": "ok"}])
+    assert sorted((r["run_id"], r["status"]) for r in Results(tmp_path).rows) == [(a, "ok"), (b, "fell")]
 
 
 def test_shipped_names_cannot_be_taken_whatever_the_import_order():

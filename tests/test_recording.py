@@ -1,7 +1,6 @@
 """Rerun recordings, read back with Rerun's own chunk API (no stand-ins)."""
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +10,7 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from helpers import cli, write_yaml
+from helpers import cli, rerun_exe, write_yaml
 from quadpend.core.layout import STATES
 
 # one xdist worker runs this module's tests (`--dist loadgroup`), so the `recorded` fixture (a CLI run)
@@ -77,8 +76,7 @@ def test_recorded_values_are_the_run(recorded):
 
 
 def test_recording_verifies_with_the_rerun_cli(recorded):
-    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
-    r = subprocess.run([exe, "rrd", "verify", str(recorded[0])], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([rerun_exe(), "rrd", "verify", str(recorded[0])], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
 
 
@@ -264,6 +262,6 @@ def test_each_distinct_run_has_its_own_recording_id_and_a_repeat_the_same(tmp_pa
         ids.append(RrdReader(str(saved.rrd_path)).recordings()[0].recording_id)
     assert ids[0] != ids[1] and ids[0] == ids[2] and all(i.startswith("ids-") for i in ids)
     out = tmp_path / "merged.rrd"
-    subprocess.run([shutil.which("rerun"), "rrd", "merge", str(tmp_path / "0" / "ids.rrd"), str(tmp_path / "1" / "ids.rrd"),
+    subprocess.run([rerun_exe(), "rrd", "merge", str(tmp_path / "0" / "ids.rrd"), str(tmp_path / "1" / "ids.rrd"),
                     "-o", str(out)], check=True, capture_output=True)
     assert len(RrdReader(str(out)).recordings()) == 2  # two runs stay two recordings

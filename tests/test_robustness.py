@@ -188,8 +188,8 @@ def test_png_is_a_real_png(serial):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and 10_000 < len(data) < 2_000_000
     width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     assert 500 <= width <= 4000 and 200 <= height <= 3000
-    assert sorted(p.name for p in folder.iterdir()) == ["results.parquet", "scorecard.md", "scorecard.parquet",
-                                                         "scorecard.png"]
+    assert sorted(p.name for p in folder.iterdir()) == [".quadpend.lock", "results.parquet", "scorecard.md",
+                                                         "scorecard.parquet", "scorecard.png"]
 
 
 def test_resume_skips_finished_runs(serial, capsys):
