@@ -129,6 +129,8 @@ def _live_url(args) -> str | None:
     listener must accept, or this is bad input (exit 2) before anything runs."""
     from quadpend.sim.recording import DEFAULT_LIVE_URL, LiveError, check_listener
 
+    if args.connect is not None and not args.connect.strip():
+        raise UsageError("--connect needs a URL (rerun+http://HOST:PORT/proxy); --live streams to the local viewer")
     url = args.connect or (DEFAULT_LIVE_URL if args.live else None)
     if args.realtime and not url:
         raise UsageError("--realtime paces a live stream: add --live (local viewer) or --connect URL")
@@ -166,9 +168,13 @@ def cmd_run(args) -> int:
         except LiveError as e:  # the viewer went away between two runs
             raise UsageError(f"--live: {e}") from None
         rows.append(row)
+        m = row["metrics"]
+        if m["status"] != "ok":  # why, on the terminal (also in the metrics' message)
+            print(f"{row['name']}: status {m['status']} at t = {m['sim_time_s']:g} s: {m.get('message') or '(no message)'}",
+                  file=sys.stderr)
         if not args.quiet:
             written = ", ".join(str(x) for x in (row["rrd_path"], row["metrics_path"]) if x)
-            print(f"{row['name']}: {row['metrics']['status']} -> {written}")
+            print(f"{row['name']}: {m['status']} -> {written}")
             for f in row["failures"]:
                 print(f"  expect failed: {f}")
         if row["interrupted"]:
@@ -179,7 +185,7 @@ def cmd_run(args) -> int:
         return code
     errors = [r["name"] for r in rows if r["metrics"]["status"] == "error"]
     if errors:  # a run that crashed (its controller or a model raised) is no result, whatever --check says
-        print(f"status error (data saved): {', '.join(errors)}", file=sys.stderr)
+        print(f"status error (data saved, see the lines above): {', '.join(errors)}", file=sys.stderr)
         return 1
     if args.check and any(r["failures"] for r in rows):
         return 1
@@ -264,6 +270,9 @@ def cmd_analyze_xn(args) -> int:
     for n in names:
         if n not in STATES:
             raise UsageError(f"--slice: unknown state {n!r}; known: {', '.join(STATES.names)}")
+    if names[0] == names[1]:
+        raise UsageError(f"--slice needs two different states, got {args.slice!r}")
+    out = _check_writable(args.out)
     design = _design(scn, setup)
     try:
         xf = design.terminal_set()
@@ -277,7 +286,7 @@ def cmd_analyze_xn(args) -> int:
                                progress=lambda k, n: bar.update(1))
     from quadpend.core import fsio
 
-    out = fsio.out_folder(args.out)
+    out = fsio.out_folder(out)
     stem = out / f"{scn.name}.xn_{names[0]}_{names[1]}"
     if args.basin:
         from quadpend.apps.sweep import SweepError
@@ -361,6 +370,7 @@ def cmd_robustness(args) -> int:
 def cmd_report(args) -> int:
     from quadpend.apps.report import build_report
 
+    _check_writable(args.out)
     rep = build_report(args.out, quick=args.quick, progress=None if args.quiet else print)
     print(f"wrote {len(rep.figures)} figures, {len(rep.claims)} claims and {len(rep.runs)} recordings to {args.out}/ "
           f"(report.md)")
@@ -409,8 +419,17 @@ def _seed(text: str) -> int:
     return value
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``quadpend run: error: ... (see quadpend run --help)``, exit 2
+    (argparse's own prints the whole usage block first)."""
+
+    def error(self, message: str):
+        message = " ".join(str(message).split())
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
+    ap = ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run scenarios: write <name>.rrd and <name>.metrics.json, print a summary")
     r.add_argument("scenarios", nargs="*", metavar="SCENARIO",
@@ -459,24 +478,41 @@ def parser() -> argparse.ArgumentParser:
     xn = asub.add_parser("xn", help="a 2-D slice of X_N (Algorithm 2): grid, exact polygon, MuJoCo basin")
     xn.add_argument("scenario")
     xn.add_argument("--slice", required=True, help="two state names, e.g. r,rdot")
-    xn.add_argument("--grid", type=int, default=50)
+    xn.add_argument("--grid", type=_grid, default=50, help=f"points per axis, 2 to {MAX_GRID} (default 50)")
     xn.add_argument("--exact", action="store_true", help="also the exact slice (LP support points, 64 directions)")
     xn.add_argument("--basin", action="store_true", help="also run the closed loop on MuJoCo from every grid point")
     xn.add_argument("--out", default="runs")
     xn.add_argument("--scheduler", default=None, help="basin runs on an existing dask cluster")
-    xn.add_argument("--workers", type=int, default=None, help="basin: local workers (default: one per core; 0: serial)")
+    xn.add_argument("--workers", type=_non_negative, default=None, help="basin: local workers (default: one per core; 0: serial)")
     xn.set_defaults(func=cmd_analyze_xn)
     return ap
+
+
+#: the most local worker processes (--workers)
+MAX_WORKERS = 256
+#: the largest X_N grid per axis (--grid): MAX_GRID**2 QPs (and, with --basin, MuJoCo runs)
+MAX_GRID = 200
+
+
+def _grid(v: str) -> int:
+    """An argparse type: grid points per axis, 2 .. MAX_GRID."""
+    try:
+        n = int(v) if len(v) <= 10 else -1
+    except ValueError:
+        n = -1
+    if not 2 <= n <= MAX_GRID:
+        raise argparse.ArgumentTypeError(f"{v[:20]!r}: points per axis, a whole number from 2 to {MAX_GRID}")
+    return n
 
 
 def _non_negative(v: str) -> int:
     """An argparse type: a whole number >= 0."""
     try:
-        n = int(v)
+        n = int(v) if len(v) <= 10 else -1
     except ValueError:
         n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{v!r} is not a number of workers (0: serial, 1, 2, ...)")
+    if not 0 <= n <= MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"{v[:20]!r} is not a number of workers (0: serial, 1, 2, ... {MAX_WORKERS})")
     return n
 
 

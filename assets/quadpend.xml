@@ -70,5 +70,11 @@
        tests at every physics step (a rollout returns it per step in C). -->
   <sensor>
     <framezaxis name="pendulum_axis_W" objtype="body" objname="pendulum"/>
+    <!-- The force each thrust actuator applies (after the motor lag and MuJoCo's ctrlrange clamp, before
+         the gear, i.e. before a rotor fault's gain): what the trajectory's thrust_N is made from. -->
+    <actuatorfrc name="thrust_1_force" actuator="thrust_1"/>
+    <actuatorfrc name="thrust_2_force" actuator="thrust_2"/>
+    <actuatorfrc name="thrust_3_force" actuator="thrust_3"/>
+    <actuatorfrc name="thrust_4_force" actuator="thrust_4"/>
   </sensor>
 </mujoco>

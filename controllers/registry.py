@@ -74,7 +74,7 @@ def register(name: str | None = None, *, config: type[ControllerConfig]):
     ``"<module>:<qualname>"``) with its ``config`` schema (a :class:`ControllerConfig` subclass)."""
     if not (isinstance(config, type) and issubclass(config, ControllerConfig)):
         raise TypeError(f"config must be a quadpend ControllerConfig subclass, got {config!r}")
-    if name is not None and not (isinstance(name, str) and len(name) <= 100 and _NAME.match(name)):
+    if name is not None and not (isinstance(name, str) and len(name) <= 100 and _NAME.fullmatch(name)):
         raise ValueError(f"controller name {name!r}: letters, digits, '_', '.', '-', starting with a letter "
                          "(':' is for package.module:Class references)")
     _load_builtins()  # a shipped name is taken whatever the import order
@@ -188,7 +188,7 @@ def _in_current_folder_only(top: str) -> bool:
 def _import_ref(ref: str) -> Entry:
     """``package.module:Name`` -> the entry registered for that object (importing the module)."""
     mod_name, _, attr = ref.partition(":")
-    if not (_DOTTED.match(mod_name) and _DOTTED.match(attr)):
+    if not (_DOTTED.fullmatch(mod_name) and _DOTTED.fullmatch(attr)):
         raise UnknownControllerError(f"controller {ref!r}: expected package.module:Name (no part starting with '_')")
     top = mod_name.split(".")[0]
     if top in sys.stdlib_module_names or _in_stdlib(top):

@@ -263,11 +263,11 @@ def name_problem(name: str) -> str | None:
         return f"a name is used as a file name: at most {MAX_NAME_CHARS} characters, got {len(name)}"
     if "/" in name or "\\" in name:
         return "a name is used as a file name: no path separators (/ or \\)"
-    if name.startswith(".") or name != name.strip():
-        return "a name is used as a file name: no leading '.', no leading or trailing spaces"
     bad = next((c for c in name if unicodedata.category(c)[0] == "C"), None)
     if bad is not None:
         return f"a name is used as a file name: no control or unprintable characters (found {bad!r})"
+    if name.startswith(".") or name != name.strip():
+        return "a name is used as a file name: no leading '.', no leading or trailing spaces"
     return None
 
 

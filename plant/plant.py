@@ -69,6 +69,12 @@ class Plant:
             raise RuntimeError("set_thrust_gain needs Plant(..., private_model=True): the compiled model is shared")
         self.model.actuator_gear[self._act] = self._gear0 * np.asarray(gain, float)[:, None]
 
+    @property
+    def thrust_gain(self) -> np.ndarray:
+        """Thrust made per newton of actuator force (4,), rotors 1..4: the plant's own gains times a
+        rotor fault's (:meth:`set_thrust_gain`); a fresh array."""
+        return self.model.actuator_gear[self._act, 2].copy()
+
     def thrust_now_N(self) -> np.ndarray | None:
         """The thrust each rotor makes now (4,) N, rotors 1..4: its motor state times its current gain
         (after :meth:`set_thrust_gain`); None without motor lag, where it is the command times the gain."""

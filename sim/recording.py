@@ -12,7 +12,10 @@ Entity tree::
     states/<name>/ref          the reference of x, y, z, alpha, control rate
     states/<name>/<label>      a declared ``state`` diagnostic (e.g. ``target``), control rate
     meas/<channel>             measurements, control rate
-    inputs/command, inputs/applied, inputs/bounds   rotor-thrust deviations, N
+    inputs/command, inputs/applied, inputs/bounds   rotor-thrust deviations, N (command; after latency and
+                               the band, control rate)
+    inputs/made                the deviation each rotor makes (after motor lag and faults: MuJoCo's
+                               actuator force), record rate, N
     disturbance/force, disturbance/torque           world frame, N and N*m
     controller/compute_ms, controller/<diagnostic>  per control step
     meta/scenario, meta/metrics, events             text (static), event log (fault onsets, QP notes, end)
@@ -394,6 +397,9 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
                  list(INPUT_COLORS), [2.0] * INPUTS.size, step=True)
         _scalars(rec, rr, "inputs/applied", tc, tr.u_applied_N, [f"{n} applied" for n in INPUTS.names],
                  [_shade(c, 0.35) for c in INPUT_COLORS], [1.2] * INPUTS.size, step=True)
+        if tr.thrust_N.shape[0] == tr.t_s.shape[0] and np.isfinite(tr.hover_thrust_N):
+            _scalars(rec, rr, "inputs/made", t, tr.thrust_N[every] - tr.hover_thrust_N,
+                     [f"{n} made" for n in INPUTS.names], [_shade(c, 0.6) for c in INPUT_COLORS], [1.0] * INPUTS.size)
         _scalars(rec, rr, "inputs/bounds", tc, np.column_stack([np.full(tc.size, tr.u_lower_N[0]), np.full(tc.size, tr.u_upper_N[0])]),
                  ["thrust min", "thrust max"], [[140, 140, 140]] * 2, [1.0, 1.0])
         _scalars(rec, rr, "controller/compute_ms", tc, tr.compute_s * 1e3, ["compute (ms)"], [[150, 150, 150]], [1.0])
@@ -466,7 +472,7 @@ class LiveError(ConnectionError):
     """Nothing listens at the live URL, or the URL is not a Rerun gRPC URL (one line)."""
 
 
-def check_listener(url: str, timeout_s: float = 1.0) -> None:
+def check_listener(url: str, timeout_s: float = 3.0) -> None:
     """Raise :class:`LiveError` unless a TCP listener accepts at ``url``
     (``rerun+http://HOST:PORT/proxy``); takes at most ``timeout_s``."""
     u = urlparse(url)
@@ -477,11 +483,63 @@ def check_listener(url: str, timeout_s: float = 1.0) -> None:
     except ValueError:
         raise LiveError(f"{url!r}: bad port") from None
     try:
-        with socket.create_connection((u.hostname, port), timeout=timeout_s):
-            pass
+        sock = socket.create_connection((u.hostname, port), timeout=timeout_s)
     except OSError as e:
         raise LiveError(f"no Rerun viewer or server listens at {url} ({e.strerror or e}); start one with "
                         f"`rerun` (viewer) or `rerun --serve-grpc` (headless)") from None
+    try:  # a gRPC server speaks HTTP/2: it answers the client preface with a SETTINGS frame at once
+        if u.scheme == "rerun+https":
+            import ssl
+
+            ctx = ssl.create_default_context()
+            ctx.set_alpn_protocols(["h2"])
+            sock = ctx.wrap_socket(sock, server_hostname=u.hostname)
+        sock.settimeout(timeout_s)
+        sock.sendall(HTTP2_PREFACE + HTTP2_EMPTY_SETTINGS)
+        head = b""
+        deadline = time.monotonic() + timeout_s
+        while len(head) < 9 and time.monotonic() < deadline:
+            chunk = sock.recv(9 - len(head))
+            if not chunk:
+                break
+            head += chunk
+    except (OSError, ValueError) as e:
+        raise LiveError(f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
+                        f"({getattr(e, 'strerror', None) or e or 'timed out'}) within {timeout_s:g} s") from None
+    finally:
+        sock.close()
+    if len(head) < 9 or head[3] != 0x4:
+        raise LiveError(f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
+                        f"(no HTTP/2 reply within {timeout_s:g} s); start a viewer with `rerun`")
+
+
+#: the HTTP/2 client connection preface and an empty SETTINGS frame (RFC 9113 sections 3.4, 6.5)
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+HTTP2_EMPTY_SETTINGS = bytes([0, 0, 0, 0x4, 0, 0, 0, 0, 0])
+#: how long connecting a live stream may take before it counts as nothing answering, s
+CONNECT_TIMEOUT_S = 10.0
+
+
+def _connect(rec, url: str, default_blueprint, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """``rec.connect_grpc`` with a deadline (it blocks for good on a server that stops answering
+    after the handshake); :class:`LiveError` past it."""
+    import threading
+
+    done, failure = threading.Event(), []
+
+    def connect():
+        try:
+            rec.connect_grpc(url, default_blueprint=default_blueprint)
+        except BaseException as e:  # noqa: BLE001 - reported in the caller's thread
+            failure.append(e)
+        finally:
+            done.set()
+
+    threading.Thread(target=connect, name="quadpend-live-connect", daemon=True).start()
+    if not done.wait(timeout_s):
+        raise LiveError(f"{url}: connecting to the viewer took over {timeout_s:g} s; is it answering?")
+    if failure:
+        raise LiveError(f"{url}: cannot stream there ({type(failure[0]).__name__}: {failure[0]})")
 
 
 class LiveStream:
@@ -501,7 +559,7 @@ class LiveStream:
         check_listener(url)
         self.url, self.geometry, self.setup, self.realtime, self.flush_s = url, dict(geometry), setup, realtime, flush_s
         self.rec = _stream(name, scenario_yaml)
-        self.rec.connect_grpc(url, default_blueprint=blueprint(layout))
+        _connect(self.rec, url, blueprint(layout))
         log_scene(self.rec, geometry)
         self._rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         self._trail: list[np.ndarray] = []

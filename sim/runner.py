@@ -65,6 +65,11 @@ class Episode:
         # state n's tilt, for the fall check at every step
         self._sensors = np.empty((T, plant.model.nsensordata))
         self._cos_tilt_col = int(plant.model.sensor("pendulum_axis_W").adr[0]) + 2
+        # the force each thrust actuator applied over a step (MuJoCo's, after lag and clamp, before the gear)
+        self._force_cols = np.array([int(plant.model.sensor(f"{a}_force").adr[0]) for a in
+                                     (plant.model.actuator(int(i)).name for i in plant._act)])
+        # thrust made per newton of actuator force at every physics step (only a rotor fault changes it)
+        self._gain = np.empty((T, INPUTS.size)) if setup.faults.actuator else None
         self.force, self.torque = np.zeros((T, 3)), np.zeros((T, 3))
         self.Y, self.valid = np.full((self.K, ny), np.nan), np.zeros((self.K, ny), bool)
         self.x_ref, self.x_hat = np.full((self.K, nx), np.nan), np.full((self.K, nx), np.nan)
@@ -237,6 +242,7 @@ class Episode:
             plant.set_thrust_gain(gain)
             plant.set_thrust(ctrl)
             fault_change = faults.next_change(n0)
+            gain_now, gains = plant.thrust_gain, self._gain
         else:
             self.thrust[k] = thrust * self.rotor_gain
             plant.set_thrust(thrust)
@@ -254,9 +260,12 @@ class Episode:
                 plant.set_thrust(ctrl)
                 plant.set_thrust_gain(gain)
                 fault_change = faults.next_change(n)
+                gain_now = plant.thrust_gain
             stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
             if disturbed:
                 force[n:stop], torque[n:stop] = F, Tq
+            if faulty:
+                gains[n:stop] = gain_now
             bad = self._advance(n, stop)
             if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
                 self._F, self._Tq, self._change = F, Tq, change
@@ -346,6 +355,22 @@ class Episode:
                 return i
         return None
 
+    def _thrust_made(self, n_rec: int) -> np.ndarray:
+        """(n_rec, 4) the thrust each rotor made over the physics step from each sample to the next, N:
+        MuJoCo's actuator force then (after the motor lag and the rotors' range) times the rotor's gain
+        (its own and a fault's); the last sample, which no step follows, holds the one before (a run
+        of no step: the thrust it started with)."""
+        plant = self.setup.plant
+        out = np.empty((n_rec, self.nu))
+        gain = self._gain[: n_rec - 1] if self._gain is not None else plant.thrust_gain
+        out[: n_rec - 1] = self._sensors[1:n_rec][:, self._force_cols] * gain
+        if n_rec > 1:
+            out[-1] = out[-2]
+        else:
+            lo, hi = plant.model.actuator_ctrlrange[plant._act].T
+            out[0] = np.clip(self.hover + self.setup.u_initial_N, lo, hi) * plant.thrust_gain
+        return out
+
     def trajectory(self) -> Trajectory:
         """The arrays of what was simulated so far (physics steps ``0..n_rec-1``, control steps ``0..k-1``)."""
         setup, plant, scn = self.setup, self.setup.plant, self.setup.scenario
@@ -364,7 +389,8 @@ class Episode:
             t_s=np.arange(n_rec) * plant.dt_s, x_true=states_from_mujoco(plant.map, qpos, qvel), qpos=qpos,
             qvel=qvel, force_W=self.force[:n_rec], torque_W=self.torque[:n_rec], tc_s=np.arange(k_done) * dt_ctrl,
             meas_names=setup.sensors.names, y=self.Y[sl], valid=self.valid[sl], x_ref=self.x_ref[sl],
-            x_hat=self.x_hat[sl], u_cmd_N=self.u_cmd[sl], u_applied_N=self.u_app[sl], thrust_N=self.thrust[sl],
+            x_hat=self.x_hat[sl], u_cmd_N=self.u_cmd[sl], u_applied_N=self.u_app[sl], thrust_cmd_N=self.thrust[sl],
+            thrust_N=self._thrust_made(n_rec), hover_thrust_N=float(self.hover),
             compute_s=self.compute[sl], info=info, diagnostics=declared_diagnostics(setup.controller),
             coordinates={"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP},
             events=[e for e in setup.faults.events if e.t_s < (n_rec - 1) * plant.dt_s - 1e-12],  # those that acted

@@ -28,6 +28,8 @@ from quadpend.plant.references import Reference
 from quadpend.plant.sensors import SensorSuite
 
 
+#: the most disturbances, and the most faults, one scenario may hold
+MAX_COMPONENTS = 64
 #: the largest seed (results tables store seeds as 64-bit integers)
 MAX_SEED = 2**63 - 1
 
@@ -261,8 +263,10 @@ class Scenario(_Strict):
     actuators: Actuators = Actuators()
     constraints: dict[str, float] = Field(default_factory=dict, description="|x_i| <= bound, by state name")
     sensors: Sensors = Sensors()
-    disturbances: list[DisturbanceSpec] = Field(default_factory=list)
-    faults: list[FaultSpec] = Field(default_factory=list, description="rotor, sensor and timing faults from a time on")
+    disturbances: list[DisturbanceSpec] = Field(default_factory=list, max_length=MAX_COMPONENTS,
+                                                 description=f"at most {MAX_COMPONENTS} (each acts at every physics step)")
+    faults: list[FaultSpec] = Field(default_factory=list, max_length=MAX_COMPONENTS,
+                                    description=f"rotor, sensor and timing faults from a time on (at most {MAX_COMPONENTS})")
     references: References = References()
     recording: Recording = Recording()
     termination: Termination = Termination()
@@ -333,9 +337,9 @@ class Scenario(_Strict):
         return round(n)
 
     def steps_per_record(self, physics_dt_s: float) -> int:
-        """Physics steps between recorded samples: the nearest whole number to the recording period
-        (the trajectory keeps every physics step; the recording only decimates it, so any rate up to
-        the physics rate works with any control rate)."""
+        """Physics steps between recorded samples: the physics rate divided by the recording rate, a
+        whole number (the trajectory keeps every physics step; the recording only decimates it, so any
+        rate that divides the physics rate works with any control rate); ValueError otherwise."""
         physics_hz = 1.0 / physics_dt_s
         if self.recording.rate_hz > physics_hz * (1 + 1e-9):
             raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} exceeds the physics rate "
@@ -343,7 +347,15 @@ class Scenario(_Strict):
         if self.recording.rate_hz * self.timing.duration_s < 1.0:
             raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} records no sample after t = 0 in a "
                              f"{self.timing.duration_s:g} s run")
-        return max(1, round(physics_hz / self.recording.rate_hz))
+        ratio = physics_hz / self.recording.rate_hz
+        n = max(1, round(ratio))
+        if abs(ratio - n) > 1e-6 * ratio:  # it would be rounded silently (333 Hz recorded at 250 Hz)
+            lo, hi = max(1, math.floor(ratio)), math.ceil(ratio)
+            near = sorted({round(physics_hz / hi, 6), round(physics_hz / lo, 6)})
+            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} does not divide the physics rate "
+                             f"{physics_hz:g} Hz (a sample every {ratio:.4g} physics steps): use "
+                             + " or ".join(f"{r:g}" for r in near) + " Hz")
+        return n
 
     def with_overrides(self, **changes: Any) -> "Scenario":
         data = self.model_dump(mode="python")

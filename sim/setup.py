@@ -18,11 +18,8 @@ from quadpend.plant.faults import FaultContext, FaultSet
 from quadpend.plant.plant import Plant
 from quadpend.plant.references import Reference
 from quadpend.plant.sensors import SensorSuite
+from quadpend.sim import budget
 from quadpend.sim.scenario import Scenario, ScenarioError, with_line
-
-
-#: The most physics steps one run may take: its trajectory keeps every step (~300 bytes each).
-MAX_PHYSICS_STEPS = 10_000_000
 
 
 @dataclass
@@ -123,15 +120,20 @@ def check_timing(scn: Scenario, source: str = "<scenario>") -> tuple[QuadParams,
     except ValueError as e:
         raise ScenarioError(source, "timing.duration_s", str(e)) from None
     n_steps = n_ctrl * spc
-    if n_steps > MAX_PHYSICS_STEPS:
-        many = f"{n_steps:.3g}" if n_steps < 10**300 else f"~1e{len(str(n_steps)) - 1}"  # (a 1e-308 s step: no float)
-        raise ScenarioError(source, "timing.duration_s",
-                            f"{many} physics steps ({scn.timing.duration_s:g} s at {params.timestep_s:g} s); "
-                            f"at most {MAX_PHYSICS_STEPS:.0e} per run (the trajectory keeps every step)")
     try:
         spr = scn.steps_per_record(params.timestep_s)
     except ValueError as e:
         raise ScenarioError(source, "recording.rate_hz", str(e)) from None
+    n_rec = n_steps // spr + 1 if scn.recording.enabled else 0
+    problem = budget.size_problem(n_steps + 1, n_ctrl, n_rec)
+    if problem:  # named where the memory goes: the recording if it fits without, else the control rate, else the length
+        if n_rec and budget.size_problem(n_steps + 1, n_ctrl, 0) is None:
+            field = "recording.rate_hz"
+        elif n_ctrl > 1 and budget.size_problem(n_steps + 1, 1, n_rec) is None and spc < 10:
+            field = "timing.ctrl_dt_s"
+        else:
+            field = "timing.duration_s"
+        raise ScenarioError(source, field, problem)
     return params, spc, n_ctrl, spr
 
 

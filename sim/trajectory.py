@@ -20,15 +20,19 @@ class Trajectory:
     ``steps_per_record``-th sample):
         t_s (T,) s; x_true (T, 16) true 16-state; qpos (T, nq), qvel (T, nv) MuJoCo coordinates;
         force_W, torque_W (T, 3): disturbance wrench applied over the physics step from each sample to
-        the next, N / N*m.
+        the next, N / N*m;
+        thrust_N (T, 4): the thrust each rotor *makes* over the physics step from each sample to the next,
+        what MuJoCo applies: its actuator force (after the motor lag and the rotor's range) times the
+        rotor's gain (its own and a fault's), N; the last sample, which no step follows, repeats the
+        one before. ``thrust_N - hover_thrust_N`` is the deviation made, beside ``u_applied_N``.
     Control-rate arrays (``K`` steps):
         tc_s (K,) s; y (K, ny) measurements with names ``meas_names``, ``valid`` (K, ny);
         x_ref (K, 16) reference; x_hat (K, 16) the controller's state estimate (NaN if it reports none);
         u_cmd_N (K, 4) command (deviation); u_applied_N (K, 4) deviation actually applied after latency
-        and clipping; thrust_N (K, 4) absolute thrust the rotors are driven to at the start of each
-        period (after the rotor faults active then: what a stuck rotor holds, a weak one's share; a fault
-        that starts or ends inside a period shows from the next one, and with motor lag the thrust
-        made lags this, N); compute_s (K,) controller wall time;
+        and clipping; thrust_cmd_N (K, 4) absolute thrust the rotors are driven to at the start of each
+        period (the commanded thrust after the rotor faults active then: what a stuck rotor holds, a
+        weak one's share; a fault that starts or ends inside a period shows from the next one; with
+        motor lag the thrust made lags it), N; compute_s (K,) controller wall time;
         info: per-step diagnostics reported by the controller, name -> (K,) or (K, m);
         diagnostics: what the controller declared about them (unit, kind, names), name -> Diagnostic.
     """
@@ -53,6 +57,7 @@ class Trajectory:
     x_hat: np.ndarray
     u_cmd_N: np.ndarray
     u_applied_N: np.ndarray
+    thrust_cmd_N: np.ndarray
     thrust_N: np.ndarray
     compute_s: np.ndarray
     info: dict[str, np.ndarray] = field(default_factory=dict)
@@ -62,6 +67,8 @@ class Trajectory:
     coordinates: dict[str, slice] = field(default_factory=dict)
     #: what happened when (fault onsets and ends, latency changes), in time order
     events: list[Event] = field(default_factory=list)
+    #: the hover thrust per rotor the runner feeds forward (the controllers' nominal model), N
+    hover_thrust_N: float = float("nan")
     status: str = "ok"
     message: str = ""
     wall_s: float = 0.0

@@ -130,7 +130,9 @@ def test_a_run_that_ends_as_error_exits_1_with_its_files_saved(tmp_path, capsys,
 
     monkeypatch.setattr(D.DisturbanceSum, "segment", broken)
     out = cli_in_process(capsys, "run", str(scn), "--out", str(tmp_path / "bad"))
-    assert out.returncode == 1 and "status error (data saved): broken" in out.stderr, out.stderr
+    assert out.returncode == 1 and "status error (data saved, see the lines above): broken" in out.stderr, out.stderr
+    why = next(ln for ln in out.stderr.splitlines() if ln.startswith("broken: status error"))
+    assert "at t = 0.5 s" in why and "RuntimeError" in why and "model bug" in why, out.stderr  # the cause, on the terminal
     m = json.loads((tmp_path / "bad" / "broken.metrics.json").read_text())
     assert m["status"] == "error" and "model bug" in m["message"] and (tmp_path / "bad" / "broken.rrd").stat().st_size
 

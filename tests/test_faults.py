@@ -116,13 +116,17 @@ def test_rotor_stuck_holds_its_onset_thrust_and_thrust_bias_adds():
     ep = step_until(setup, 2.0)
     tr = ep.trajectory()
     k0 = round(0.5 / 0.02)
-    u1 = tr.thrust_N[k0:, INPUTS.index("u1")]
+    u1 = tr.thrust_cmd_N[k0:, INPUTS.index("u1")]
     assert np.ptp(u1) == 0.0 and np.ptp(tr.u_applied_N[k0:, INPUTS.index("u1")]) > 1e-4  # commanded moves, rotor does not
-    assert u1[0] == pytest.approx(tr.thrust_N[k0 - 1, 0], abs=0.2)
+    assert u1[0] == pytest.approx(tr.thrust_cmd_N[k0 - 1, 0], abs=0.2)
     i4 = INPUTS.index("u4")
-    made = tr.thrust_N[k0:, i4] - (setup.params.hover_thrust_N + tr.u_applied_N[k0:, i4])
+    made = tr.thrust_cmd_N[k0:, i4] - (setup.params.hover_thrust_N + tr.u_applied_N[k0:, i4])
     assert np.allclose(made, -0.05, atol=1e-12)
-    assert np.allclose(tr.thrust_N[:k0, i4] - (setup.params.hover_thrust_N + tr.u_applied_N[:k0, i4]), 0, atol=1e-12)
+    assert np.allclose(tr.thrust_cmd_N[:k0, i4] - (setup.params.hover_thrust_N + tr.u_applied_N[:k0, i4]), 0, atol=1e-12)
+    # without motor lag what the rotors make over each period's physics steps is that period's thrust
+    spc = setup.steps_per_ctrl
+    per_step = tr.thrust_N[:-1].reshape(-1, spc, 4)
+    assert np.array_equal(per_step, np.repeat(tr.thrust_cmd_N[:, None, :], spc, axis=1))
     # the MuJoCo actuator thrust is what is recorded
     data, act = setup.plant.data, setup.plant.model.actuator("thrust_1").id
     assert data.actuator_force[act] * setup.plant.model.actuator_gear[act, 2] == pytest.approx(u1[-1])
@@ -297,7 +301,7 @@ def test_recorded_thrust_is_what_mujoco_applies(faults, gain):
     # MuJoCo's actuator force is in actuator space; the thrust along body z is it times gear[2]
     # (no motor lag: the thrust of the last control period)
     applied = setup.plant.data.actuator_force[acts] * setup.plant.model.actuator_gear[acts, 2]
-    assert np.allclose(tr.thrust_N[-1], applied, atol=1e-12)
+    assert np.allclose(tr.thrust_N[-1], applied, atol=1e-12) and np.allclose(tr.thrust_cmd_N[-1], applied, atol=1e-12)
     f = faults[0]
     i = f["rotor"] - 1
     cmd = setup.params.hover_thrust_N + tr.u_applied_N[-1, i]
@@ -374,8 +378,34 @@ def test_faults_mismatch_and_turbulence_at_another_heading_rate_latency_and_lag(
             faults=[{"type": "rotor_loss", "rotor": 2, "effectiveness": 0.95, "at_s": 1.0},
                     {"type": "sensor_bias", "bias": {"x": 0.02}, "at_s": 2.0}],
             disturbances=[{"type": "dryden", "severity": "light", "include_mean_wind": False}])
-    runs = [quadpend.simulate({**d, "recording": {"enabled": True, "rate_hz": hz}}) for hz in (7.0, 500.0)]
+    runs = [quadpend.simulate({**d, "recording": {"enabled": True, "rate_hz": hz}}) for hz in (12.5, 500.0)]
     m = runs[0].metrics
     assert m["status"] == "ok" and m["peak_pendulum_angle_deg"] < 10.0, m["message"]
     assert [e["type"] for e in m["events"]] == ["rotor_loss", "sensor_bias"]
     assert np.array_equal(runs[0].trajectory.x_true, runs[1].trajectory.x_true)
+
+
+@pytest.mark.parametrize("tau_s, heading", [(0.015, 0.0), (0.03, 1.2)])
+def test_under_motor_lag_the_trajectory_holds_the_thrust_made_and_names_the_commanded_one(tau_s, heading):
+    """``thrust_N`` is what MuJoCo applies at every physics step, ``thrust_cmd_N`` what the rotors are
+    driven to: under a first-order lag the first follows the second as c + (m0 - c) exp(-t / tau)
+    (RK4 on act' = (u - act) / tau, checked here against the closed form, not the code's own model)."""
+    d = scn(model={"preset": "physical", "overrides": {"motor_tau_s": tau_s}}, x0={"x": 0.3, "alpha": heading},
+            references={"setpoints": [{"at_s": 0.0, "alpha": heading}]}, timing={"duration_s": 0.4, "ctrl_dt_s": 0.1})
+    setup = build(scenario_from_dict(d))
+    tr = ep_trajectory(setup)
+    dt, spc = setup.plant.dt_s, setup.steps_per_ctrl
+    assert tr.thrust_N.shape == (tr.t_s.size, 4) and tr.thrust_cmd_N.shape == (tr.tc_s.size, 4)
+    for k in range(1, tr.tc_s.size):
+        n0 = k * spc
+        c, m0 = tr.thrust_cmd_N[k], tr.thrust_N[n0]
+        n = np.arange(spc)[:, None]
+        np.testing.assert_allclose(tr.thrust_N[n0:n0 + spc], c + (m0 - c) * np.exp(-n * dt / tau_s), atol=2e-7)
+    gap = np.abs(tr.thrust_N[spc:-1:spc] - tr.thrust_cmd_N[1:]).max()  # at a period's first step: last period's
+    assert gap > 1e-3  # the two differ under lag (the old record held the command)
+
+
+def ep_trajectory(setup):
+    from quadpend.sim.runner import run
+
+    return run(setup)

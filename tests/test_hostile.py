@@ -119,8 +119,8 @@ def test_a_string_metric_under_a_numeric_bound_is_a_failed_check(tmp_path, capsy
 
 def test_cli_arguments(tmp_path, capsys):
     p = subprocess.run([sys.executable, "-m", "quadpend", "run", "--seed", "-1"], capture_output=True, text=True)
-    assert p.returncode == 2 and "Traceback" not in p.stderr  # argparse: usage, then one error line
-    assert p.stderr.strip().splitlines()[-1].endswith("--seed: -1: a seed is an integer >= 0")
+    assert p.returncode == 2 and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1  # no usage block
+    assert "--seed: '-1': a seed is a whole number from 0 to 2**63 - 1 (see quadpend run --help)" in p.stderr
     blocker = tmp_path / "file"
     blocker.write_text("")
     _exit2(cli_in_process(capsys, "run", "lqr_hover", "--out", str(blocker)), "--out")
@@ -322,5 +322,5 @@ def test_a_vanishing_physics_step_is_a_one_line_error(step_s):
     from quadpend.sim.scenario import ScenarioError, scenario_from_dict
     from quadpend.pipeline import build
 
-    with pytest.raises(ScenarioError, match="timing.duration_s: .* physics steps .* at most 1e\\+07 per run"):
+    with pytest.raises(ScenarioError, match="timing.duration_s: the run would need about .* GiB of memory .* physics steps"):
         build(scenario_from_dict({"model": {"overrides": {"timestep_s": step_s}}}))

@@ -36,7 +36,7 @@ def synthetic(t_s: np.ndarray, x_true: np.ndarray, x_ref: np.ndarray, ctrl_dt_s:
         u_lower_N=np.full(4, -1.0), u_upper_N=np.full(4, 1.0), t_s=t_s, x_true=x_true,
         qpos=np.zeros((T, 1)), qvel=np.zeros((T, 1)), force_W=np.zeros((T, 3)), torque_W=np.zeros((T, 3)),
         tc_s=np.arange(K) * ctrl_dt_s, meas_names=(), y=np.zeros((K, 0)), valid=np.zeros((K, 0), bool),
-        x_ref=x_ref, x_hat=np.full((K, 16), np.nan), u_cmd_N=z4, u_applied_N=z4, thrust_N=z4,
+        x_ref=x_ref, x_hat=np.full((K, 16), np.nan), u_cmd_N=z4, u_applied_N=z4, thrust_cmd_N=z4, thrust_N=np.zeros((T, 4)),
         compute_s=np.zeros(K), wall_s=1.0)
 
 
