@@ -94,7 +94,7 @@ def test_command_is_clipped_and_both_are_logged():
     assert over.any(), "this start state must ask for more than the band"
     assert np.all(np.abs(tr.u_applied_N) <= 0.1 + 1e-12)
     np.testing.assert_allclose(tr.u_applied_N, np.clip(tr.u_cmd_N, -0.1, 0.1))
-    np.testing.assert_allclose(tr.thrust_N, setup.params.hover_thrust_N + tr.u_applied_N)
+    np.testing.assert_allclose(tr.thrust_cmd_N, setup.params.hover_thrust_N + tr.u_applied_N)
     assert m["saturated_fraction"] > 0
 
 
@@ -110,11 +110,13 @@ def test_zero_order_hold_over_substeps():
     for k in range(setup.n_ctrl):
         n0 = k * spc
         d.qpos[:], d.qvel[:] = tr.qpos[n0], tr.qvel[n0]
-        d.ctrl[:] = tr.thrust_N[k]
+        d.ctrl[:] = tr.thrust_cmd_N[k]
         d.time = tr.t_s[n0]
         for n in range(n0, n0 + spc):
             mujoco.mj_step(m, d)
-            np.testing.assert_array_equal(d.ctrl, tr.thrust_N[k])
+            np.testing.assert_array_equal(d.ctrl, tr.thrust_cmd_N[k])
+            # what the rotors made over this step: MuJoCo's actuator force (no lag: the command) times the gear
+            np.testing.assert_array_equal(tr.thrust_N[n], d.actuator_force * m.actuator_gear[:, 2])
             np.testing.assert_array_equal(d.qpos, tr.qpos[n + 1])
             np.testing.assert_array_equal(d.qvel, tr.qvel[n + 1])
 
@@ -509,7 +511,7 @@ def _wait_for_cpu(pid: int, cpu_s: float, timeout_s: float = 120.0) -> None:
 
 def test_ctrl_c_keeps_what_was_recorded(tmp_path):
     import json
-    path = write_yaml(tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 20000}})
+    path = write_yaml(tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 6000}})  # (3e6 steps: fits)
     p = subprocess.Popen([sys.executable, "-m", "quadpend.apps.cli", "run", str(path), "--out", str(tmp_path)],
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_cpu(p.pid, 6.0)  # past start-up (imports, model compile): the run loop is going

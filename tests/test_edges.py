@@ -234,22 +234,20 @@ def test_a_run_too_big_for_memory_is_refused_naming_what_takes_it(changes, field
            f"{field}: the run would need about", "at most 6 GiB per run")
 
 
-MEASURE = textwrap.dedent("""
-    import json, resource, sys, quadpend
-    d = json.loads(sys.argv[1])
-    quadpend.simulate({**d, "timing": {**d["timing"], "duration_s": 0.2}}).save(sys.argv[2] + "_warm")
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    res = quadpend.simulate(d)
-    res.save(sys.argv[2])
-    print(json.dumps({"kB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base, "status": res.status,
-                      "n_phys": len(res.t_s), "n_ctrl": len(res.trajectory.tc_s)}))
-""")
+def _script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.mark.parametrize("controller, ctrl_dt_s, rate_hz", [("lqr", 0.1, 500.0), ("output_mpc", 0.01, 50.0)])
-def test_the_memory_estimate_bounds_what_a_run_takes(tmp_path, controller, ctrl_dt_s, rate_hz):
-    """The caps are derived from measured bytes per step: here a run's peak resident memory (a fresh
-    process, after a warm-up run) stays under the estimate, and the estimate is no more than 3x it."""
+def test_the_memory_estimate_bounds_what_a_run_takes(controller, ctrl_dt_s, rate_hz):
+    """The caps are derived from measured bytes per step (scripts/measure_memory.py): here a run's
+    peak resident memory (a fresh process, after a warm-up run) stays under the estimate, and the
+    estimate is no more than 3x it."""
     from quadpend.sim import budget
 
     base = ({"controller": {"type": "lqr"}} if controller == "lqr" else
@@ -257,13 +255,10 @@ def test_the_memory_estimate_bounds_what_a_run_takes(tmp_path, controller, ctrl_
     d = {**base, "name": "mem", "timing": {"duration_s": 40.0, "ctrl_dt_s": ctrl_dt_s},
          "recording": {"rate_hz": rate_hz}}
     d.pop("expect", None)
-    p = subprocess.run([sys.executable, "-c", MEASURE, json.dumps(d), str(tmp_path / "o")], capture_output=True,
-                       text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    got = json.loads(p.stdout.strip().splitlines()[-1])
+    got = _script("measure_memory").measure(d, record=True)
     assert got["status"] == "ok"
-    est = budget.run_bytes(got["n_phys"], got["n_ctrl"], got["n_phys"] // round(500 / rate_hz) + 1)
-    assert got["kB"] * 1024 <= est <= 3 * got["kB"] * 1024, (got, est)
+    est = budget.run_bytes(got["n_phys"], got["n_ctrl"], got["n_rec"])
+    assert got["bytes"] <= est <= 3 * got["bytes"], (got, est)
 
 
 # ---- 4. plug-ins -------------------------------------------------------------------------------------
@@ -528,3 +523,17 @@ def test_a_recording_rate_must_divide_the_physics_rate(hz, ok):
     else:
         with pytest.raises(ScenarioError, match="recording.rate_hz: .* does not divide the physics rate 500 Hz"):
             build(scn)
+
+
+# ---- the table in the docs ---------------------------------------------------------------------------
+def test_the_edges_table_is_current_and_names_real_tests():
+    mod = _script("edges_table")
+    assert mod.main(["--check"]) == 0, "docs/edges.md is stale: run python scripts/edges_table.py"
+    here = Path(__file__).read_text()
+    for _, _, tests in mod.rows():
+        for t in (x.strip() for x in tests.split(",")):
+            if "::" in t:
+                path, name = t.split("::")
+                assert f"def {name}(" in (REPO / path).read_text(), t
+            else:
+                assert f"def {t}(" in here, t
