@@ -19,10 +19,10 @@ start time lies inside it.
 from __future__ import annotations
 
 import math
-from typing import Annotated, ClassVar, Literal, Optional, Protocol, Union
+from typing import ClassVar, Literal, Optional, Protocol
 
 import numpy as np
-from pydantic import Field, PositiveFloat, field_validator
+from pydantic import PositiveFloat, field_validator
 
 from quadpend.core.schema import Strict, Vec3
 
@@ -218,21 +218,3 @@ class Gust(DisturbanceConfig):
 
     def build(self, rng: np.random.Generator) -> Gusts:
         return Gusts(self.std_N.array(), self.tau_s, self.mean_N.array(), self.start_s, self.stop_s, rng)
-
-
-# The registry. Dryden turbulence (quadpend.plant.turbulence) subclasses DisturbanceConfig from this
-# module, so this module cannot import it at the top; it is imported when the registry is first read
-# (PEP 562 module __getattr__), which works whichever of the two modules is imported first.
-_REGISTRY_NAMES = ("DISTURBANCE_TYPES", "DisturbanceSpec")
-
-
-def __getattr__(name: str):
-    if name not in _REGISTRY_NAMES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    from quadpend.plant.turbulence import Dryden
-
-    types = (Wind, Step, Gust, Dryden)
-    #: Every disturbance type a scenario may name (its ``type`` tag selects the config).
-    globals()["DISTURBANCE_TYPES"] = types
-    globals()["DisturbanceSpec"] = Annotated[Union[types], Field(discriminator="type")]
-    return globals()[name]

@@ -22,7 +22,7 @@ from quadpend.core.layout import STATES
 from quadpend.core.schedule import Schedule
 from quadpend.core.schema import Strict as _Strict
 from quadpend.core.schema import Vec3  # noqa: F401  (part of the schema: forces by axis)
-from quadpend.plant.disturbances import DisturbanceSpec
+from quadpend.plant.disturbance_types import DisturbanceSpec
 from quadpend.plant.faults import FaultSpec
 from quadpend.plant.references import Reference
 from quadpend.plant.sensors import SensorSuite

@@ -57,3 +57,23 @@ def run_paper(name: str, seed: int | None = None):
 
     res = simulate(f"paper/{name}", seed=seed)
     return res.trajectory, res.metrics
+
+
+def synthetic(t_s, x_true, x_ref, ctrl_dt_s: float, L: float = 0.565, u_applied_N=None, band_N: float = 1.0,
+              info=None):
+    """A trajectory without a plant or controller (for metrics with hand-computed answers): record-rate
+    ``x_true`` (T, 16) at ``t_s`` (T,), control-rate ``x_ref`` (K, 16), commands ``u_applied_N`` (K, 4)
+    (default 0) inside a symmetric band of ``band_N``, diagnostics ``info`` (name -> (K,) or (K, m))."""
+    import numpy as np
+
+    from quadpend.sim.trajectory import Trajectory
+
+    K, T = x_ref.shape[0], t_s.size
+    u = np.zeros((K, 4)) if u_applied_N is None else np.asarray(u_applied_N, float)
+    return Trajectory(
+        name="synthetic", ctrl_dt_s=ctrl_dt_s, steps_per_record=1, pendulum_length_m=L,
+        u_lower_N=np.full(4, -band_N), u_upper_N=np.full(4, band_N), t_s=t_s, x_true=x_true,
+        qpos=np.zeros((T, 1)), qvel=np.zeros((T, 1)), force_W=np.zeros((T, 3)), torque_W=np.zeros((T, 3)),
+        tc_s=np.arange(K) * ctrl_dt_s, meas_names=(), y=np.zeros((K, 0)), valid=np.zeros((K, 0), bool),
+        x_ref=x_ref, x_hat=np.full((K, 16), np.nan), u_cmd_N=u, u_applied_N=u, thrust_cmd_N=u + 1.0,
+        thrust_N=np.ones((T, 4)), compute_s=np.zeros(K), info=dict(info or {}), wall_s=1.0)

@@ -21,23 +21,10 @@ from quadpend.core.paths import scenarios_dir
 from quadpend.plant.references import Reference
 from quadpend.pipeline import build, run, score
 from quadpend.sim.scenario import Circle, scenario_from_dict
-from quadpend.sim.trajectory import Trajectory
+from helpers import synthetic
 
 I = {n: STATES.index(n) for n in STATES.names}
 UNREFERENCED_ON_A_CIRCLE = sorted(set(STATES.names) - set(CIRCLE_STATES))
-
-
-def synthetic(t_s: np.ndarray, x_true: np.ndarray, x_ref: np.ndarray, ctrl_dt_s: float, L: float = 0.565) -> Trajectory:
-    """A trajectory without a plant or controller: record-rate ``x_true``, control-rate ``x_ref``."""
-    K, T = x_ref.shape[0], t_s.size
-    z4 = np.zeros((K, 4))
-    return Trajectory(
-        name="synthetic", ctrl_dt_s=ctrl_dt_s, steps_per_record=1, pendulum_length_m=L,
-        u_lower_N=np.full(4, -1.0), u_upper_N=np.full(4, 1.0), t_s=t_s, x_true=x_true,
-        qpos=np.zeros((T, 1)), qvel=np.zeros((T, 1)), force_W=np.zeros((T, 3)), torque_W=np.zeros((T, 3)),
-        tc_s=np.arange(K) * ctrl_dt_s, meas_names=(), y=np.zeros((K, 0)), valid=np.zeros((K, 0), bool),
-        x_ref=x_ref, x_hat=np.full((K, 16), np.nan), u_cmd_N=z4, u_applied_N=z4, thrust_cmd_N=z4, thrust_N=np.zeros((T, 4)),
-        compute_s=np.zeros(K), wall_s=1.0)
 
 
 # ---- circle --------------------------------------------------------------------------------------

@@ -302,7 +302,7 @@ def test_the_cli_exits_2_naming_the_severity(tmp_path, capsys):
 
 @pytest.mark.parametrize("first", ["quadpend.plant.turbulence", "quadpend.plant.disturbances"])
 def test_the_registry_has_dryden_whichever_module_is_imported_first(first):
-    code = (f"import {first}; from quadpend.plant import disturbances as d; "
+    code = (f"import {first}; from quadpend.plant import disturbance_types as d; "
             "print([t.__name__ for t in d.DISTURBANCE_TYPES])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0, out.stderr

@@ -1,0 +1,17 @@
+"""Every disturbance type a scenario's ``disturbances:`` may name, as one tagged union (the ``type``
+key selects the config). A module of its own, above the types it lists: ``disturbances`` (wind,
+steps, gusts) and ``turbulence`` (Dryden, which builds on ``disturbances``) never import it, so the
+modules form no cycle."""
+
+from __future__ import annotations
+
+from typing import Annotated, Union
+
+from pydantic import Field
+
+from quadpend.plant.disturbances import Gust, Step, Wind
+from quadpend.plant.turbulence import Dryden
+
+#: the config classes, in the order the schema lists them
+DISTURBANCE_TYPES = (Wind, Step, Gust, Dryden)
+DisturbanceSpec = Annotated[Union[DISTURBANCE_TYPES], Field(discriminator="type")]
