@@ -488,8 +488,14 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-#: the most local worker processes (--workers)
-MAX_WORKERS = 256
+def max_workers() -> int:
+    """The most local worker processes ``--workers`` may ask for: 4 per core (more only contend, and
+    each takes ~150 MB before it runs anything)."""
+    import os
+
+    return 4 * (os.cpu_count() or 1)
+
+
 #: the largest X_N grid per axis (--grid): MAX_GRID**2 QPs (and, with --basin, MuJoCo runs)
 MAX_GRID = 200
 
@@ -511,8 +517,9 @@ def _non_negative(v: str) -> int:
         n = int(v) if len(v) <= 10 else -1
     except ValueError:
         n = -1
-    if not 0 <= n <= MAX_WORKERS:
-        raise argparse.ArgumentTypeError(f"{v[:20]!r} is not a number of workers (0: serial, 1, 2, ... {MAX_WORKERS})")
+    if not 0 <= n <= max_workers():
+        raise argparse.ArgumentTypeError(f"{v[:20]!r} is not a number of local workers (0: serial, 1, 2, ... "
+                                         f"{max_workers()}: 4 per core)")
     return n
 
 

@@ -492,9 +492,10 @@ def execute(runs: list[Run], results: Results, batch_size: int | None = None, sc
 
     cluster = None
     if scheduler:
+        check_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout="5s")
-        except (OSError, TimeoutError) as e:
+        except (OSError, TimeoutError, ValueError) as e:
             raise SweepError(f"cannot reach the dask scheduler at {scheduler}: {e}") from None
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     else:
@@ -522,6 +523,75 @@ def execute(runs: list[Run], results: Results, batch_size: int | None = None, sc
         futures = fut = None  # release the futures while the client still runs (not from __del__ later)
         _shutdown(client, cluster, quiet_workers=finished)
     return len(items)
+
+
+#: how long a dask scheduler has to answer a connection, s
+SCHEDULER_TIMEOUT_S = 5.0
+
+
+def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> None:
+    """:class:`SweepError` unless ``address`` is ``tcp://HOST:PORT`` (or ``tls://``) of something that
+    answers as a dask scheduler within ``timeout_s``: a scheduler sends its handshake as soon as it
+    accepts a connection (a listener that never answers would hang dask's client for good)."""
+    import socket
+    from urllib.parse import urlparse
+
+    if not isinstance(address, str) or len(address) > 300:
+        raise SweepError("--scheduler: an address such as tcp://HOST:8786 (at most 300 characters)")
+    try:
+        u = urlparse(address)
+        host, port = u.hostname, u.port
+    except ValueError as e:
+        raise SweepError(f"--scheduler {address!r}: not an address such as tcp://HOST:8786 ({e})") from None
+    if u.scheme not in ("tcp", "tls") or not host or not port or u.path not in ("", "/"):
+        raise SweepError(f"--scheduler {address!r}: not an address such as tcp://HOST:8786")
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout_s)
+    except (OSError, ValueError) as e:  # (ValueError: an IDNA label too long)
+        raise SweepError(f"cannot reach the dask scheduler at {address}: {getattr(e, 'strerror', None) or e}") from None
+    try:
+        if u.scheme == "tcp" and not _dask_handshake(sock, timeout_s):
+            raise SweepError(f"{address}: something accepts connections there but does not answer as a dask "
+                             f"scheduler within {timeout_s:g} s")
+    finally:
+        sock.close()
+
+
+def _dask_handshake(sock, timeout_s: float) -> bool:
+    """Whether ``sock`` delivers a dask comm message within ``timeout_s``: an 8-byte little-endian size
+    (at most 1 MiB: a handshake is ~60 bytes; garbage would make dask allocate what it claims), then
+    that many bytes: a frame count and the frames' lengths that add up."""
+    import time as _time
+
+    deadline = _time.monotonic() + timeout_s
+
+    def read(n: int) -> bytes:
+        buf = b""
+        while len(buf) < n and _time.monotonic() < deadline:
+            sock.settimeout(max(0.01, deadline - _time.monotonic()))
+            try:
+                chunk = sock.recv(n - len(buf))
+            except OSError:
+                return buf
+            if not chunk:
+                return buf
+            buf += chunk
+        return buf
+
+    head = read(8)
+    if len(head) < 8:
+        return False
+    size = int.from_bytes(head, "little")
+    if not 16 <= size <= 2**20:
+        return False
+    body = read(size)
+    if len(body) < size:
+        return False
+    count = int.from_bytes(body[:8], "little")
+    if not 1 <= count <= 64 or 8 + 8 * count > size:
+        return False
+    lengths = [int.from_bytes(body[8 + 8 * i:16 + 8 * i], "little") for i in range(count)]
+    return sum(lengths) == size - 8 - 8 * count
 
 
 def _quiet_dask_logs() -> dict[str, int]:

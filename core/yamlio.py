@@ -6,7 +6,7 @@
   "billion laughs");
 * so are duplicate keys in a mapping (YAML would silently keep the last);
 * nesting deeper than :data:`MAX_DEPTH` levels (PyYAML composes recursively: a few hundred levels,
-  about 1 kB of brackets, end in a RecursionError), sequences longer than :data:`MAX_SEQUENCE_ITEMS`
+  about 1 kB of brackets, end in a RecursionError), sequences longer (and mappings larger) than :data:`MAX_SEQUENCE_ITEMS`
   and documents of more than :data:`MAX_NODES` nodes are refused as they are composed, before any
   of it is built into Python objects; the file readers cap a file at :data:`MAX_FILE_BYTES` first.
 """
@@ -22,7 +22,7 @@ import yaml
 MAX_FILE_BYTES = 1024 * 1024
 #: the deepest nesting of mappings and sequences (a scenario needs 5; a sweep's inline base 7)
 MAX_DEPTH = 32
-#: the longest sequence (setpoints, wind windows, an axis's values)
+#: the longest sequence (setpoints, wind windows, an axis's values), and the most keys in one mapping
 MAX_SEQUENCE_ITEMS = 10_000
 #: the most nodes (scalars, mappings, sequences) in one document
 MAX_NODES = 200_000
@@ -57,6 +57,13 @@ class StrictLoader(yaml.SafeLoader):
             finally:
                 self._depth -= 1
         return super().compose_node(parent, index)
+
+    def compose_mapping_node(self, anchor):
+        node = super().compose_mapping_node(anchor)
+        if len(node.value) > MAX_SEQUENCE_ITEMS:
+            raise yaml.composer.ComposerError(None, None, f"a mapping of {len(node.value)} keys; at most "
+                                              f"{MAX_SEQUENCE_ITEMS}", node.start_mark)
+        return node
 
     def compose_sequence_node(self, anchor):
         node = super().compose_sequence_node(anchor)

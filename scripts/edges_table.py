@@ -45,7 +45,7 @@ def rows() -> list[tuple[str, str, str]]:
          "test_a_run_too_big_for_memory_is_refused_naming_what_takes_it, test_the_memory_estimate_bounds_what_a_run_takes"),
         ("A huge file, a long list, deep nesting", f"files of at most {yamlio.MAX_FILE_BYTES:,} bytes (a FIFO or device "
          f"is refused without blocking); lists of at most {yamlio.MAX_SEQUENCE_ITEMS:,} items; at most "
-         f"{yamlio.MAX_NODES:,} values; nesting at most {yamlio.MAX_DEPTH} levels; at most {scenario.MAX_COMPONENTS} "
+         f"{yamlio.MAX_NODES:,} values; as many keys per mapping as items per list; nesting at most {yamlio.MAX_DEPTH} levels; at most {scenario.MAX_COMPONENTS} "
          "disturbances and faults", "test_a_huge_file_and_thousands_of_gusts_are_refused_at_once, "
          "test_deep_nesting_is_one_line_not_a_recursion_error"),
         ("A plug-in from the standard library", "refused by where the module lives (the interpreter's stdlib and "
@@ -74,7 +74,7 @@ def rows() -> list[tuple[str, str, str]]:
         ("NUL or overlong parts in `--out`", f"one line; at most {fsio.MAX_NAME_BYTES} bytes per name and "
          f"{fsio.MAX_PATH_BYTES} in all", "test_bad_out_paths"),
         ("`--out` of `analyze xn`/`report` that is a file, `--grid`, `--slice`, argparse errors",
-         f"one line (no usage block); `--grid` 2 to {cli.MAX_GRID}, two different states, `--workers` 0 to {cli.MAX_WORKERS}",
+         f"one line (no usage block); `--grid` 2 to {cli.MAX_GRID}, two different states, `--workers` 0 to 4 per core",
          "test_analysis_and_report_outputs_that_are_files_or_odd_arguments"),
         ("Files outside `--out`", "only the cache folder (`$QUADPEND_CACHE`, else `$XDG_CACHE_HOME/quadpend`, else "
          "`~/.cache/quadpend`): computed sets and matplotlib's font cache", "test_matplotlib_writes_only_into_quadpends_cache"),

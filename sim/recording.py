@@ -475,7 +475,13 @@ class LiveError(ConnectionError):
 def check_listener(url: str, timeout_s: float = 3.0) -> None:
     """Raise :class:`LiveError` unless a TCP listener accepts at ``url``
     (``rerun+http://HOST:PORT/proxy``); takes at most ``timeout_s``."""
-    u = urlparse(url)
+    if not isinstance(url, str) or len(url) > 300:
+        raise LiveError("a Rerun gRPC URL (rerun+http://HOST:PORT/proxy) of at most 300 characters")
+    try:
+        u = urlparse(url)
+        u.hostname  # noqa: B018 - (it parses the host part, raising ValueError on nonsense)
+    except ValueError:
+        raise LiveError(f"{url!r} is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy)") from None
     if u.scheme not in ("rerun", "rerun+http", "rerun+https") or not u.hostname or u.path.rstrip("/") != "/proxy":
         raise LiveError(f"{url!r} is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy)")
     try:
@@ -484,10 +490,10 @@ def check_listener(url: str, timeout_s: float = 3.0) -> None:
         raise LiveError(f"{url!r}: bad port") from None
     try:
         sock = socket.create_connection((u.hostname, port), timeout=timeout_s)
-    except OSError as e:
-        raise LiveError(f"no Rerun viewer or server listens at {url} ({e.strerror or e}); start one with "
+    except (OSError, ValueError) as e:  # (ValueError: a host name IDNA cannot encode)
+        raise LiveError(f"no Rerun viewer or server listens at {url} ({getattr(e, 'strerror', None) or e}); start one with "
                         f"`rerun` (viewer) or `rerun --serve-grpc` (headless)") from None
-    try:  # a gRPC server speaks HTTP/2: it answers the client preface with a SETTINGS frame at once
+    try:  # a gRPC server speaks HTTP/2: it answers the client preface with its SETTINGS and acknowledges ours
         if u.scheme == "rerun+https":
             import ssl
 
@@ -496,21 +502,36 @@ def check_listener(url: str, timeout_s: float = 3.0) -> None:
             sock = ctx.wrap_socket(sock, server_hostname=u.hostname)
         sock.settimeout(timeout_s)
         sock.sendall(HTTP2_PREFACE + HTTP2_EMPTY_SETTINGS)
-        head = b""
-        deadline = time.monotonic() + timeout_s
-        while len(head) < 9 and time.monotonic() < deadline:
-            chunk = sock.recv(9 - len(head))
-            if not chunk:
-                break
-            head += chunk
+        acked = _settings_acknowledged(sock, time.monotonic() + timeout_s)
     except (OSError, ValueError) as e:
         raise LiveError(f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
                         f"({getattr(e, 'strerror', None) or e or 'timed out'}) within {timeout_s:g} s") from None
     finally:
         sock.close()
-    if len(head) < 9 or head[3] != 0x4:
+    if not acked:
         raise LiveError(f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
                         f"(no HTTP/2 reply within {timeout_s:g} s); start a viewer with `rerun`")
+
+
+def _settings_acknowledged(sock, deadline: float, max_bytes: int = 65536) -> bool:
+    """Read HTTP/2 frames until the server's SETTINGS acknowledgement (type 4, ACK flag) or the deadline."""
+    buf = b""
+    while time.monotonic() < deadline and len(buf) < max_bytes:
+        sock.settimeout(max(0.01, deadline - time.monotonic()))
+        try:
+            chunk = sock.recv(4096)
+        except (TimeoutError, socket.timeout):
+            return False
+        if not chunk:
+            return False
+        buf += chunk
+        i = 0
+        while i + 9 <= len(buf):
+            length, kind, flags = int.from_bytes(buf[i:i + 3], "big"), buf[i + 3], buf[i + 4]
+            if kind == 0x4 and flags & 0x1:
+                return True
+            i += 9 + length
+    return False
 
 
 #: the HTTP/2 client connection preface and an empty SETTINGS frame (RFC 9113 sections 3.4, 6.5)
@@ -537,6 +558,11 @@ def _connect(rec, url: str, default_blueprint, timeout_s: float = CONNECT_TIMEOU
 
     threading.Thread(target=connect, name="quadpend-live-connect", daemon=True).start()
     if not done.wait(timeout_s):
+        import rerun as rr
+
+        # the stuck connection would also hold up the interpreter's exit, in Rerun's at-exit flush; every
+        # file recording is flushed and closed explicitly where it is written, so that flush is not needed
+        rr.unregister_shutdown()
         raise LiveError(f"{url}: connecting to the viewer took over {timeout_s:g} s; is it answering?")
     if failure:
         raise LiveError(f"{url}: cannot stream there ({type(failure[0]).__name__}: {failure[0]})")

@@ -404,6 +404,20 @@ def test_a_listener_that_never_answers_is_exit_2_within_seconds(tmp_path):
         srv.close()
 
 
+@pytest.mark.parametrize("payload", [b"", bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])])  # silent; its SETTINGS, then silent
+def test_a_viewer_that_answers_its_settings_and_then_nothing_is_exit_2(tmp_path, payload):
+    srv, stop = _silent_listener(payload)
+    try:
+        t0 = time.perf_counter()
+        p = cli("run", str(write_yaml(tmp_path, SHORT)), "--connect", f"rerun+http://127.0.0.1:{srv.getsockname()[1]}/proxy",
+                "--out", str(tmp_path / "o"), timeout=60)
+        _exit2(p, "does not answer as a Rerun gRPC server")
+        assert time.perf_counter() - t0 < 30
+    finally:
+        stop.set()
+        srv.close()
+
+
 @pytest.mark.parametrize("url, words", [("", "--connect needs a URL"), ("  ", "--connect needs a URL"),
                                         ("http://x/proxy", "not a Rerun gRPC URL"),
                                         ("rerun+http://127.0.0.1:99999/proxy", "bad port")])
@@ -537,3 +551,73 @@ def test_the_edges_table_is_current_and_names_real_tests():
                 assert f"def {name}(" in (REPO / path).read_text(), t
             else:
                 assert f"def {t}(" in here, t
+
+
+# ---- found by the independent audit (issue 25) ---------------------------------------------------------
+def _silent_listener(payload: bytes = b""):
+    """A loopback listener that accepts, sends ``payload`` (nothing: silent) and never answers again."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    held, stop = [], threading.Event()
+
+    def accept():
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                conn = srv.accept()[0]
+                held.append(conn)
+                if payload:
+                    conn.sendall(payload)
+            except OSError:
+                pass
+
+    threading.Thread(target=accept, daemon=True).start()
+    return srv, stop
+
+
+@pytest.mark.parametrize("address, payload, words", [
+    (None, b"", "does not answer as a dask scheduler"),
+    (None, b"\xff" * 64, "does not answer as a dask scheduler"),  # dask would try to allocate 8 EiB for it
+    ("tcp://", b"", "not an address"), ("garbage", b"", "not an address"),
+    ("tcp://127.0.0.1:1", b"", "cannot reach"), ("tcp://" + "a" * 400 + ":1", b"", "at most 300")])
+def test_a_scheduler_that_is_not_one_is_exit_2_within_seconds(tmp_path, capsys, address, payload, words):
+    srv, stop = _silent_listener(payload)
+    try:
+        addr = address or f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+        t0 = time.perf_counter()
+        p = cli_in_process(capsys, "sweep", str(write_yaml(tmp_path, SWEEP)), "--out", str(tmp_path / "o"),
+                           "--scheduler", addr, "--quiet")
+        _exit2(p, words)
+        assert time.perf_counter() - t0 < 20
+    finally:
+        stop.set()
+        srv.close()
+
+
+def test_too_many_workers_and_long_urls_and_fifos_are_one_line(tmp_path, capsys):
+    spec = str(write_yaml(tmp_path, SWEEP))
+    _exit2(cli_in_process(capsys, "sweep", spec, "--workers", "100000"), "4 per core")
+    _exit2(cli_in_process(capsys, "run", spec, "--connect", "rerun+http://" + "a" * 100000 + "/proxy"), "at most 300")
+    _exit2(cli_in_process(capsys, "run", spec, "--connect", "rerun+http://" + "a" * 100 + ".x:9876/proxy",
+                          "--out", str(tmp_path / "o")), "no Rerun viewer")
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    t0 = time.perf_counter()
+    _exit2(cli_in_process(capsys, "run", str(fifo), "--out", str(tmp_path / "o")), "not a regular file")
+    _exit2(cli_in_process(capsys, "sweep", str(fifo), "--out", str(tmp_path / "o")), "not a regular file")
+    big_map = "name: x\nx0:\n" + "".join(f"  k{i}: 0\n" for i in range(10001))
+    (tmp_path / "map.yaml").write_text(big_map)
+    _exit2(cli_in_process(capsys, "run", str(tmp_path / "map.yaml"), "--out", str(tmp_path / "o")),
+           "a mapping of 10001 keys")
+    assert time.perf_counter() - t0 < 20
+
+
+def test_a_fifo_or_folder_planted_at_a_runs_file_neither_hangs_nor_is_written_through(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    os.mkfifo(out / "short.rrd")
+    os.mkfifo(out / "short.metrics.json")
+    p = cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert (out / "short.rrd").is_file() and (out / "short.metrics.json").is_file()
