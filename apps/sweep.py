@@ -58,6 +58,8 @@ class RandomAxis(BaseModel):
             raise ValueError(f"the bounds must be finite numbers, got [{a}, {b}]")
         if self.uniform is not None and not a <= b:
             raise ValueError(f"uniform: [low, high] needs low <= high, got [{a}, {b}]")
+        if not math.isfinite(b - a) or not math.isfinite(abs(a) + abs(b)):
+            raise ValueError(f"the bounds [{a}, {b}] are too far apart to sample (their difference overflows)")
         if self.normal is not None and not b >= 0:
             raise ValueError(f"normal: [mean, std] needs std >= 0, got {b}")
         return self

@@ -207,9 +207,16 @@ def locked(folder: str | os.PathLike) -> Iterator[None]:
     try:
         fd = os.open(path, flags, 0o644)
     except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise OutputError(f"{path}: is a symbolic link; quadpend does not write through links") from None
-        raise OutputError(f"{path}: cannot open the folder's lock ({e.strerror or e})") from None
+        if e.errno != errno.ELOOP:
+            raise OutputError(f"{path}: cannot open the folder's lock ({e.strerror or e})") from None
+        # a link planted at the lock's name: nobody can hold a lock through it; replace the link (never
+        # what it points at) with a lock file of our own
+        with replacing(path):
+            pass
+        try:
+            fd = os.open(path, flags, 0o644)
+        except OSError as e2:
+            raise OutputError(f"{path}: cannot open the folder's lock ({e2.strerror or e2})") from None
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             raise OutputError(f"{path}: not a regular file")

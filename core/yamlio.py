@@ -58,6 +58,13 @@ class StrictLoader(yaml.SafeLoader):
                 self._depth -= 1
         return super().compose_node(parent, index)
 
+    def construct_yaml_int(self, node):
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError as e:  # e.g. over 4300 digits (Python's limit on converting text to int)
+            raise yaml.constructor.ConstructorError(None, None, f"an integer of {len(node.value)} characters: "
+                                                    f"{' '.join(str(e).split())[:80]}", node.start_mark) from None
+
     def compose_mapping_node(self, anchor):
         node = super().compose_mapping_node(anchor)
         if len(node.value) > MAX_SEQUENCE_ITEMS:
@@ -84,6 +91,9 @@ class StrictLoader(yaml.SafeLoader):
                 raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
             seen.add(key)
         return super().construct_mapping(node, deep=deep)
+
+
+StrictLoader.add_constructor("tag:yaml.org,2002:int", StrictLoader.construct_yaml_int)
 
 
 def load(text: str) -> Any:

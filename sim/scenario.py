@@ -34,6 +34,11 @@ MAX_COMPONENTS = 64
 MAX_SEED = 2**63 - 1
 
 
+def printable(text: str) -> str:
+    """``text`` with control characters (a newline in a file name) escaped, so a message stays one line."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in str(text))
+
+
 class ScenarioError(ValueError):
     """A scenario that cannot be loaded or built; ``str()`` is one line naming file, line and field."""
 
@@ -42,7 +47,7 @@ class ScenarioError(ValueError):
         if len(message) > 500:
             message = message[:497] + "..."
         self.source, self.field, self.message, self.line = source, field, message, line
-        where = f"{source}:{line}" if line else source
+        where = f"{printable(source)}:{line}" if line else printable(source)
         super().__init__(f"{where}: {field}: {message}" if field else f"{where}: {message}")
 
 
@@ -422,6 +427,14 @@ def _parse_field(field: str) -> tuple:
     return tuple(out)
 
 
+def _field_on_line(text: str, line: int | None) -> str:
+    """The deepest field that starts on ``line`` (for a value YAML cannot convert), or ""."""
+    if line is None:
+        return ""
+    paths = [p for p, ln in _line_map(text).items() if ln == line and p]
+    return _fmt(max(paths, key=len)) if paths else ""
+
+
 def line_of(path: tuple, text: str | None) -> int | None:
     """The 1-based line of ``path`` in the YAML ``text``, or of its nearest parent that is there (a
     missing field is reported where its section starts)."""
@@ -514,8 +527,9 @@ def read_yaml(path: str | Path) -> tuple[Any, str]:
         data = yamlio.load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
-        raise ScenarioError(src, "", f"invalid YAML: {getattr(e, 'problem', e)}",
-                            mark.line + 1 if mark else None) from None
+        line = mark.line + 1 if mark else None
+        raise ScenarioError(src, _field_on_line(text, line) if isinstance(e, yaml.constructor.ConstructorError) else "",
+                            f"invalid YAML: {getattr(e, 'problem', e)}", line) from None
     except (ValueError, OverflowError) as e:  # PyYAML's own conversions, e.g. an integer of over 4300 digits
         raise ScenarioError(src, "", f"invalid YAML value: {str(e)[:200]}") from None
     return (data if data is not None else {}), text

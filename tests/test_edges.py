@@ -431,6 +431,7 @@ def test_bad_connect_urls(tmp_path, capsys, url, words):
     ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [float("nan"), 1.0]}}}}, ["finite"]),
     ({"random": {"n": 3, "axes": {"x0.x": {"normal": [0.0, float("inf")]}}}}, ["finite"]),
     ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [1.0, 0.0]}}}}, ["low <= high"]),
+    ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [-1e308, 1e308]}}}}, ["too far apart"]),
     ({"random": {"n": 3, "seed": -1, "axes": {"x0.x": {"uniform": [0.0, 1.0]}}}}, ["random.seed"]),
     ({"random": {"n": 3, "seed": 10**30, "axes": {"x0.x": {"uniform": [0.0, 1.0]}}}}, ["random.seed"]),
     ({"grid": {"": [1, 2]}}, ["not a dotted path"]),
@@ -464,7 +465,8 @@ def test_a_results_table_that_cannot_be_resumed_is_refused_before_any_run(tmp_pa
 
 
 @pytest.mark.parametrize("text, words", [
-    ("name: x\nseed: " + "9" * 5000 + "\n", ["invalid YAML value"]),
+    ("name: x\nseed: " + "9" * 5000 + "\n", ["scn.yaml:2: seed: invalid YAML: an integer of 5000 characters"]),
+    ("name: x\ntiming:\n  duration_s: " + "9" * 5000 + "\n", ["scn.yaml:3: timing.duration_s"]),
     ("name: x\nseed: " + "9" * 4000 + "\n", ["seed"]),
     ("name: x\nx0: {x: " + "9" * 4000 + "}\n", ["x0.x"]),
     ('name: "a\\ud800b"\n', ["name", "unprintable"]),
@@ -482,7 +484,7 @@ def test_bad_scenario_values_exit_2(tmp_path, capsys, text, words):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("stem", ["..", ".", "back\\slash", "a" * 240, "trailing "])
+@pytest.mark.parametrize("stem", ["..", ".", "back\\slash", "a" * 240, "trailing ", "x\n", " "])
 def test_a_file_name_that_cannot_name_a_run_asks_for_a_name(tmp_path, capsys, stem):
     f = tmp_path / f"{stem}.yaml"
     f.write_text(yaml.safe_dump({k: v for k, v in SHORT.items() if k != "name"}))
@@ -621,3 +623,13 @@ def test_a_fifo_or_folder_planted_at_a_runs_file_neither_hangs_nor_is_written_th
     p = cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(out))
     assert p.returncode == 0, p.stderr
     assert (out / "short.rrd").is_file() and (out / "short.metrics.json").is_file()
+
+
+def test_a_link_planted_at_a_folders_lock_is_replaced_not_followed(tmp_path, capsys):
+    victim = _outside(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / ".quadpend.lock").symlink_to(victim)
+    p = cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert victim.read_text() == "precious\n" and not (out / ".quadpend.lock").is_symlink()
