@@ -28,16 +28,20 @@ Per design (one grid point):
 
 The commands in flight (``latency_steps``) and the modelled motor thrusts live in one
 :class:`~quadpend.controllers.actuation.CommandPipeline` in hover-deviation coordinates (what the plant is
-sent); each step the measured deviation is predicted through the pending commands with the current
-design's model, shifted to its nominal (``u - (T_nom - hover)``) (``predictor="linear"``), or with the
-nonlinear model of :mod:`quadpend.controllers.nonlinear_model` in the world frame (RK4, substeps <= 10 ms, the
-motor lag integrated alongside) and then mapped into C at the phase the command lands
-(``predictor="nonlinear"``). The linear prediction's error grows with the deviation (at R = 0.5 m,
-Omega = 3.8 rad/s, a 2 cm pendulum offset predicted 0.1 s ahead: 1e-3 linear, 2e-8 nonlinear); at
-10 Hz with one period of latency the linear prediction falls from Omega = 3.3 (R = 0.5 m), 3.6
-(1 m), 3.7 (0.1 m) and 2.6 rad/s (2 m) on the physical preset, the nonlinear one balances all of
-them up to 4.17 rad/s (a step costs ~4 ms instead of 0.2 ms at 10 Hz, 1.1 ms at 50 Hz). At 50 and
-100 Hz the two agree.
+sent); each step the measured state is predicted through the pending commands with the nonlinear
+model of :mod:`quadpend.controllers.nonlinear_model` in the world frame
+(:func:`~quadpend.controllers.nonlinear_model.advance`: RK4, substeps <= 10 ms, the motor lag
+integrated exactly) and then mapped into C at the phase the command lands (``predictor="nonlinear"``,
+the default), or its deviation with the current design's model, shifted to its nominal
+(``u - (T_nom - hover)``) (``predictor="linear"``). The linear prediction's error grows with the
+deviation and with the inputs in flight: at R = 0.5 m, Omega = 3.5 rad/s (10 Hz), from a deviation
+that is linear to 2 % it is 10 % of the predicted change once the pending command is ~0.3 N off the
+nominal thrusts (mostly the roll and yaw rates: the vehicle turns at Omega while it leans 32 deg, and
+the body-rate coupling is quadratic in the rate deviations one 0.1 s period of such a command
+makes). At 10 Hz with one period of latency and the 15 ms motor lag the linear prediction falls from
+the 2 cm push from Omega = 3.6 (R = 0.1 m), 3.3 (0.2 m), 2.8 (0.5 m), 2.6 (1 m) and 2.3 rad/s (2 m)
+on the physical preset; the nonlinear one balances R = 0.1-1 m up to 4.0 rad/s (median step 0.66 ms
+against 0.13 ms at 10 Hz, 0.39 against 0.07 ms at 50 Hz). Without latency the two are the same.
 """
 
 from __future__ import annotations
@@ -309,8 +313,8 @@ class AdaptiveCircleMPC:
             parameters' limits.
         motor_lag: design on the 20-state model with the motor lag ``params.motor_tau_s``.
         latency_steps: control periods between computing a command and its reaching the motors.
-        predictor: how the state is advanced through the commands in flight: ``"linear"`` (the
-            current design's model) or ``"nonlinear"`` (the numpy model, world frame).
+        predictor: how the state is advanced through the commands in flight: ``"nonlinear"`` (the
+            numpy model, world frame) or ``"linear"`` (the current design's model).
         design_grid: one of :data:`DESIGN_GRIDS`; ``grid``: (m, rad/s) node spacing of ``interpolate``;
             ``quantum``: (m, rad/s) the grid of ``nearest`` (and of the non-adaptive variant); where a
             node of ``interpolate`` has no admissible circle, the exact design at (R, Omega) is used.
@@ -340,7 +344,7 @@ class AdaptiveCircleMPC:
                  quantum: tuple[float, float] = (0.01, 0.005), initial: tuple[float, float] = (0.0, 0.0),
                  max_pendulum_angle_deg: float = 50.0, solver: str = "daqp",
                  u_lower=None, u_upper=None, motor_lag: bool = False, latency_steps: int = 0,
-                 predictor: str = "linear", u_initial=None, design_grid: str = "interpolate",
+                 predictor: str = "nonlinear", u_initial=None, design_grid: str = "interpolate",
                  grid: tuple[float, float] = (GRID_R_M, GRID_OMEGA_RADPS)):
         self.params, self.dt_s, self.N = params, dt_s, horizon
         self.motor_lag = bool(motor_lag)
@@ -560,26 +564,13 @@ class AdaptiveCircleMPC:
         return e
 
     def _predict_world(self, x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World state and motor thrusts (hover deviations) after the pending commands, by RK4 on
-        the nonlinear model (substeps <= 10 ms; the motor lag ``f' = (u - f) / tau`` alongside)."""
-        p, tau, hover = self.params, self.params.motor_tau_s, self.hover
-        n_sub = max(1, math.ceil(self.dt_s / 0.01 - 1e-9))
-        h = self.dt_s / n_sub
-
-        def d(x_, f_, u):
-            if self.motor_lag:
-                return nlm.derivative(p, x_, hover + f_), (u - f_) / tau
-            return nlm.derivative(p, x_, hover + u), f_
-
+        """World state and motor thrusts (hover deviations) after the pending commands, on the nonlinear
+        model (:func:`quadpend.controllers.nonlinear_model.advance`: RK4, substeps <= 10 ms, the motor
+        lag integrated exactly)."""
         for u in self.pipeline.pending:
-            for _ in range(n_sub):
-                k1 = d(x, f, u)
-                k2 = d(x + h / 2 * k1[0], f + h / 2 * k1[1], u)
-                k3 = d(x + h / 2 * k2[0], f + h / 2 * k2[1], u)
-                k4 = d(x + h * k3[0], f + h * k3[1], u)
-                x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-                if self.motor_lag:
-                    f = f + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            x, f_next = nlm.advance(self.params, x, f if self.motor_lag else None, u, self.dt_s)
+            if self.motor_lag:
+                f = f_next
         return x, f
 
     def step(self, meas: Measurement, ref: ReferenceSample) -> Command:
@@ -672,11 +663,12 @@ class AdaptiveMPCConfig(PredictiveDesign):
     quantum_omega_radps: PositiveFloat = Field(0.005, description="the same in Omega, rad/s")
     precompute: bool = Field(False, description="build every (R, Omega) design the schedule visits at start-up, "
                                                 "so no control step pays for a re-linearisation (~1-2 ms each)")
-    latency_predictor: Literal["linear", "nonlinear"] = Field(
-        "linear", description="advance the state through the commands in flight with the current design's "
-                              "linear model, or with the nonlinear model (RK4; at 10 Hz with one period of "
-                              "latency the linear one falls from Omega ~ 3.3-3.7 rad/s, the nonlinear one "
-                              "holds up to 4.17 rad/s; ~4 ms per step at 10 Hz instead of 0.2 ms)")
+    latency_predictor: Literal["nonlinear", "linear"] = Field(
+        "nonlinear", description="advance the state through the commands in flight with the nonlinear model (RK4), "
+                                 "or with the current design's linear model (at 10 Hz with one period of latency "
+                                 "and a 15 ms motor lag the linear one falls from Omega = 2.3-3.6 rad/s, by radius; "
+                                 "the nonlinear one holds up to 4.0 rad/s; median step 0.66 ms instead of 0.13 ms "
+                                 "at 10 Hz)")
 
 
 def _schedule_times(c, duration_s: float) -> np.ndarray:

@@ -110,6 +110,111 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
     return xd
 
 
+_KIN = [(_I[p], _I[v]) for p, v in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
+                                     ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot"))]
+_UNPACK = tuple(_I[n] for n in ("alpha", "beta", "gamma", "gammadot", "betadot", "alphadot", "r", "s", "rdot", "sdot"))
+_ACC = tuple(_I[n] for n in ("rdot", "sdot", "xdot", "ydot", "zdot", "gammadot", "betadot", "alphadot"))
+
+
+def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) -> np.ndarray:
+    """:func:`derivative` (no external torque) of one state in scalar ``math``: the same equations,
+    ~8x faster (a controller integrates them every control step); equal to :func:`derivative` to
+    round-off (tests/test_nonlinear_prediction.py).
+
+    Args:
+        x: (16,) world state; thrust_N: (4,) absolute rotor thrusts, N; force_W: (3,) external
+            force on the vehicle at its centre of mass, world frame, N (None: none).
+    """
+    g, L = params.g_mps2, params.pendulum_length_m
+    M, mp = params.vehicle_mass_kg, params.pendulum_mass_kg
+    Ixx, Iyy, Izz = params.vehicle_inertia_kgm2
+    l, kap = params.arm_length_m, params.yaw_coefficient_m
+    xs = x.tolist() if isinstance(x, np.ndarray) else list(x)
+    alpha, beta, gamma, gd, bd, ad, r, s, rd, sd = (xs[i] for i in _UNPACK)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
+    t1, t2, t3, t4 = (float(t) for t in thrust_N)
+    total = t1 + t2 + t3 + t4
+    Fx, Fy, Fz = (ca * sb * cg + sa * sg) * total, (sa * sb * cg - ca * sg) * total, cb * cg * total  # R_WB e_z T
+    if force_W is not None:
+        Fx, Fy, Fz = Fx + float(force_W[0]), Fy + float(force_W[1]), Fz + float(force_W[2])
+    # body rates omega_B = E (gammadot, betadot, alphadot); (tau_B - omega x I omega) / I - E_dot rates
+    w0, w1, w2 = gd - sb * ad, cg * bd + sg * cb * ad, -sg * bd + cg * cb * ad
+    d0 = (l * (t4 - t3) - (w1 * Izz * w2 - w2 * Iyy * w1)) / Ixx + cb * bd * ad
+    d1 = (l * (t2 - t1) - (w2 * Ixx * w0 - w0 * Izz * w2)) / Iyy - (-sg * gd * bd + (cg * cb * gd - sg * sb * bd) * ad)
+    d2 = (kap * (-t1 - t2 + t3 + t4) - (w0 * Iyy * w1 - w1 * Ixx * w0)) / Izz \
+        - (-cg * gd * bd + (-sg * cb * gd - cg * sb * bd) * ad)
+    add = (sg * d1 + cg * d2) / cb  # E^-1 in closed form (det E = cos beta)
+    gdd, bdd = d0 + sb * add, cg * d1 - sg * d2
+    # the rod tension, the base acceleration, Hehn's 2x2 system by Cramer's rule
+    dy, dyd = -s, -sd
+    zeta2 = L * L - r * r - dy * dy
+    zeta = math.sqrt(zeta2)
+    zd = -(r * rd + dy * dyd) / zeta
+    v2 = rd * rd + dyd * dyd + zd * zd
+    lam = ((r * Fx + dy * Fy + zeta * Fz) / M - v2) / (L * L * (1.0 + mp / M))
+    ax, ay, az = (Fx - mp * lam * r) / M, (Fy - mp * lam * dy) / M, (Fz - mp * lam * zeta) / M - g
+    m00, m01, m11 = 1.0 + r * r / zeta2, r * dy / zeta2, 1.0 + dy * dy / zeta2
+    c = (az + g) / zeta - v2 / zeta2
+    b0, b1 = -ax + r * c, -ay + dy * c
+    det = m00 * m11 - m01 * m01
+    rdd, dydd = (m11 * b0 - m01 * b1) / det, (m00 * b1 - m01 * b0) / det
+    out = [0.0] * STATES.size
+    for pos, vel in _KIN:
+        out[pos] = xs[vel]
+    for i, v in zip(_ACC, (rdd, -dydd, ax, ay, az, gdd, bdd, add)):
+        out[i] = v
+    return np.array(out)
+
+
+#: Longest RK4 substep of :func:`advance`, s (the pendulum's 4.2 rad/s: (omega h)^5 / 120 ~ 1e-10).
+MAX_SUBSTEP_S = 0.01
+
+
+def advance(params: QuadParams, x: np.ndarray, f_N: np.ndarray | None, u_N: np.ndarray, dt_s: float,
+            force_W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The world state after holding one command for ``dt_s``: RK4 on :func:`derivative_point` in
+    substeps of at most :data:`MAX_SUBSTEP_S`.
+
+    Args:
+        x: (16,) world state; u_N: (4,) the command held, thrust deviations from hover, N.
+        f_N: (4,) the rotor thrust deviations now (N) when the motors lag the command
+            (``f' = (u - f) / params.motor_tau_s``), else None (the thrust is the command). The lag is
+            integrated exactly (``f(t) = u + (f0 - u) e^(-t/tau)``, what the controllers' discrete
+            models and their command pipeline assume), not by the RK4 stages.
+        force_W: (3,) constant external force on the vehicle, world frame, N.
+
+    Returns:
+        (x (16,), f_N (4,) or None) after ``dt_s``.
+    """
+    n_sub = max(1, math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
+    h = dt_s / n_sub
+    hover = params.hover_thrust_N
+    u = np.asarray(u_N, float)
+    if f_N is None:
+        thrust = hover + u
+        for _ in range(n_sub):
+            k1 = derivative_point(params, x, thrust, force_W)
+            k2 = derivative_point(params, x + h / 2 * k1, thrust, force_W)
+            k3 = derivative_point(params, x + h / 2 * k2, thrust, force_W)
+            k4 = derivative_point(params, x + h * k3, thrust, force_W)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x, None
+    tau = params.motor_tau_s
+    if not tau > 0:
+        raise ValueError(f"motor thrusts f_N given, but params.motor_tau_s = {tau!r} (no motor lag: pass f_N=None)")
+    lag0 = np.asarray(f_N, float) - u  # f(t) - u = lag0 e^(-t/tau)
+    for j in range(n_sub):
+        t0 = j * h
+        T0, Th, T1 = (hover + u + lag0 * math.exp(-t / tau) for t in (t0, t0 + h / 2, t0 + h))
+        k1 = derivative_point(params, x, T0, force_W)
+        k2 = derivative_point(params, x + h / 2 * k1, Th, force_W)
+        k3 = derivative_point(params, x + h / 2 * k2, Th, force_W)
+        k4 = derivative_point(params, x + h * k3, T1, force_W)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x, u + lag0 * math.exp(-dt_s / tau)
+
+
 def linearize(params: QuadParams, x0: np.ndarray, thrust0_N: np.ndarray, eps: float = 1e-6,
               force_W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Central finite-difference Jacobians (A (16,16), B (16,4)) of :func:`derivative` at (x0, thrust0)."""

@@ -21,7 +21,7 @@ controller:
   quantum_omega_radps: 0.02   # 160 designs over the ramp
 expect:
   status: ok
-  peak_pendulum_angle_deg: {max: 52.341307}
-  controller.radial_error_m.rms: {max: 0.045623}
-  controller.altitude_error_m.rms: {max: 0.02529}
+  peak_pendulum_angle_deg: {max: 52.202499}
+  controller.radial_error_m.rms: {max: 0.047754}
+  controller.altitude_error_m.rms: {max: 0.028731}
   controller.qp_failed.sum: {max: 0.0}

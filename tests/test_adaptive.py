@@ -253,10 +253,10 @@ def test_latency_is_predicted_through_the_commands_in_flight(dt, latency):
 def test_nonlinear_latency_predictor_holds_10_hz_with_latency_at_high_rate():
     """Measured limit of the linear prediction: at 10 Hz with one period (100 ms) of latency, Omega =
     4.17 rad/s falls (the per-design linear model mispredicts the large first transients); predicting
-    with the nonlinear model balances it."""
+    with the nonlinear model (the default) balances it."""
     kw = dict(R=0.5, Om=4.17, dt=0.1, latency=1, x0={"r": 0.02})
-    assert run(build(_circle_scn(**kw))).status == "fell"
-    tr = run(build(_circle_scn(**kw, ctrl={"latency_predictor": "nonlinear"})))
+    assert run(build(_circle_scn(**kw, ctrl={"latency_predictor": "linear"}))).status == "fell"
+    tr = run(build(_circle_scn(**kw)))
     assert tr.status == "ok" and np.abs(tr.info["radial_error_m"]).max() < 0.2, tr.message
 
 

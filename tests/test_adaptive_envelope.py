@@ -6,10 +6,11 @@ and one control period of latency; and the paper preset (+-0.1 N) on the Fig 14 
 Every run starts on the nominal circle with the pendulum pushed 2 cm outwards (6 s; 10 s at 10 Hz,
 whose transients with latency are slower). A circle without an equilibrium inside the limits is
 refused at build, never flown. Every run starts with the latency queue and the motors at the nominal
-thrusts (what a vehicle already flying the circle holds). Measured limits: with a 100 ms latency (10 Hz, one period) the
-linear prediction through the command in flight falls from Omega = 3.3 / 3.6 / 3.7 / 2.6 rad/s at
-R = 0.5 / 1 / 0.1 / 2 m, so these runs use ``latency_predictor: nonlinear`` (the linear failure is
-pinned in ``tests/test_adaptive.py``); and a circle within ~1 deg of the 50 deg termination (R = 2 m,
+thrusts (what a vehicle already flying the circle holds). Every run uses the default configuration (its
+``latency_predictor`` is the nonlinear model). Measured limits: with a 100 ms latency (10 Hz, one
+period) and the 15 ms lag, the linear prediction through the command in flight falls from Omega = 3.6 /
+3.3 / 2.8 / 2.6 / 2.3 rad/s at R = 0.1 / 0.2 / 0.5 / 1 / 2 m (pinned in ``tests/test_adaptive.py`` and
+below); and a circle within ~1 deg of the 50 deg termination (R = 2 m,
 Omega = 2.7 rad/s: the nominal lean is 49.4 deg) falls from the 2 cm push at every rate, so the
 samples keep the nominal lean <= 47.5 deg; with 100 ms latency and the motor lag (10 Hz) the envelope
 ends at Omega = 4.0 rad/s (R <= 1 m) and 2.3 rad/s (R = 2 m).
@@ -34,10 +35,8 @@ TAU = 0.015
 PHYSICAL = make_params("physical")
 
 
-def _scenario(hz, R, Om, lag=False, latency=0, preset="physical", actuators=None):
-    ctrl = {"type": "adaptive_mpc"}
-    if hz == 10 and latency:
-        ctrl["latency_predictor"] = "nonlinear"
+def _scenario(hz, R, Om, lag=False, latency=0, preset="physical", actuators=None, controller=None):
+    ctrl = {"type": "adaptive_mpc", **(controller or {})}
     dur = 10.0 if hz == 10 else 6.0
     d = {"timing": {"duration_s": dur, "ctrl_dt_s": RATES[hz], "latency_steps": latency},
          "model": {"preset": preset, "overrides": {"motor_tau_s": TAU} if lag else {}},
@@ -77,6 +76,26 @@ def test_envelope_edges_balance(hz, R, Om, lag, latency):
         R, Om = LATENT_10HZ_EDGES.get((R, Om), (R, Om))
     tr = run(build(_scenario(hz, R, Om, lag, latency)))
     _check_balanced(tr, (hz, R, Om, lag, latency))
+
+
+# The issue's grid, the default configuration: 10 Hz, 15 ms lag, one period (100 ms) of latency, the 2 cm
+# push. With the linear latency prediction (the former default) R = 0.5 m fell at every Omega here and
+# R = 0.2 m diverged at 3.5 and 4 rad/s (measured peak radial / altitude error with the nonlinear one:
+# <= 0.18 / 0.22 m).
+ISSUE_GRID = [(R, Om) for R in (0.2, 0.5) for Om in (3.0, 3.5, 4.0)]
+
+
+@pytest.mark.parametrize("R, Om", ISSUE_GRID, ids=[f"R{R}-Om{Om}" for R, Om in ISSUE_GRID])
+def test_the_default_balances_10hz_with_lag_and_latency(R, Om):
+    tr = run(build(_scenario(10, R, Om, lag=True, latency=1)))
+    _check_balanced(tr, (10, R, Om, "default"))
+
+
+@pytest.mark.parametrize("R, Om", [(0.5, 3.0), (0.2, 3.5)])
+def test_the_linear_latency_prediction_falls_there(R, Om):
+    """The control case (what the issue measured): the same runs with the linear prediction fall."""
+    tr = run(build(_scenario(10, R, Om, lag=True, latency=1, controller={"latency_predictor": "linear"})))
+    assert tr.status in ("fell", "diverged"), tr.status
 
 
 # With 100 ms of latency (10 Hz, one period) and the motor lag the 2 cm push is recovered up to
