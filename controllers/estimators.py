@@ -10,8 +10,9 @@ import numpy as np
 import scipy.linalg
 
 from quadpend.core.interface import Measurement
-from quadpend.controllers.disturbance_model import DISTURBANCES, AugmentedModel
-from quadpend.controllers.frames import ALPHA, STATE_PAIRS, pair_indices, rotate_pairs, wrap_angle
+from quadpend.controllers.disturbance_model import AugmentedModel
+from quadpend.controllers.frames import ALPHA, pair_indices, rotate_pairs, wrap_angle
+from quadpend.controllers.propagation import LinearPropagator
 
 
 def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -26,28 +27,30 @@ def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray
 class KalmanEstimator:
     """Steady-state Kalman filter ("current" form) on the augmented model, in the yaw frame.
 
-    Each step: predict ``xa- = Aa xa + Ba u`` with ``u`` the input the plant applied over the last
-    period, correct ``xa = xa- + L (y - Ca xa-)``. A dropped-out channel contributes no innovation.
-    The first update starts from the measured states (others 0).
+    Each step: predict the prior ``xa-`` from ``xa`` with ``u`` the input the plant applied over the
+    last period (``propagator``: the hover model ``Aa xa + Ba u`` by default, or the nonlinear model,
+    :mod:`quadpend.controllers.propagation`), correct ``xa = xa- + L (y - Ca xa-)`` with the
+    steady-state gain of the hover model. A dropped-out channel contributes no innovation. The first
+    update starts from the measured states (others 0).
 
     The model is the yaw-0 hover model, valid in the frame turned by the current heading
     (:mod:`quadpend.controllers.frames`): the filter's planar states (x, y, their rates, r, s and their rates,
     and a planar disturbance d_x, d_y) are kept in the frame of the predicted yaw ``psi`` (the
-    filter's own yaw estimate); each step the prior is turned by the change of ``psi`` and the
-    measured planar pairs are turned from the world frame into it. ``psi`` after an update is
+    filter's own yaw estimate); each step the prior is turned into the frame of its own heading and
+    the measured planar pairs are turned from the world frame into it. ``psi`` after an update is
     :attr:`psi` (rad); the yaw state itself stays absolute.
     """
 
-    def __init__(self, aug: AugmentedModel, Qkf: np.ndarray, Rkf: np.ndarray):
+    def __init__(self, aug: AugmentedModel, Qkf: np.ndarray, Rkf: np.ndarray,
+                 propagator: LinearPropagator | None = None):
         aug.check()
         self.Aa, self.Ba, self.Ca = aug.Aa, aug.Ba, aug.Ca
         self.L, self.P = kalman_gain(self.Aa, self.Ca, Qkf, Rkf)
         self.n = aug.A.shape[0]
         self.nd = aug.Bd.shape[1]
+        self.propagator = LinearPropagator(aug) if propagator is None else propagator
         self._direct = [(i, int(np.argmax(row))) for i, row in enumerate(aug.C) if np.count_nonzero(row) == 1]
-        # the planar disturbance (d_x, d_y) is a world vector: it turns like (x, y)
-        d_pair = [(self.n + DISTURBANCES.index("d_x"), self.n + DISTURBANCES.index("d_y"), 1)]
-        self._state_pairs = list(STATE_PAIRS) + (d_pair if self.nd == DISTURBANCES.size else [])
+        self._state_pairs = self.propagator.pairs  # the planar disturbance (d_x, d_y) turns like (x, y)
         self._meas_pairs = pair_indices(aug.channels)
         self._angles = [i for i, ch in enumerate(aug.channels) if ch == "alpha"]
         self.reset()
@@ -69,9 +72,7 @@ class KalmanEstimator:
             prior = rotate_pairs(prior, psi, self._state_pairs)
         else:
             u = np.zeros(self.Ba.shape[1]) if u_applied_N is None else u_applied_N
-            prior = self.Aa @ self._xa + self.Ba @ u
-            psi = float(prior[ALPHA])
-            prior = rotate_pairs(prior, psi - self.psi, self._state_pairs)
+            prior, psi = self.propagator.step(self._xa, self.psi, u)
         self.psi = psi
         y_Y = rotate_pairs(y, psi, self._meas_pairs)
         innov = y_Y - self.Ca @ prior

@@ -8,7 +8,7 @@ the constraints shifted accordingly.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 from pydantic import Field, PositiveFloat, field_validator
@@ -20,6 +20,7 @@ from quadpend.controllers.estimators import KalmanEstimator
 from quadpend.controllers.frames import ALPHA, clip_yaw, rotate_pairs, wrap_angle
 from quadpend.controllers.linear_model import LinearModel
 from quadpend.controllers.mpc import SLACK_ACTIVE, RegulationMPC
+from quadpend.controllers.propagation import LinearPropagator, NonlinearPropagator
 from quadpend.controllers.qp import PredictionQP
 from quadpend.controllers.registry import register
 from quadpend.controllers.targets import TargetSelector
@@ -35,11 +36,16 @@ class OutputMPC:
     ``solve_ms``, ``slack_max``, ``slack_active``, ``qp_failed`` (estimates and targets reported in
     the world frame); the state estimate is ``Command.x_hat``.
 
-    The filter, the target selection and the QP work in the yaw frame of the filter's heading (see
-    :class:`~quadpend.controllers.estimators.KalmanEstimator`); the reference is turned into it and its yaw
-    taken the short way round, at most ``max_yaw_error_rad`` ahead of the estimate. With latency, the filter is told the input the plant applied and the
-    estimate is predicted through the commands in flight (``pipeline``, on the augmented model, the
-    disturbance held constant) before target selection and the QP.
+    The filter works in the yaw frame of its heading (see
+    :class:`~quadpend.controllers.estimators.KalmanEstimator`). With latency, the filter is told the
+    input the plant applied, and the estimate is predicted through the commands in flight (the
+    ``pipeline``'s pending commands, one period each with the filter's propagator, the disturbance
+    held constant) to the instant the new command lands, **in the yaw frame of the heading it will
+    then have**: the command acts on the vehicle at that heading, so the target selection and the QP
+    work in that frame (the frame of the estimate now was ~0.1 rad off it in a 0.5 rad/s turn with
+    200 ms latency, and a yaw step alone then fell on the physical preset at 10 Hz). The reference is
+    turned into that frame and its yaw taken the short way round, at most ``max_yaw_error_rad`` ahead
+    of the predicted estimate.
     """
 
     def __init__(self, estimator: KalmanEstimator, targets: TargetSelector, qp: PredictionQP,
@@ -74,8 +80,10 @@ class OutputMPC:
         est = self.estimator
         xa_now = est.update(meas, self.pipeline.applied)
         x_now, d_now = xa_now[:self.n], xa_now[self.n:]
-        psi = est.psi
-        xa = self.pipeline.predict(xa_now)
+        psi_now = psi = est.psi
+        xa = xa_now
+        for u_pending in self.pipeline.pending:  # to the instant the new command lands, in its yaw frame
+            xa, psi = est.propagator.step(xa, psi, u_pending)
         x_hat, d_hat = xa[:self.n], xa[self.n:]
         r = rotate_pairs(ref.x_ref, psi)
         r[ALPHA] = x_hat[ALPHA] - clip_yaw(wrap_angle(x_hat[ALPHA] - ref.x_ref[ALPHA]), self.max_yaw_error_rad)
@@ -87,13 +95,13 @@ class OutputMPC:
         u = np.clip(tgt.u_r + sol.u0, self.u_lower, self.u_upper)
         self.pipeline.push(u)
         slack = float(np.max(sol.slack)) if sol.slack.size and sol.ok else 0.0
-        d_world = rotate_pairs(d_now, -psi, [(0, 1, 1)]) if d_now.size == 2 else d_now
+        d_world = rotate_pairs(d_now, -psi_now, [(0, 1, 1)]) if d_now.size == 2 else d_now
         return Command(u, {
             self.d_key: d_world,
             "x_target": rotate_pairs(tgt.x_r[:_NX], -psi), "u_target": tgt.u_r,
             "ots_infeasible": float(not tgt.feasible), "solve_ms": sol.solve_s * 1e3,
             "slack_max": slack, "slack_active": float(slack > SLACK_ACTIVE), "qp_failed": float(not sol.ok),
-        }, x_hat=rotate_pairs(x_now[:_NX], -psi))
+        }, x_hat=rotate_pairs(x_now[:_NX], -psi_now))
 
 
 class OutputMPCConfig(PredictiveDesign):
@@ -110,6 +118,13 @@ class OutputMPCConfig(PredictiveDesign):
     kalman_Q: AugmentedWeight = Field(1.0, description="process noise covariance (diagonal) over states and d_x, d_y")
     kalman_R: Weight = Field(1.0, description="measurement noise covariance (diagonal) by channel")
     soft_weight: PositiveFloat = 1e6
+    prediction_model: Optional[Literal["nonlinear", "linear"]] = Field(
+        None, description="the model the Kalman filter predicts with, and the estimate is predicted through the "
+                          "commands in flight with: nonlinear (the rigid-body and pendulum equations, RK4; "
+                          "~0.1-0.3 ms per control period predicted) or linear (the hover model, whose yaw-0, "
+                          "small-angle kinematics lose the unmeasured yaw and climb rates when the vehicle tilts on "
+                          "both axes: a 1 m diagonal step fell at 10 Hz with 200 ms latency); default: nonlinear, "
+                          "or linear when the controllers' model has a pivot offset (the nonlinear model has none)")
 
     @field_validator("tracked")
     @classmethod
@@ -143,7 +158,10 @@ def build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> OutputMPC:
     Qkf = np.diag(np.full(model.n + nd, 1e-12))
     Qkf[np.ix_(keep, keep)] = Qnamed
     Rkf = weight_matrix(cfg.kalman_R, Layout(ctx.channels, "channel"))
-    est = KalmanEstimator(aug, Qkf, Rkf)
+    prediction = cfg.prediction_model or ("linear" if ctx.params.pivot_offset_m else "nonlinear")
+    propagator = (NonlinearPropagator(aug, ctx.params, ctx.ctrl_dt_s, cfg.disturbance_model == "wind_force")
+                  if prediction == "nonlinear" else LinearPropagator(aug))
+    est = KalmanEstimator(aug, Qkf, Rkf, propagator)
 
     Qm, Rm, gain, P = cost_design(cfg, model)
     names, b = ctx.constrained_states()

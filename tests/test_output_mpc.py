@@ -235,3 +235,67 @@ def test_weight_on_a_missing_disturbance_state_exits_2(tmp_path, capsys):
     r = cli_in_process(capsys, "run", str(path), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "controller: unknown state 'd_x'" in r.stderr
+
+
+# ---- a translation and a turn together, with latency (the envelope issue) --------------------------
+# fig11_output_mpc_realistic_noise on the physical preset at 10 Hz with 200 ms latency, the step at
+# 1 s inside the first wind window. Measured before the fix: the 1 rad yaw step alone diverged on seeds
+# 1-3 (gamma beyond its bound at 6.5-8.7 s), the (0.7, -0.7) m step fell or diverged on every seed at
+# 6.4-8.6 s, and the runs that balanced sank 0.35-0.6 m; after it: peak 10-12 deg, altitude error
+# <= 6 cm, x and y within 1 cm of the step (to the noise), on seeds 0-3.
+def _combined(step: dict, latency=2, seed=1, duration_s=20.0, **controller):
+    from quadpend.apps import envelope as E
+    d = E.output_mpc_case("physical", 10, latency, 0.0, seed, duration_s=duration_s,
+                          setpoints=[{"at_s": 1.0, **step}], windows=[[1.0, 2.0], [10.0, 15.0]])
+    d["controller"].update(controller)
+    return d
+
+
+def _estimation_rms(tr, name, until_s=6.0):
+    k = tr.tc_s < until_s
+    return float(np.sqrt(np.mean((tr.x_hat[k, STATES.index(name)] - tr.x_true[tr.ctrl_index(), STATES.index(name)][k]) ** 2)))
+
+
+@pytest.mark.parametrize("step", [{"x": 1.0, "alpha": 1.0}, {"x": 1.0, "alpha": 2.5}, {"x": 0.7, "y": -0.7},
+                                  {"alpha": 1.0}], ids=["x1-yaw1", "x1-yaw2.5", "xy-diagonal", "yaw1"])
+def test_a_translation_and_a_turn_together_balance_with_200ms_latency(step):
+    from quadpend.pipeline import simulate
+    from quadpend.core.rotations import wrap_angle
+    res = simulate(_combined(step))
+    m, tr = res.metrics, res.trajectory
+    assert m["status"] == "ok", m["message"]
+    assert m["peak_pendulum_angle_deg"] < 15.0 and m["max_abs_error"]["z"] < 0.1
+    # settled to the noise (the 0.2 mm mocap noise predicted 200 ms ahead moves x by ~6 mm rms)
+    assert m["final_abs_error"]["x"] < 0.02 and m["final_abs_error"]["y"] < 0.02
+    assert abs(wrap_angle(tr.state("alpha")[-1] - step.get("alpha", 0.0))) < 0.01
+    assert m["wind_windows"][1]["end_error_m"] < 0.02  # offset-free under the second window
+
+
+def test_the_filter_keeps_the_unmeasured_yaw_and_climb_rates_in_a_diagonal_step():
+    """The root cause (controllers/propagation.py), without sensor noise: through the (0.7, -0.7) m step
+    the filter's yaw rate and climb rate (neither is measured) stay within 0.01 of the truth on the
+    nonlinear model; on the hover model they were off by 0.21 rad/s and 0.31 m/s rms (about the true
+    rates themselves), and with 200 ms of latency the loop fell."""
+    from quadpend.pipeline import simulate
+    quiet = _combined({"x": 0.7, "y": -0.7}, seed=0, duration_s=12.0)
+    quiet["sensors"]["noise_std"] = {}
+    res = simulate(quiet)
+    assert res.metrics["status"] == "ok", res.metrics["message"]
+    assert _estimation_rms(res.trajectory, "alphadot") < 0.01 and _estimation_rms(res.trajectory, "zdot") < 0.01
+    quiet["controller"]["prediction_model"] = "linear"
+    res = simulate(quiet)
+    assert res.metrics["status"] in ("fell", "diverged")
+    assert _estimation_rms(res.trajectory, "alphadot") > 0.1 and _estimation_rms(res.trajectory, "zdot") > 0.1
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_on_the_hover_model_the_latency_prediction_ends_in_the_frame_of_the_heading_it_reaches(seed):
+    """The commands in flight land at the heading the vehicle then has: the estimate is predicted
+    through them period by period, each ending in the frame of its new heading, and the targets and
+    the QP work in the last one. Predicted in the frame of the heading now (~0.1 rad behind in the
+    0.5 rad/s turn), the 1 rad yaw step alone diverged on these seeds (gamma beyond its bound at
+    6.5-8.7 s), on the hover model as on the nonlinear one."""
+    from quadpend.pipeline import simulate
+    m = simulate(_combined({"alpha": 1.0}, seed=seed, duration_s=12.0, prediction_model="linear")).metrics
+    assert m["status"] == "ok", m["message"]
+    assert m["peak_pendulum_angle_deg"] < 15.0 and m["final_abs_error"]["alpha"] < 0.01

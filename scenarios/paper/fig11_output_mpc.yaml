@@ -41,16 +41,16 @@ references:
 expect:
   status: ok
   max_abs_input_N: {max: 0.100001}
-  saturated_fraction: {min: 0.121}
-  wind_windows.0.peak_error_m: {min: 0.011614, max: 0.014198}
-  wind_windows.0.end_error_m: {max: 0.008534}
-  wind_windows.0.recovery_time_s: {max: 0.924001}
-  wind_windows.1.peak_error_m: {max: 0.017328}
-  wind_windows.1.end_error_m: {max: 0.000208}
-  wind_windows.1.recovery_time_s: {max: 1.012001}
+  saturated_fraction: {min: 0.112}
+  wind_windows.0.peak_error_m: {min: 0.011606, max: 0.014187}
+  wind_windows.0.end_error_m: {max: 0.00835}
+  wind_windows.0.recovery_time_s: {max: 0.908601}
+  wind_windows.1.peak_error_m: {max: 0.014488}
+  wind_windows.1.end_error_m: {max: 0.000234}
+  wind_windows.1.recovery_time_s: {max: 0.847001}
   wind_windows.1.d_hat_reach_s: {max: 0.330001}
-  final_abs_error.x: {max: 0.001113}
-  final_abs_error.y: {max: 0.001056}
-  peak_pendulum_angle_deg: {max: 11.446875}
-  max_abs_error.z: {max: 0.171624}
+  final_abs_error.x: {max: 0.001105}
+  final_abs_error.y: {max: 0.001049}
+  peak_pendulum_angle_deg: {max: 11.449195}
+  max_abs_error.z: {max: 0.115349}
   controller.ots_infeasible.sum: {max: 0.0}
