@@ -24,7 +24,7 @@ from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from sim import envelope as E  # noqa: E402  (the project installed: pip install -e .)
+from quadpend.apps import envelope as E  # noqa: E402  (the project installed: pip install -e .)
 
 COMMAND = "python scripts/measure_envelope.py"
 

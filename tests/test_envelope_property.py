@@ -3,14 +3,15 @@
 small offsets, any compatible recording rate, other noise seeds. Inside the envelope a run balances;
 outside it the case is only recorded (``hypothesis`` event), never asserted to fall.
 
-Runs are short (6 s) and examples few per controller, so the file takes well under a minute on 2 cores."""
+Runs are short (6 s; 12-14 s for the output MPC) and examples few per controller, so the file takes
+about a minute on 2 cores; ``-m slow`` samples the combined commands more widely."""
 
 from __future__ import annotations
 
 import math
 
 import pytest
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
 from quadpend.apps import envelope as E
@@ -127,3 +128,75 @@ def test_within_rejects_cases_outside_the_envelope():
     verdicts = [E.verdict(ctrl, E.run_case(E.measured_case(ctrl, preset, rate, lat, tau_ms / 1000.0, seed)))
                 for seed in E.seeds(ctrl)]  # a cell ends where any of its starts fails
     assert not all(ok for ok, _ in verdicts), (ctrl, preset, rate, tau_ms, lat, verdicts)
+
+
+# ---- a translation and a turn together (output MPC, physical preset) ------------------------------
+# The measured case's tuning, sensors and noise, at any heading, with one command at 1 s, inside its
+# 1 s wind window: a translation (x, y) of up to ~1 m together with a yaw turn of up to 2.5 rad, at
+# every latency up to 200 ms at 10 and 50 Hz, with and without motor lag, on any noise seed. Before the
+# output MPC predicted in the frame of the heading its command lands at and on the nonlinear model
+# (controllers/propagation.py), 10 Hz with 200 ms fell: a (0.7, -0.7) m step on every seed, a 1 rad
+# turn alone on three seeds of four, and the runs that balanced sank by up to 0.6 m.
+COMBINED_DURATION_S = 14.0   # the 1 m step settles within ~6 s of the command
+COMBINED_ALTITUDE_BOUND_M = 0.15  # measured <= 0.06 m (the hover-model filter let it sink 0.35-0.6 m)
+COMBINED_PEAK_DEG = 25.0
+
+
+@st.composite
+def combined_commands(draw) -> dict:
+    rate = draw(st.sampled_from([10, 50]))
+    return {
+        "rate_hz": rate,
+        "latency_steps": draw(st.integers(0, E.latencies(rate)[-1])),  # up to 200 ms
+        "motor_tau_s": draw(st.sampled_from([0.0, 0.015, 0.03])),
+        "heading": draw(st.floats(-math.pi, math.pi, exclude_min=True)),
+        "x": draw(st.floats(-0.7, 0.7)), "y": draw(st.floats(-0.7, 0.7)),  # |(x, y)| up to ~1 m
+        "turn": draw(st.floats(-2.5, 2.5)),
+        "seed": draw(st.integers(0, 2**16)),
+    }
+
+
+def _check_combined(c: dict) -> None:
+    from quadpend.core.rotations import wrap_angle
+    from quadpend.pipeline import simulate
+
+    cell = f"physical {c['rate_hz']} Hz, lag {1e3 * c['motor_tau_s']:g} ms, latency {c['latency_steps']}"
+    if not E.within("output_mpc", "physical", c["rate_hz"], c["latency_steps"], c["motor_tau_s"]):
+        event(f"outside the documented envelope: {cell}")
+        assume(False)
+    event(f"inside: {cell}")
+    target = {"x": c["x"], "y": c["y"], "alpha": c["heading"] + c["turn"]}
+    d = E.output_mpc_case("physical", c["rate_hz"], c["latency_steps"], c["motor_tau_s"], c["seed"],
+                          duration_s=COMBINED_DURATION_S, heading=c["heading"], windows=[[1.0, 2.0]],
+                          setpoints=[{"at_s": 1.0, **target}])
+    res = simulate(d)
+    m, tr = res.metrics, res.trajectory
+    assert m["status"] == "ok", (c, m["message"])
+    assert m["peak_pendulum_angle_deg"] < COMBINED_PEAK_DEG, (c, m["peak_pendulum_angle_deg"])
+    assert m["max_abs_error"]["z"] < COMBINED_ALTITUDE_BOUND_M, (c, m["max_abs_error"]["z"])
+    fe = m["final_abs_error"]
+    assert max(fe["x"], fe["y"], fe["z"]) < FINAL_BOUND_M, (c, fe)
+    assert abs(wrap_angle(tr.state("alpha")[-1] - target["alpha"])) < YAW_BOUND_RAD, (c, fe)
+
+
+# the issue's reproductions, always run: 10 Hz, 200 ms, a 1 m step with a 1 rad turn, a 1 m step
+# with a 2.5 rad turn, and the (0.7, -0.7) m step, on seeds that fell
+_ISSUE = [dict(rate_hz=10, latency_steps=2, motor_tau_s=0.0, heading=0.0, seed=s, **cmd)
+          for s, cmd in ((1, {"x": 1.0, "y": 0.0, "turn": 1.0}), (2, {"x": 1.0, "y": 0.0, "turn": 2.5}),
+                         (0, {"x": 0.7, "y": -0.7, "turn": 0.0}))]
+
+
+@settings(max_examples=5, **SETTINGS)
+@example(c=_ISSUE[0]).via("the issue")
+@example(c=_ISSUE[1]).via("the issue")
+@example(c=_ISSUE[2]).via("the issue")
+@given(c=combined_commands())
+def test_inside_the_envelope_a_translation_and_a_turn_together_balance(c):
+    _check_combined(c)
+
+
+@pytest.mark.slow
+@settings(max_examples=120, **SETTINGS)
+@given(c=combined_commands())
+def test_inside_the_envelope_a_translation_and_a_turn_together_balance_widely(c):
+    _check_combined(c)
