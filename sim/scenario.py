@@ -352,7 +352,10 @@ class Scenario(_Strict):
         if self.recording.rate_hz * self.timing.duration_s < 1.0:
             raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} records no sample after t = 0 in a "
                              f"{self.timing.duration_s:g} s run")
-        ratio = physics_hz / self.recording.rate_hz
+        ratio = 1.0 / (self.recording.rate_hz * physics_dt_s)  # (finite where 1 / physics_dt_s overflows)
+        if not math.isfinite(ratio):
+            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} with a physics step of {physics_dt_s:g} s "
+                             "is no sampling period")
         n = max(1, round(ratio))
         if abs(ratio - n) > 1e-6 * ratio:  # it would be rounded silently (333 Hz recorded at 250 Hz)
             lo, hi = max(1, math.floor(ratio)), math.ceil(ratio)

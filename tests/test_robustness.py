@@ -287,7 +287,7 @@ def test_workers_below_zero_exit_2(tmp_path, capsys):
     from quadpend.apps import cli
     with pytest.raises(SystemExit) as e:
         cli.main(["robustness", str(_spec(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "-1"])
-    assert e.value.code == 2 and "number of workers" in capsys.readouterr().err
+    assert e.value.code == 2 and "number of local workers" in capsys.readouterr().err
 
 
 def test_ctrl_c_inside_a_run_stops_and_the_run_runs_again_next_time(tmp_path):
