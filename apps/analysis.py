@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from quadpend.controllers.design import DesignContext, cost_design
-from quadpend.controllers.qp import PredictionQP
-from quadpend.controllers.region import FeasibleSet, point_in_polygon
-from quadpend.controllers.sets import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
+from quadpend.controllers.design.context import DesignContext, cost_design
+from quadpend.controllers.qp.condensed import PredictionQP
+from quadpend.controllers.sets.region import FeasibleSet, point_in_polygon
+from quadpend.controllers.sets.admissible import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
 from quadpend.core.layout import STATES
 
 

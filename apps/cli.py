@@ -232,7 +232,7 @@ def _design(scn, setup):
 def cmd_analyze_xf(args) -> int:
     import numpy as np
 
-    from quadpend.controllers.sets import SetError
+    from quadpend.controllers.sets.admissible import SetError
     from quadpend.core.layout import STATES
 
     _, scn, setup = _analysis_setup(args.scenario)
@@ -259,7 +259,7 @@ def cmd_analyze_xf(args) -> int:
 def cmd_analyze_xn(args) -> int:
     import numpy as np
 
-    from quadpend.controllers.sets import SetError
+    from quadpend.controllers.sets.admissible import SetError
     from quadpend.apps import analysis
     from quadpend.core.layout import STATES
 

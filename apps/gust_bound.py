@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
-from quadpend.controllers.disturbance_model import disturbance_input
-from quadpend.controllers.linear_model import discretize, hover_model
+from quadpend.controllers.models.disturbance import disturbance_input
+from quadpend.controllers.models.linear import discretize, hover_model
 from quadpend.core.layout import STATES
 from quadpend.core.params import QuadParams
 

@@ -9,7 +9,7 @@
    the same loop: medians of ``--repeats``, real-time factors and ratios to the floor. Then where the
    floor's time goes (controller step vs runner + physics, from the runner's own ``compute_s``).
 3. The interpolation error bound: the command difference against exact per-step designs
-   (``design_grid: exact``) *on the same states* (:class:`~quadpend.controllers.design_grid.CommandComparison`:
+   (``design_grid: exact``) *on the same states* (:class:`~quadpend.controllers.design.grid.CommandComparison`:
    the exact controller flies, the others are stepped on its measurements), max and rms over whole
    episodes, for node spacings 0.2 .. 0.025 rad/s and the former default, on Fig 14, the physical rig
    (50 Hz, latency, motor lag, Omega to 4.17 rad/s), R = 0.5 m at 50 Hz and an R ramp; the ratio per
@@ -29,7 +29,7 @@ import numpy as np
 
 import quadpend
 from quadpend.controllers.adaptive_mpc import AdaptiveMPCConfig
-from quadpend.controllers.design_grid import CommandComparison
+from quadpend.controllers.design.grid import CommandComparison
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run
 from quadpend.sim.scenario import load_scenario, scenario_from_dict

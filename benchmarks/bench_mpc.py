@@ -55,7 +55,7 @@ def cvxpy_rebuild(states: np.ndarray, setup) -> np.ndarray:
     """What the paper's CVX code does: formulate and solve the QP from scratch at every step."""
     import cvxpy as cp
 
-    from quadpend.controllers.lqr import dlqr
+    from quadpend.controllers.design.gains import dlqr
     from quadpend.core.layout import STATES
 
     dm = setup.context.discrete_model()

@@ -4,7 +4,7 @@ table, same run.
     pip install -e ".[bench]"; pip install --no-deps tinympc; python benchmarks/bench_qp.py [--repeats 3]
 
 States: the paper's start and the 200 seeded states around it at 1-2x its size
-(``quadpend.controllers.qp_backends.start_states``), from which the input band is active for 4-12
+(``quadpend.controllers.qp.backends.start_states``), from which the input band is active for 4-12
 steps. Each is a closed loop of ``STEPS`` control steps on the linear design model
 (``x+ = A x + B u0``, the paper's model, N = 20, the paper's constraints), so warm starts act as in
 use; a step's time is the wall time of ``qp.solve(x)`` (what ``solve_ms`` records: vector updates,
@@ -32,11 +32,11 @@ import warnings
 
 import numpy as np
 from machine import machine  # benchmarks/machine.py
-from quadpend.controllers.linear_model import discretize, hover_model
-from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.qp import PredictionQP
-from quadpend.controllers.qp_backends import PAPER_START, start_states
-from quadpend.controllers.sparse_qp import SPARSE_OSQP_OPTIONS, SparseQP
+from quadpend.controllers.models.linear import discretize, hover_model
+from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.qp.condensed import PredictionQP
+from quadpend.controllers.qp.problems import PAPER_START, start_states
+from quadpend.controllers.qp.sparse import SPARSE_OSQP_OPTIONS, SparseQP
 from quadpend.core.layout import STATES
 from quadpend.core.params import make_params
 
@@ -67,7 +67,7 @@ def cases(args, kw):
         return lambda: (SparseQP(*args, solver=solver, soft=False, **kw), SparseQP(*args, solver=solver, soft=True, **kw))
 
     def tiny():
-        from quadpend.controllers.tinympc_qp import TinyMPCQP
+        from quadpend.controllers.qp.tinympc import TinyMPCQP
         return TinyMPCQP(*args, **kw), None
 
     return {

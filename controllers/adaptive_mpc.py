@@ -7,7 +7,7 @@ discretises, solves the DARE and builds the QP (~2-3 ms on the fast path below, 
 construction, which :meth:`AdaptiveCircleMPC.reference_design` keeps); a hit costs only the solve.
 By default (``design_grid="interpolate"``) the designs sit on the nodes of a coarse grid (0.01 m x
 0.05 rad/s) and the command is the bilinear interpolation of the nodes' commands
-(:mod:`quadpend.controllers.design_grid`: 15 designs for Fig 14 instead of 141, and closer to the
+(:mod:`quadpend.controllers.design.grid`: 15 designs for Fig 14 instead of 141, and closer to the
 exact per-step design than the former nearest-point design); ``"nearest"`` is the former behaviour
 (the design at the nearest point of the fine ``quantum`` grid), ``"exact"`` a design at exactly
 (R, Omega) whenever it changes (the reference of the error measurement). The non-adaptive variant
@@ -17,20 +17,20 @@ Per design (one grid point):
 
 * the model is the C-frame deviation model (16 states, inputs = rotor thrusts minus the nominal
   thrusts), with ``motor_lag`` the 4 rotor thrusts ``f1..f4`` appended (20 states, relative to the
-  nominal thrusts; :func:`quadpend.controllers.actuation.with_motor_lag`);
+  nominal thrusts; :func:`quadpend.controllers.models.actuation.with_motor_lag`);
 * the input bounds are the scenario's band moved to the nominal: per rotor the admissible absolute
   thrust is ``hover + [u_lower, u_upper]``, so the QP bounds are
   ``(hover + u_lower - T_nom, hover + u_upper - T_nom)``; a nominal outside the band raises
-  :class:`~quadpend.controllers.circle.CircleError`;
+  :class:`~quadpend.controllers.models.circle.CircleError`;
 * the terminal weight is ``P = p I`` (the paper: 20 I) or, for ``terminal="dare"``, the DARE solution
   of that design's (A, B, Q, R), i.e. the LQR cost-to-go: the horizon then only has to cover the
   steps on which the band is active, which keeps fast control rates (short horizons in seconds) stable.
 
 The commands in flight (``latency_steps``) and the modelled motor thrusts live in one
-:class:`~quadpend.controllers.actuation.CommandPipeline` in hover-deviation coordinates (what the plant is
+:class:`~quadpend.controllers.models.actuation.CommandPipeline` in hover-deviation coordinates (what the plant is
 sent); each step the measured state is predicted through the pending commands with the nonlinear
-model of :mod:`quadpend.controllers.nonlinear_model` in the world frame
-(:func:`~quadpend.controllers.nonlinear_model.advance`: RK4, substeps <= 10 ms, the motor lag
+model of :mod:`quadpend.controllers.models.nonlinear` in the world frame
+(:func:`~quadpend.controllers.models.nonlinear.advance`: RK4, substeps <= 10 ms, the motor lag
 integrated exactly) and then mapped into C at the phase the command lands (``predictor="nonlinear"``,
 the default), or its deviation with the current design's model, shifted to its nominal
 (``u - (T_nom - hover)``) (``predictor="linear"``). The linear prediction's error grows with the
@@ -59,16 +59,16 @@ import scipy.linalg.lapack
 import scipy.sparse
 from pydantic import Field, PositiveFloat
 
-import quadpend.controllers.nonlinear_model as nlm
-from quadpend.controllers.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
-from quadpend.controllers.circle import (CircleError, Nominal, linearize_C, nominal, nominal_and_linearization,
+import quadpend.controllers.models.nonlinear as nlm
+from quadpend.controllers.models.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
+from quadpend.controllers.models.circle import (CircleError, Nominal, linearize_C, nominal, nominal_and_linearization,
                                          world_to_C_point)
 from quadpend.controllers.config import InputWeight, PredictiveDesign, StateWeight
-from quadpend.controllers.design import DesignContext, horizon_steps, pad_states, weight_matrix
-from quadpend.controllers.design_grid import DesignGrid
-from quadpend.controllers.linear_model import LinearModel, zoh
-from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.qp import PredictionQP, QPSolution, solver_settings
+from quadpend.controllers.design.context import DesignContext, horizon_steps, pad_states, weight_matrix
+from quadpend.controllers.design.grid import DesignGrid
+from quadpend.controllers.models.linear import LinearModel, zoh
+from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.qp.condensed import PredictionQP, QPSolution, solver_settings
 from quadpend.controllers.registry import register
 from quadpend.core import schedule
 from quadpend.core.interface import Command, Diagnostic, Measurement, PassThroughEstimator, ReferenceSample
@@ -95,7 +95,7 @@ _I = {n: STATES.index(n) for n in STATES.names}
 
 
 def zoh_numpy(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`quadpend.controllers.linear_model.zoh` (the block matrix exponential of
+    """:func:`quadpend.controllers.models.linear.zoh` (the block matrix exponential of
     ``[[A, B], [0, 0]] dt_s``) by scaling and squaring a degree-18 Taylor polynomial in numpy: within
     1e-13 (relative) of scipy's ``expm`` here, and it spares scipy's LAPACK, whose threads made one
     20 x 20 ``expm`` cost 10-20 ms on the loaded 2-core machine (26 us with one thread)."""
@@ -142,7 +142,7 @@ def dare_doubling(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, to
 
 
 class CondensingStructure:
-    """What the condensed, pre-stabilised QP of :class:`~quadpend.controllers.qp.PredictionQP` shares
+    """What the condensed, pre-stabilised QP of :class:`~quadpend.controllers.qp.condensed.PredictionQP` shares
     between the designs of one controller (only A, B, K and, for the DARE terminal cost, P change):
     the block lower-triangular Toeplitz index of ``Z``, the stacked stage weights, the solver options
     and an identity. Builds :class:`CircleQP` instances (no state constraints, no terminal set)."""
@@ -164,7 +164,7 @@ class CondensingStructure:
 
 
 class CircleQP(PredictionQP):
-    """:class:`~quadpend.controllers.qp.PredictionQP` for ``(A, B, Q, R, P, N, K, u_lower, u_upper)``
+    """:class:`~quadpend.controllers.qp.condensed.PredictionQP` for ``(A, B, Q, R, P, N, K, u_lower, u_upper)``
     without state constraints or terminal set, built with batched products from a
     :class:`CondensingStructure` (~0.5-1 ms instead of ~3 ms): the same attributes, the same
     :meth:`solve`; equal to the original construction to round-off (tests/test_adaptive.py)."""
@@ -279,7 +279,7 @@ class Design:
 
 #: How the adaptive MPC gets the law of the current (R, Omega) (``design_grid``):
 #: ``interpolate``: the bilinear interpolation of the commands of designs at the nodes of a coarse grid
-#: (:mod:`quadpend.controllers.design_grid`); ``nearest``: the design at the nearest point of the fine
+#: (:mod:`quadpend.controllers.design.grid`); ``nearest``: the design at the nearest point of the fine
 #: ``quantum`` grid (the former default); ``exact``: a design at exactly (R, Omega) whenever it changes
 #: (the measurement's reference: a design on almost every step of a ramp).
 DESIGN_GRIDS = ("interpolate", "nearest", "exact")
@@ -565,7 +565,7 @@ class AdaptiveCircleMPC:
 
     def _predict_world(self, x: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World state and motor thrusts (hover deviations) after the pending commands, on the nonlinear
-        model (:func:`quadpend.controllers.nonlinear_model.advance`: RK4, substeps <= 10 ms, the motor
+        model (:func:`quadpend.controllers.models.nonlinear.advance`: RK4, substeps <= 10 ms, the motor
         lag integrated exactly)."""
         for u in self.pipeline.pending:
             x, f_next = nlm.advance(self.params, x, f if self.motor_lag else None, u, self.dt_s)

@@ -14,7 +14,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveFloat
 from quadpend.core.layout import INPUTS, STATES, Layout
 
 #: A diagonal weight: a scalar (times identity), or {name: value} with an optional ``scale`` entry
-#: for the unnamed diagonal (see :func:`quadpend.controllers.design.weight_matrix`).
+#: for the unnamed diagonal (see :func:`quadpend.controllers.design.context.weight_matrix`).
 Weight = Union[float, dict[str, float]]
 #: The 16 states and the two wind-force disturbance states of the output MPC's Kalman filter.
 AUGMENTED = Layout(STATES.names + ("d_x", "d_y"), "state or disturbance")
@@ -85,7 +85,7 @@ class PredictiveDesign(HoverDesign):
     @field_validator("solver")
     @classmethod
     def _solver(cls, v):
-        from quadpend.controllers.qp_backends import check_solver
+        from quadpend.controllers.qp.backends import check_solver
         try:
             return check_solver(v)
         except ImportError as e:  # a known backend whose package is missing: the message names the extra

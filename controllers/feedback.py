@@ -2,19 +2,19 @@
 the error its design acts on, and back to the queue of commands in flight.
 
 Per step: the full-state measurement (``PassThroughEstimator``) minus the setpoint, turned into the
-yaw frame of the current heading with the yaw error wrapped and limited (:func:`quadpend.controllers.frames.yaw_error`),
+yaw frame of the current heading with the yaw error wrapped and limited (:func:`quadpend.controllers.models.frames.yaw_error`),
 the modelled motor thrusts appended when the design includes the motor lag, and that state predicted
 through the commands still in flight to the instant the new command reaches the motors
-(:class:`quadpend.controllers.actuation.CommandPipeline`). ``commit`` queues the command that was sent.
+(:class:`quadpend.controllers.models.actuation.CommandPipeline`). ``commit`` queues the command that was sent.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from quadpend.controllers.actuation import CommandPipeline
+from quadpend.controllers.models.actuation import CommandPipeline
 from quadpend.core.interface import Measurement, PassThroughEstimator, ReferenceSample
-from quadpend.controllers.frames import yaw_error
+from quadpend.controllers.models.frames import yaw_error
 
 
 class HoverFeedback:
@@ -27,7 +27,7 @@ class HoverFeedback:
     @classmethod
     def for_design(cls, cfg, ctx, model) -> "HoverFeedback":
         """The front of a :class:`~quadpend.controllers.config.HoverDesign` config on ``model`` (its
-        discrete design model) in the :class:`~quadpend.controllers.design.DesignContext` ``ctx``."""
+        discrete design model) in the :class:`~quadpend.controllers.design.context.DesignContext` ``ctx``."""
         return cls(PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency),
                    cfg.max_yaw_error_rad)
 

@@ -2,36 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.linalg
 
 from quadpend.controllers.config import HoverDesign
-from quadpend.controllers.design import DesignContext, cost_design, hover_design_model
+from quadpend.controllers.design.context import DesignContext, cost_design, hover_design_model
+from quadpend.controllers.design.gains import LQRGain
 from quadpend.controllers.feedback import HoverFeedback
-from quadpend.controllers.linear_model import LinearModel
 from quadpend.controllers.registry import register
 from quadpend.core.interface import Command, Measurement, ReferenceSample
-
-
-@dataclass(frozen=True)
-class LQRGain:
-    """``u = -K x`` with ``K`` (4, 16) and ``P`` (16, 16) the DARE solution (cost ``x' P x``)."""
-
-    K: np.ndarray
-    P: np.ndarray
-
-
-def dlqr(model: LinearModel, Q: np.ndarray, R: np.ndarray) -> LQRGain:
-    """Infinite-horizon discrete LQR for ``x+ = A x + B u`` with stage cost ``x'Qx + u'Ru``."""
-    if model.dt_s is None:
-        raise ValueError("dlqr needs a discrete model (see quadpend.controllers.linear_model.discretize)")
-    A, B = model.A, model.B
-    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    return LQRGain(K, P)
 
 
 def saturate(u: np.ndarray, lower: np.ndarray, upper: np.ndarray, mode: str) -> np.ndarray:

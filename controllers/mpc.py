@@ -1,4 +1,4 @@
-"""Regulation MPC (paper §II-A) on the shared :class:`~quadpend.controllers.qp.PredictionQP`."""
+"""Regulation MPC (paper §II-A) on the shared :class:`~quadpend.controllers.qp.condensed.PredictionQP`."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 from pydantic import Field, PositiveFloat, ValidationInfo, field_validator
 
 from quadpend.controllers.config import PredictiveDesign
-from quadpend.controllers.design import DesignContext, cost_design, horizon_steps, hover_design_model
+from quadpend.controllers.design.context import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import HoverFeedback
-from quadpend.controllers.qp import SPARSE_SOLVERS, PredictionQP
-from quadpend.controllers.qp_backends import CONDENSED_BACKENDS, qpsolvers_name
-from quadpend.controllers.sparse_qp import SparseQP
+from quadpend.controllers.qp.condensed import SPARSE_SOLVERS, PredictionQP
+from quadpend.controllers.qp.backends import CONDENSED_BACKENDS, qpsolvers_name
+from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.controllers.registry import register
 from quadpend.core.interface import Command, Diagnostic, Measurement, ReferenceSample
 from quadpend.core.layout import STATES
@@ -111,7 +111,7 @@ def build_mpc(cfg: MPCConfig, ctx: DesignContext) -> RegulationMPC:
     names, bounds = ctx.constrained_states()
     terminal = xf = None
     if cfg.terminal_constraint == "xf":
-        from quadpend.controllers.sets import terminal_set_for
+        from quadpend.controllers.sets.admissible import terminal_set_for
         if model.n != STATES.size:
             raise ValueError("terminal_constraint: xf is computed on the 16-state model; "
                              "set model_motor_lag: false to use it on a plant with motor lag")
@@ -127,7 +127,7 @@ def build_mpc(cfg: MPCConfig, ctx: DesignContext) -> RegulationMPC:
     softening = cfg.softening or ("hard_first" if formulation == "sparse" else "slack")
     cls = SparseQP if formulation == "sparse" else PredictionQP
     if cfg.solver == "tinympc":  # its own MPC-structured problem (hard state bounds)
-        from quadpend.controllers.tinympc_qp import TinyMPCQP
+        from quadpend.controllers.qp.tinympc import TinyMPCQP
         cls, softening = TinyMPCQP, "slack"
 
     def make(soft: bool):

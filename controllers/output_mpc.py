@@ -13,17 +13,17 @@ from typing import Literal, Optional
 import numpy as np
 from pydantic import Field, PositiveFloat, field_validator
 
-from quadpend.controllers.actuation import CommandPipeline
+from quadpend.controllers.models.actuation import CommandPipeline
 from quadpend.controllers.config import AUGMENTED, AugmentedWeight, PredictiveDesign, Weight
-from quadpend.controllers.design import DesignContext, cost_design, horizon_steps, hover_design_model, weight_matrix
-from quadpend.controllers.estimators import KalmanEstimator
-from quadpend.controllers.frames import ALPHA, clip_yaw, rotate_pairs, wrap_angle
-from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.design.context import DesignContext, cost_design, horizon_steps, hover_design_model, weight_matrix
+from quadpend.controllers.estimation.estimators import KalmanEstimator
+from quadpend.controllers.models.frames import ALPHA, clip_yaw, rotate_pairs, wrap_angle
+from quadpend.controllers.models.linear import LinearModel
 from quadpend.controllers.mpc import SLACK_ACTIVE, RegulationMPC
-from quadpend.controllers.propagation import LinearPropagator, NonlinearPropagator
-from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.estimation.propagation import LinearPropagator, NonlinearPropagator
+from quadpend.controllers.qp.condensed import PredictionQP
 from quadpend.controllers.registry import register
-from quadpend.controllers.targets import TargetSelector
+from quadpend.controllers.estimation.targets import TargetSelector
 from quadpend.core.interface import DISTURBANCE_ESTIMATE_N, Command, Diagnostic, Measurement, ReferenceSample
 from quadpend.core.layout import STATES, Layout
 
@@ -37,7 +37,7 @@ class OutputMPC:
     the world frame); the state estimate is ``Command.x_hat``.
 
     The filter works in the yaw frame of its heading (see
-    :class:`~quadpend.controllers.estimators.KalmanEstimator`). With latency, the filter is told the
+    :class:`~quadpend.controllers.estimation.estimators.KalmanEstimator`). With latency, the filter is told the
     input the plant applied, and the estimate is predicted through the commands in flight (the
     ``pipeline``'s pending commands, one period each with the filter's propagator, the disturbance
     held constant) to the instant the new command lands, **in the yaw frame of the heading it will
@@ -134,7 +134,7 @@ class OutputMPCConfig(PredictiveDesign):
 
 @register("output_mpc", config=OutputMPCConfig)
 def build_output_mpc(cfg: OutputMPCConfig, ctx: DesignContext) -> OutputMPC:
-    from quadpend.controllers.disturbance_model import AugmentedModel, disturbance_input, disturbance_output, output_matrix
+    from quadpend.controllers.models.disturbance import AugmentedModel, disturbance_input, disturbance_output, output_matrix
 
     model = hover_design_model(cfg, ctx)
     C = output_matrix(ctx.channels, model.n)

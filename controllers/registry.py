@@ -298,7 +298,7 @@ def validate(data: Any) -> ControllerConfig:
 
 
 def build(cfg: ControllerConfig, ctx) -> Any:
-    """The controller of a config, designed in the :class:`~quadpend.controllers.design.DesignContext` ``ctx``."""
+    """The controller of a config, designed in the :class:`~quadpend.controllers.design.context.DesignContext` ``ctx``."""
     return entry_for_config(cfg).factory(cfg, ctx)
 
 

@@ -18,7 +18,7 @@ _API = {
     "resolve_scenario": "quadpend.pipeline", "ScenarioError": "quadpend.sim.scenario",
     "Scenario": "quadpend.sim.scenario", "register": "quadpend.controllers.registry",
     "ControllerConfig": "quadpend.controllers.config", "HoverDesign": "quadpend.controllers.config",
-    "DesignContext": "quadpend.controllers.design", "Command": "quadpend.core.interface",
+    "DesignContext": "quadpend.controllers.design.context", "Command": "quadpend.core.interface",
     "Measurement": "quadpend.core.interface", "ReferenceSample": "quadpend.core.interface",
     "Diagnostic": "quadpend.core.interface", "Controller": "quadpend.core.interface",
     "STATES": "quadpend.core.layout", "INPUTS": "quadpend.core.layout", "Trajectory": "quadpend.sim.trajectory",

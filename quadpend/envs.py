@@ -36,7 +36,7 @@ from typing import Any, Callable, Mapping
 import gymnasium as gym
 import numpy as np
 
-from quadpend.controllers.design import weight_matrix
+from quadpend.controllers.design.context import weight_matrix
 from quadpend.core.interface import Command, Measurement, ReferenceSample
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.pipeline import Result, _load, metrics_document
@@ -68,7 +68,7 @@ class QuadpendEnv(gym.Env):
         scenario: a shipped name, a YAML path, a mapping or a Scenario.
         randomize: ``{state name: (low, high)}``: on every reset the initial state is the scenario's
             ``x0`` plus a uniform draw from these ranges (from the env's ``np_random``).
-        reward_weights: ``{"Q": weight, "R": weight}`` (see :func:`~quadpend.controllers.design.weight_matrix`).
+        reward_weights: ``{"Q": weight, "R": weight}`` (see :func:`~quadpend.controllers.design.context.weight_matrix`).
         overrides: dotted overrides applied to the scenario (as in :func:`quadpend.simulate`).
         observe_reference: append the 16-state reference ``x_ref`` (and the circle's radius, rate
             and phase when there is one) to the observation, so a learner sees setpoint steps.

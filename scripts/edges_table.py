@@ -18,7 +18,7 @@ DOC = REPO / "docs" / "edges.md"
 def rows() -> list[tuple[str, str, str]]:
     """(class, rule or cap, tests) -- the tests are names in tests/test_edges.py unless a file is given."""
     from quadpend.apps import cli, sweep
-    from quadpend.controllers import sets
+    from quadpend.controllers.sets import admissible as sets
     from quadpend.core import fsio, yamlio
     from quadpend.sim import budget, overrides, recording, scenario
 

@@ -143,18 +143,18 @@ def circle_metrics(tr: Trajectory, circle, g_mps2: float = G_DEFAULT_MPS2) -> di
       setpoint position (``x_ref`` minus the circle's own part), so a circle offset by setpoints works.
     * altitude error: ``z - z_ref`` (setpoint z plus the altitude schedule), m.
     * pendulum lean error: the pendulum offset rotated into frame C (the frame of the reference
-      phase theta, as in :func:`quadpend.controllers.circle.world_to_C`; ``r_C`` radially outwards, ``s_C``
+      phase theta, as in :func:`quadpend.controllers.models.circle.world_to_C`; ``r_C`` radially outwards, ``s_C``
       minus tangential) minus the nominal lean of the reference circle (R(t), Omega(t)):
-      ``hypot(r_C - p0, s_C - 0)``, m. ``p0`` is :func:`quadpend.controllers.circle.pendulum_offset_exact`,
+      ``hypot(r_C - p0, s_C - 0)``, m. ``p0`` is :func:`quadpend.controllers.models.circle.pendulum_offset_exact`,
       the exact relative equilibrium of a pendulum whose pivot (the vehicle's centre of mass) flies
-      the circle; it equals the r of :func:`quadpend.controllers.circle.nominal` (and its s is 0) to 1e-15 on
+      the circle; it equals the r of :func:`quadpend.controllers.models.circle.nominal` (and its s is 0) to 1e-15 on
       both presets, because the pendulum's equilibrium depends only on the pivot's motion, and costs
       microseconds instead of ~20 ms per (R, Omega). Being measured in frame C, a lag along the circle
       also shows up here (as a tangential lean of about p0 times the phase lag).
 
     Each as ``rms_*``, ``max_*`` (largest magnitude) and ``final_*`` (signed, last control instant).
     """
-    from quadpend.controllers.circle import pendulum_offset_exact
+    from quadpend.controllers.models.circle import pendulum_offset_exact
     from quadpend.plant.references import Reference
 
     keys = [f"{agg}_{q}" for q in ("radial_error_m", "altitude_error_m", "pendulum_lean_error_m")

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadpend.controllers import registry
-from quadpend.controllers.design import DesignContext
+from quadpend.controllers.design.context import DesignContext
 from quadpend.core.interface import Controller, declared_diagnostics
 from quadpend.core.layout import STATES, UnknownNameError
 from quadpend.core.params import ParameterError, QuadParams, make_params
@@ -57,7 +57,7 @@ def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray
     """Reject circles without an equilibrium (pendulum or thrust limits) anywhere on the schedule;
     return the initial state (on the nominal circle if ``start_on_circle``) and the thrust deviation
     held before t = 0 (the nominal thrusts on the circle, else hover)."""
-    from quadpend.controllers.circle import C_to_world, CircleError, nominal
+    from quadpend.controllers.models.circle import C_to_world, CircleError, nominal
     from quadpend.core import schedule
 
     c = scn.references.circle

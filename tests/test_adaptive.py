@@ -7,9 +7,9 @@ from hypothesis import strategies as st
 
 from helpers import run_paper
 
-from quadpend.controllers.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
+from quadpend.controllers.models.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
                                          pendulum_offset_one_step, world_to_C, derivative_C)
-from quadpend.controllers.linear_model import hover_model, zoh
+from quadpend.controllers.models.linear import hover_model, zoh
 from quadpend.core.layout import STATES
 from quadpend.plant.linearize import MujocoDerivative
 from quadpend.core.params import make_params
@@ -268,7 +268,7 @@ TOL_NOMINAL, TOL_AB, TOL_KP_REL, TOL_U = 1e-11, 2e-7, 1e-6, 1e-6
 
 
 def _fast_and_reference(c, R, Om):
-    from quadpend.controllers.circle import nominal_and_linearization
+    from quadpend.controllers.models.circle import nominal_and_linearization
     fast = c._fast_design(*nominal_and_linearization(c.params, R, Om, 0.0, c.max_angle))  # what design() builds
     return fast, c.reference_design(R, Om)
 
@@ -301,7 +301,7 @@ def test_fast_designs_equal_the_from_scratch_design(preset, terminal, lag, dt):
 def test_condensing_builds_the_same_qp_as_prediction_qp():
     """CircleQP has every attribute PredictionQP sets (a new one there shows up here), equal to round-off;
     its solves, states and residuals agree."""
-    from quadpend.controllers.qp import PredictionQP
+    from quadpend.controllers.qp.condensed import PredictionQP
     c = build(_circle_scn(2.0, 1.0, preset="paper", dur=0.2)).controller
     d = next(iter(c.cache.values()))
     ref = PredictionQP(d.A, d.B, c.Q, c.R, d.P, c.N, d.K, d.lo, d.hi, solver=c.solver)
@@ -324,7 +324,7 @@ def test_condensing_builds_the_same_qp_as_prediction_qp():
 def test_dare_by_doubling_matches_scipy():
     import scipy.linalg
     from quadpend.controllers.adaptive_mpc import dare_doubling
-    from quadpend.controllers.design import pad_states
+    from quadpend.controllers.design.context import pad_states
     p = make_params("physical")
     for dt, (R, Om) in [(0.1, (2.0, 1.0)), (0.01, (0.0, 0.0)), (0.01, (0.5, 3.8))]:
         A, B = zoh(*linearize_C(p, nominal(p, R, Om)), dt)
@@ -333,7 +333,7 @@ def test_dare_by_doubling_matches_scipy():
             Ps = scipy.linalg.solve_discrete_are(A, B, Q, Rw)
             assert np.abs(P - Ps).max() <= 1e-10 * np.abs(Ps).max()
     # the padded (singular) weight of the motor-lag model
-    from quadpend.controllers.actuation import with_motor_lag
+    from quadpend.controllers.models.actuation import with_motor_lag
     lag = with_motor_lag(hover_model(p), 0.015)
     A, B = zoh(lag.A, lag.B, 0.02)
     Q = pad_states(15 * np.eye(16), 20)
@@ -342,8 +342,8 @@ def test_dare_by_doubling_matches_scipy():
 
 
 def test_batched_frame_maps_and_dynamics_equal_the_scalar_ones():
-    import quadpend.controllers.nonlinear_model as nlm
-    from quadpend.controllers import circle
+    import quadpend.controllers.models.nonlinear as nlm
+    from quadpend.controllers.models import circle
     rng = np.random.default_rng(3)
     X = rng.normal(size=(25, 16)) * 0.3
     X[:, STATES.indices(["r", "s"])] *= 0.3  # the pendulum stays on its sphere (|offset| < L)

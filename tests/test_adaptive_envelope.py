@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from quadpend.controllers.circle import CircleError, nominal
+from quadpend.controllers.models.circle import CircleError, nominal
 from quadpend.core.params import make_params
 from quadpend.pipeline import build, run
 from quadpend.sim.scenario import ScenarioError, load_scenario, scenario_from_dict

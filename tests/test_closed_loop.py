@@ -17,9 +17,10 @@ import quadpend
 from quadpend.sim.runner import Episode
 
 from quadpend.controllers import registry
-from quadpend.controllers.design import weight_matrix
-from quadpend.controllers.linear_model import discretize, hover_model
-from quadpend.controllers.lqr import dlqr, saturate
+from quadpend.controllers.design.context import weight_matrix
+from quadpend.controllers.models.linear import discretize, hover_model
+from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.lqr import saturate
 from helpers import REPO, write_yaml
 from quadpend.plant.disturbances import Gusts
 from quadpend.core.layout import INPUTS, STATES

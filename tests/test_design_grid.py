@@ -1,5 +1,5 @@
 """The adaptive MPC's interpolation between designs on a coarse (R, Omega) grid
-(:mod:`quadpend.controllers.design_grid`, ``design_grid: interpolate``, the default): its measured error
+(:mod:`quadpend.controllers.design.grid`, ``design_grid: interpolate``, the default): its measured error
 bound against exact per-step designs on the same states (real plant, real solvers), second-order
 refinement at cell midpoints, determinism, the fallback where a node has no circle, and that the
 default is what ``benchmarks/bench_adaptive.py`` measures.
@@ -19,8 +19,8 @@ import pytest
 
 import quadpend
 from quadpend.controllers.adaptive_mpc import GRID_OMEGA_RADPS, GRID_R_M, AdaptiveMPCConfig
-from quadpend.controllers.circle import world_to_C, world_to_C_point
-from quadpend.controllers.design_grid import CommandComparison, DesignGrid
+from quadpend.controllers.models.circle import world_to_C, world_to_C_point
+from quadpend.controllers.design.grid import CommandComparison, DesignGrid
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run
 from quadpend.sim.scenario import load_scenario, scenario_from_dict

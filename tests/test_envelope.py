@@ -15,7 +15,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadpend.controllers.frames import rotate_pairs, wrap_angle
+from quadpend.controllers.models.frames import rotate_pairs, wrap_angle
 from quadpend.core.layout import STATES
 from quadpend.plant.model import build_spec, motor_dyntype, thrust_actuator_ids
 from quadpend.core.params import make_params

@@ -135,7 +135,7 @@ def test_within_rejects_cases_outside_the_envelope():
 # 1 s wind window: a translation (x, y) of up to ~1 m together with a yaw turn of up to 2.5 rad, at
 # every latency up to 200 ms at 10 and 50 Hz, with and without motor lag, on any noise seed. Before the
 # output MPC predicted in the frame of the heading its command lands at and on the nonlinear model
-# (controllers/propagation.py), 10 Hz with 200 ms fell: a (0.7, -0.7) m step on every seed, a 1 rad
+# (controllers/estimation/propagation.py), 10 Hz with 200 ms fell: a (0.7, -0.7) m step on every seed, a 1 rad
 # turn alone on three seeds of four, and the runs that balanced sank by up to 0.6 m.
 COMBINED_DURATION_S = 14.0   # the 1 m step settles within ~6 s of the command
 COMBINED_ALTITUDE_BOUND_M = 0.15  # measured <= 0.06 m (the hover-model filter let it sink 0.35-0.6 m)

@@ -238,7 +238,7 @@ def test_heavier_plant_sags_by_what_the_nominal_lqr_gain_predicts():
 def test_pivot_offset_on_the_plant_follows_the_offset_model_not_the_design_model():
     """Nominal LQR on a truth plant whose pivot sits 5 cm above the centre of mass: MuJoCo's closed loop
     equals the linear closed loop of the *offset* model (small start), not that of the design model."""
-    from quadpend.controllers.linear_model import discretize, hover_model
+    from quadpend.controllers.models.linear import discretize, hover_model
 
     d = scn(model={"preset": "physical", "plant_overrides": {"pivot_offset_m": 0.05}},
             x0={"r": 0.002}, timing={"duration_s": 2.0, "ctrl_dt_s": 0.02})

@@ -183,7 +183,7 @@ def test_circle_errors_of_a_known_offset():
     """A vehicle 1 cm outside a 1 m circle, 2 cm low, its pendulum offset (p0 + 3 mm, 4 mm) in the
     rotating frame C: radial 0.01 m, altitude -0.02 m and lean 5 mm at every instant, as rms, max and
     final alike."""
-    from quadpend.controllers.circle import pendulum_offset_exact
+    from quadpend.controllers.models.circle import pendulum_offset_exact
     from quadpend.plant.references import Reference
     from quadpend.sim.scenario import Circle
 

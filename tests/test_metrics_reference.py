@@ -13,7 +13,7 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from quadpend.controllers.circle import C_to_world, nominal, pendulum_offset_exact
+from quadpend.controllers.models.circle import C_to_world, nominal, pendulum_offset_exact
 from quadpend.core.layout import STATES
 from quadpend.sim.metrics import CIRCLE_STATES, KNOWN_METRICS, check_expect, compute_metrics, wrap_angle
 from quadpend.core.params import make_params

@@ -6,10 +6,10 @@ import warnings
 import numpy as np
 import pytest
 
-from quadpend.controllers.linear_model import discretize, hover_model
-from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.qp import PredictionQP
-from quadpend.controllers.sparse_qp import SparseQP
+from quadpend.controllers.models.linear import discretize, hover_model
+from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.qp.condensed import PredictionQP
+from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.core.layout import STATES
 from quadpend.sim.metrics import compute_metrics
 from quadpend.pipeline import build, run

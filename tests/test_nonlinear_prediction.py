@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-import quadpend.controllers.nonlinear_model as nlm
-from quadpend.controllers.disturbance_model import AugmentedModel, disturbance_input, disturbance_output, output_matrix
-from quadpend.controllers.frames import ALPHA
-from quadpend.controllers.propagation import LinearPropagator, NonlinearPropagator
+import quadpend.controllers.models.nonlinear as nlm
+from quadpend.controllers.models.disturbance import AugmentedModel, disturbance_input, disturbance_output, output_matrix
+from quadpend.controllers.models.frames import ALPHA
+from quadpend.controllers.estimation.propagation import LinearPropagator, NonlinearPropagator
 from quadpend.core.layout import STATES
 from quadpend.core.params import make_params
 from quadpend.sim.scenario import scenario_from_dict
@@ -73,7 +73,7 @@ def test_motor_lag_ends_where_the_discrete_models_put_it():
 
 
 def _models(preset, dt, lag, channels=MOCAP):
-    from quadpend.controllers.design import DesignContext
+    from quadpend.controllers.design.context import DesignContext
     p = make_params(preset, motor_tau_s=0.015 if lag else 0.0)
     ctx = DesignContext(p, dt, np.full(4, -1.0), np.full(4, 1.0), channels)
     model = ctx.discrete_model(True, lag)
@@ -105,7 +105,7 @@ def test_in_the_yaw_frame_the_nonlinear_step_is_the_hover_model_to_first_order(p
 
 
 def test_the_hover_model_loses_the_yaw_and_climb_rates_of_a_double_tilt():
-    """The root cause of the output MPC's fall (controllers/propagation.py): rolled by 0.3 rad and
+    """The root cause of the output MPC's fall (controllers/estimation/propagation.py): rolled by 0.3 rad and
     pitched by a pure pitch torque from rest for one 0.1 s period, the Euler yaw rate grows to
     sin(gamma) omega_y / cos(beta) ~ 0.3 rad/s without any yaw torque, and the tilted thrust sinks the
     vehicle (the lift lost is (1 - cos gamma) g ~ 0.44 m/s^2); the yaw-0 hover model predicts neither."""

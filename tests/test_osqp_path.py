@@ -1,5 +1,5 @@
 """The OSQP path (``controller: {type: mpc, solver: osqp}``: SparseQP on
-:class:`~quadpend.controllers.osqp_qp.OsqpMPC`, "hard first" softening) as the registry assembles
+:class:`~quadpend.controllers.qp.osqp.OsqpMPC`, "hard first" softening) as the registry assembles
 it: accurate on the 200-state set and on closed loops from the benchmark's hard starts, answered by
 OSQP itself (its polished, KKT-certified iterate) on all but a bounded share of the constrained
 steps, a condensed DAQP fallback (not the saturated LQR) when OSQP fails, an iteration budget that
@@ -12,10 +12,10 @@ import warnings
 
 import numpy as np
 import pytest
-from quadpend.controllers import osqp_qp
-from quadpend.controllers.qp import PredictionQP
-from quadpend.controllers.qp_backends import start_states
-from quadpend.controllers.sparse_qp import SparseQP
+from quadpend.controllers.qp import osqp as osqp_qp
+from quadpend.controllers.qp.condensed import PredictionQP
+from quadpend.controllers.qp.problems import start_states
+from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.sim.scenario import scenario_from_dict
 from test_mpc import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL, design  # noqa: F401  (design: the shared MPC design fixture)
 

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from quadpend.controllers.disturbance_model import (AugmentedModel, ModelCheckError, disturbance_input,
+from quadpend.controllers.models.disturbance import (AugmentedModel, ModelCheckError, disturbance_input,
                                            disturbance_output, output_matrix)
-from quadpend.controllers.estimators import kalman_gain
-from quadpend.controllers.linear_model import discretize, hover_model
-from quadpend.controllers.targets import TargetSelector
+from quadpend.controllers.estimation.estimators import kalman_gain
+from quadpend.controllers.models.linear import discretize, hover_model
+from quadpend.controllers.estimation.targets import TargetSelector
 from helpers import cli_in_process, run_paper, write_yaml
 from quadpend.core.layout import STATES
 from quadpend.pipeline import build, run, score
@@ -272,7 +272,7 @@ def test_a_translation_and_a_turn_together_balance_with_200ms_latency(step):
 
 
 def test_the_filter_keeps_the_unmeasured_yaw_and_climb_rates_in_a_diagonal_step():
-    """The root cause (controllers/propagation.py), without sensor noise: through the (0.7, -0.7) m step
+    """The root cause (controllers/estimation/propagation.py), without sensor noise: through the (0.7, -0.7) m step
     the filter's yaw rate and climb rate (neither is measured) stay within 0.01 of the truth on the
     nonlinear model; on the hover model they were off by 0.21 rad/s and 0.31 m/s rms (about the true
     rates themselves), and with 200 ms of latency the loop fell."""

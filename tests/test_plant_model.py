@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import quadpend.controllers.nonlinear_model as nlm
-from quadpend.controllers.linear_model import controllability_rank, discretize, hover_model
+import quadpend.controllers.models.nonlinear as nlm
+from quadpend.controllers.models.linear import controllability_rank, discretize, hover_model
 from quadpend.core.layout import STATES
 from quadpend.plant.linearize import MujocoDerivative, linearize_continuous, linearize_discrete
 from quadpend.plant.mapping import StateMap

@@ -1,4 +1,4 @@
-"""The setup-once QP backends (controllers/qp_backends.py, tinympc_qp.py) against an independent
+"""The setup-once QP backends (controllers/qp/backends.py, tinympc_qp.py) against an independent
 reference on the hard-start set of benchmarks/bench_qp.py: first input, constraint residuals, no
 failed solve, warm start = cold start, the scenario field, and the error for a missing package.
 Timings are benchmarked (bench_qp.py), not asserted."""
@@ -8,9 +8,10 @@ import pickle
 
 import numpy as np
 import pytest
-from quadpend.controllers import qp_backends
-from quadpend.controllers.qp import PredictionQP
-from quadpend.controllers.sparse_qp import SparseQP
+from quadpend.controllers.qp import backends as qp_backends
+from quadpend.controllers.qp import problems
+from quadpend.controllers.qp.condensed import PredictionQP
+from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.core.layout import STATES
 from quadpend.sim.scenario import scenario_from_dict
 from test_mpc import PAPER_BOUNDS, U_TOL, design  # noqa: F401  (design: the shared MPC design fixture)
@@ -42,8 +43,8 @@ def states_and_reference(design):
     condensed problem solved by quadprog, checked on 4 of them against the sparse form solved by
     quadprog (a formulation that shares no matrix with the condensed one)."""
     _, _, args, kw = design
-    X = qp_backends.start_states()[:N_SUBSET]
-    assert X.shape == (N_SUBSET, 16) and np.array_equal(X, qp_backends.start_states()[:N_SUBSET])  # seeded
+    X = problems.start_states()[:N_SUBSET]
+    assert X.shape == (N_SUBSET, 16) and np.array_equal(X, problems.start_states()[:N_SUBSET])  # seeded
     ref = PredictionQP(*args, solver="quadprog", **kw)
     U = np.array([ref.solve(x, interior_shortcut=False).u0 for x in X])
     sparse_ref = SparseQP(*args, solver="quadprog", **kw)
@@ -54,8 +55,8 @@ def states_and_reference(design):
 
 
 def test_start_states_are_1_to_2x_the_paper_start():
-    X = qp_backends.start_states()
-    x0 = STATES.vector(qp_backends.PAPER_START)
+    X = problems.start_states()
+    x0 = STATES.vector(problems.PAPER_START)
     nz = x0 != 0
     ratio = np.abs(X[:, nz]) / np.abs(x0[nz])
     assert X.shape == (200, 16) and np.all(X[:, ~nz] == 0)
@@ -148,7 +149,7 @@ def test_native_qp_pickles(design, states_and_reference):
 def test_tinympc_runs_and_reports_what_it_solved(design, states_and_reference):
     """TinyMPC solves its own problem (hard bounds, its own terminal cost): it must answer within
     the band and flag non-convergence (ok=False with the saturated LQR), never crash."""
-    from quadpend.controllers.tinympc_qp import TinyMPCQP
+    from quadpend.controllers.qp.tinympc import TinyMPCQP
 
     _, _, args, kw = design
     X, _, _ = states_and_reference
@@ -163,7 +164,7 @@ def test_tinympc_runs_and_reports_what_it_solved(design, states_and_reference):
 
 # ---- the scenario field --------------------------------------------------------------------
 def _controller(solver):
-    scn = scenario_from_dict({"x0": qp_backends.PAPER_START, "constraints": PAPER_BOUNDS, "timing": {"duration_s": 1.0},
+    scn = scenario_from_dict({"x0": problems.PAPER_START, "constraints": PAPER_BOUNDS, "timing": {"duration_s": 1.0},
                               "controller": {"type": "mpc", **({"solver": solver} if solver else {})}})
     return build(scn).controller
 

@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from quadpend.controllers.lqr import dlqr
-from quadpend.controllers.linear_model import LinearModel
-from quadpend.controllers.sets import SetError, aposteriori_checks, maximal_admissible_set, sample_set
+from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.models.linear import LinearModel
+from quadpend.controllers.sets.admissible import SetError, aposteriori_checks, maximal_admissible_set, sample_set
 from helpers import cli, cli_in_process, write_yaml
 from quadpend.apps.analysis import Design, grid_disagreements, slice_xn
 from quadpend.core.layout import STATES
@@ -99,7 +99,7 @@ def test_aposteriori_checks_pass(paper_design):
 def test_checks_detect_a_wrong_set(double_integrator):
     """The checks can fail: a set that is too large is not invariant / admissible."""
     AK, C, b, xf = double_integrator
-    from quadpend.controllers.sets import TerminalSet
+    from quadpend.controllers.sets.admissible import TerminalSet
     big = TerminalSet(xf.H, 1.5 * xf.h, 0, 0, 0)
     pts = sample_set(big, np.random.default_rng(0), 100, 100)
     K = C[:1]

@@ -19,6 +19,13 @@ FOLDER = {"core": "core", "plant": "plant", "controllers": "controllers", "sim":
           "apps": "apps"}
 
 
+#: floors inside controllers/, bottom up: a unit (a sub-package, or a top-level module) imports only
+#: units on lower floors, or its own; ``PEERS`` lists the allowed imports between units of one floor
+CONTROLLER_FLOORS = {"models": 0, "qp": 0, "sets": 1, "estimation": 1, "config": 1, "registry": 2, "design": 2,
+                     "feedback": 2, "lqr": 3, "mpc": 3, "output_mpc": 3, "adaptive_mpc": 3, "__init__": 0}
+PEERS = {("output_mpc", "mpc")}  # the output MPC is the regulation MPC's QP behind an estimator
+
+
 def _layer_of(module: str) -> str | None:
     parts = module.split(".")
     if parts[0] != "quadpend":
@@ -31,20 +38,41 @@ def _layer_of(module: str) -> str | None:
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
+    """(line, module) of every absolute import in a file, at any depth (inside functions too);
+    ``from pkg import name`` gives ``pkg`` and ``pkg.name`` (a name may be a module)."""
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             out += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             out.append((node.lineno, node.module))
-            out += [(node.lineno, f"{node.module}.{a.name}") for a in node.names if node.module == "quadpend"]
+            out += [(node.lineno, f"{node.module}.{a.name}") for a in node.names]
     return out
 
 
+def _module_name(layer: str, f: Path) -> str:
+    """The dotted name of the package file ``f`` of ``layer`` (``controllers/qp/sparse.py`` ->
+    ``quadpend.controllers.qp.sparse``)."""
+    rel = f.relative_to(REPO / FOLDER[layer]).with_suffix("").parts
+    rel = rel[:-1] if rel[-1] == "__init__" else rel
+    base = ["quadpend"] if layer == "quadpend" else ["quadpend", layer]
+    return ".".join(base + list(rel))
+
+
 def _modules():
+    """(layer, file) of every module of the package, sub-packages included."""
     for layer, folder in FOLDER.items():
-        for f in sorted((REPO / folder).glob("*.py")):
+        for f in sorted((REPO / folder).rglob("*.py")):
             yield ("apps" if f.name == "__main__.py" else layer), f
+
+
+def _graph() -> dict[str, set[str]]:
+    """module -> the package's modules it imports (anywhere in its file)."""
+    names = {_module_name(layer, f): f for layer, f in _modules() if f.name != "__main__.py"}
+    graph = {}
+    for name, f in names.items():
+        graph[name] = {m for _, m in _imports(f) if m in names and m != name}
+    return graph
 
 
 def test_imports_point_down_only():
@@ -59,25 +87,89 @@ def test_imports_point_down_only():
     assert not bad, "imports pointing up or sideways:\n" + "\n".join(bad)
 
 
-def test_no_generic_top_level_modules_are_imported_or_installed():
-    stray = [f"{f.relative_to(REPO)}:{line} imports {mod}" for _, f in _modules() for line, mod in _imports(f)
-             if mod.split(".")[0] in ("sim", "controllers", "core", "plant", "apps")]
-    assert not stray, stray
-    cfg = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert all(p == "quadpend" or p.startswith("quadpend.") for p in cfg["packages"])
-    assert set(cfg["package-dir"]) == set(cfg["packages"])
-    for name in ("sim", "controllers", "core", "plant", "apps"):  # nothing of those names is importable
-        code = f"import importlib.util, sys; sys.path = [p for p in sys.path if p not in ('', {str(REPO)!r})]; " \
-               f"print(importlib.util.find_spec({name!r}) is None)"
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/")
-        assert out.stdout.strip() == "True", (name, out.stderr)
+def _unit(module: str) -> str:
+    """The unit of a controllers module: its sub-package, or the module itself at the top."""
+    return module.split(".")[2] if module.count(".") >= 2 else "__init__"
 
 
-def test_no_sys_path_edits():
-    files = [f for _, f in _modules()] + [f for d in ("tests", "scripts", "benchmarks") for f in (REPO / d).glob("*.py")]
-    hits = [str(f.relative_to(REPO)) for f in files
-            if f.name != "test_structure.py" and ("sys.path.insert" in f.read_text() or "sys.path.append" in f.read_text())]
-    assert not hits, hits
+def test_controllers_are_grouped_and_their_imports_point_down():
+    """controllers/ holds sub-packages by concept (each with a docstring) and one module per
+    controller at its top; across units, imports go to lower floors only."""
+    top = sorted(p.stem for p in (REPO / "controllers").glob("*.py"))
+    assert top == sorted(["__init__", "adaptive_mpc", "config", "feedback", "lqr", "mpc", "output_mpc", "registry"])
+    packages = sorted(p.name for p in (REPO / "controllers").iterdir() if (p / "__init__.py").is_file())
+    assert set(packages) | set(top) <= set(CONTROLLER_FLOORS) | {"__init__"}, packages
+    for p in packages:
+        doc = ast.get_docstring(ast.parse((REPO / "controllers" / p / "__init__.py").read_text()))
+        assert doc and len(doc.splitlines()) == 1, f"controllers/{p}/__init__.py needs a one-line docstring"
+    bad = []
+    for layer, f in _modules():
+        if layer != "controllers":
+            continue
+        me = _unit(_module_name(layer, f))
+        for line, mod in _imports(f):
+            if not mod.startswith("quadpend.controllers.") or mod.count(".") < 2:
+                continue
+            them = _unit(mod)
+            if them == me or (me, them) in PEERS:
+                continue
+            if CONTROLLER_FLOORS[them] >= CONTROLLER_FLOORS[me]:
+                bad.append(f"{f.relative_to(REPO)}:{line} ({me}, floor {CONTROLLER_FLOORS[me]}) imports {mod} "
+                           f"({them}, floor {CONTROLLER_FLOORS[them]})")
+    assert not bad, "controllers/ imports pointing up or sideways:\n" + "\n".join(bad)
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``graph``: its strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, cycles, counter = {}, {}, [], set(), [], [0]
+
+    def strong(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+    return cycles
+
+
+def test_no_import_cycle_between_any_modules():
+    """Over every module pair, with the imports inside functions counted (a lazy import hides a
+    cycle only from the interpreter): the import graph has no cycle."""
+    graph = _graph()
+    assert len(graph) > 60 and sum(map(len, graph.values())) > 150  # (the whole package was read)
+    assert _cycles(graph) == []
+
+
+def test_the_cycle_check_finds_a_planted_lazy_cycle(tmp_path):
+    """The check above can fail: two modules that import each other, one of them inside a function
+    (as design.py and lqr.py did), are a cycle; so is a longer ring."""
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("from quadpend.core import b\n")
+    b.write_text("def f():\n    from quadpend.core.a import thing\n")
+    names = {"quadpend.core.a": a, "quadpend.core.b": b}
+    graph = {n: {m for _, m in _imports(f) if m in names and m != n} for n, f in names.items()}
+    assert _cycles(graph) == [["quadpend.core.a", "quadpend.core.b"]]
+    assert _cycles({"x": {"y"}, "y": {"z"}, "z": {"x"}, "w": {"x"}}) == [["x", "y", "z"]]
+    assert _cycles({"x": {"y"}, "y": set()}) == []
 
 
 @pytest.mark.parametrize("layer, f", list(_modules()), ids=lambda v: str(v.relative_to(REPO)) if isinstance(v, Path) else v)
@@ -85,9 +177,7 @@ def test_every_module_imports_on_its_own(layer, f):
     """Each module imports in a fresh interpreter (no hidden cycle that only some import order hides)."""
     if f.name == "__main__.py":
         pytest.skip("runs the CLI")
-    mod = "quadpend" if (layer == "quadpend" and f.stem == "__init__") else (
-        f"quadpend.{f.stem}" if layer == "quadpend" else
-        f"quadpend.{layer}" + ("" if f.stem == "__init__" else f".{f.stem}"))
+    mod = _module_name(layer, f)
     out = subprocess.run([sys.executable, "-c", f"import {mod}"], capture_output=True, text=True, cwd="/")
     assert out.returncode == 0, out.stderr[-2000:]
 

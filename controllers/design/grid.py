@@ -76,7 +76,7 @@ class CommandComparison:
 
     After a run: :attr:`u_reference` (K, 4), :meth:`u_candidate` (K, 4) and :meth:`difference` (K,)
     the largest per-rotor command difference of a candidate per step, N. Every controller needs a
-    ``pipeline`` (:class:`~quadpend.controllers.actuation.CommandPipeline`), as the adaptive MPC has."""
+    ``pipeline`` (:class:`~quadpend.controllers.models.actuation.CommandPipeline`), as the adaptive MPC has."""
 
     def __init__(self, reference, *candidates):
         self.reference, self.candidates = reference, candidates

@@ -1,4 +1,4 @@
-"""OSQP on the MPC problem of :class:`~quadpend.controllers.sparse_qp.SparseQP`, set up once per
+"""OSQP on the MPC problem of :class:`~quadpend.controllers.qp.sparse.SparseQP`, set up once per
 design through osqp's own API (private helpers of the ``osqp`` solver path).
 
 Three things make OSQP answer this plant's constrained QPs in 5 ADMM iterations (median) instead of
@@ -17,7 +17,7 @@ Three things make OSQP answer this plant's constrained QPs in 5 ADMM iterations 
 3. **Polish on the condensed problem.** OSQP runs with an iteration budget and no tolerance of its
    own (``eps`` 1e-12, never reached); at checkpoints its iterate's active set (OSQP's own polish
    rule: lower-active if ``z - l < -y``, upper-active if ``u - z < y``) is solved exactly on the
-   condensed whitened problem of :class:`~quadpend.controllers.qp.PredictionQP` (``min 1/2|w|^2 +
+   condensed whitened problem of :class:`~quadpend.controllers.qp.condensed.PredictionQP` (``min 1/2|w|^2 +
    q'w, G w <= h``: a 10-30 row system instead of OSQP's own polish, which factorises a 750-row
    reduced KKT matrix: 0.8 ms), and the result is accepted only with a KKT certificate: primal
    feasible, active rows tight, multipliers non-negative (all to 1e-9). A certified answer is the

@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 
-from quadpend.controllers.linear_model import LinearModel
+from quadpend.controllers.models.linear import LinearModel
 from quadpend.core.layout import STATES
 
 #: Rotor thrust deviations the motors actually produce (N): the lag states appended to the 16-state.

@@ -1,6 +1,6 @@
 """The yaw-aligned frame in which every hover controller works.
 
-The hover model (:mod:`quadpend.controllers.linear_model`) is linearised at yaw 0. Gravity is along world z,
+The hover model (:mod:`quadpend.controllers.models.linear`) is linearised at yaw 0. Gravity is along world z,
 so the plant at heading ``psi`` is the plant at heading 0 rotated about z: expressing the planar
 quantities in the frame ``Y`` turned by ``psi`` (``v_Y = Rz(-psi) v_W``) makes the yaw-0 design
 exact at any heading. Pitch ``beta`` and roll ``gamma`` are already yaw-relative (``R_WB =

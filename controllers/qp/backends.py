@@ -1,5 +1,5 @@
 """Setup-once QP backends for the condensed, whitened MPC problem of
-:class:`~quadpend.controllers.qp.PredictionQP`, beside qpsolvers (one adapter per class, as
+:class:`~quadpend.controllers.qp.condensed.PredictionQP`, beside qpsolvers (one adapter per class, as
 qpsolvers' ``solvers/*_.py``).
 
 The problem every adapter solves (``nz`` variables, ``p`` inequality rows, all matrices fixed per
@@ -21,8 +21,8 @@ only updates ``q`` and ``h``. Names (the ``solver:`` field of an MPC config):
 
 ``qpsolvers:NAME`` runs NAME through qpsolvers (``qpsolvers:daqp`` is the former default path); every
 other qpsolvers name (``quadprog``, ``clarabel``, ``piqp``, ``proxqp``, ``highs``) does too. OSQP's
-setup-once path is in :class:`~quadpend.controllers.sparse_qp.SparseQP` (the sparse form) and
-TinyMPC's in :mod:`quadpend.controllers.tinympc_qp` (its own MPC-structured problem).
+setup-once path is in :class:`~quadpend.controllers.qp.sparse.SparseQP` (the sparse form) and
+TinyMPC's in :mod:`quadpend.controllers.qp.tinympc` (its own MPC-structured problem).
 
 The peers are optional (``pip install -e ".[bench]"``): a missing package is an ImportError that
 names the extra.
@@ -277,19 +277,3 @@ def condensed_row_src(N: int, m: int, n_con: int, n_terminal: int) -> np.ndarray
         off += N * width
     src.append(np.full(n_terminal, -1))
     return np.concatenate(src)
-
-
-# ---- the benchmark's and the tests' state set ----------------------------------------------------
-#: The paper's start state (Fig. 4), by state name.
-PAPER_START = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
-
-
-def start_states(n: int = 200, seed: int = 2026) -> np.ndarray:
-    """(n, 16) initial states around the paper's start at 1-2x its size: each of its components
-    scaled by U(1, 2) and given a random sign (seeded). From these the input band is active for
-    4-12 steps of a closed loop (``benchmarks/bench_qp.py``, ``tests/test_qp_backends.py``)."""
-    from quadpend.core.layout import STATES
-
-    x0 = STATES.vector(PAPER_START)
-    rng = np.random.default_rng(seed)
-    return x0 * rng.uniform(1.0, 2.0, (n, x0.size)) * rng.choice([-1.0, 1.0], (n, x0.size))

@@ -8,8 +8,9 @@ from typing import Mapping
 
 import numpy as np
 
-from quadpend.controllers.actuation import CommandPipeline, with_motor_lag
-from quadpend.controllers.linear_model import LinearModel, discretize, hover_model
+from quadpend.controllers.models.actuation import CommandPipeline, with_motor_lag
+from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.models.linear import LinearModel, discretize, hover_model
 from quadpend.core.layout import Layout, STATES
 from quadpend.core.params import QuadParams
 
@@ -50,7 +51,7 @@ class DesignContext:
 
     def discrete_model(self, coupling: bool = True, motor_lag: bool = False) -> LinearModel:
         """The hover model discretised by ZOH at the control period; with ``motor_lag`` its state is
-        the 16-state plus the rotor thrusts ``f1..f4`` (see :mod:`quadpend.controllers.actuation`)."""
+        the 16-state plus the rotor thrusts ``f1..f4`` (see :mod:`quadpend.controllers.models.actuation`)."""
         model = hover_model(self.params, coupling=coupling)
         if motor_lag:
             model = with_motor_lag(model, self.params.motor_tau_s)
@@ -77,7 +78,6 @@ def hover_design_model(cfg, ctx: DesignContext) -> LinearModel:
 def cost_design(cfg, model: LinearModel):
     """(Q, R, LQR gain, terminal weight) of a controller config: the DARE P, or p I for
     ``terminal_cost: p``, times ``terminal_scale`` (configs without these fields get the DARE P)."""
-    from quadpend.controllers.lqr import dlqr
     from quadpend.core.layout import INPUTS
 
     Q, R = pad_states(weight_matrix(cfg.Q, STATES), model.n), weight_matrix(cfg.R, INPUTS)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-import quadpend.controllers.nonlinear_model as nlm
+import quadpend.controllers.models.nonlinear as nlm
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.core.numerics import jacobians
 from quadpend.core.params import QuadParams
@@ -109,7 +109,7 @@ def C_to_world(xc: np.ndarray, theta: float, Omega: float) -> np.ndarray:
 
 def derivative_C(params: QuadParams, xc: np.ndarray, thrust_N: np.ndarray, Omega: float, h: float = 1e-5) -> np.ndarray:
     """Time derivative of the C-frame 16-state (constant Omega), by a central difference of the map
-    along the world dynamics of :func:`quadpend.controllers.nonlinear_model.derivative` (at theta = 0)."""
+    along the world dynamics of :func:`quadpend.controllers.models.nonlinear.derivative` (at theta = 0)."""
     xw = C_to_world(xc, 0.0, Omega)
     f = nlm.derivative(params, xw, thrust_N)
     plus = world_to_C(xw + h * f, Omega * h, Omega)
@@ -234,7 +234,7 @@ def C_to_world_batch(XC: np.ndarray, theta, Omega: float) -> np.ndarray:
 
 
 def world_derivative_batch(params: QuadParams, X: np.ndarray, thrust_N: np.ndarray) -> np.ndarray:
-    """:func:`quadpend.controllers.nonlinear_model.derivative` (no external wrench) of (k, 16) world
+    """:func:`quadpend.controllers.models.nonlinear.derivative` (no external wrench) of (k, 16) world
     states under (k, 4) absolute rotor thrusts (N)."""
     g, L = params.g_mps2, params.pendulum_length_m
     M, mp = params.vehicle_mass_kg, params.pendulum_mass_kg

@@ -1,8 +1,8 @@
-"""The MPC problem of :class:`~quadpend.controllers.qp.PredictionQP` in the sparse (non-condensed)
+"""The MPC problem of :class:`~quadpend.controllers.qp.condensed.PredictionQP` in the sparse (non-condensed)
 form, for OSQP and the other sparse backends and as the tests' independent formulation. It carries a
-condensed DAQP :class:`~quadpend.controllers.qp.PredictionQP` that answers when its backend fails;
-:attr:`~quadpend.controllers.qp.QPSolution.backend` says which one did. ``solver="osqp"`` runs OSQP
-through its own API on the pre-stabilised, whitened sparse form of :mod:`quadpend.controllers.osqp_qp`
+condensed DAQP :class:`~quadpend.controllers.qp.condensed.PredictionQP` that answers when its backend fails;
+:attr:`~quadpend.controllers.qp.condensed.QPSolution.backend` says which one did. ``solver="osqp"`` runs OSQP
+through its own API on the pre-stabilised, whitened sparse form of :mod:`quadpend.controllers.qp.osqp`
 (warm-started, an iteration budget, a certified polish)."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import time
 import numpy as np
 import qpsolvers
 import scipy.sparse as sp
-from quadpend.controllers.osqp_qp import OSQP_SETTINGS, OsqpMPC, riccati_gains, sparse_without_roundoff
-from quadpend.controllers.qp import (
+from quadpend.controllers.qp.osqp import OSQP_SETTINGS, OsqpMPC, riccati_gains, sparse_without_roundoff
+from quadpend.controllers.qp.condensed import (
     SPARSE_SOLVERS,
     PredictionQP,
     QPSolution,
@@ -21,15 +21,15 @@ from quadpend.controllers.qp import (
     fallback_solution,
     solve_safely,
 )
-from quadpend.controllers.qp_backends import qpsolvers_name
+from quadpend.controllers.qp.backends import qpsolvers_name
 
 
 _sparse = sparse_without_roundoff
 
 
-#: SparseQP's OSQP budget, on top of :data:`~quadpend.controllers.osqp_qp.OSQP_SETTINGS` (a caller's
+#: SparseQP's OSQP budget, on top of :data:`~quadpend.controllers.qp.osqp.OSQP_SETTINGS` (a caller's
 #: options override both): ``max_iter`` is the whole iteration budget of a solve, spent in chunks with
-#: a certified polish after each (:mod:`~quadpend.controllers.osqp_qp`); a solve that spends it
+#: a certified polish after each (:mod:`~quadpend.controllers.qp.osqp`); a solve that spends it
 #: without a certified active set hands over to the condensed DAQP fallback. Iterations, not wall
 #: time, so that a solve (and an episode) does not depend on the machine's load. On 101 of the hard
 #: starts of ``benchmarks/bench_qp.py`` the DAQP fallback answered 1.7 % of the constrained steps with
@@ -38,7 +38,7 @@ _sparse = sparse_without_roundoff
 SPARSE_OSQP_OPTIONS: dict = {"max_iter": 300}
 #: ... and for the softened QP a shorter one: "hard first" calls it only on hard-infeasible steps,
 #: cold, where OSQP rarely finds the active set of the exact penalty (see
-#: :data:`~quadpend.controllers.osqp_qp.SURROGATE_WEIGHT`) and DAQP answers.
+#: :data:`~quadpend.controllers.qp.osqp.SURROGATE_WEIGHT`) and DAQP answers.
 SPARSE_OSQP_SOFT_OPTIONS: dict = {"max_iter": 200}
 
 
@@ -60,7 +60,7 @@ class SparseQP:
 
     With ``solver="osqp"`` OSQP is set up (and its KKT matrix factorised) once per design through
     osqp's own API, on the Riccati-pre-stabilised, whitened sparse form of
-    :class:`~quadpend.controllers.osqp_qp.OsqpMPC` (not this class's ``H``, ``Aeq``, ``G``, which the
+    :class:`~quadpend.controllers.qp.osqp.OsqpMPC` (not this class's ``H``, ``Aeq``, ``G``, which the
     other sparse backends get); a solve only updates the bounds, warm-starts from the previous
     step's shifted iterate (``warm_start``; None: on for the hard QP, off for the softened one, which
     "hard first" calls only when the hard one fails and which the controller does not reset) and runs

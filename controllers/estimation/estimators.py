@@ -10,9 +10,9 @@ import numpy as np
 import scipy.linalg
 
 from quadpend.core.interface import Measurement
-from quadpend.controllers.disturbance_model import AugmentedModel
-from quadpend.controllers.frames import ALPHA, pair_indices, rotate_pairs, wrap_angle
-from quadpend.controllers.propagation import LinearPropagator
+from quadpend.controllers.models.disturbance import AugmentedModel
+from quadpend.controllers.models.frames import ALPHA, pair_indices, rotate_pairs, wrap_angle
+from quadpend.controllers.estimation.propagation import LinearPropagator
 
 
 def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -29,12 +29,12 @@ class KalmanEstimator:
 
     Each step: predict the prior ``xa-`` from ``xa`` with ``u`` the input the plant applied over the
     last period (``propagator``: the hover model ``Aa xa + Ba u`` by default, or the nonlinear model,
-    :mod:`quadpend.controllers.propagation`), correct ``xa = xa- + L (y - Ca xa-)`` with the
+    :mod:`quadpend.controllers.estimation.propagation`), correct ``xa = xa- + L (y - Ca xa-)`` with the
     steady-state gain of the hover model. A dropped-out channel contributes no innovation. The first
     update starts from the measured states (others 0).
 
     The model is the yaw-0 hover model, valid in the frame turned by the current heading
-    (:mod:`quadpend.controllers.frames`): the filter's planar states (x, y, their rates, r, s and their rates,
+    (:mod:`quadpend.controllers.models.frames`): the filter's planar states (x, y, their rates, r, s and their rates,
     and a planar disturbance d_x, d_y) are kept in the frame of the predicted yaw ``psi`` (the
     filter's own yaw estimate); each step the prior is turned into the frame of its own heading and
     the measured planar pairs are turned from the world frame into it. ``psi`` after an update is

@@ -1,16 +1,16 @@
 """One control period of the output MPC's augmented estimate, in the yaw frame.
 
-The Kalman filter (:class:`~quadpend.controllers.estimators.KalmanEstimator`) advances its estimate
+The Kalman filter (:class:`~quadpend.controllers.estimation.estimators.KalmanEstimator`) advances its estimate
 to the next measurement with the input the plant applied, and the output MPC advances the estimate
 through the commands in flight (``timing.latency_steps``), both with :meth:`step`: the augmented
 state ``[x (16); f (n_f rotor thrusts, with the motor-lag model); d (n_d disturbance)]`` in the yaw
-frame of heading ``psi`` (:mod:`quadpend.controllers.frames`) and the input held over the period give
+frame of heading ``psi`` (:mod:`quadpend.controllers.models.frames`) and the input held over the period give
 the state one period later **in the frame of the heading it then has**.
 
 * :class:`LinearPropagator`: the hover model ``Aa xa + Ba u`` (linearised at yaw 0, so valid in the
   frame of ``psi``), then the planar pairs turned by the change of heading.
 * :class:`NonlinearPropagator`: the rigid-body and pendulum equations
-  (:func:`quadpend.controllers.nonlinear_model.advance`, RK4) in the world frame, the wind-force
+  (:func:`quadpend.controllers.models.nonlinear.advance`, RK4) in the world frame, the wind-force
   estimate acting on the vehicle, the motor lag integrated exactly; the disturbance held constant.
 
 Why the nonlinear one is the default (measured on the physical preset, 10 Hz, 200 ms latency, a
@@ -30,9 +30,9 @@ import math
 
 import numpy as np
 
-import quadpend.controllers.nonlinear_model as nlm
-from quadpend.controllers.disturbance_model import DISTURBANCES, AugmentedModel
-from quadpend.controllers.frames import ALPHA, STATE_PAIRS, rotate_pairs
+import quadpend.controllers.models.nonlinear as nlm
+from quadpend.controllers.models.disturbance import DISTURBANCES, AugmentedModel
+from quadpend.controllers.models.frames import ALPHA, STATE_PAIRS, rotate_pairs
 from quadpend.core.layout import STATES
 from quadpend.core.params import QuadParams
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from quadpend.controllers.actuation import MOTOR_STATES
-from quadpend.controllers.linear_model import LinearModel, observability_matrix, zoh
+from quadpend.controllers.models.actuation import MOTOR_STATES
+from quadpend.controllers.models.linear import LinearModel, observability_matrix, zoh
 from quadpend.core.layout import STATES, Layout
 from quadpend.core.params import QuadParams
 

@@ -15,11 +15,11 @@ always feasible (u = 0 lies inside the band), so every QP has a solution.
 Everything that does not depend on the current state is built once; :meth:`PredictionQP.solve`
 only forms the vectors ``q = F x0`` and ``h = h0 + W x0`` and calls the solver: the default ``daqp``
 through DAQP's own workspace, set up once with the active set warm-started from the previous step
-(:mod:`quadpend.controllers.qp_backends`: constrained steps ~4x faster than through qpsolvers,
+(:mod:`quadpend.controllers.qp.backends`: constrained steps ~4x faster than through qpsolvers,
 which rebuilds the workspace on every call), the other names through qpsolvers (``qpsolvers:daqp``
 is the former path).
 
-:class:`~quadpend.controllers.sparse_qp.SparseQP` (its own module) is the same problem in the
+:class:`~quadpend.controllers.qp.sparse.SparseQP` (its own module) is the same problem in the
 sparse form (for OSQP and the other sparse backends, and as the tests' independent reference).
 """
 
@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 import qpsolvers  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
-from quadpend.controllers.qp_backends import (  # noqa: E402
+from quadpend.controllers.qp.backends import (  # noqa: E402
     CONDENSED_BACKENDS, check_solver, condensed_row_src, qpsolvers_name)
 
 #: Default options per backend (accuracy matters: the first input must match a reference to 1e-5).

@@ -3,7 +3,7 @@ on 2-D slices: a grid classified by feasibility, and the exact slice as a polygo
 
 The initial states for which the MPC problem is feasible form a polytope in (x0, V) space,
 ``{(x0, V): G V <= h0 + W x0, |E x0| <= b}`` (V the pre-stabilised input sequence, see
-:class:`quadpend.controllers.qp.PredictionQP`). Its intersection with a plane ``x0 = x_base + a e_i + b e_j``
+:class:`quadpend.controllers.qp.condensed.PredictionQP`). Its intersection with a plane ``x0 = x_base + a e_i + b e_j``
 is a convex polygon, found from LP support points in many directions: vertices, not pixels.
 """
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
-from quadpend.controllers.qp import PredictionQP
+from quadpend.controllers.qp.condensed import PredictionQP
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The MPC problem through TinyMPC's own MPC-structured API (``pip install tinympc``, the ``bench``
 extra): a peer of the QP backends, with the same constructor and :meth:`solve` as
-:class:`~quadpend.controllers.qp.PredictionQP`.
+:class:`~quadpend.controllers.qp.condensed.PredictionQP`.
 
 TinyMPC solves its own problem, not exactly ours: ADMM on ``x_0..x_N`` with a diagonal ``Q``, ``R``,
 hard box bounds on the states and inputs, and its cached infinite-horizon Riccati solution of the
@@ -19,8 +19,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from quadpend.controllers.qp import QPSolution, fallback_solution
-from quadpend.controllers.qp_backends import require
+from quadpend.controllers.qp.condensed import QPSolution, fallback_solution
+from quadpend.controllers.qp.backends import require
 
 #: TinyMPC's settings here (its defaults: tolerances 1e-3, 1000 iterations). Measured on 10 states of
 #: the 200-state set: with rho 1, 10 or 100 and tolerances 1e-7 to 1e-3 it converged on 1 of 10
@@ -31,7 +31,7 @@ TINYMPC_RHO = 100.0
 
 
 class TinyMPCQP:
-    """Same arguments as :class:`~quadpend.controllers.qp.PredictionQP` (``P`` and ``soft`` are not
+    """Same arguments as :class:`~quadpend.controllers.qp.condensed.PredictionQP` (``P`` and ``soft`` are not
     used, see the module docstring); ``solve(x0)`` sets ``x0`` and runs TinyMPC's ADMM, warm-started
     by TinyMPC itself from its previous iterates."""
 

@@ -64,7 +64,7 @@ def _lp_max(c: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[float, np.ndar
 
 def _observable(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """Orthonormal basis of the unobservable subspace of (A, C) (empty if observable)."""
-    from quadpend.controllers.linear_model import observability_matrix
+    from quadpend.controllers.models.linear import observability_matrix
 
     u, s, vt = np.linalg.svd(observability_matrix(A, C))
     rank = int(np.sum(s > s.max() * 1e-10))

@@ -1,0 +1,1 @@
+"""Designs: what a controller may know (DesignContext), cost and gain design, and the (R, Omega) design grid."""
