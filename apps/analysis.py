@@ -10,8 +10,8 @@ import numpy as np
 
 from quadpend.controllers.design.context import DesignContext, cost_design
 from quadpend.controllers.qp.condensed import PredictionQP
-from quadpend.controllers.sets.region import FeasibleSet, point_in_polygon
 from quadpend.controllers.sets.admissible import TerminalSet, aposteriori_checks, sample_set, terminal_set_for
+from quadpend.controllers.sets.region import FeasibleSet, point_in_polygon
 from quadpend.core.layout import STATES
 
 
@@ -32,12 +32,13 @@ class Design:
     state_bounds: np.ndarray
 
     @classmethod
-    def from_context(cls, cfg, ctx: DesignContext) -> "Design":
+    def from_context(cls, cfg, ctx: DesignContext) -> Design:
         model = ctx.discrete_model(cfg.model_coupling)
         Q, R, g, P = cost_design(cfg, model)
         names, bounds = ctx.constrained_states()
-        return cls(model.A, model.B, Q, R, P, g.K, getattr(cfg, "horizon", 20), ctx.u_lower_N, ctx.u_upper_N,
-                   names, bounds)
+        return cls(
+            model.A, model.B, Q, R, P, g.K, getattr(cfg, "horizon", 20), ctx.u_lower_N, ctx.u_upper_N, names, bounds
+        )
 
     @property
     def A_K(self) -> np.ndarray:
@@ -50,7 +51,7 @@ class Design:
         E = np.eye(STATES.size)[STATES.indices(self.state_names)]
         return np.vstack([self.K, E]), np.concatenate([self.u_upper, self.state_bounds])
 
-    def with_state_box(self, bound: float) -> "Design":
+    def with_state_box(self, bound: float) -> Design:
         """The same design with every one of the 16 states bounded by ``|x_i| <= bound`` instead of
         the scenario's constraints (the inputs keep their band)."""
         return replace(self, state_names=list(STATES.names), state_bounds=np.full(STATES.size, float(bound)))
@@ -67,13 +68,34 @@ class Design:
 
     def terminal_set(self, use_cache: bool = True) -> TerminalSet:
         self.constraint_rows()  # checks the band is symmetric
-        return terminal_set_for(self.A_K, self.K, self.u_upper, STATES.indices(self.state_names),
-                                self.state_bounds, list(STATES.names), use_cache)
+        return terminal_set_for(
+            self.A_K,
+            self.K,
+            self.u_upper,
+            STATES.indices(self.state_names),
+            self.state_bounds,
+            list(STATES.names),
+            use_cache,
+        )
 
     def feasible_set(self, xf: TerminalSet) -> FeasibleSet:
         idx = STATES.indices(self.state_names)
-        qp = PredictionQP(self.A, self.B, self.Q, self.R, self.P, self.N, self.K, self.u_lower, self.u_upper,
-                          idx, -self.state_bounds, self.state_bounds, terminal=(xf.H, xf.h), soft=False)
+        qp = PredictionQP(
+            self.A,
+            self.B,
+            self.Q,
+            self.R,
+            self.P,
+            self.N,
+            self.K,
+            self.u_lower,
+            self.u_upper,
+            idx,
+            -self.state_bounds,
+            self.state_bounds,
+            terminal=(xf.H, xf.h),
+            soft=False,
+        )
         return FeasibleSet.from_qp(qp, idx, self.state_bounds)
 
     def checks(self, xf: TerminalSet, rng: np.random.Generator, n: int = 400) -> dict:
@@ -96,8 +118,11 @@ CHECKS = (
 def check_verdicts(checks: dict, tol: float = CHECK_TOL) -> dict[str, bool]:
     """Whether each a-posteriori check holds: its worst violation is at most ``tol`` (round-off)
     -- for the Lyapunov decrease, relative to l(x, -K x)."""
-    worst = {"invariance": checks["invariance"], "constraints": checks["constraints"],
-             "lyapunov": checks["lyapunov_relative"]}
+    worst = {
+        "invariance": checks["invariance"],
+        "constraints": checks["constraints"],
+        "lyapunov": checks["lyapunov_relative"],
+    }
     return {k: bool(v <= tol) for k, v in worst.items()}
 
 
@@ -106,8 +131,10 @@ def describe_checks(checks: dict, tol: float = CHECK_TOL) -> list[str]:
     (the largest amount by which a sampled point breaks the property; zero or negative means none
     does, and a positive value up to ``tol`` is round-off)."""
     ok = check_verdicts(checks, tol)
-    head = (f"a-posteriori checks over {checks['n_points']} points of X_f (worst violation: <= 0 holds, "
-            f"positive up to {tol:.0e} is round-off, above it fails):")
+    head = (
+        f"a-posteriori checks over {checks['n_points']} points of X_f (worst violation: <= 0 holds, "
+        f"positive up to {tol:.0e} is round-off, above it fails):"
+    )
     lines = [head]
     for key, what in CHECKS:
         v = f"{checks[key]:.2e}" + (f", relative to l {checks['lyapunov_relative']:.2e}" if key == "lyapunov" else "")
@@ -141,8 +168,15 @@ def grid_axes(design: Design, names: tuple[str, str], poly: np.ndarray | None, n
     return axes[0], axes[1]
 
 
-def slice_xn(design: Design, xf: TerminalSet, names: tuple[str, str], x_base: np.ndarray, grid: int = 50,
-             exact: bool = True, progress=None) -> Slice:
+def slice_xn(
+    design: Design,
+    xf: TerminalSet,
+    names: tuple[str, str],
+    x_base: np.ndarray,
+    grid: int = 50,
+    exact: bool = True,
+    progress=None,
+) -> Slice:
     fs = design.feasible_set(xf)
     i, j = STATES.index(names[0]), STATES.index(names[1])
     poly = fs.slice_polygon(x_base, i, j, 64) if exact else None
@@ -177,8 +211,17 @@ def grid_disagreements(sl: Slice, margin_frac: float = 0.02) -> int:
 BALANCED_TOL_M = 0.01  # a basin run balanced: status ok and |r|, |s| back below 1 cm at the end
 
 
-def basin(scn, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.ndarray, out_dir: Path,
-          scheduler: str | None = None, workers: int | None = None, progress=None) -> np.ndarray:
+def basin(
+    scn,
+    names: tuple[str, str],
+    a: np.ndarray,
+    b: np.ndarray,
+    x_base: np.ndarray,
+    out_dir: Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress=None,
+) -> np.ndarray:
     """Empirical basin on the MuJoCo plant, through the sweep engine (dask; ``workers=0`` serial):
     the scenario's closed loop from every grid point; True where it balanced. Resumable: the runs
     are kept in ``out_dir``/results.*."""
@@ -186,8 +229,9 @@ def basin(scn, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.
 
     base = scn.model_dump(mode="json")
     base["x0"] = {n: float(v) for n, v in zip(STATES.names, x_base) if v != 0.0}
-    spec = sweep.SweepSpec(name="basin", base=base, grid={f"x0.{names[0]}": [float(v) for v in a],
-                                                          f"x0.{names[1]}": [float(v) for v in b]})
+    spec = sweep.SweepSpec(
+        name="basin", base=base, grid={f"x0.{names[0]}": [float(v) for v in a], f"x0.{names[1]}": [float(v) for v in b]}
+    )
     runs = sweep.expand(spec, base)
     results = sweep.Results(out_dir)
     sweep.execute(runs, results, None, scheduler, workers, progress=progress)
@@ -197,8 +241,10 @@ def basin(scn, names: tuple[str, str], a: np.ndarray, b: np.ndarray, x_base: np.
     ib = {float(v): k for k, v in enumerate(b)}
     for run_ in runs:
         row = by_id.get(run_.run_id, {})
-        ok = row.get("status") == "ok" and max(abs(row.get("final_abs_error.r") or 1.0),
-                                                abs(row.get("final_abs_error.s") or 1.0)) < BALANCED_TOL_M
+        ok = (
+            row.get("status") == "ok"
+            and max(abs(row.get("final_abs_error.r") or 1.0), abs(row.get("final_abs_error.s") or 1.0)) < BALANCED_TOL_M
+        )
         out[ia[run_.axes[f"x0.{names[0]}"]], ib[run_.axes[f"x0.{names[1]}"]]] = ok
     return out
 
@@ -215,8 +261,15 @@ def plot_slice(sl: Slice, path: Path, title: str, keep: list | None = None) -> P
         ax.scatter(A[sl.feasible], B[sl.feasible], s=10, c="tab:green", label="MPC feasible (grid)")
         ax.scatter(A[~sl.feasible], B[~sl.feasible], s=10, c="tab:red", alpha=0.5, label="infeasible (grid)")
         if sl.basin is not None:
-            ax.scatter(A[sl.basin], B[sl.basin], s=40, facecolors="none", edgecolors="k", linewidths=0.8,
-                       label="balanced on MuJoCo")
+            ax.scatter(
+                A[sl.basin],
+                B[sl.basin],
+                s=40,
+                facecolors="none",
+                edgecolors="k",
+                linewidths=0.8,
+                label="balanced on MuJoCo",
+            )
         if sl.polygon is not None and len(sl.polygon):
             P = np.vstack([sl.polygon, sl.polygon[:1]])
             ax.plot(P[:, 0], P[:, 1], "b-", lw=2, label="exact slice of X_N (LP)")
@@ -242,10 +295,17 @@ def log_slice(sl: Slice, path: Path, name: str) -> Path:
         colors = np.where(sl.feasible.ravel()[:, None], [[40, 170, 60]], [[210, 50, 50]])
         rec.log("xn/grid", rr.Points2D(pts, colors=colors, radii=0.003 * max(np.ptp(sl.a), np.ptp(sl.b))), static=True)
         if sl.polygon is not None and len(sl.polygon):
-            rec.log("xn/exact", rr.LineStrips2D([np.vstack([sl.polygon, sl.polygon[:1]])], colors=[[40, 80, 230]]), static=True)
+            rec.log(
+                "xn/exact",
+                rr.LineStrips2D([np.vstack([sl.polygon, sl.polygon[:1]])], colors=[[40, 80, 230]]),
+                static=True,
+            )
         if sl.basin is not None:
-            rec.log("xn/basin", rr.Points2D(pts[sl.basin.ravel()], colors=[[0, 0, 0]],
-                                            radii=0.006 * max(np.ptp(sl.a), np.ptp(sl.b))), static=True)
+            rec.log(
+                "xn/basin",
+                rr.Points2D(pts[sl.basin.ravel()], colors=[[0, 0, 0]], radii=0.006 * max(np.ptp(sl.a), np.ptp(sl.b))),
+                static=True,
+            )
     except BaseException:
         rec.flush()
         rec.disconnect()

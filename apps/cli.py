@@ -85,11 +85,18 @@ def _summary(rows: list[dict], checked: bool = False) -> str:
     lines = [head]
     for r in rows:
         m = r["metrics"]
-        lines.append([
-            r["name"], m["status"], _fmt(m["settling_time_s"].get("x")), _fmt(m["peak_pendulum_angle_deg"]),
-            _fmt(None if m["saturated_fraction"] is None else 100 * m["saturated_fraction"], ".1f"),
-            _fmt((m["compute_ms"] or {}).get("p95")), _fmt(m["real_time_factor"], ".0f"),
-        ] + ([r["check"]] if checked else []))
+        lines.append(
+            [
+                r["name"],
+                m["status"],
+                _fmt(m["settling_time_s"].get("x")),
+                _fmt(m["peak_pendulum_angle_deg"]),
+                _fmt(None if m["saturated_fraction"] is None else 100 * m["saturated_fraction"], ".1f"),
+                _fmt((m["compute_ms"] or {}).get("p95")),
+                _fmt(m["real_time_factor"], ".0f"),
+            ]
+            + ([r["check"]] if checked else [])
+        )
     widths = [max(len(str(row[i])) for row in lines) for i in range(len(head))]
     table = "\n".join("  ".join(str(c).ljust(w) for c, w in zip(row, widths)).rstrip() for row in lines)
     cols = shutil.get_terminal_size((100, 24)).columns
@@ -108,6 +115,7 @@ def run_one(scn, source: str, out: Path, record: bool, live: str | None, quiet: 
         nonlocal bar
         if bar is None:
             from tqdm import tqdm
+
             bar = tqdm(total=n, desc=scn.name, unit="step", delay=2.0, leave=False, disable=None if not quiet else True)
         bar.update(1)
 
@@ -120,8 +128,15 @@ def run_one(scn, source: str, out: Path, record: bool, live: str | None, quiet: 
         print(f"quadpend: warning: {res.live_error}", file=sys.stderr)
     saved = res.save(out, recording=record)
     check = "-" if not scn.expect else ("pass" if not res.failures else "FAIL")
-    return {"name": res.name, "metrics": res.metrics, "failures": res.failures, "check": check,
-            "metrics_path": saved.metrics_path, "rrd_path": saved.rrd_path, "interrupted": res.status == "interrupted"}
+    return {
+        "name": res.name,
+        "metrics": res.metrics,
+        "failures": res.failures,
+        "check": check,
+        "metrics_path": saved.metrics_path,
+        "rrd_path": saved.rrd_path,
+        "interrupted": res.status == "interrupted",
+    }
 
 
 def _live_url(args) -> str | None:
@@ -157,7 +172,9 @@ def cmd_run(args) -> int:
         scns = [(load_scenario(p, seed=args.seed), str(p)) for p in paths]
     except ScenarioError as e:
         raise UsageError(str(e)) from None
-    files = [f"{scn.name}{ext}" for scn, _ in scns for ext in (".metrics.json", "" if args.no_record else ".rrd") if ext]
+    files = [
+        f"{scn.name}{ext}" for scn, _ in scns for ext in (".metrics.json", "" if args.no_record else ".rrd") if ext
+    ]
     out = _check_writable(args.out, files)  # before anything runs: bad output is bad input, not a lost run
     rows, code = [], 0
     for scn, source in scns:
@@ -170,8 +187,10 @@ def cmd_run(args) -> int:
         rows.append(row)
         m = row["metrics"]
         if m["status"] != "ok":  # why, on the terminal (also in the metrics' message)
-            print(f"{row['name']}: status {m['status']} at t = {m['sim_time_s']:g} s: {m.get('message') or '(no message)'}",
-                  file=sys.stderr)
+            print(
+                f"{row['name']}: status {m['status']} at t = {m['sim_time_s']:g} s: {m.get('message') or '(no message)'}",
+                file=sys.stderr,
+            )
         if not args.quiet:
             written = ", ".join(str(x) for x in (row["rrd_path"], row["metrics_path"]) if x)
             print(f"{row['name']}: {m['status']} -> {written}")
@@ -247,10 +266,13 @@ def cmd_analyze_xf(args) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"{scn.name}: X_f after k* = {xf.k_star} steps: {xf.n_before} inequalities, {xf.n_after} after "
-              f"redundancy removal ({xf.seconds:.2f} s{', cached' if xf.info.get('cached') else ''})")
+        print(
+            f"{scn.name}: X_f after k* = {xf.k_star} steps: {xf.n_before} inequalities, {xf.n_after} after "
+            f"redundancy removal ({xf.seconds:.2f} s{', cached' if xf.info.get('cached') else ''})"
+        )
         print(f"  x0 in X_f: {'yes' if out['x0_in_xf'] else 'no'}")
         from quadpend.apps.analysis import describe_checks
+
         for line in describe_checks(checks):
             print(f"  {line}")
     return 0
@@ -259,8 +281,8 @@ def cmd_analyze_xf(args) -> int:
 def cmd_analyze_xn(args) -> int:
     import numpy as np
 
-    from quadpend.controllers.sets.admissible import SetError
     from quadpend.apps import analysis
+    from quadpend.controllers.sets.admissible import SetError
     from quadpend.core.layout import STATES
 
     _, scn, setup = _analysis_setup(args.scenario)
@@ -282,29 +304,50 @@ def cmd_analyze_xn(args) -> int:
 
     x_base = np.zeros(16)
     with tqdm(total=args.grid, desc="X_N grid", unit="row", delay=2.0, leave=False) as bar:
-        sl = analysis.slice_xn(design, xf, names, x_base, args.grid, exact=args.exact,
-                               progress=lambda k, n: bar.update(1))
+        sl = analysis.slice_xn(
+            design, xf, names, x_base, args.grid, exact=args.exact, progress=lambda k, n: bar.update(1)
+        )
     from quadpend.core import fsio
 
     out = fsio.out_folder(out)
     stem = out / f"{scn.name}.xn_{names[0]}_{names[1]}"
     if args.basin:
         from quadpend.apps.sweep import SweepError
-        with tqdm(total=args.grid ** 2, desc="MuJoCo basin", unit="run", delay=2.0, leave=False) as bar:
+
+        with tqdm(total=args.grid**2, desc="MuJoCo basin", unit="run", delay=2.0, leave=False) as bar:
             try:
-                sl.basin = analysis.basin(scn, names, sl.a, sl.b, x_base, Path(f"{stem}.basin"), args.scheduler,
-                                          args.workers, progress=bar.update)
+                sl.basin = analysis.basin(
+                    scn,
+                    names,
+                    sl.a,
+                    sl.b,
+                    x_base,
+                    Path(f"{stem}.basin"),
+                    args.scheduler,
+                    args.workers,
+                    progress=bar.update,
+                )
             except SweepError as e:
                 raise UsageError(str(e)) from None
-    fsio.save_npz(f"{stem}.npz", a=sl.a, b=sl.b, feasible=sl.feasible,
-             polygon=sl.polygon if sl.polygon is not None else np.zeros((0, 2)),
-             basin=sl.basin if sl.basin is not None else np.zeros((0, 0), bool))
+    fsio.save_npz(
+        f"{stem}.npz",
+        a=sl.a,
+        b=sl.b,
+        feasible=sl.feasible,
+        polygon=sl.polygon if sl.polygon is not None else np.zeros((0, 2)),
+        basin=sl.basin if sl.basin is not None else np.zeros((0, 0), bool),
+    )
     analysis.plot_slice(sl, Path(f"{stem}.png"), f"{scn.name}: X_N slice ({names[0]}, {names[1]}), N = {design.N}")
     analysis.log_slice(sl, Path(f"{stem}.rrd"), scn.name)
-    print(f"{scn.name}: {sl.feasible.mean():.1%} of the {args.grid}x{args.grid} grid feasible"
-          + (f"; exact slice: {len(sl.polygon)} vertices, {analysis.grid_disagreements(sl)} grid points disagree away from its edges"
-             if sl.polygon is not None else "")
-          + (f"; balanced on MuJoCo: {sl.basin.mean():.1%}" if sl.basin is not None else ""))
+    print(
+        f"{scn.name}: {sl.feasible.mean():.1%} of the {args.grid}x{args.grid} grid feasible"
+        + (
+            f"; exact slice: {len(sl.polygon)} vertices, {analysis.grid_disagreements(sl)} grid points disagree away from its edges"
+            if sl.polygon is not None
+            else ""
+        )
+        + (f"; balanced on MuJoCo: {sl.basin.mean():.1%}" if sl.basin is not None else "")
+    )
     print(f"  wrote {stem}.npz, {stem}.png, {stem}.rrd")
     return 0
 
@@ -336,21 +379,31 @@ def cmd_sweep(args) -> int:
     code = 0
     with tqdm(total=todo, desc=spec.name, unit="run", disable=None if not args.quiet else True) as bar:
         try:
-            sweep.execute(runs, results, spec.batch_size, args.scheduler, args.workers, record_dir,
-                          progress=bar.update, retry_errors=args.retry_errors)
+            sweep.execute(
+                runs,
+                results,
+                spec.batch_size,
+                args.scheduler,
+                args.workers,
+                record_dir,
+                progress=bar.update,
+                retry_errors=args.retry_errors,
+            )
         except sweep.SweepError as e:
             raise UsageError(str(e)) from None
         except KeyboardInterrupt:
             code = 130
     ids = {r.run_id for r in runs}
     rows = [r for r in results.rows if r["run_id"] in ids]
-    axes = [a for a in list(spec.grid) + list(spec.zip)]
+    axes = list(list(spec.grid) + list(spec.zip))
     print(sweep.summary(rows, axes))
     print(f"results: {results.path} ({len(rows)} rows)")
     errors = sum(r.get("status") == "error" for r in rows)
     if errors and not code:  # runs that produced no result (exit 1, as quadpend run); the rest are kept
-        print(f"{errors} of {len(rows)} runs have status error (see {results.path}; --retry-errors runs them again)",
-              file=sys.stderr)
+        print(
+            f"{errors} of {len(rows)} runs have status error (see {results.path}; --retry-errors runs them again)",
+            file=sys.stderr,
+        )
         return 1
     return code
 
@@ -361,8 +414,9 @@ def cmd_robustness(args) -> int:
     from quadpend.sim.scenario import ScenarioError
 
     try:
-        return robustness.main(args.spec, args.out, args.workers, args.scheduler, args.retry_errors, args.quick,
-                               args.quiet)
+        return robustness.main(
+            args.spec, args.out, args.workers, args.scheduler, args.retry_errors, args.quick, args.quiet
+        )
     except (ScenarioError, SweepError) as e:
         raise UsageError(str(e)) from None
 
@@ -372,8 +426,10 @@ def cmd_report(args) -> int:
 
     _check_writable(args.out)
     rep = build_report(args.out, quick=args.quick, progress=None if args.quiet else print)
-    print(f"wrote {len(rep.figures)} figures, {len(rep.claims)} claims and {len(rep.runs)} recordings to {args.out}/ "
-          f"(report.md)")
+    print(
+        f"wrote {len(rep.figures)} figures, {len(rep.claims)} claims and {len(rep.runs)} recordings to {args.out}/ "
+        f"(report.md)"
+    )
     held = sum(c["verdict"] == "holds" for c in rep.claims)
     print(f"claims: {held} hold, {len(rep.claims) - held} differ")
     return 0
@@ -392,8 +448,10 @@ def _check_writable(out: str | Path, files: list[str] = (), what: str = "--out")
     except fsio.OutputError as e:
         raise UsageError(str(e)) from None
     if out.is_symlink():
-        raise UsageError(f"{what} {out}: is a symbolic link (to {os.readlink(out)}); quadpend does not write "
-                         "through links: name the real folder")
+        raise UsageError(
+            f"{what} {out}: is a symbolic link (to {os.readlink(out)}); quadpend does not write "
+            "through links: name the real folder"
+        )
     if out.exists() and not out.is_dir():
         raise UsageError(f"{what} {out}: exists and is not a folder")
     p = out
@@ -432,20 +490,34 @@ def parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run scenarios: write <name>.rrd and <name>.metrics.json, print a summary")
-    r.add_argument("scenarios", nargs="*", metavar="SCENARIO",
-                   help=f"YAML file or shipped scenario name (default: {DEFAULT_SCENARIO})")
+    r.add_argument(
+        "scenarios",
+        nargs="*",
+        metavar="SCENARIO",
+        help=f"YAML file or shipped scenario name (default: {DEFAULT_SCENARIO})",
+    )
     r.add_argument("--out", default="runs", help="output folder (default: runs/)")
     r.add_argument("--seed", type=_seed, default=None, help="override the scenario seed (an integer >= 0)")
     r.add_argument("--no-record", action="store_true", help="skip the .rrd recording")
     r.add_argument("--check", action="store_true", help="exit 1 when an expect: bound fails")
-    r.add_argument("--live", action="store_true",
-                   help="stream each run to the local Rerun viewer while it is simulated (start one with "
-                        "`rerun`; it listens at rerun+http://127.0.0.1:9876/proxy)")
-    r.add_argument("--connect", default=None, metavar="URL",
-                   help="stream each run while it is simulated to the viewer or server at URL "
-                        "(rerun+http://HOST:PORT/proxy; implies --live)")
-    r.add_argument("--realtime", action="store_true",
-                   help="with --live/--connect: pace the run at real time (one simulated second per second)")
+    r.add_argument(
+        "--live",
+        action="store_true",
+        help="stream each run to the local Rerun viewer while it is simulated (start one with "
+        "`rerun`; it listens at rerun+http://127.0.0.1:9876/proxy)",
+    )
+    r.add_argument(
+        "--connect",
+        default=None,
+        metavar="URL",
+        help="stream each run while it is simulated to the viewer or server at URL "
+        "(rerun+http://HOST:PORT/proxy; implies --live)",
+    )
+    r.add_argument(
+        "--realtime",
+        action="store_true",
+        help="with --live/--connect: pace the run at real time (one simulated second per second)",
+    )
     r.add_argument("--quiet", action="store_true", help="only the summary table")
     r.set_defaults(func=cmd_run)
     li = sub.add_parser("list", help="list the shipped scenarios")
@@ -483,7 +555,9 @@ def parser() -> argparse.ArgumentParser:
     xn.add_argument("--basin", action="store_true", help="also run the closed loop on MuJoCo from every grid point")
     xn.add_argument("--out", default="runs")
     xn.add_argument("--scheduler", default=None, help="basin runs on an existing dask cluster")
-    xn.add_argument("--workers", type=_non_negative, default=None, help="basin: local workers (default: one per core; 0: serial)")
+    xn.add_argument(
+        "--workers", type=_non_negative, default=None, help="basin: local workers (default: one per core; 0: serial)"
+    )
     xn.set_defaults(func=cmd_analyze_xn)
     return ap
 
@@ -518,17 +592,23 @@ def _non_negative(v: str) -> int:
     except ValueError:
         n = -1
     if not 0 <= n <= max_workers():
-        raise argparse.ArgumentTypeError(f"{v[:20]!r} is not a number of local workers (0: serial, 1, 2, ... "
-                                         f"{max_workers()}: 4 per core)")
+        raise argparse.ArgumentTypeError(
+            f"{v[:20]!r} is not a number of local workers (0: serial, 1, 2, ... {max_workers()}: 4 per core)"
+        )
     return n
 
 
 def _cluster_arguments(p) -> None:
     """The options of a command that runs on the sweep engine (dask)."""
     p.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of an existing dask scheduler")
-    p.add_argument("--workers", type=_non_negative, default=None, help="local workers (default: one per core; 0: serial)")
-    p.add_argument("--retry-errors", action="store_true",
-                   help="run again the runs whose row has status error (e.g. a worker lacked a plugin)")
+    p.add_argument(
+        "--workers", type=_non_negative, default=None, help="local workers (default: one per core; 0: serial)"
+    )
+    p.add_argument(
+        "--retry-errors",
+        action="store_true",
+        help="run again the runs whose row has status error (e.g. a worker lacked a plugin)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -36,8 +36,11 @@ REGULATION_X0 = {"r": 0.02, "s": -0.01, "x": 0.2, "y": -0.1}
 # every regulation cell must pass from each of these starts (the first, and corners of the box
 # |r|, |s| <= 0.02 m, |x|, |y| <= 0.2 m the property test samples: with one start the table was
 # optimistic, e.g. saturated_lqr, paper, 50 Hz, 30 ms lag fell at 80 ms from r = s = 0.016)
-REGULATION_STARTS = (REGULATION_X0, {"r": 0.02, "s": 0.02, "x": 0.2, "y": 0.2},
-                     {"r": -0.02, "s": 0.02, "x": -0.2, "y": 0.2})
+REGULATION_STARTS = (
+    REGULATION_X0,
+    {"r": 0.02, "s": 0.02, "x": 0.2, "y": 0.2},
+    {"r": -0.02, "s": 0.02, "x": -0.2, "y": 0.2},
+)
 REGULATION_HEADING_RAD = 1.0
 REGULATION_DURATION_S = 15.0  # 10 s after the step to settle within 1 cm
 REGULATION_STEP = {"at_s": 5.0, "x": 0.5}
@@ -56,26 +59,49 @@ def _timing(duration_s: float, rate_hz: float, latency_steps: int) -> dict:
     return {"duration_s": float(duration_s), "ctrl_dt_s": 1.0 / rate_hz, "latency_steps": int(latency_steps)}
 
 
-def regulation_case(controller: str, preset: str, rate_hz: float, latency_steps: int, motor_tau_s: float, *,
-                    heading: float = REGULATION_HEADING_RAD, x0: dict | None = None,
-                    duration_s: float = REGULATION_DURATION_S, step: dict | None = REGULATION_STEP,
-                    record_hz: float | None = None) -> dict:
+def regulation_case(
+    controller: str,
+    preset: str,
+    rate_hz: float,
+    latency_steps: int,
+    motor_tau_s: float,
+    *,
+    heading: float = REGULATION_HEADING_RAD,
+    x0: dict | None = None,
+    duration_s: float = REGULATION_DURATION_S,
+    step: dict | None = REGULATION_STEP,
+    record_hz: float | None = None,
+) -> dict:
     """A scenario dict: ``controller`` (default tuning) from ``x0`` at yaw ``heading`` (also the yaw
     setpoint from t = 0), then the setpoint ``step`` (None: none)."""
     setpoints = [{"at_s": 0.0, "alpha": float(heading)}]
     if step is not None:
         setpoints.append(dict(step))
-    return {"name": f"envelope_{controller}", "model": _model(preset, motor_tau_s),
-            "timing": _timing(duration_s, rate_hz, latency_steps), "controller": {"type": controller},
-            "x0": {**(REGULATION_X0 if x0 is None else x0), "alpha": float(heading)},
-            "references": {"setpoints": setpoints},
-            "recording": {"enabled": False, "rate_hz": float(record_hz or rate_hz)}}
+    return {
+        "name": f"envelope_{controller}",
+        "model": _model(preset, motor_tau_s),
+        "timing": _timing(duration_s, rate_hz, latency_steps),
+        "controller": {"type": controller},
+        "x0": {**(REGULATION_X0 if x0 is None else x0), "alpha": float(heading)},
+        "references": {"setpoints": setpoints},
+        "recording": {"enabled": False, "rate_hz": float(record_hz or rate_hz)},
+    }
 
 
-def output_mpc_case(preset: str, rate_hz: float, latency_steps: int, motor_tau_s: float, seed: int, *,
-                    duration_s: float | None = None, heading: float | None = None, x0: dict | None = None,
-                    windows: list | None = None, setpoints: list | None = None,
-                    record_hz: float | None = None) -> dict:
+def output_mpc_case(
+    preset: str,
+    rate_hz: float,
+    latency_steps: int,
+    motor_tau_s: float,
+    seed: int,
+    *,
+    duration_s: float | None = None,
+    heading: float | None = None,
+    x0: dict | None = None,
+    windows: list | None = None,
+    setpoints: list | None = None,
+    record_hz: float | None = None,
+) -> dict:
     """``fig11_output_mpc_realistic_noise`` (its tuning, sensors, wind and step, 20 s) on ``preset`` at
     ``rate_hz`` with the latency, motor lag and ``seed``. The keyword arguments change the case (the
     property test's short runs): ``windows`` replaces the wind windows, ``setpoints`` the references,
@@ -98,8 +124,9 @@ def output_mpc_case(preset: str, rate_hz: float, latency_steps: int, motor_tau_s
     return d
 
 
-def measured_case(controller: str, preset: str, rate_hz: float, latency_steps: int, motor_tau_s: float,
-                  seed: int = 0) -> dict:
+def measured_case(
+    controller: str, preset: str, rate_hz: float, latency_steps: int, motor_tau_s: float, seed: int = 0
+) -> dict:
     """The exact scenario dict the envelope was measured on."""
     if controller == "output_mpc":
         return output_mpc_case(preset, rate_hz, latency_steps, motor_tau_s, seed)
@@ -153,7 +180,7 @@ def max_surviving(survives: dict[int, bool]) -> int | None:
 
 
 def _key(controller: str, preset: str, rate_hz: float, motor_tau_s: float) -> tuple[str, str, int, int]:
-    return controller, preset, int(round(rate_hz)), int(round(1000.0 * motor_tau_s))
+    return controller, preset, round(rate_hz), round(1000.0 * motor_tau_s)
 
 
 def load(path: Path | str = JSON_PATH) -> dict[tuple[str, str, int, int], int | None]:
@@ -197,11 +224,16 @@ def to_json(results: dict[tuple[str, str, int, int], dict[int, bool]]) -> str:
     """Deterministic JSON of per-cell survival by latency (sorted keys, no timestamps)."""
     env: dict[str, Any] = {}
     for (ctrl, preset, rate, tau_ms), surv in sorted(results.items()):
-        cell = {"max_latency_steps": max_surviving(surv),
-                "survives": {str(lat): bool(surv[lat]) for lat in sorted(surv)}}
+        cell = {
+            "max_latency_steps": max_surviving(surv),
+            "survives": {str(lat): bool(surv[lat]) for lat in sorted(surv)},
+        }
         env.setdefault(ctrl, {}).setdefault(preset, {}).setdefault(str(rate), {})[str(tau_ms)] = cell
-    doc = {"generated_by": "python scripts/measure_envelope.py",
-           "criterion": "status ok and final |x - x_ref| < 0.01 m (output_mpc: also the 2nd wind window "
-                        "end error < 0.01 m, on every seed)",
-           "output_mpc_seeds": list(OUTPUT_MPC_SEEDS), "envelope": env}
+    doc = {
+        "generated_by": "python scripts/measure_envelope.py",
+        "criterion": "status ok and final |x - x_ref| < 0.01 m (output_mpc: also the 2nd wind window "
+        "end error < 0.01 m, on every seed)",
+        "output_mpc_seeds": list(OUTPUT_MPC_SEEDS),
+        "envelope": env,
+    }
     return json.dumps(doc, indent=1, sort_keys=True) + "\n"

@@ -18,9 +18,17 @@ import numpy as np
 FIG_SIZE_IN = (8.0, 5.0)
 DPI = 160  # -> 1280 x 800 px
 STYLE = {  # matplotlib rcParams, applied while a figure is drawn and saved
-    "font.size": 10, "axes.labelsize": 10, "axes.titlesize": 10, "xtick.labelsize": 9, "ytick.labelsize": 9,
-    "legend.fontsize": 9, "legend.framealpha": 0.85, "figure.titlesize": 12, "lines.linewidth": 1.3,
-    "axes.grid": True, "grid.alpha": 0.3,
+    "font.size": 10,
+    "axes.labelsize": 10,
+    "axes.titlesize": 10,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
+    "legend.fontsize": 9,
+    "legend.framealpha": 0.85,
+    "figure.titlesize": 12,
+    "lines.linewidth": 1.3,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
 }
 END_MARKER_GID = "run-ended"  # the gid of every end marker (tests and tools find them by it)
 
@@ -44,9 +52,19 @@ def _pyplot():
 
 
 @contextmanager
-def styled_figure(path: str | Path | None, title: str | None = None, *, nrows: int = 1, ncols: int = 1,
-                  projection: str | None = None, mosaic=None, mosaic_kw: dict | None = None,
-                  width_ratios=None, sharex: bool = False, keep: list | None = None) -> Iterator[tuple[object, object]]:
+def styled_figure(
+    path: str | Path | None,
+    title: str | None = None,
+    *,
+    nrows: int = 1,
+    ncols: int = 1,
+    projection: str | None = None,
+    mosaic=None,
+    mosaic_kw: dict | None = None,
+    width_ratios=None,
+    sharex: bool = False,
+    keep: list | None = None,
+) -> Iterator[tuple[object, object]]:
     """A figure in the shared style: ``with styled_figure(path, title, nrows=3) as (fig, axes): ...``.
 
     Yields the figure and its axes: a list (row-major) for ``nrows`` x ``ncols``, or the dict of
@@ -98,9 +116,18 @@ def mark_end(ax, result, *coords: np.ndarray, color=None):
     if k is None:
         return None
     seen = {getattr(a, "_quadpend_status", None) for a in ax.get_lines()}
-    (m,) = ax.plot(*[[float(np.asarray(c)[k])] for c in coords], ls="none", marker="X", ms=9, mfc=color or "r",
-                   mec="k", mew=0.8, zorder=5, gid=END_MARKER_GID,
-                   label=f"{status} (run ended)" if status not in seen else "_nolegend_")
+    (m,) = ax.plot(
+        *[[float(np.asarray(c)[k])] for c in coords],
+        ls="none",
+        marker="X",
+        ms=9,
+        mfc=color or "r",
+        mec="k",
+        mew=0.8,
+        zorder=5,
+        gid=END_MARKER_GID,
+        label=f"{status} (run ended)" if status not in seen else "_nolegend_",
+    )
     m._quadpend_status = status
     return m
 

@@ -22,9 +22,16 @@ from quadpend.core.layout import STATES
 from quadpend.core.params import QuadParams
 
 
-def gust_rejection_bound(params: QuadParams, force_N: tuple[float, float], delay_steps: int, k_from: int,
-                         k_to: int, ctrl_dt_s: float = 0.1, band_N: float = 0.1,
-                         pendulum_bound_m: float = 0.25) -> float | None:
+def gust_rejection_bound(
+    params: QuadParams,
+    force_N: tuple[float, float],
+    delay_steps: int,
+    k_from: int,
+    k_to: int,
+    ctrl_dt_s: float = 0.1,
+    band_N: float = 0.1,
+    pendulum_bound_m: float = 0.25,
+) -> float | None:
     """Least achievable max over k in [k_from, k_to] of max(|x_k|, |y_k|), in m (None: infeasible).
 
     Args:
@@ -48,7 +55,7 @@ def gust_rejection_bound(params: QuadParams, force_N: tuple[float, float], delay
     ix, iy, ir, iss = (STATES.index(s) for s in ("x", "y", "r", "s"))
     for k in range(1, k_to + 1):
         M = A @ M
-        M[:, m * (k - 1):m * k] += B
+        M[:, m * (k - 1) : m * k] += B
         ck = A @ ck + c
         for i, bound_var in ((ix, True), (iy, True), (ir, False), (iss, False)):
             if bound_var and k < k_from:

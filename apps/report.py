@@ -7,10 +7,11 @@ Every figure is computed from runs made by this command; nothing is read from st
 
 from __future__ import annotations
 
+import itertools
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -44,22 +45,48 @@ class Report:
         return self.runs[name]
 
     def claim(self, figure: str, claim: str, result: str, holds: bool | None) -> None:
-        self.claims.append({"figure": figure, "claim": claim, "result": result,
-                            "verdict": "holds" if holds else ("differs" if holds is not None else "n/a")})
+        self.claims.append(
+            {
+                "figure": figure,
+                "claim": claim,
+                "result": result,
+                "verdict": "holds" if holds else ("differs" if holds is not None else "n/a"),
+            }
+        )
 
     def table(self, title: str, header: list[str], rows: list[list[str]]) -> None:
         """A detail table printed below the claims in report.md."""
         self.tables.append((title, header, rows))
 
     # ---- figures ---------------------------------------------------------------------------
-    def figure(self, num: int, title: str, draw: Callable, nrows: int = 1, ncols: int = 1, projection=None,
-               mosaic=None, mosaic_kw: dict | None = None, width_ratios=None, sharex: bool = False) -> dict:
+    def figure(
+        self,
+        num: int,
+        title: str,
+        draw: Callable,
+        nrows: int = 1,
+        ncols: int = 1,
+        projection=None,
+        mosaic=None,
+        mosaic_kw: dict | None = None,
+        width_ratios=None,
+        sharex: bool = False,
+    ) -> dict:
         """``figNN.png`` in the shared style (``draw(axes)`` returns the plotted data) and ``figNN.npz``."""
         path = self.out / f"fig{num:02d}.png"
         kept = [] if self.keep_figures else None
-        with styled_figure(path, f"Fig {num}: {title}", nrows=nrows, ncols=ncols, projection=projection,
-                           mosaic=mosaic, mosaic_kw=mosaic_kw, width_ratios=width_ratios, sharex=sharex,
-                           keep=kept) as (_, axes):
+        with styled_figure(
+            path,
+            f"Fig {num}: {title}",
+            nrows=nrows,
+            ncols=ncols,
+            projection=projection,
+            mosaic=mosaic,
+            mosaic_kw=mosaic_kw,
+            width_ratios=width_ratios,
+            sharex=sharex,
+            keep=kept,
+        ) as (_, axes):
             data = draw(axes) or {}
         if kept:
             self.figure_objects[num] = kept[0]
@@ -112,8 +139,15 @@ def _focus(ax, t: np.ndarray, y: np.ndarray, t_from_s: float, unit: str) -> None
     if abs(peak) < 3 * max(abs(lo), abs(hi)):
         return
     ax.set_ylim(lo - 0.3 * span, hi + 0.3 * span)
-    ax.text(0.99, 0.95, f"from {t_from_s:g} s; start off scale (peak {peak:.0f} {unit})", transform=ax.transAxes,
-            ha="right", va="top", fontsize="small")
+    ax.text(
+        0.99,
+        0.95,
+        f"from {t_from_s:g} s; start off scale (peak {peak:.0f} {unit})",
+        transform=ax.transAxes,
+        ha="right",
+        va="top",
+        fontsize="small",
+    )
 
 
 def _outcomes(label: str, runs: dict[int, Result]) -> str:
@@ -136,8 +170,14 @@ def _seconds(v) -> str:
     return "never" if v is None else f"{v:.2f} s"
 
 
-def build_report(out: str | Path, quick: bool = False, overrides: dict | None = None, progress=print,
-                 keep_figures: bool = False, sections: list[str] | None = None) -> Report:
+def build_report(
+    out: str | Path,
+    quick: bool = False,
+    overrides: dict | None = None,
+    progress=print,
+    keep_figures: bool = False,
+    sections: list[str] | None = None,
+) -> Report:
     """Run everything and write the figures and ``report.md`` into ``out``.
 
     ``keep_figures``: keep the matplotlib figure objects in ``Report.figure_objects`` (by figure
@@ -169,28 +209,36 @@ def _figs_stability(rep: Report, say) -> None:
     checks = design.checks(xf, np.random.default_rng(0), n=200 if quick else 1000)
     grid = 10 if quick else 30
     sl = analysis.slice_xn(design, xf, ("r", "rdot"), np.zeros(16), grid=grid, exact=True)
-    sl.basin = analysis.basin(r4.scenario, ("r", "rdot"), sl.a, sl.b, np.zeros(16), out / "basin",
-                              workers=0 if quick else None)
+    sl.basin = analysis.basin(
+        r4.scenario, ("r", "rdot"), sl.a, sl.b, np.zeros(16), out / "basin", workers=0 if quick else None
+    )
     kept = [] if rep.keep_figures else None
     analysis.plot_slice(sl, out / "fig01.png", "Fig 1: X_N slice (r, rdot), exact polygon and MuJoCo basin", keep=kept)
     if kept:
         rep.figure_objects[1] = kept[0]
     fsio.save_npz(out / "fig01.npz", a=sl.a, b=sl.b, feasible=sl.feasible, polygon=sl.polygon, basin=sl.basin)
     rep.figures.append("fig01.png")
-    rep.claim("Fig 1", "X_N: initial states steered into X_f in N = 20 steps (grid)",
-              f"exact slice: {len(sl.polygon)} vertices; grid {sl.feasible.mean():.0%} feasible, "
-              f"{analysis.grid_disagreements(sl)} disagreements; the MuJoCo basin is larger ({sl.basin.mean():.0%} of the grid)",
-              True)
+    rep.claim(
+        "Fig 1",
+        "X_N: initial states steered into X_f in N = 20 steps (grid)",
+        f"exact slice: {len(sl.polygon)} vertices; grid {sl.feasible.mean():.0%} feasible, "
+        f"{analysis.grid_disagreements(sl)} disagreements; the MuJoCo basin is larger ({sl.basin.mean():.0%} of the grid)",
+        True,
+    )
     # the paper's 320 comes from its code, which bounds all 16 states by |x_i| <= 5 (and |u| <= 0.1 N)
     code = design.with_state_box(analysis.PAPER_CODE_STATE_BOUND)
     xf_code = code.terminal_set()
     for case, d_, set_ in (("the paper's stated constraints", design, xf), ("the paper's code", code, xf_code)):
-        rep.claim("§III-B", f"X_f has 320 inequalities (with {case}: {d_.constraint_text()})",
-                  f"{set_.n_before} at k* = {set_.k_star}, {set_.n_after} after redundancy removal", set_.n_before == 320)
+        rep.claim(
+            "§III-B",
+            f"X_f has 320 inequalities (with {case}: {d_.constraint_text()})",
+            f"{set_.n_before} at k* = {set_.k_star}, {set_.n_after} after redundancy removal",
+            set_.n_before == 320,
+        )
 
     def fig2(axes):
         ax = axes[0]
-        pts = np.array([p for p in analysis.sample_set(xf, np.random.default_rng(2), 0, 1)])  # a facet point
+        pts = np.array(list(analysis.sample_set(xf, np.random.default_rng(2), 0, 1)))  # a facet point
         x = pts[0]
         dV, ell = [], []
         for _ in range(30):
@@ -208,10 +256,14 @@ def _figs_stability(rep: Report, say) -> None:
 
     rep.figure(2, "Lyapunov decrease from a point on a facet of X_f", fig2)
     holds = analysis.check_verdicts(checks)
-    rep.claim("Fig 2", "V_f(f(x,u)) - V_f(x) <= -l(x,u) in X_f",
-              f"worst violation over {checks['n_points']} points of X_f: of the decrease {checks['lyapunov_relative']:.1e} "
-              f"(relative to l(x, Kx)), of invariance {checks['invariance']:.1e} (a property holds when its worst "
-              f"violation is <= 0, or round-off up to {analysis.CHECK_TOL:.0e})", holds["lyapunov"] and holds["invariance"])
+    rep.claim(
+        "Fig 2",
+        "V_f(f(x,u)) - V_f(x) <= -l(x,u) in X_f",
+        f"worst violation over {checks['n_points']} points of X_f: of the decrease {checks['lyapunov_relative']:.1e} "
+        f"(relative to l(x, Kx)), of invariance {checks['invariance']:.1e} (a property holds when its worst "
+        f"violation is <= 0, or round-off up to {analysis.CHECK_TOL:.0e})",
+        holds["lyapunov"] and holds["invariance"],
+    )
 
 
 def _fig_horizons(rep: Report, say) -> None:
@@ -220,20 +272,30 @@ def _fig_horizons(rep: Report, say) -> None:
     Ns = (3, 5, 10, 20)
     dare = [(f"N={n}", rep.run(f"fig3_horizon_n{n}")) for n in Ns]
     weak = [(f"N={n}, P=I", rep.run(f"fig3_horizon_pI_n{n}")) for n in Ns]
-    rep.figure(3, "horizons N: DARE terminal cost (left), P = I (right)",
-               lambda ax: {**_xyb(rep, dare, ax[0::2]), **_xyb(rep, weak, ax[1::2])},
-               nrows=3, ncols=2)
+    rep.figure(
+        3,
+        "horizons N: DARE terminal cost (left), P = I (right)",
+        lambda ax: {**_xyb(rep, dare, ax[0::2]), **_xyb(rep, weak, ax[1::2])},
+        nrows=3,
+        ncols=2,
+    )
     st = {n: r for n, (_, r) in zip(Ns, dare)}
     stw = {n: r for n, (_, r) in zip(Ns, weak)}
-    rep.claim("Fig 3", "N = 3, 5 unstable; N = 10, 20 stable",
-              f"with the DARE P (the paper's setting): {_outcomes('N', st)}; with P = I: {_outcomes('N', stw)}",
-              st[3].status != "ok" and st[5].status != "ok" and st[10].status == "ok" and st[20].status == "ok")
+    rep.claim(
+        "Fig 3",
+        "N = 3, 5 unstable; N = 10, 20 stable",
+        f"with the DARE P (the paper's setting): {_outcomes('N', st)}; with P = I: {_outcomes('N', stw)}",
+        st[3].status != "ok" and st[5].status != "ok" and st[10].status == "ok" and st[20].status == "ok",
+    )
 
     def outcome(r: Result) -> str:
         return "balances" if r.status == "ok" else f"{r.status} at {r.trajectory.duration_s:.1f} s"
 
-    rep.table("Fig 3: outcome by horizon", ["horizon N", "DARE terminal cost P (the paper's)", "P = I"],
-              [[str(n), outcome(st[n]), outcome(stw[n])] for n in Ns])
+    rep.table(
+        "Fig 3: outcome by horizon",
+        ["horizon N", "DARE terminal cost P (the paper's)", "P = I"],
+        [[str(n), outcome(st[n]), outcome(stw[n])] for n in Ns],
+    )
 
 
 def _figs_outside_xf(rep: Report, say) -> None:
@@ -255,38 +317,66 @@ def _figs_outside_xf(rep: Report, say) -> None:
         axes[right[-1]].set_xlabel("t [s]")
         return d
 
-    rep.figure(4, "MPC vs constrained LQR from outside X_f: states (left), rotor inputs (right)", fig4,
-               mosaic=mosaic, sharex=True)
+    rep.figure(
+        4,
+        "MPC vs constrained LQR from outside X_f: states (left), rotor inputs (right)",
+        fig4,
+        mosaic=mosaic,
+        sharex=True,
+    )
     m_mpc, m_t = r4.metrics, l_tuned.metrics
     m_s = l_same.metrics
 
     def _settle(m):
         return m["settling_time_s"].get("x") if m["status"] == "ok" else None
 
-    better = m_mpc["status"] == "ok" and (m_s["status"] != "ok" or (
-        (_settle(m_s) or np.inf) > (_settle(m_mpc) or np.inf) and m_s["peak_pendulum_angle_deg"] > m_mpc["peak_pendulum_angle_deg"]))
-    rep.claim("Fig 4", "MPC vastly better than constrained LQR outside X_f",
-              f"same weights: LQR {m_s['status']} (x settles in {_seconds(_settle(m_s))}, peak {m_s['peak_pendulum_angle_deg']:.2f} deg), "
-              f"MPC {m_mpc['status']} ({_seconds(_settle(m_mpc))}, {m_mpc['peak_pendulum_angle_deg']:.2f} deg); tuned LQR settles x in "
-              f"{m_t['settling_time_s']['x']:.2f} s; better from this start, not vastly (see README)", better)
+    better = m_mpc["status"] == "ok" and (
+        m_s["status"] != "ok"
+        or (
+            (_settle(m_s) or np.inf) > (_settle(m_mpc) or np.inf)
+            and m_s["peak_pendulum_angle_deg"] > m_mpc["peak_pendulum_angle_deg"]
+        )
+    )
+    rep.claim(
+        "Fig 4",
+        "MPC vastly better than constrained LQR outside X_f",
+        f"same weights: LQR {m_s['status']} (x settles in {_seconds(_settle(m_s))}, peak {m_s['peak_pendulum_angle_deg']:.2f} deg), "
+        f"MPC {m_mpc['status']} ({_seconds(_settle(m_mpc))}, {m_mpc['peak_pendulum_angle_deg']:.2f} deg); tuned LQR settles x in "
+        f"{m_t['settling_time_s']['x']:.2f} s; better from this start, not vastly (see README)",
+        better,
+    )
     i5m, i5l = rep.run("fig5_mpc_inside_xf"), rep.run("fig5_lqr_inside_xf")
-    rep.figure(5, "MPC vs constrained LQR from inside X_f", lambda ax: _xyb(rep, [("MPC", i5m), ("sat. LQR", i5l)], ax), nrows=3)
+    rep.figure(
+        5,
+        "MPC vs constrained LQR from inside X_f",
+        lambda ax: _xyb(rep, [("MPC", i5m), ("sat. LQR", i5l)], ax),
+        nrows=3,
+    )
     du = float(np.abs(i5m.trajectory.u_applied_N - i5l.trajectory.u_applied_N).max())
     rep.claim("Fig 5", "inside X_f, MPC = LQR", f"max input difference {du:.1e} N", du <= 1e-9)
-    rep.figure(6, "convergence of r, rdot, x, xdot, beta (MPC from outside X_f)",
-               lambda ax: _xyb(rep, [("MPC", r4)], ax, ("r", "rdot", "x", "xdot", "beta")), nrows=5)
+    rep.figure(
+        6,
+        "convergence of r, rdot, x, xdot, beta (MPC from outside X_f)",
+        lambda ax: _xyb(rep, [("MPC", r4)], ax, ("r", "rdot", "x", "xdot", "beta")),
+        nrows=5,
+    )
 
 
 def _figs_weights(rep: Report, say) -> None:
     """Figs 7-10: weights."""
     say("Figs 7-10 ...")
-    studies = {7: ("q", [0.01, 0.1, 1, 10, 100], "fig7_q"), 8: ("p", [0.1, 1, 10, 100, 1000], "fig8_p"),
-               9: ("r", [0.001, 0.01, 0.1, 1, 10], "fig9_r")}
+    studies = {
+        7: ("q", [0.01, 0.1, 1, 10, 100], "fig7_q"),
+        8: ("p", [0.1, 1, 10, 100, 1000], "fig8_p"),
+        9: ("r", [0.001, 0.01, 0.1, 1, 10], "fig9_r"),
+    }
     res = {}
     for num, (sym, vals, prefix) in studies.items():
         runs = [(f"{sym}={v:g}", rep.run(f"{prefix}{v:g}")) for v in vals]
         res[num] = runs
-        rep.figure(num, f"{ {7: 'Q', 8: 'P', 9: 'R'}[num]} = {sym} I", lambda ax, runs=runs: _xyb(rep, runs, ax), nrows=3)
+        rep.figure(
+            num, f"{ {7: 'Q', 8: 'P', 9: 'R'}[num] } = {sym} I", lambda ax, runs=runs: _xyb(rep, runs, ax), nrows=3
+        )
 
     def fig10(axes):
         d = _inputs(axes, res[9], names=("u1",))
@@ -296,16 +386,26 @@ def _figs_weights(rep: Report, say) -> None:
 
     rep.figure(10, "rotor 1 input for R = r I (Q = P = I)", fig10)
     over = [r.metrics["overshoot_pct"]["y"] for _, r in res[7]]  # x does not overshoot (yaw-frame errors)
-    rep.claim("Fig 7", "small Q: longer settling, more overshoot; saturates near Q = 0.1 I",
-              "y overshoot " + ", ".join(f"{o:.1f} %" for o in over) + " for q = 0.01 ... 100",
-              all(a > b for a, b in zip(over, over[1:])))
+    rep.claim(
+        "Fig 7",
+        "small Q: longer settling, more overshoot; saturates near Q = 0.1 I",
+        "y overshoot " + ", ".join(f"{o:.1f} %" for o in over) + " for q = 0.01 ... 100",
+        all(a > b for a, b in itertools.pairwise(over)),
+    )
     sp = [r.metrics["settling_time_s"]["x"] for _, r in res[8]]
-    rep.claim("Fig 8", "terminal weight P = p I changes the response",
-              "x settles in " + ", ".join(f"{s:.2f} s" for s in sp) + " for p = 0.1 ... 1000", sp[0] > sp[-1])
+    rep.claim(
+        "Fig 8",
+        "terminal weight P = p I changes the response",
+        "x settles in " + ", ".join(f"{s:.2f} s" for s in sp) + " for p = 0.1 ... 1000",
+        sp[0] > sp[-1],
+    )
     tv = [r.metrics["input_total_variation_N"] for _, r in res[9]]
-    rep.claim("Figs 9-10", "small R: jumpy inputs; large R: smooth",
-              "input total variation " + ", ".join(f"{v:.2f} N" for v in tv) + " for r = 0.001 ... 10",
-              all(a > b for a, b in zip(tv, tv[1:])))
+    rep.claim(
+        "Figs 9-10",
+        "small R: jumpy inputs; large R: smooth",
+        "input total variation " + ", ".join(f"{v:.2f} N" for v in tv) + " for r = 0.001 ... 10",
+        all(a > b for a, b in itertools.pairwise(tv)),
+    )
 
 
 def _figs_output_mpc(rep: Report, say) -> None:
@@ -320,7 +420,14 @@ def _figs_output_mpc(rep: Report, say) -> None:
             for label, r in (("with wind model", o), ("no disturbance model", o0)):
                 plot_run(ax, r.trajectory.t_s, r.trajectory.state(s), r, label)
                 d[f"{label}:{s}"] = r.trajectory.state(s)
-            ax.step(o.trajectory.tc_s, o.trajectory.x_ref[:, STATES.index(s)], "k--", where="post", lw=0.8, label="reference")
+            ax.step(
+                o.trajectory.tc_s,
+                o.trajectory.x_ref[:, STATES.index(s)],
+                "k--",
+                where="post",
+                lw=0.8,
+                label="reference",
+            )
             for a, b in ((1, 2), (10, 15)):
                 ax.axvspan(a, b, color="0.9")
             ax.set_ylabel(f"{s} [m]")
@@ -333,7 +440,9 @@ def _figs_output_mpc(rep: Report, say) -> None:
     def fig12(axes):
         d = o.trajectory.info[DISTURBANCE_ESTIMATE_N]
         tc = o.trajectory.tc_s
-        kk = np.minimum((tc / (o.trajectory.t_s[1] - o.trajectory.t_s[0]) + 1e-9).astype(int), o.trajectory.t_s.size - 1)
+        kk = np.minimum(
+            (tc / (o.trajectory.t_s[1] - o.trajectory.t_s[0]) + 1e-9).astype(int), o.trajectory.t_s.size - 1
+        )
         for j, (ax, s) in enumerate(zip(axes, ("x", "y"))):
             plot_run(ax, tc, d[:, j], o, "estimate d_hat")
             ax.plot(tc, o.trajectory.force_W[kk, j], "k--", label="true force")
@@ -359,20 +468,30 @@ def _figs_output_mpc(rep: Report, say) -> None:
     on = rep.run("fig11_output_mpc_realistic_noise")
     wn = on.metrics["wind_windows"]
     step_settle = o.metrics["steps"][0]["settling_time_s"]["x"]
-    rep.claim("Fig 11", "output MPC rejects the wind and tracks the x step",
-              f"1 s gust: peak {1e2 * w[0]['peak_error_m']:.1f} cm, back below 1 cm after {w[0]['recovery_time_s']:.2f} s; "
-              f"5 s wind: after {w[1]['recovery_time_s']:.2f} s, ends at {1e3 * w[1]['end_error_m']:.1f} mm; "
-              f"step ends within {1e3 * o.metrics['final_abs_error']['x']:.2f} mm; without the wind model "
-              f"{o0.metrics['wind_windows'][1]['end_error_m']:.2f} m remain. With 10x the sensor noise (0.2 mm) the "
-              f"robust tuning leaves {1e2 * wn[0]['end_error_m']:.1f} cm when the 1 s gust stops",
-              all(x["recovery_time_s"] is not None and x["end_error_m"] < 0.01 for x in w)
-              and o.metrics["final_abs_error"]["x"] < 0.01)
-    rep.claim("Fig 12", "disturbance estimate settles in ~0.2 s vs ~3 s for the loop",
-              f"d_hat within 10 % after {w[1]['d_hat_reach_s']:.1f} s vs {w[1]['recovery_time_s']:.2f} s for the position "
-              f"to return below 1 cm and {step_settle:.1f} s for the x step to settle",
-              w[1]["d_hat_reach_s"] <= 0.3 + 1e-9 and step_settle / w[1]["d_hat_reach_s"] >= 5)
-    rep.claim("§II-B", "the paper's sensors make the augmented system observable (rank 18)",
-              "rank 16 with the physical wind-force model: attitude beta, gamma must be measured", False)
+    rep.claim(
+        "Fig 11",
+        "output MPC rejects the wind and tracks the x step",
+        f"1 s gust: peak {1e2 * w[0]['peak_error_m']:.1f} cm, back below 1 cm after {w[0]['recovery_time_s']:.2f} s; "
+        f"5 s wind: after {w[1]['recovery_time_s']:.2f} s, ends at {1e3 * w[1]['end_error_m']:.1f} mm; "
+        f"step ends within {1e3 * o.metrics['final_abs_error']['x']:.2f} mm; without the wind model "
+        f"{o0.metrics['wind_windows'][1]['end_error_m']:.2f} m remain. With 10x the sensor noise (0.2 mm) the "
+        f"robust tuning leaves {1e2 * wn[0]['end_error_m']:.1f} cm when the 1 s gust stops",
+        all(x["recovery_time_s"] is not None and x["end_error_m"] < 0.01 for x in w)
+        and o.metrics["final_abs_error"]["x"] < 0.01,
+    )
+    rep.claim(
+        "Fig 12",
+        "disturbance estimate settles in ~0.2 s vs ~3 s for the loop",
+        f"d_hat within 10 % after {w[1]['d_hat_reach_s']:.1f} s vs {w[1]['recovery_time_s']:.2f} s for the position "
+        f"to return below 1 cm and {step_settle:.1f} s for the x step to settle",
+        w[1]["d_hat_reach_s"] <= 0.3 + 1e-9 and step_settle / w[1]["d_hat_reach_s"] >= 5,
+    )
+    rep.claim(
+        "§II-B",
+        "the paper's sensors make the augmented system observable (rank 18)",
+        "rank 16 with the physical wind-force model: attitude beta, gamma must be measured",
+        False,
+    )
 
 
 def _figs_circle(rep: Report, say) -> None:
@@ -382,8 +501,11 @@ def _figs_circle(rep: Report, say) -> None:
     fx = rep.run("fig14_nonadaptive_circle")
 
     # left: the 3-D paths (metres: the error is invisible at this scale); right: the errors, in mm
-    errors = (("radial_error_m", "radial error [mm]"), ("altitude_error_m", "height error [mm]"),
-              ("pendulum_offset_error_m", "pendulum - p0 [mm]"))
+    errors = (
+        ("radial_error_m", "radial error [mm]"),
+        ("altitude_error_m", "height error [mm]"),
+        ("pendulum_offset_error_m", "pendulum - p0 [mm]"),
+    )
     mosaic = [["scene", key] for key, _ in errors]
 
     def fig14(axes):
@@ -392,7 +514,7 @@ def _figs_circle(rep: Report, say) -> None:
         pos = a.trajectory.qpos[:, :3]
         L = a.setup.params.pendulum_length_m
         X = a.trajectory.x_true
-        tip = pos + 2 * np.column_stack([X[:, 0], -X[:, 6], np.sqrt(np.maximum(L**2 - X[:, 0]**2 - X[:, 6]**2, 0))])
+        tip = pos + 2 * np.column_stack([X[:, 0], -X[:, 6], np.sqrt(np.maximum(L**2 - X[:, 0] ** 2 - X[:, 6] ** 2, 0))])
         ax.plot(*ref.T, "b-", lw=1, label="desired")
         ax.plot(*pos.T, color="0.3", lw=0.8, label="vehicle")
         ax.plot(*tip.T, color="m", lw=0.8, label="pendulum tip")
@@ -403,8 +525,11 @@ def _figs_circle(rep: Report, say) -> None:
         ax.set_box_aspect(None, zoom=0.85)  # keeps the z label inside the panel
         ax.legend(loc="upper left")
         info = a.trajectory.info
-        err = {"radial_error_m": info["radial_error_m"], "altitude_error_m": info["altitude_error_m"],
-               "pendulum_offset_error_m": info["p_actual_m"] - info["p_nominal_m"]}
+        err = {
+            "radial_error_m": info["radial_error_m"],
+            "altitude_error_m": info["altitude_error_m"],
+            "pendulum_offset_error_m": info["p_actual_m"] - info["p_nominal_m"],
+        }
         for key, ylabel in errors:
             plot_run(axes[key], a.trajectory.tc_s, 1e3 * err[key], a)
             _focus(axes[key], a.trajectory.tc_s, 1e3 * err[key], 5.0, "mm")
@@ -412,8 +537,14 @@ def _figs_circle(rep: Report, say) -> None:
         axes[errors[-1][0]].set_xlabel("t [s]")
         return {"reference": ref, "vehicle": pos, "tip": tip, "t_ctrl_s": a.trajectory.tc_s, **err}
 
-    rep.figure(14, "adaptive MPC on the circle, Omega 0.5 -> 1.2 rad/s", fig14, mosaic=mosaic,
-               mosaic_kw={"scene": {"projection": "3d"}}, width_ratios=(1.4, 1.0))
+    rep.figure(
+        14,
+        "adaptive MPC on the circle, Omega 0.5 -> 1.2 rad/s",
+        fig14,
+        mosaic=mosaic,
+        mosaic_kw={"scene": {"projection": "3d"}},
+        width_ratios=(1.4, 1.0),
+    )
 
     def fig15(axes):
         e = a.trajectory.info["euler_C"]
@@ -427,14 +558,21 @@ def _figs_circle(rep: Report, say) -> None:
     late = a.trajectory.tc_s >= 10
     rad = float(np.sqrt(np.mean(a.trajectory.info["radial_error_m"][late] ** 2)))
     perr = float(np.abs(a.trajectory.info["p_actual_m"] - a.trajectory.info["p_nominal_m"])[late].max())
-    rep.claim("Fig 14", "adaptive MPC follows the circle as Omega increases; the pendulum moves inwards",
-              f"{a.metrics['status']}; radial RMS {1e3 * rad:.1f} mm after 10 s, pendulum within {1e3 * perr:.1f} mm of p0(R, Omega); "
-              f"fixed linearisation: {fx.metrics['status']} (radial RMS {fx.metrics['controller']['radial_error_m']['rms']:.2f} m)",
-              a.metrics["status"] == "ok" and rad < 0.02)
+    rep.claim(
+        "Fig 14",
+        "adaptive MPC follows the circle as Omega increases; the pendulum moves inwards",
+        f"{a.metrics['status']}; radial RMS {1e3 * rad:.1f} mm after 10 s, pendulum within {1e3 * perr:.1f} mm of p0(R, Omega); "
+        f"fixed linearisation: {fx.metrics['status']} (radial RMS {fx.metrics['controller']['radial_error_m']['rms']:.2f} m)",
+        a.metrics["status"] == "ok" and rad < 0.02,
+    )
     pitch = a.trajectory.info["euler_C"][:, a.trajectory.diagnostics["euler_C"].names.index("pitch_C")]
     at6 = pitch[np.searchsorted(a.trajectory.tc_s, 6.0 - 1e-9)]  # at t = 6 s, whatever the control rate
-    rep.claim("Fig 15", "relative pitch decreases as Omega increases", f"{at6:.3f} rad at 6 s -> {pitch[-1]:.3f} rad at 40 s",
-              pitch[-1] < at6)
+    rep.claim(
+        "Fig 15",
+        "relative pitch decreases as Omega increases",
+        f"{at6:.3f} rad at 6 s -> {pitch[-1]:.3f} rad at 40 s",
+        pitch[-1] < at6,
+    )
 
 
 def _robustness(rep: Report, say) -> None:
@@ -459,9 +597,13 @@ def _robustness(rep: Report, say) -> None:
     card = robustness.scorecard(plan, Results(folder / plan.spec.name).rows)
     shutil.copyfile(folder / plan.spec.name / "scorecard.png", rep.out / "robustness.png")
     rep.figures.append("robustness.png")
-    rep.notes.append((f"Robustness scorecard: success rate, % [95 % Wilson interval], {len(plan.seeds)} seeds per "
-                      "cell (`quadpend robustness paper_controllers`; details in robustness/)",
-                      robustness.success_matrix_markdown(plan, card)))
+    rep.notes.append(
+        (
+            f"Robustness scorecard: success rate, % [95 % Wilson interval], {len(plan.seeds)} seeds per "
+            "cell (`quadpend robustness paper_controllers`; details in robustness/)",
+            robustness.success_matrix_markdown(plan, card),
+        )
+    )
 
 
 def _viewer_screenshot(rep: Report, say) -> None:
@@ -485,17 +627,33 @@ def _viewer_screenshot(rep: Report, say) -> None:
         rep.notes.append(("Viewer screenshot", f"Skipped: {' '.join(p.stderr.split())[:300] or p.returncode}"))
 
 
-SECTIONS = {"stability": _figs_stability, "horizons": _fig_horizons, "outside_xf": _figs_outside_xf,
-            "weights": _figs_weights, "output_mpc": _figs_output_mpc, "circle": _figs_circle,
-            "robustness": _robustness, "viewer": _viewer_screenshot}
+SECTIONS = {
+    "stability": _figs_stability,
+    "horizons": _fig_horizons,
+    "outside_xf": _figs_outside_xf,
+    "weights": _figs_weights,
+    "output_mpc": _figs_output_mpc,
+    "circle": _figs_circle,
+    "robustness": _robustness,
+    "viewer": _viewer_screenshot,
+}
 
 
 DIFFERENCES = [
-    ("sign of s", "s is the pendulum offset along -y (L times its tilt about +x), which makes the paper's model consistent with physical y and roll"),
-    ("wind model", "a force on the vehicle (+F/M on x'', -F/M on r''), not an offset on position; it needs the attitude measured"),
+    (
+        "sign of s",
+        "s is the pendulum offset along -y (L times its tilt about +x), which makes the paper's model consistent with physical y and roll",
+    ),
+    (
+        "wind model",
+        "a force on the vehicle (+F/M on x'', -F/M on r''), not an offset on position; it needs the attitude measured",
+    ),
     ("yaw coefficient", "the paper's yaw row implies kappa = 1 m; the physical preset uses 0.0169 N m/N"),
     ("exact p0", "the circle's pendulum offset is the exact root, not one fixed-point step"),
-    ("Euler-rate matrix and rotor pairs", "eq. (2) and (4) are misprinted; we use the body-rate relation and the consistent rotor pairs"),
+    (
+        "Euler-rate matrix and rotor pairs",
+        "eq. (2) and (4) are misprinted; we use the body-rate relation and the consistent rotor pairs",
+    ),
 ]
 
 
@@ -505,10 +663,15 @@ def _row(cells: list[str]) -> str:
 
 
 def write_markdown(rep: Report) -> Path:
-    lines = ["# quadpend report: the paper's claims on the MuJoCo plant", "",
-             f"Generated by `quadpend report{' --quick' if rep.quick else ''}`. Every number below comes from runs made by this command "
-             f"(recordings in `runs/`, figure data in `figNN.npz`).", "",
-             "| figure | paper claim | our result on MuJoCo | verdict |", "|---|---|---|---|"]
+    lines = [
+        "# quadpend report: the paper's claims on the MuJoCo plant",
+        "",
+        f"Generated by `quadpend report{' --quick' if rep.quick else ''}`. Every number below comes from runs made by this command "
+        f"(recordings in `runs/`, figure data in `figNN.npz`).",
+        "",
+        "| figure | paper claim | our result on MuJoCo | verdict |",
+        "|---|---|---|---|",
+    ]
     for c in rep.claims:
         lines.append(_row([c["figure"], c["claim"], c["result"], c["verdict"]]))
     for title, header, rows in rep.tables:

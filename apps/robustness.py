@@ -42,22 +42,39 @@ import statistics
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Optional, Union
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import Field, NonNegativeInt, PositiveInt, field_validator, model_validator
 
-from quadpend.apps.sweep import (FOLDER_NAME, MAX_SWEEP_RUNS, FolderName, Results, Run, SweepError, _hash, execute,
-                                 load_base)
+from quadpend.apps.sweep import (
+    FOLDER_NAME,
+    MAX_SWEEP_RUNS,
+    FolderName,
+    Results,
+    Run,
+    SweepError,
+    _hash,
+    execute,
+    load_base,
+)
 from quadpend.core.layout import STATES
 from quadpend.core.paths import robustness_dir
 from quadpend.core.schema import Strict
 from quadpend.pipeline import resolve_named
 from quadpend.sim.metrics import KNOWN_METRICS
 from quadpend.sim.overrides import apply_overrides
+from quadpend.sim.scenario import (
+    MAX_SEED,
+    ExpectValue,
+    Scenario,
+    ScenarioError,
+    line_of,
+    read_yaml,
+    scenario_from_dict,
+    validate_mapping,
+)
 from quadpend.sim.setup import build
-from quadpend.sim.scenario import (MAX_SEED, ExpectValue, Scenario, ScenarioError, line_of, read_yaml, scenario_from_dict,
-                                   validate_mapping)
 
 #: z of the two-sided 95 % normal quantile (``statistics.NormalDist().inv_cdf(0.975)``)
 Z_95 = 1.959963984540054
@@ -100,9 +117,9 @@ class Axis(Strict):
     """
 
     description: str = ""
-    path: Optional[str] = Field(None, description="dotted scenario path the levels set")
-    levels: Union[list[Any], dict[str, Any]]
-    nominal: Optional[str] = Field(None, description="label of the unperturbed level (marked in the tables)")
+    path: str | None = Field(None, description="dotted scenario path the levels set")
+    levels: list[Any] | dict[str, Any]
+    nominal: str | None = Field(None, description="label of the unperturbed level (marked in the tables)")
 
     @model_validator(mode="after")
     def _levels(self):
@@ -115,8 +132,10 @@ class Axis(Strict):
                 if not isinstance(ov, dict):
                     raise ValueError(f"level {lab!r}: without a path each level is a mapping {{dotted.path: value}}")
                 if not ov:
-                    raise ValueError(f"level {lab!r} is empty: give {{dotted.path: value}}, or a path and null "
-                                     "for the unperturbed level")
+                    raise ValueError(
+                        f"level {lab!r} is empty: give {{dotted.path: value}}, or a path and null "
+                        "for the unperturbed level"
+                    )
         paths = [self.path] if self.path is not None else [k for ov in self.levels.values() for k in ov]
         if any(str(k).split(".")[0].split("[")[0] == "seed" for k in paths):
             raise ValueError("the seed is the spec's seeds: (every level runs on every seed); it is not an axis")
@@ -130,8 +149,9 @@ class Axis(Strict):
     def cases(self) -> list[tuple[str, dict[str, Any]]]:
         """(label, {dotted path: value}) of every level, in order."""
         items = [(_label(v), v) for v in self.levels] if isinstance(self.levels, list) else list(self.levels.items())
-        return [(str(lab), ({} if v is None else {self.path: v}) if self.path is not None else dict(v))
-                for lab, v in items]
+        return [
+            (str(lab), ({} if v is None else {self.path: v}) if self.path is not None else dict(v)) for lab, v in items
+        ]
 
 
 class ControllerEntry(Strict):
@@ -139,9 +159,9 @@ class ControllerEntry(Strict):
     default all of it), then a ``controller`` section, then dotted ``set`` overrides."""
 
     description: str = ""
-    scenario: Optional[Union[str, dict]] = Field(None, description="a shipped name, a path or a mapping")
-    take: Optional[list[str]] = Field(None, description="top-level sections of `scenario` to use")
-    controller: Optional[dict[str, Any]] = None
+    scenario: str | dict | None = Field(None, description="a shipped name, a path or a mapping")
+    take: list[str] | None = Field(None, description="top-level sections of `scenario` to use")
+    controller: dict[str, Any] | None = None
     set: dict[str, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
@@ -160,20 +180,22 @@ class ControllerEntry(Strict):
 class RobustnessSpec(Strict):
     name: FolderName = ""
     description: str = ""
-    base: Union[str, dict]
+    base: str | dict
     set: dict[str, Any] = Field(default_factory=dict, description="dotted overrides on the base")
     controllers: dict[str, ControllerEntry]
-    seeds: Union[Annotated[int, Field(strict=True, ge=1, le=MAX_SEEDS)], list[Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]]] = Field(
-        20, description="n (seeds 0..n-1) or a list")
+    seeds: (
+        Annotated[int, Field(strict=True, ge=1, le=MAX_SEEDS)]
+        | list[Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]]
+    ) = Field(20, description="n (seeds 0..n-1) or a list")
     x0_jitter: dict[str, Annotated[float, Field(gt=0.0, le=10.0)]] = Field(
-        default_factory=dict, description="x0 += U(-a, a) per seed (a <= 10, SI units)")
+        default_factory=dict, description="x0 += U(-a, a) per seed (a <= 10, SI units)"
+    )
     jitter_seed: NonNegativeInt = 0
     axes: dict[str, Axis]
     success: dict[str, ExpectValue] = Field(default_factory=lambda: {"status": "ok"})
     settling_state: str = Field("x", description="the state whose settling time the scorecard reports")
     quick_seeds: PositiveInt = Field(3, description="seeds under --quick (the first ones)")
-    batch_size: Optional[PositiveInt] = Field(None, description="runs per dask task (default: automatic)")
-
+    batch_size: PositiveInt | None = Field(None, description="runs per dask task (default: automatic)")
 
     @field_validator("controllers", "axes")
     @classmethod
@@ -218,7 +240,7 @@ class RobustnessSpec(Strict):
 
     def seed_list(self, quick: bool = False) -> list[int]:
         seeds = list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
-        return seeds[:self.quick_seeds] if quick else seeds
+        return seeds[: self.quick_seeds] if quick else seeds
 
 
 @dataclass(frozen=True)
@@ -259,6 +281,7 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
     spec = validate_mapping(RobustnessSpec, data, src, text, "robustness spec")
     if not spec.name:
         spec = spec.model_copy(update={"name": p.stem if FOLDER_NAME.fullmatch(p.stem) else "robustness"})
+
     def fail(where: tuple, message: str):
         raise ScenarioError(src, ".".join(str(w) for w in where), message, line_of(where, text)) from None
 
@@ -270,8 +293,11 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
     seeds = spec.seed_list(quick)
     n_cells = len(spec.controllers) * sum(len(a.cases()) for a in spec.axes.values())
     if n_cells * len(seeds) > MAX_SWEEP_RUNS:  # from the spec's arithmetic, before anything is resolved
-        fail(("seeds",), f"the spec expands to {n_cells * len(seeds)} runs ({len(spec.controllers)} controllers x "
-                         f"{n_cells // len(spec.controllers)} levels x {len(seeds)} seeds); at most {MAX_SWEEP_RUNS} per spec")
+        fail(
+            ("seeds",),
+            f"the spec expands to {n_cells * len(seeds)} runs ({len(spec.controllers)} controllers x "
+            f"{n_cells // len(spec.controllers)} levels x {len(seeds)} seeds); at most {MAX_SWEEP_RUNS} per spec",
+        )
     jitter = {s: _jitter(spec, s) for s in seeds}
     plan = Plan(spec, src, seeds, [], {}, quick)
     seen: set[str] = set()
@@ -287,7 +313,7 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
         try:
             apply_overrides(ctrl_base, entry.set)
         except KeyError as e:
-            fail(where + ("set",), f"unknown path ({e.args[0]})")
+            fail((*where, "set"), f"unknown path ({e.args[0]})")
         ctrl_base["name"] = label
         for axis_name, axis in spec.axes.items():
             for k, (level, overrides) in enumerate(axis.cases()):
@@ -316,8 +342,13 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
                     members.append((seed, rid))
                     if rid not in seen:
                         seen.add(rid)
-                        plan.runs.append(Run(run_id=rid, axes={"controller": label, "axis": axis_name,
-                                                               "level": level, "seed": seed}, scenario=resolved))
+                        plan.runs.append(
+                            Run(
+                                run_id=rid,
+                                axes={"controller": label, "axis": axis_name, "level": level, "seed": seed},
+                                scenario=resolved,
+                            )
+                        )
     return plan
 
 
@@ -362,7 +393,9 @@ def scorecard(plan: Plan, rows: list[dict]) -> list[dict]:
     by_id = {r["run_id"]: r for r in rows}
     st = f"settling_time_s.{plan.spec.settling_state}"
     out = []
-    order = [Cell(c, a, lev) for a, ax in plan.spec.axes.items() for lev, _ in ax.cases() for c in plan.spec.controllers]
+    order = [
+        Cell(c, a, lev) for a, ax in plan.spec.axes.items() for lev, _ in ax.cases() for c in plan.spec.controllers
+    ]
     for cell in order:
         members = plan.members[cell]
         got = [by_id.get(rid) for _, rid in members]
@@ -373,17 +406,27 @@ def scorecard(plan: Plan, rows: list[dict]) -> list[dict]:
         lo, hi = wilson_interval(k, n)
         settle = [r.get(st) for r in ok if isinstance(r.get(st), (int, float))]
         peaks = [r.get("peak_pendulum_angle_deg") for r in ok]
-        out.append({
-            "controller": cell.controller, "axis": cell.axis, "level": cell.level,
-            "nominal": plan.spec.axes[cell.axis].nominal == cell.level,
-            "n": n, "balanced": sum(r.get("status") == "ok" for r in valid), "successes": k,
-            "errors": len(done) - n, "missing": len(got) - len(done),
-            "success_rate": k / n if n else None, "ci95_low": lo if n else None, "ci95_high": hi if n else None,
-            "settled": len(settle), "settling_time_s_median": _median(settle),
-            "peak_pendulum_angle_deg_median": _median(peaks),
-            "peak_pendulum_angle_deg_max": max((float(x) for x in peaks if x is not None), default=None),
-            "rms_tracking_error_m_median": _median(r.get("rms_tracking_error_m") for r in ok),
-        })
+        out.append(
+            {
+                "controller": cell.controller,
+                "axis": cell.axis,
+                "level": cell.level,
+                "nominal": plan.spec.axes[cell.axis].nominal == cell.level,
+                "n": n,
+                "balanced": sum(r.get("status") == "ok" for r in valid),
+                "successes": k,
+                "errors": len(done) - n,
+                "missing": len(got) - len(done),
+                "success_rate": k / n if n else None,
+                "ci95_low": lo if n else None,
+                "ci95_high": hi if n else None,
+                "settled": len(settle),
+                "settling_time_s_median": _median(settle),
+                "peak_pendulum_angle_deg_median": _median(peaks),
+                "peak_pendulum_angle_deg_max": max((float(x) for x in peaks if x is not None), default=None),
+                "rms_tracking_error_m_median": _median(r.get("rms_tracking_error_m") for r in ok),
+            }
+        )
     return out
 
 
@@ -428,12 +471,16 @@ def success_matrix_markdown(plan: Plan, card: list[dict], what: str = "success")
     for axis_name, axis in plan.spec.axes.items():
         for level, _ in axis.cases():
             mark = " (nominal)" if axis.nominal == level else ""
-            lines.append(f"| {axis_name} | {level}{mark} | " + " | ".join(cell(idx[(c, axis_name, level)]) for c in ctrls) + " |")
+            lines.append(
+                f"| {axis_name} | {level}{mark} | " + " | ".join(cell(idx[(c, axis_name, level)]) for c in ctrls) + " |"
+            )
     return "\n".join(lines)
 
 
-DETAIL_HEAD = ("| axis | level | controller | runs | balanced | success | success [95 % CI] | settling "
-               "{state} median [s] (settled) | peak pendulum median / worst [°] | RMS error median [m] | errors |")
+DETAIL_HEAD = (
+    "| axis | level | controller | runs | balanced | success | success [95 % CI] | settling "
+    "{state} median [s] (settled) | peak pendulum median / worst [°] | RMS error median [m] | errors |"
+)
 
 
 def details_markdown(plan: Plan, card: list[dict]) -> str:
@@ -444,7 +491,8 @@ def details_markdown(plan: Plan, card: list[dict]) -> str:
             f"{_success_cell(r)} | "
             f"{_f(r['settling_time_s_median'], '.2f')} ({r['settled']}) | "
             f"{_f(r['peak_pendulum_angle_deg_median'], '.1f')} / {_f(r['peak_pendulum_angle_deg_max'], '.1f')} | "
-            f"{_f(r['rms_tracking_error_m_median'], '.4f')} | {r['errors']} |")
+            f"{_f(r['rms_tracking_error_m_median'], '.4f')} | {r['errors']} |"
+        )
     return "\n".join(lines)
 
 
@@ -454,26 +502,50 @@ def scorecard_markdown(plan: Plan, card: list[dict]) -> str:
     n_miss = sum(r["missing"] for r in card)
     n_levels = sum(len(a.cases()) for a in s.axes.values())
     quick = " (--quick)" if plan.quick else ""
-    intro = (f"{len(s.controllers)} controllers × {n_levels} levels (one axis at a time) × {len(plan.seeds)} seeds"
-             f"{quick}: {plan.n_cell_runs} cell runs, {len(plan.runs)} distinct (runs that resolve to the same "
-             f"scenario, such as the nominal levels, run once). Success: {_criteria(s.success)}. The interval is the "
-             "95 % Wilson score interval; the medians and the worst peak are over the successful runs only (a "
-             "fallen run has no settling time), the settling median over those that settled (count in brackets); "
-             "*balanced*: runs that stayed up (status ok), whatever the other criteria.")
+    intro = (
+        f"{len(s.controllers)} controllers × {n_levels} levels (one axis at a time) × {len(plan.seeds)} seeds"
+        f"{quick}: {plan.n_cell_runs} cell runs, {len(plan.runs)} distinct (runs that resolve to the same "
+        f"scenario, such as the nominal levels, run once). Success: {_criteria(s.success)}. The interval is the "
+        "95 % Wilson score interval; the medians and the worst peak are over the successful runs only (a "
+        "fallen run has no settling time), the settling median over those that settled (count in brackets); "
+        "*balanced*: runs that stayed up (status ok), whatever the other criteria."
+    )
     head = [f"# Robustness scorecard: {s.name}", ""]
     if s.description:
         head += [" ".join(s.description.split()), ""]
     head += [intro]
     if s.x0_jitter:
         offsets = ", ".join(f"{k} (a = {v:g})" for k, v in s.x0_jitter.items())
-        head += ["", (f"Initial state per seed: the base x0 plus U(−a, a) on {offsets}, the same draw for every "
-                      "controller and level.")]
+        head += [
+            "",
+            (
+                f"Initial state per seed: the base x0 plus U(−a, a) on {offsets}, the same draw for every "
+                "controller and level."
+            ),
+        ]
     if n_err or n_miss:
-        head += ["", (f"**Incomplete:** {n_err} runs could not execute (status `error`, see results.parquet) and "
-                      f"{n_miss} have not run; they are not counted.")]
-    body = ["", "## Success rate, % [95 % CI]", "", success_matrix_markdown(plan, card), "",
-            "## Balanced (stayed up for the whole run), %", "", success_matrix_markdown(plan, card, "balanced"), "",
-            "## Details", "", details_markdown(plan, card), ""]
+        head += [
+            "",
+            (
+                f"**Incomplete:** {n_err} runs could not execute (status `error`, see results.parquet) and "
+                f"{n_miss} have not run; they are not counted."
+            ),
+        ]
+    body = [
+        "",
+        "## Success rate, % [95 % CI]",
+        "",
+        success_matrix_markdown(plan, card),
+        "",
+        "## Balanced (stayed up for the whole run), %",
+        "",
+        success_matrix_markdown(plan, card, "balanced"),
+        "",
+        "## Details",
+        "",
+        details_markdown(plan, card),
+        "",
+    ]
     return "\n".join(head + body)
 
 
@@ -481,8 +553,18 @@ def write_parquet(card: list[dict], path: Path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    types = {"controller": pa.string(), "axis": pa.string(), "level": pa.string(), "nominal": pa.bool_(),
-             "n": pa.int64(), "balanced": pa.int64(), "successes": pa.int64(), "errors": pa.int64(), "missing": pa.int64(), "settled": pa.int64()}
+    types = {
+        "controller": pa.string(),
+        "axis": pa.string(),
+        "level": pa.string(),
+        "nominal": pa.bool_(),
+        "n": pa.int64(),
+        "balanced": pa.int64(),
+        "successes": pa.int64(),
+        "errors": pa.int64(),
+        "missing": pa.int64(),
+        "settled": pa.int64(),
+    }
     cols = list(card[0]) if card else list(types)
     table = pa.table({c: pa.array([r.get(c) for r in card], type=types.get(c, pa.float64())) for c in cols})
     from quadpend.core import fsio
@@ -513,8 +595,15 @@ def plot_heatmap(plan: Plan, card: list[dict], path: Path) -> None:
     for i in range(len(ctrls)):
         for j in range(len(cols)):
             dark = not np.isnan(M[i, j]) and (M[i, j] < 0.15 or M[i, j] > 0.85)
-            ax.text(j, i, "–" if np.isnan(M[i, j]) else f"{100 * M[i, j]:.0f}", ha="center", va="center", fontsize=8,
-                    color="white" if dark else "black")
+            ax.text(
+                j,
+                i,
+                "–" if np.isnan(M[i, j]) else f"{100 * M[i, j]:.0f}",
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="white" if dark else "black",
+            )
     ax.set_yticks(range(len(ctrls)), ctrls)
     ax.set_xticks(range(len(cols)), [lev for _, lev in cols], rotation=60, ha="right", fontsize=8)
     # axis groups: separators and the axis names on top
@@ -553,8 +642,15 @@ def write_scorecard(plan: Plan, card: list[dict], folder: Path) -> dict[str, Pat
 
 
 # ---- command -------------------------------------------------------------------------------------
-def main(spec: str, out: str = "runs/robustness", workers: int | None = None, scheduler: str | None = None,
-         retry_errors: bool = False, quick: bool = False, quiet: bool = False) -> int:
+def main(
+    spec: str,
+    out: str = "runs/robustness",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    retry_errors: bool = False,
+    quick: bool = False,
+    quiet: bool = False,
+) -> int:
     """``quadpend robustness SPEC``: run what is not yet in ``OUT/<name>/results.parquet`` and write
     the scorecard there. Returns the exit code (0; 1 when runs ended with status error, which the
     scorecard leaves out; 130 when interrupted: the scorecard then covers what finished). Raises :class:`ScenarioError` for a bad spec and :class:`SweepError` for an
@@ -570,15 +666,25 @@ def main(spec: str, out: str = "runs/robustness", workers: int | None = None, sc
     done = results.done_ids(retry_errors)
     todo = sum(r.run_id not in done for r in plan.runs)
     where = scheduler or ("serial" if workers == 0 else f"local cluster, {workers or 'all'} workers")
-    print(f"{plan.spec.name}: {len(plan.members)} cells × {len(plan.seeds)} seeds = {plan.n_cell_runs} runs "
-          f"({len(plan.runs)} distinct), {len(plan.runs) - todo} already done, {todo} to run ({where})", flush=True)
+    print(
+        f"{plan.spec.name}: {len(plan.members)} cells × {len(plan.seeds)} seeds = {plan.n_cell_runs} runs "
+        f"({len(plan.runs)} distinct), {len(plan.runs) - todo} already done, {todo} to run ({where})",
+        flush=True,
+    )
     from tqdm import tqdm
 
     code = 0
     with tqdm(total=todo, desc=plan.spec.name, unit="run", disable=True if quiet else None) as bar:
         try:
-            execute(plan.runs, results, plan.spec.batch_size, scheduler, workers, progress=bar.update,
-                    retry_errors=retry_errors)
+            execute(
+                plan.runs,
+                results,
+                plan.spec.batch_size,
+                scheduler,
+                workers,
+                progress=bar.update,
+                retry_errors=retry_errors,
+            )
         except KeyboardInterrupt:
             code = 130
     card = scorecard(plan, results.rows)
@@ -588,8 +694,11 @@ def main(spec: str, out: str = "runs/robustness", workers: int | None = None, sc
     errors = sum(1 for r in results.rows if r["run_id"] in ids and r.get("status") == "error")
     print(f"wrote {paths['md']}, {paths['parquet']}, {paths['png']}; results: {results.path}")
     if errors:  # runs that produced no result: the scorecard leaves them out; exit 1 (as quadpend run)
-        print(f"{errors} of {len(ids)} distinct runs have status error (not counted; see {results.path}; "
-              f"--retry-errors runs them again)", file=sys.stderr)
+        print(
+            f"{errors} of {len(ids)} distinct runs have status error (not counted; see {results.path}; "
+            f"--retry-errors runs them again)",
+            file=sys.stderr,
+        )
     return code or (1 if errors else 0)
 
 

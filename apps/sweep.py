@@ -32,22 +32,30 @@ import math
 import re
 import time
 from pathlib import Path
-from typing import Annotated, Any, Optional, Union
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.overrides import apply_overrides, path_problem
-from quadpend.sim.scenario import (ScenarioError, line_of, load_scenario, read_text, read_yaml, scenario_from_dict, validate_mapping,
-                                   with_line)
+from quadpend.sim.scenario import (
+    ScenarioError,
+    line_of,
+    load_scenario,
+    read_text,
+    read_yaml,
+    scenario_from_dict,
+    validate_mapping,
+    with_line,
+)
 from quadpend.sim.setup import check_timing
 
 
 class RandomAxis(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    uniform: Optional[tuple[float, float]] = None
-    normal: Optional[tuple[float, float]] = None
+    uniform: tuple[float, float] | None = None
+    normal: tuple[float, float] | None = None
 
     @model_validator(mode="after")
     def _one(self):
@@ -80,7 +88,9 @@ FOLDER_NAME = re.compile(r"[A-Za-z0-9][\w.\-]{0,99}")
 def folder_name(v: str) -> str:
     """``v`` if it is a folder name (:data:`FOLDER_NAME`) or empty, else ValueError (for a spec's ``name``)."""
     if v and not FOLDER_NAME.fullmatch(v):
-        raise ValueError("name is a folder name: 1 to 100 letters, digits, _ . - starting with a letter or digit (no path separators)")
+        raise ValueError(
+            "name is a folder name: 1 to 100 letters, digits, _ . - starting with a letter or digit (no path separators)"
+        )
     return v
 
 
@@ -97,12 +107,12 @@ class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: FolderName = ""
     description: str = ""
-    base: Union[str, dict]
+    base: str | dict
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     zip: dict[str, list[Any]] = Field(default_factory=dict)
-    random: Optional[RandomSpec] = None
+    random: RandomSpec | None = None
     repeat: Annotated[int, Field(strict=True, ge=1)] = 1
-    batch_size: Optional[PositiveInt] = Field(None, description="runs per dask task (default: automatic)")
+    batch_size: PositiveInt | None = Field(None, description="runs per dask task (default: automatic)")
 
     @field_validator("grid")
     @classmethod
@@ -137,8 +147,10 @@ class SweepSpec(BaseModel):
         if self.repeat > 1:
             parts.append(f"repeat: {self.repeat}")
         if n > MAX_SWEEP_RUNS:
-            raise ValueError(f"the sweep expands to {n:.4g} runs ({' x '.join(parts)}); at most {MAX_SWEEP_RUNS} "
-                             "per spec (split the study into several specs; one name shares a results table)")
+            raise ValueError(
+                f"the sweep expands to {n:.4g} runs ({' x '.join(parts)}); at most {MAX_SWEEP_RUNS} "
+                "per spec (split the study into several specs; one name shares a results table)"
+            )
         return self
 
     @field_validator("zip")
@@ -146,7 +158,9 @@ class SweepSpec(BaseModel):
     def _same_length(cls, z):
         lengths = {k: len(v) for k, v in z.items()}
         if len(set(lengths.values())) > 1:
-            raise ValueError("zip axes must have equal lengths, got " + ", ".join(f"{k}: {n}" for k, n in lengths.items()))
+            raise ValueError(
+                "zip axes must have equal lengths, got " + ", ".join(f"{k}: {n}" for k, n in lengths.items())
+            )
         for k, v in z.items():
             if not v:
                 raise ValueError(f"axis {k!r} is empty")
@@ -254,7 +268,10 @@ def _axis_error(spec: SweepSpec, src: str, e: ScenarioError, axes: dict) -> Scen
     """A run's error named where the spec sets it: the axis whose path the error's field is on (its
     line in the spec), else the field; the axis values of the run appended."""
     field = e.field or ""
-    hit = next((k for k in axes if k != "repeat" and (field == k or field.startswith(k + ".") or k.startswith(field + "."))), None)
+    hit = next(
+        (k for k in axes if k != "repeat" and (field == k or field.startswith(k + ".") or k.startswith(field + "."))),
+        None,
+    )
     if hit is None:
         return ScenarioError(src, field, f"{e.message} (from axis values {axes})")
     section = ("grid",) if hit in spec.grid else ("zip",) if hit in spec.zip else ("random", "axes")
@@ -307,8 +324,13 @@ class BatchInterrupted(KeyboardInterrupt):
 def _run_one(item: dict, record_dir: str | None, simulate) -> dict:
     """One run as a results row (status ``error`` with the message if it cannot execute)."""
     t0 = time.perf_counter()
-    row = {"run_id": item["run_id"], **{f"axis:{k}": v if not isinstance(v, (dict, list)) else
-                                        json.dumps(v, sort_keys=True) for k, v in item["axes"].items()}}
+    row = {
+        "run_id": item["run_id"],
+        **{
+            f"axis:{k}": v if not isinstance(v, (dict, list)) else json.dumps(v, sort_keys=True)
+            for k, v in item["axes"].items()
+        },
+    }
     try:
         res = simulate(scenario_from_dict(item["scenario"], f"run {item['run_id']}"))
         if res.status == "interrupted":  # Ctrl-C inside the run: not a result, and not saved as one
@@ -345,6 +367,7 @@ class Results:
             raise SweepError(str(e)) from None
         try:
             import pyarrow  # noqa: F401
+
             self.path = self.folder / "results.parquet"
         except ImportError:
             self.path = self.folder / "results.csv"
@@ -355,39 +378,52 @@ class Results:
         whose rows lack a run id, is a SweepError (before any run: nothing is lost)."""
         p = self.path
         if p.is_symlink():
-            raise SweepError(f"the results table {p} is a symbolic link; move it away (quadpend does not read "
-                             "or write through links)")
+            raise SweepError(
+                f"the results table {p} is a symbolic link; move it away (quadpend does not read "
+                "or write through links)"
+            )
         if not p.exists():
             return []
         if not p.is_file():
             raise SweepError(f"the results table {p} is not a file; move it away to start afresh")
         size = p.stat().st_size
         if size > MAX_RESULTS_BYTES:
-            raise SweepError(f"the results table {p} is {size / 2**20:.0f} MB; at most {MAX_RESULTS_BYTES // 2**20} MB "
-                             "(move it away, or split the sweep)")
+            raise SweepError(
+                f"the results table {p} is {size / 2**20:.0f} MB; at most {MAX_RESULTS_BYTES // 2**20} MB "
+                "(move it away, or split the sweep)"
+            )
         try:
             if p.suffix == ".parquet":
                 import pyarrow.parquet as pq
+
                 rows = pq.read_table(p).to_pylist()
             else:
                 import csv
+
                 with p.open(newline="", encoding="utf-8") as f:
                     rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
         except Exception as e:  # noqa: BLE001 - a damaged table is bad input: say so in one line
-            raise SweepError(f"cannot read the results table {p} ({type(e).__name__}: "
-                             f"{' '.join(str(e).split())[:200]}); move it away to start afresh") from None
+            raise SweepError(
+                f"cannot read the results table {p} ({type(e).__name__}: "
+                f"{' '.join(str(e).split())[:200]}); move it away to start afresh"
+            ) from None
         for i, r in enumerate(rows):
             rid = r.get("run_id")
             if not (isinstance(rid, str) and _RUN_ID.fullmatch(rid)):
-                raise SweepError(f"the results table {p}: row {i + 1} has {'no run_id' if rid is None else f'run_id {rid!r}'}"
-                                 " (16 hex digits, as quadpend writes); move the table away to start afresh")
+                raise SweepError(
+                    f"the results table {p}: row {i + 1} has {'no run_id' if rid is None else f'run_id {rid!r}'}"
+                    " (16 hex digits, as quadpend writes); move the table away to start afresh"
+                )
         return rows
 
     def done_ids(self, retry_errors: bool = False) -> set[str]:
         """Runs already in the table; with ``retry_errors``, not those with status ``error`` (a run
         that could not execute, e.g. on a worker missing a plugin, runs again)."""
-        return {r["run_id"] for r in self.rows if r.get("status") != "interrupted"
-                and not (retry_errors and r.get("status") == "error")}
+        return {
+            r["run_id"]
+            for r in self.rows
+            if r.get("status") != "interrupted" and not (retry_errors and r.get("status") == "error")
+        }
 
     def add(self, rows: list[dict]) -> None:
         """Add finished rows (replacing an earlier row of the same run): under the folder's lock, the
@@ -411,6 +447,7 @@ class Results:
             if self.path.suffix == ".parquet":
                 import pyarrow as pa
                 import pyarrow.parquet as pq
+
                 columns = {}
                 for c in cols:
                     vals = [r.get(c) for r in self.rows]
@@ -421,6 +458,7 @@ class Results:
                 pq.write_table(pa.table(columns), tmp)
             else:
                 import csv
+
                 with tmp.open("w", newline="", encoding="utf-8") as f:
                     w = csv.DictWriter(f, fieldnames=cols)
                     w.writeheader()
@@ -430,6 +468,7 @@ class Results:
 
 def _type(vals):
     import pyarrow as pa
+
     kinds = {type(v) for v in vals if v is not None}
     if kinds <= {bool}:
         return pa.bool_()
@@ -462,9 +501,16 @@ class SweepError(RuntimeError):
     """The sweep cannot run (e.g. an unreachable scheduler); the message names the cause."""
 
 
-def execute(runs: list[Run], results: Results, batch_size: int | None = None, scheduler: str | None = None,
-            workers: int | None = None, record_dir: str | None = None, progress=None,
-            retry_errors: bool = False) -> int:
+def execute(
+    runs: list[Run],
+    results: Results,
+    batch_size: int | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    record_dir: str | None = None,
+    progress=None,
+    retry_errors: bool = False,
+) -> int:
     """Run the runs not yet in ``results`` on dask (a local cluster unless ``scheduler`` is given;
     ``workers=0`` runs serially in this process). Rows are saved as each batch finishes, so an
     interruption loses nothing finished. Returns the number of runs executed."""
@@ -479,7 +525,7 @@ def execute(runs: list[Run], results: Results, batch_size: int | None = None, sc
         bs = batch_size or default_batch_size(len(items), 1)
         for i in range(0, len(items), bs):
             try:
-                rows = run_batch(items[i:i + bs], record_dir)
+                rows = run_batch(items[i : i + bs], record_dir)
             except BatchInterrupted as e:  # keep what the batch finished, then stop
                 results.add(e.rows)
                 raise KeyboardInterrupt from None
@@ -502,12 +548,18 @@ def execute(runs: list[Run], results: Results, batch_size: int | None = None, sc
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     else:
         n_workers = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                               silence_logs=logging.ERROR)
+        cluster = LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            worker_dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+        )
         client = Client(cluster)
     bs = batch_size or default_batch_size(len(items), n_workers)
-    batches = [items[i:i + bs] for i in range(0, len(items), bs)]
+    batches = [items[i : i + bs] for i in range(0, len(items), bs)]
     finished = False
     try:
         futures = [client.submit(run_batch, b, record_dir, pure=False) for b in batches]
@@ -553,8 +605,10 @@ def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> Non
         raise SweepError(f"cannot reach the dask scheduler at {address}: {getattr(e, 'strerror', None) or e}") from None
     try:
         if u.scheme == "tcp" and not _dask_handshake(sock, timeout_s):
-            raise SweepError(f"{address}: something accepts connections there but does not answer as a dask "
-                             f"scheduler within {timeout_s:g} s")
+            raise SweepError(
+                f"{address}: something accepts connections there but does not answer as a dask "
+                f"scheduler within {timeout_s:g} s"
+            )
     finally:
         sock.close()
 
@@ -592,7 +646,7 @@ def _dask_handshake(sock, timeout_s: float) -> bool:
     count = int.from_bytes(body[:8], "little")
     if not 1 <= count <= 64 or 8 + 8 * count > size:
         return False
-    lengths = [int.from_bytes(body[8 + 8 * i:16 + 8 * i], "little") for i in range(count)]
+    lengths = [int.from_bytes(body[8 + 8 * i : 16 + 8 * i], "little") for i in range(count)]
     return sum(lengths) == size - 8 - 8 * count
 
 
@@ -652,8 +706,16 @@ def summary(rows: list[dict], axes: list[str]) -> str:
     for key in sorted(groups, key=order):
         g = groups[key]
         st = [r.get("status") for r in g]
-        lines.append([*[str(k) for k in key], str(len(g)), f"{100 * st.count('ok') / len(g):.0f}", str(st.count("fell")),
-                      str(st.count("error")), med(r.get("settling_time_s.x") for r in g),
-                      med(r.get("peak_pendulum_angle_deg") for r in g)])
+        lines.append(
+            [
+                *[str(k) for k in key],
+                str(len(g)),
+                f"{100 * st.count('ok') / len(g):.0f}",
+                str(st.count("fell")),
+                str(st.count("error")),
+                med(r.get("settling_time_s.x") for r in g),
+                med(r.get("peak_pendulum_angle_deg") for r in g),
+            ]
+        )
     widths = [max(len(str(row[i])) for row in lines) for i in range(len(head))]
     return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(row, widths)) for row in lines)

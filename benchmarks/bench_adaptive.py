@@ -44,19 +44,31 @@ def shipped(name: str) -> dict:
 
 
 def _circle(preset, dt, R, Om, dur, **ctrl) -> dict:
-    return {"model": {"preset": preset}, "timing": {"duration_s": dur, "ctrl_dt_s": dt}, "x0": {"r": 0.02},
-            "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
-            "controller": {"type": "adaptive_mpc", **ctrl}}
+    return {
+        "model": {"preset": preset},
+        "timing": {"duration_s": dur, "ctrl_dt_s": dt},
+        "x0": {"r": 0.02},
+        "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+        "controller": {"type": "adaptive_mpc", **ctrl},
+    }
 
 
 #: the circles of the error table: (name, scenario data, spacing varied: "omega" or "R")
 ERROR_CASES = (
     ("fig14 (paper, 10 Hz, R 2 m, Omega 0.5-1.2)", lambda: shipped(FIG14), "omega"),
     ("circle_physical_rig (50 Hz, latency, lag, Omega 1-4.17)", lambda: shipped("circle_physical_rig"), "omega"),
-    ("physical, 50 Hz, R 0.5 m, Omega 2-3.5", lambda: _circle("physical", 0.02, 0.5, {"ramp": {
-        "start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0), "omega"),
-    ("paper, 10 Hz, R ramp 1-2 m, Omega 1", lambda: _circle("paper", 0.1, {"ramp": {
-        "start": 1.0, "end": 2.0, "t0_s": 2.0, "t1_s": 18.0}}, 1.0, 20.0, terminal_cost=20.0), "R"),
+    (
+        "physical, 50 Hz, R 0.5 m, Omega 2-3.5",
+        lambda: _circle("physical", 0.02, 0.5, {"ramp": {"start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0),
+        "omega",
+    ),
+    (
+        "paper, 10 Hz, R ramp 1-2 m, Omega 1",
+        lambda: _circle(
+            "paper", 0.1, {"ramp": {"start": 1.0, "end": 2.0, "t0_s": 2.0, "t1_s": 18.0}}, 1.0, 20.0, terminal_cost=20.0
+        ),
+        "R",
+    ),
 )
 R_SPACINGS = (0.5, 0.25, 0.125, 0.0625)  # m (the R-ramp case)
 
@@ -71,8 +83,12 @@ def fig14_setup(variant: str):
     """A fresh Setup of Fig 14: ``default`` (the shipped scenario as is), ``nearest`` (the former
     default), ``floor`` / ``floor_nearest`` (every design built beforehand: ``precompute``)."""
     d = shipped(FIG14)
-    ctrl = {"default": {}, "nearest": {"design_grid": "nearest"}, "floor": {"precompute": True},
-            "floor_nearest": {"precompute": True, "design_grid": "nearest"}}[variant]
+    ctrl = {
+        "default": {},
+        "nearest": {"design_grid": "nearest"},
+        "floor": {"precompute": True},
+        "floor_nearest": {"precompute": True, "design_grid": "nearest"},
+    }[variant]
     d["controller"].update(ctrl)
     return build(scenario_from_dict(d))
 
@@ -109,9 +125,15 @@ def fig14_speed(repeats: int) -> dict:
     """Interleaved medians (s) of simulate (default, nearest) and of the floors; prints the table."""
     floors = {v: fig14_setup(v) for v in ("floor", "floor_nearest")}
     quadpend.simulate(FIG14)  # imports and first-call costs out of the way
-    T: dict[str, list[float]] = {k: [] for k in ("simulate, interpolate (default)", "simulate, nearest (before)",
-                                                 "floor: run, nearest, all designs prebuilt",
-                                                 "floor: run, interpolate, all nodes prebuilt")}
+    T: dict[str, list[float]] = {
+        k: []
+        for k in (
+            "simulate, interpolate (default)",
+            "simulate, nearest (before)",
+            "floor: run, nearest, all designs prebuilt",
+            "floor: run, interpolate, all nodes prebuilt",
+        )
+    }
     keys = list(T)
     res = {}
     for _ in range(repeats):
@@ -135,19 +157,25 @@ def fig14_speed(repeats: int) -> dict:
     for k, n in zip(keys, (n_default, n_nearest, n_nearest, n_default)):
         print(f"| {k} | {med[k]:.3f} s | {40 / med[k]:.0f}x | {med[k] / base:.2f}x | {n} |")
     rt = 40 / med[keys[0]]
-    print(f"goal: quadpend.simulate >= 100x real time without precompute: {rt:.0f}x -> {'met' if rt >= 100 else 'MISSED'} "
-          f"(before, the former default in the same run: {40 / med[keys[1]]:.0f}x)")
+    print(
+        f"goal: quadpend.simulate >= 100x real time without precompute: {rt:.0f}x -> {'met' if rt >= 100 else 'MISSED'} "
+        f"(before, the former default in the same run: {40 / med[keys[1]]:.0f}x)"
+    )
     # where the floor goes: the controller's own step time (the runner's compute_s) vs the rest
     for v, k in (("floor_nearest", keys[2]), ("floor", keys[3])):
         ctrl_s = float(np.sum(res[v].compute_s))
-        print(f"  {k}: controller steps {ctrl_s * 1e3:.0f} ms ({ctrl_s / med[k]:.0%}; {ctrl_s / len(res[v].compute_s) * 1e3:.3f} ms "
-              f"a step), runner + physics + trajectory {(med[k] - ctrl_s) * 1e3:.0f} ms")
+        print(
+            f"  {k}: controller steps {ctrl_s * 1e3:.0f} ms ({ctrl_s / med[k]:.0%}; {ctrl_s / len(res[v].compute_s) * 1e3:.3f} ms "
+            f"a step), runner + physics + trajectory {(med[k] - ctrl_s) * 1e3:.0f} ms"
+        )
     m0, m1 = res["default"].metrics, res["nearest"].metrics
-    print(f"  metrics, default vs nearest: peak angle {m0['peak_pendulum_angle_deg']:.4f} vs "
-          f"{m1['peak_pendulum_angle_deg']:.4f} deg, radial RMS {m0['controller']['radial_error_m']['rms']:.6f} vs "
-          f"{m1['controller']['radial_error_m']['rms']:.6f} m, altitude RMS {m0['controller']['altitude_error_m']['rms']:.6f} "
-          f"vs {m1['controller']['altitude_error_m']['rms']:.6f} m; expect failures {m0['expect']['failures']} / "
-          f"{m1['expect']['failures']}")
+    print(
+        f"  metrics, default vs nearest: peak angle {m0['peak_pendulum_angle_deg']:.4f} vs "
+        f"{m1['peak_pendulum_angle_deg']:.4f} deg, radial RMS {m0['controller']['radial_error_m']['rms']:.6f} vs "
+        f"{m1['controller']['radial_error_m']['rms']:.6f} m, altitude RMS {m0['controller']['altitude_error_m']['rms']:.6f} "
+        f"vs {m1['controller']['altitude_error_m']['rms']:.6f} m; expect failures {m0['expect']['failures']} / "
+        f"{m1['expect']['failures']}"
+    )
     return med
 
 
@@ -165,8 +193,10 @@ def reference_episode(skip: bool) -> None:
     finally:
         am.AdaptiveCircleMPC.design_path = "fast"
     du = np.abs(res.trajectory.u_cmd_N - ref_res.trajectory.u_cmd_N).max()
-    print(f"  original construction (nearest): quadpend.simulate {t_ref:.2f} s = {40 / t_ref:.1f}x; largest command "
-          f"difference to the fast path over the episode {du:.1e} N (bound 1e-6 N)")
+    print(
+        f"  original construction (nearest): quadpend.simulate {t_ref:.2f} s = {40 / t_ref:.1f}x; largest command "
+        f"difference to the fast path over the episode {du:.1e} N (bound 1e-6 N)"
+    )
 
 
 # ---- 3. the error bound ------------------------------------------------------------------------------
@@ -181,13 +211,15 @@ def same_state_errors(d: dict, candidates: list[dict]) -> list[tuple[float, floa
     out = []
     for i, c in enumerate(cands):
         du = setup.controller.difference(i)
-        out.append((float(du.max()), float(np.sqrt(np.mean(du ** 2))), len(c.cache)))
+        out.append((float(du.max()), float(np.sqrt(np.mean(du**2))), len(c.cache)))
     return out
 
 
 def error_table() -> None:
-    print("\nInterpolation error: command difference against exact per-step designs on the same states "
-          "(max / rms over the episode, N; designs built), ratio of max per halving:")
+    print(
+        "\nInterpolation error: command difference against exact per-step designs on the same states "
+        "(max / rms over the episode, N; designs built), ratio of max per halving:"
+    )
     print("| circle | spacing | max | rms | ratio | designs |")
     print("|---|---|---|---|---|---|")
     for name, data, axis in ERROR_CASES:
@@ -198,11 +230,17 @@ def error_table() -> None:
         cands = [{"design_grid": "interpolate", field: h} for h in sp] + [{"design_grid": "nearest"}]
         rows = same_state_errors(d, cands)
         prev = None
-        q = d["controller"].get("quantum_omega_radps" if axis == "omega" else "quantum_R_m",
-                                DEFAULT.quantum_omega_radps if axis == "omega" else DEFAULT.quantum_R_m)
-        for h, (mx, rms, n) in zip(list(sp) + [None], rows):
+        q = d["controller"].get(
+            "quantum_omega_radps" if axis == "omega" else "quantum_R_m",
+            DEFAULT.quantum_omega_radps if axis == "omega" else DEFAULT.quantum_R_m,
+        )
+        for h, (mx, rms, n) in zip([*list(sp), None], rows):
             default = h == (DEFAULT.grid_omega_radps if axis == "omega" else DEFAULT.grid_R_m)
-            label = f"nearest ({q:g} {unit} quantum, before)" if h is None else f"{h:g} {unit}" + (" (default)" if default else "")
+            label = (
+                f"nearest ({q:g} {unit} quantum, before)"
+                if h is None
+                else f"{h:g} {unit}" + (" (default)" if default else "")
+            )
             ratio = f"{prev / mx:.1f}" if prev and h is not None and mx > 0 else ""
             print(f"| {name} | {label} | {mx:.2e} | {rms:.2e} | {ratio} | {n} |")
             prev = mx if h is not None else prev
@@ -210,17 +248,22 @@ def error_table() -> None:
 
 def closed_loop_effect() -> None:
     """Whole episodes, each flying its own law: commands and checked metrics against exact designs."""
-    res = {g: quadpend.simulate(FIG14, overrides={"controller.design_grid": g}) for g in ("exact", "interpolate", "nearest")}
+    res = {
+        g: quadpend.simulate(FIG14, overrides={"controller.design_grid": g})
+        for g in ("exact", "interpolate", "nearest")
+    }
     ex = res["exact"]
     print("\nFig 14, whole episodes each flying its own law (closed loop):")
     for g in ("interpolate", "nearest"):
         du = np.abs(res[g].trajectory.u_cmd_N - ex.trajectory.u_cmd_N).max(axis=1)
         m, me = res[g].metrics, ex.metrics
-        print(f"  {g} vs exact: commands max {du.max():.2e} N, rms {np.sqrt(np.mean(du ** 2)):.2e} N; peak angle "
-              f"{m['peak_pendulum_angle_deg']:.4f} vs {me['peak_pendulum_angle_deg']:.4f} deg, radial RMS "
-              f"{m['controller']['radial_error_m']['rms']:.6f} vs {me['controller']['radial_error_m']['rms']:.6f} m, "
-              f"altitude RMS {m['controller']['altitude_error_m']['rms']:.6f} vs "
-              f"{me['controller']['altitude_error_m']['rms']:.6f} m")
+        print(
+            f"  {g} vs exact: commands max {du.max():.2e} N, rms {np.sqrt(np.mean(du**2)):.2e} N; peak angle "
+            f"{m['peak_pendulum_angle_deg']:.4f} vs {me['peak_pendulum_angle_deg']:.4f} deg, radial RMS "
+            f"{m['controller']['radial_error_m']['rms']:.6f} vs {me['controller']['radial_error_m']['rms']:.6f} m, "
+            f"altitude RMS {m['controller']['altitude_error_m']['rms']:.6f} vs "
+            f"{me['controller']['altitude_error_m']['rms']:.6f} m"
+        )
 
 
 def main() -> None:
@@ -229,11 +272,15 @@ def main() -> None:
     ap.add_argument("--skip-reference", action="store_true", help="skip the episode by the original construction")
     ap.add_argument("--skip-error", action="store_true", help="skip the error table (~1 min)")
     a = ap.parse_args()
-    print(f"default: design_grid {DEFAULT.design_grid}, nodes every {DEFAULT.grid_R_m:g} m x "
-          f"{DEFAULT.grid_omega_radps:g} rad/s")
+    print(
+        f"default: design_grid {DEFAULT.design_grid}, nodes every {DEFAULT.grid_R_m:g} m x "
+        f"{DEFAULT.grid_omega_radps:g} rad/s"
+    )
     fast, ref = design_costs()
     mf, mr = statistics.median(fast) * 1e3, statistics.median(ref) * 1e3
-    print(f"One new (R, Omega) design, {len(fast) // 2} grid points of the Fig 14 schedule, two alternating blocks each:")
+    print(
+        f"One new (R, Omega) design, {len(fast) // 2} grid points of the Fig 14 schedule, two alternating blocks each:"
+    )
     print(f"  fast path {_ms(fast)}; original construction {_ms(ref)}; ratio of medians {mr / mf:.1f}x")
     fig14_speed(a.repeats)
     reference_episode(a.skip_reference)

@@ -25,19 +25,21 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from machine import machine  # benchmarks/machine.py
 
 from quadpend.pipeline import build, run
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
 from quadpend.sim.scenario import scenario_from_dict
 
-from machine import machine  # benchmarks/machine.py
-
 LQR = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
-MPC = {"name": "bench_mpc", "timing": {"duration_s": 20.0},
-       "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2},
-       "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
-       "controller": {"type": "mpc"}}
+MPC = {
+    "name": "bench_mpc",
+    "timing": {"duration_s": 20.0},
+    "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2},
+    "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
+    "controller": {"type": "mpc"},
+}
 CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
 
 
@@ -84,9 +86,14 @@ def main() -> None:
     lqr100 = build(scenario_from_dict(LQR_100HZ))
     sim_s = LQR["timing"]["duration_s"]
     thrust = run(lqr).thrust_N  # what the LQR episode's rotors are driven to (no rotor fault: the command)
-    periods = {"LQR, run only": lqr.n_ctrl, "LQR, run + metrics": lqr.n_ctrl, "LQR, run + metrics + .rrd": lqr.n_ctrl,
-               "LQR at 100 Hz, run only": lqr100.n_ctrl, "MPC, run only": mpc.n_ctrl,
-               "MPC, run + metrics + .rrd": mpc.n_ctrl}
+    periods = {
+        "LQR, run only": lqr.n_ctrl,
+        "LQR, run + metrics": lqr.n_ctrl,
+        "LQR, run + metrics + .rrd": lqr.n_ctrl,
+        "LQR at 100 Hz, run only": lqr100.n_ctrl,
+        "MPC, run only": mpc.n_ctrl,
+        "MPC, run + metrics + .rrd": mpc.n_ctrl,
+    }
     with tempfile.TemporaryDirectory() as d:
         out = Path(d)
         cases = {
@@ -107,18 +114,24 @@ def main() -> None:
                 res[k].append(timed(fn))
     med = {k: {c: statistics.median(r[c] for r in v) for c in CLOCKS} for k, v in res.items()}
     base, same = med["physics only (baseline)"], med["LQR's physics, replayed"]
-    goals = {"LQR, run only": ("<= 1.1x physics", lambda m: m["cpu"] / base["cpu"] <= 1.1),
-             "MPC, run + metrics + .rrd": (">= 400x real time", lambda m: sim_s / m["wall"] >= 400)}
+    goals = {
+        "LQR, run only": ("<= 1.1x physics", lambda m: m["cpu"] / base["cpu"] <= 1.1),
+        "MPC, run + metrics + .rrd": (">= 400x real time", lambda m: sim_s / m["wall"] >= 400),
+    }
     print(f"20 s episodes, {a.repeats} interleaved repeats, medians; machine: {machine()}")
-    print(f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s} "
-          f"{'vs replay':>10s} {'per period':>11s}  goal")
+    print(
+        f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s} "
+        f"{'vs replay':>10s} {'per period':>11s}  goal"
+    )
     for k, m in med.items():
         goal = goals.get(k)
         flag = "" if goal is None else f"{goal[0]}: {'met' if goal[1](m) else 'MISSED'}"
         vs_replay = f"{m['cpu'] / same['cpu']:9.2f}x" if k.startswith("LQR,") else " " * 10
         added = f"{(m['cpu'] - base['cpu']) / periods[k] * 1e6:8.0f} us" if k in periods else " " * 11
-        print(f"{k:28s} {m['wall'] * 1e3:10.1f} {m['cpu'] * 1e3:9.1f} {sim_s / m['wall']:8.0f}x "
-              f"{m['cpu'] / base['cpu']:16.2f}x {vs_replay} {added}  {flag}")
+        print(
+            f"{k:28s} {m['wall'] * 1e3:10.1f} {m['cpu'] * 1e3:9.1f} {sim_s / m['wall']:8.0f}x "
+            f"{m['cpu'] / base['cpu']:16.2f}x {vs_replay} {added}  {flag}"
+        )
 
 
 if __name__ == "__main__":

@@ -17,11 +17,10 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from machine import machine  # benchmarks/machine.py
 
 import quadpend.envs as E
 from quadpend.pipeline import build, load_scenario, run
-
-from machine import machine  # benchmarks/machine.py
 
 SCENARIO = "lqr_hover"
 
@@ -84,8 +83,10 @@ def main() -> None:
         res["vector x2 (per env)"].append(vector_s(venv, vpols, K - 1) / (2 * (K - 1)))
     venv.close()
     base = statistics.median(res["runner (baseline)"])
-    print(f"{SCENARIO}: {K} control periods of {scn.timing.ctrl_dt_s:g} s, {a.repeats} repeats, medians; "
-          f"machine: {machine()}")
+    print(
+        f"{SCENARIO}: {K} control periods of {scn.timing.ctrl_dt_s:g} s, {a.repeats} repeats, medians; "
+        f"machine: {machine()}"
+    )
     print(f"{'case':22s} {'us / period':>12s} {'steps/s':>9s} {'vs runner':>10s}  goal")
     for k, v in res.items():
         med = statistics.median(v)

@@ -17,12 +17,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from bench_closed_loop import physics_only
 from machine import machine  # benchmarks/machine.py
+
+from quadpend.pipeline import build, run
 from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.recording import save_recording
-from quadpend.pipeline import build, run
 from quadpend.sim.scenario import scenario_from_dict
 
 X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
@@ -40,8 +40,9 @@ CASES = {
 
 
 def scenario(ctrl, duration):
-    return scenario_from_dict({"name": "bench_mpc", "x0": X0, "constraints": BOUNDS, "controller": ctrl,
-                               "timing": {"duration_s": duration}})
+    return scenario_from_dict(
+        {"name": "bench_mpc", "x0": X0, "constraints": BOUNDS, "controller": ctrl, "timing": {"duration_s": duration}}
+    )
 
 
 def closed_loop(ctrl):
@@ -72,8 +73,7 @@ def cvxpy_rebuild(states: np.ndarray, setup) -> np.ndarray:
         cost, cons = 0, [x[:, 0] == x0]
         for k in range(N):
             cost += cp.quad_form(x[:, k], Q) + cp.quad_form(u[:, k], R)
-            cons += [x[:, k + 1] == dm.A @ x[:, k] + dm.B @ u[:, k], cp.abs(u[:, k]) <= 0.1,
-                     cp.abs(x[idx, k + 1]) <= b]
+            cons += [x[:, k + 1] == dm.A @ x[:, k] + dm.B @ u[:, k], cp.abs(u[:, k]) <= 0.1, cp.abs(x[idx, k + 1]) <= b]
         cost += cp.quad_form(x[:, N], cp.psd_wrap(P))
         cp.Problem(cp.Minimize(cost), cons).solve()
         times.append(time.perf_counter() - t0)
@@ -100,10 +100,14 @@ def main() -> None:
     except ImportError:
         print("cvxpy not installed (pip install -e '.[bench]'): no rebuild baseline")
     base = rows.get("cvxpy rebuilt every step (baseline)")
-    print(f"MPC N = 20, {STEPS}-step closed loop on MuJoCo from the paper's start state; per-step solve time "
-          f"({int((~interior).sum())} of {interior.size} steps have an active constraint)")
-    print(f"{'backend':40s} {'median [ms]':>12s} {'p95 [ms]':>10s} {'speed-up vs rebuild':>20s} "
-          f"{'constrained steps: median [ms]':>31s}")
+    print(
+        f"MPC N = 20, {STEPS}-step closed loop on MuJoCo from the paper's start state; per-step solve time "
+        f"({int((~interior).sum())} of {interior.size} steps have an active constraint)"
+    )
+    print(
+        f"{'backend':40s} {'median [ms]':>12s} {'p95 [ms]':>10s} {'speed-up vs rebuild':>20s} "
+        f"{'constrained steps: median [ms]':>31s}"
+    )
     for name, ms in rows.items():
         med, p95 = float(np.median(ms)), float(np.percentile(ms, 95))
         sp = "" if base is None else f"{np.median(base) / med:19.0f}x"
@@ -122,11 +126,15 @@ def main() -> None:
             base_walls.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             tr = run(setup)
-            save_recording(Path(d) / "b.rrd", tr, "bench", compute_metrics(tr), {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
+            save_recording(
+                Path(d) / "b.rrd", tr, "bench", compute_metrics(tr), {"arm_length_m": 0.17, "pendulum_length_m": 0.565}
+            )
             walls.append(time.perf_counter() - t0)
     med, bmed = statistics.median(walls), statistics.median(base_walls)
-    print(f"20 s regulation-MPC episode with recording: {med*1e3:.0f} ms median of {repeats} -> {20/med:.0f}x real time "
-          f"(goal 100x); physics alone {bmed*1e3:.0f} ms ({20/bmed:.0f}x): the episode costs {med/bmed:.2f}x the physics")
+    print(
+        f"20 s regulation-MPC episode with recording: {med * 1e3:.0f} ms median of {repeats} -> {20 / med:.0f}x real time "
+        f"(goal 100x); physics alone {bmed * 1e3:.0f} ms ({20 / bmed:.0f}x): the episode costs {med / bmed:.2f}x the physics"
+    )
 
 
 if __name__ == "__main__":

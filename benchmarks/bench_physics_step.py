@@ -42,23 +42,30 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+
 from quadpend.core.layout import STATES
 from quadpend.core.paths import scenarios_dir
+from quadpend.pipeline import build, run
 from quadpend.plant.model import motor_dyntype
 from quadpend.sim.metrics import check_expect, compute_metrics, lookup
 from quadpend.sim.recording import save_recording
 from quadpend.sim.scenario import load_scenario, scenario_from_dict
 from quadpend.sim.score import score
 
-from quadpend.pipeline import build, run
-
 REF_DT_S = 0.0005
 STEPS_S = (0.001, 0.002, 0.005, 0.01)
 INTEGRATORS = {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 POSE = STATES.indices(["r", "x", "beta", "s", "y", "gamma", "z", "alpha"])
 RATES = STATES.indices(["rdot", "xdot", "betadot", "sdot", "ydot", "gammadot", "zdot", "alphadot"])
-QUICK = ["lqr_hover", "lqr_saturated", "circle_physical_rig", "paper/fig4_mpc_outside_xf",
-         "paper/fig5_lqr_inside_xf", "paper/fig11_output_mpc", "paper/fig14_adaptive_circle"]
+QUICK = [
+    "lqr_hover",
+    "lqr_saturated",
+    "circle_physical_rig",
+    "paper/fig4_mpc_outside_xf",
+    "paper/fig5_lqr_inside_xf",
+    "paper/fig11_output_mpc",
+    "paper/fig14_adaptive_circle",
+]
 
 
 def shipped() -> list[str]:
@@ -165,41 +172,59 @@ def accuracy(names: list[str]) -> list[dict]:
                 dX[:, ia] = np.remainder(dX[:, ia] + np.pi, 2 * np.pi) - np.pi
                 v = expected_values(setup.scenario, m)
                 changed = [k_ for k_ in v_ref if v.get(k_) != v_ref[k_]]
-                rel = [abs(v[k_] - v_ref[k_]) / max(abs(v_ref[k_]), 1e-12) for k_ in v_ref
-                       if isinstance(v_ref[k_], float) and isinstance(v.get(k_), float)]
+                rel = [
+                    abs(v[k_] - v_ref[k_]) / max(abs(v_ref[k_]), 1e-12)
+                    for k_ in v_ref
+                    if isinstance(v_ref[k_], float) and isinstance(v.get(k_), float)
+                ]
                 changed_sig = [k_ for k_ in v_ref if _changed(k_, v.get(k_), v_ref[k_], dt)]
-                row.update(status=tr.status, status_ref=ref.status, same_end=same_end,
-                           pose_err=float(np.abs(dx[POSE]).max()) if same_end else math.nan,
-                           rate_err=float(np.abs(dx[RATES]).max()) if same_end else math.nan,
-                           traj_err=float(np.abs(dX).max()), metric_rel=max(rel, default=0.0),
-                           n_metrics=len(v_ref), changed=changed, changed_sig=changed_sig,
-                           expect_ok=not check_expect(m, setup.scenario.expect))
+                row.update(
+                    status=tr.status,
+                    status_ref=ref.status,
+                    same_end=same_end,
+                    pose_err=float(np.abs(dx[POSE]).max()) if same_end else math.nan,
+                    rate_err=float(np.abs(dx[RATES]).max()) if same_end else math.nan,
+                    traj_err=float(np.abs(dX).max()),
+                    metric_rel=max(rel, default=0.0),
+                    n_metrics=len(v_ref),
+                    changed=changed,
+                    changed_sig=changed_sig,
+                    expect_ok=not check_expect(m, setup.scenario.expect),
+                )
                 rows.append(row)
         print(f"  {name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     return rows
 
 
 def print_accuracy(rows: list[dict]) -> None:
-    print(f"\nError against RK4 at {REF_DT_S * 1e3:g} ms. end: largest |difference| of the final positions and "
-          f"angles (m, rad); traj: the same over the whole run (at the coarse run's steps); rates: final rates "
-          f"(m/s, rad/s); metrics: of the metrics the scenario's expect: block checks, how many change at 6 "
-          f"decimals / at 3 significant digits (times read off the step grid: by more than one step), and the largest relative change; * = random disturbances, "
-          f"noise or dropout drawn per step (their errors are a different realisation, not integration error)")
-    print(f"{'scenario':40s} {'integrator':12s} {'dt':>5s} {'end':>9s} {'traj':>9s} {'rates':>9s} "
-          f"{'6 dec':>5s} {'3 sig':>5s} {'of':>3s} {'rel':>8s} {'expect':>6s}")
+    print(
+        f"\nError against RK4 at {REF_DT_S * 1e3:g} ms. end: largest |difference| of the final positions and "
+        f"angles (m, rad); traj: the same over the whole run (at the coarse run's steps); rates: final rates "
+        f"(m/s, rad/s); metrics: of the metrics the scenario's expect: block checks, how many change at 6 "
+        f"decimals / at 3 significant digits (times read off the step grid: by more than one step), and the largest relative change; * = random disturbances, "
+        f"noise or dropout drawn per step (their errors are a different realisation, not integration error)"
+    )
+    print(
+        f"{'scenario':40s} {'integrator':12s} {'dt':>5s} {'end':>9s} {'traj':>9s} {'rates':>9s} "
+        f"{'6 dec':>5s} {'3 sig':>5s} {'of':>3s} {'rel':>8s} {'expect':>6s}"
+    )
     for r in rows:
         tag = r["scenario"] + ("*" if r["stochastic"] else "")
         if "error" in r:
             print(f"{tag:40s} {r['integrator']:12s} {r['dt_s'] * 1e3:3g}ms  n/a: {r['error']}")
             continue
         st = "" if r["same_end"] else f"  status {r['status']} vs {r['status_ref']}"
-        print(f"{tag:40s} {r['integrator']:12s} {r['dt_s'] * 1e3:3g}ms {r['pose_err']:9.1e} {r['traj_err']:9.1e} "
-              f"{r['rate_err']:9.1e} {len(r['changed']):5d} {len(r['changed_sig']):5d} {r['n_metrics']:3d} "
-              f"{r['metric_rel']:8.1e} {'ok' if r['expect_ok'] else 'FAIL':>6s}{st}"
-              + (f"  3 sig: {', '.join(r['changed_sig'][:3])}" if r["changed_sig"] else ""))
-    print("\nSummary per (integrator, step) over the deterministic scenarios: worst end and trajectory error; "
-          "scenarios with a metric changed at 6 decimals / at 3 significant digits; worst relative metric "
-          "change; over all scenarios: failed expect checks, other status")
+        print(
+            f"{tag:40s} {r['integrator']:12s} {r['dt_s'] * 1e3:3g}ms {r['pose_err']:9.1e} {r['traj_err']:9.1e} "
+            f"{r['rate_err']:9.1e} {len(r['changed']):5d} {len(r['changed_sig']):5d} {r['n_metrics']:3d} "
+            f"{r['metric_rel']:8.1e} {'ok' if r['expect_ok'] else 'FAIL':>6s}{st}"
+            + (f"  3 sig: {', '.join(r['changed_sig'][:3])}" if r["changed_sig"] else "")
+        )
+    print(
+        "\nSummary per (integrator, step) over the deterministic scenarios: worst end and trajectory error; "
+        "scenarios with a metric changed at 6 decimals / at 3 significant digits; worst relative metric "
+        "change; over all scenarios: failed expect checks, other status"
+    )
     best = {}
     for integ in INTEGRATORS:
         for dt in STEPS_S:
@@ -215,15 +240,19 @@ def print_accuracy(rows: list[dict]) -> None:
             n_fail = sum(not r["expect_ok"] for r in sel)
             n_status = sum(not r["same_end"] for r in sel)
             n_na = sum(1 for r in rows if r["integrator"] == integ and r["dt_s"] == dt and "error" in r)
-            print(f"  {integ:12s} {dt * 1e3:3g} ms: end {end:8.1e}  traj {traj:8.1e}  changed {n6:2d} / {n3:2d} of "
-                  f"{len(det)}  rel {rel:8.1e}  expect failed {n_fail}  other status {n_status}"
-                  + (f"  (n/a: {n_na})" if n_na else ""))
+            print(
+                f"  {integ:12s} {dt * 1e3:3g} ms: end {end:8.1e}  traj {traj:8.1e}  changed {n6:2d} / {n3:2d} of "
+                f"{len(det)}  rel {rel:8.1e}  expect failed {n_fail}  other status {n_status}"
+                + (f"  (n/a: {n_na})" if n_na else "")
+            )
             if end < 1e-6 and n3 == 0 and n_status == 0 and n_na == 0 and n_fail == 0:
                 best[integ] = max(best.get(integ, 0.0), dt)
     for integ in INTEGRATORS:
         b = best.get(integ)
-        print(f"Coarsest {integ} step with end-state error < 1e-6 on every deterministic scenario, no metric changed at "
-              f"3 significant digits, every expect check passing: " + ("none" if b is None else f"{b * 1e3:g} ms"))
+        print(
+            f"Coarsest {integ} step with end-state error < 1e-6 on every deterministic scenario, no metric changed at "
+            f"3 significant digits, every expect check passing: " + ("none" if b is None else f"{b * 1e3:g} ms")
+        )
 
 
 def _physics_only(setup) -> float:
@@ -237,17 +266,24 @@ def _physics_only(setup) -> float:
 
 
 def speed_table(repeats: int) -> None:
-    mpc = {"name": "bench_mpc", "timing": {"duration_s": 20.0},
-           "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2},
-           "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
-           "controller": {"type": "mpc"}}
+    mpc = {
+        "name": "bench_mpc",
+        "timing": {"duration_s": 20.0},
+        "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2},
+        "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
+        "controller": {"type": "mpc"},
+    }
     lqr = {"name": "bench", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 20.0}}
-    print(f"\nSpeed, 20 s episodes, medians of {repeats} (physics alone and LQR: the thread's CPU time, which a "
-          f"shared machine's descheduling does not inflate; MPC + .rrd: wall time); real-time factor = simulated "
-          f"/ measured time; goals: "
-          f"MPC + .rrd >= 400x, LQR without recording <= 1.1x the physics alone")
-    print(f"{'integrator':12s} {'dt':>6s} {'physics alone':>14s} {'LQR, no rec':>12s} {'LQR/physics':>12s} "
-          f"{'MPC + .rrd':>11s}")
+    print(
+        f"\nSpeed, 20 s episodes, medians of {repeats} (physics alone and LQR: the thread's CPU time, which a "
+        f"shared machine's descheduling does not inflate; MPC + .rrd: wall time); real-time factor = simulated "
+        f"/ measured time; goals: "
+        f"MPC + .rrd >= 400x, LQR without recording <= 1.1x the physics alone"
+    )
+    print(
+        f"{'integrator':12s} {'dt':>6s} {'physics alone':>14s} {'LQR, no rec':>12s} {'LQR/physics':>12s} "
+        f"{'MPC + .rrd':>11s}"
+    )
     geometry = {"arm_length_m": 0.17, "pendulum_length_m": 0.565}
     with tempfile.TemporaryDirectory() as tmp:
         for integ in INTEGRATORS:

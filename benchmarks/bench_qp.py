@@ -32,8 +32,9 @@ import warnings
 
 import numpy as np
 from machine import machine  # benchmarks/machine.py
-from quadpend.controllers.models.linear import discretize, hover_model
+
 from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.models.linear import discretize, hover_model
 from quadpend.controllers.qp.condensed import PredictionQP
 from quadpend.controllers.qp.problems import PAPER_START, start_states
 from quadpend.controllers.qp.sparse import SPARSE_OSQP_OPTIONS, SparseQP
@@ -60,14 +61,19 @@ def design():
 
 def cases(args, kw):
     """name -> (make() -> (qp, fallback or None), interior shortcut, number of states)."""
+
     def cond(solver, **o):
         return lambda: (PredictionQP(*args, solver=solver, **kw, **o), None)
 
     def osqp(solver="osqp"):  # the MPC's OSQP path: hard QP first, the softened one if it fails
-        return lambda: (SparseQP(*args, solver=solver, soft=False, **kw), SparseQP(*args, solver=solver, soft=True, **kw))
+        return lambda: (
+            SparseQP(*args, solver=solver, soft=False, **kw),
+            SparseQP(*args, solver=solver, soft=True, **kw),
+        )
 
     def tiny():
         from quadpend.controllers.qp.tinympc import TinyMPCQP
+
         return TinyMPCQP(*args, **kw), None
 
     return {
@@ -131,8 +137,16 @@ def closed_loop(make, shortcut: bool, X0: np.ndarray, dm, probe):
                 fb.append(sol.fell_back and sol.ok)
                 its.append(it)
                 x = dm.A @ x + dm.B @ sol.u0
-    return (np.array(ms), np.array(cpu), np.array(xs), np.array(us), np.array(con), np.array(ok), np.array(fb),
-            np.array(its))
+    return (
+        np.array(ms),
+        np.array(cpu),
+        np.array(xs),
+        np.array(us),
+        np.array(con),
+        np.array(ok),
+        np.array(fb),
+        np.array(its),
+    )
 
 
 def main() -> None:
@@ -151,24 +165,32 @@ def main() -> None:
     for rep in range(a.repeats):
         for name, (make, shortcut, n_states) in table.items():
             try:
-                wall, ms, xs, us, con, ok, fb, its = closed_loop(make, shortcut, X0[:n_states + 1], dm, ref)
+                wall, ms, xs, us, con, ok, fb, its = closed_loop(make, shortcut, X0[: n_states + 1], dm, ref)
             except ImportError as e:
                 stats[name]["error"] = [str(e)]
                 continue
             s = stats[name]
             cms = ms[con]
-            for key, val in (("median", np.median(ms)), ("p99", np.percentile(ms, 99)), ("max", ms.max()),
-                             ("c_median", np.median(cms) if cms.size else np.nan),
-                             ("c_p99", np.percentile(cms, 99) if cms.size else np.nan),
-                             ("c_max", cms.max() if cms.size else np.nan),
-                             ("wall_median", np.median(wall)), ("wall_c_median", np.median(wall[con]) if con.any() else np.nan),
-                             ("wall_max", wall.max())):
+            for key, val in (
+                ("median", np.median(ms)),
+                ("p99", np.percentile(ms, 99)),
+                ("max", ms.max()),
+                ("c_median", np.median(cms) if cms.size else np.nan),
+                ("c_p99", np.percentile(cms, 99) if cms.size else np.nan),
+                ("c_max", cms.max() if cms.size else np.nan),
+                ("wall_median", np.median(wall)),
+                ("wall_c_median", np.median(wall[con]) if con.any() else np.nan),
+                ("wall_max", wall.max()),
+            ):
                 s.setdefault(key, []).append(float(val))
             if rep == 0:
                 s["u_first"] = [us]
             else:  # the same starts, a fresh backend: the same inputs, bit for bit?
-                s["same"] = [s.get("same", [True])[0] and us.shape == s["u_first"][0].shape
-                             and bool(np.array_equal(us, s["u_first"][0]))]
+                s["same"] = [
+                    s.get("same", [True])[0]
+                    and us.shape == s["u_first"][0].shape
+                    and bool(np.array_equal(us, s["u_first"][0]))
+                ]
             if rep == 0:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
@@ -185,29 +207,40 @@ def main() -> None:
     for s in stats.values():  # constrained median / the baseline's, repeat by repeat
         if "c_median" in s and "c_median" in stats[BASELINE]:
             s["ratio"] = [c / b for c, b in zip(s["c_median"], stats[BASELINE]["c_median"])]
-    med = lambda s, k: statistics.median(s[k])
-    print(f"\nMPC N = 20, closed loops of {STEPS} steps on the linear model from the paper's start + {N_STATES} "
-          f"states at 1-2x it; per-step solve time [ms] in thread CPU time (the machine is shared: wall time "
-          f"adds descheduling, its median and max are the last columns), medians of {a.repeats} repeats; "
-          f"ratio: constrained median / the baseline's ({BASELINE}), repeat by repeat")
-    hdr = ("| backend | steps | all: median | p99 | max | constrained: median | p99 | max | vs baseline | "
-           "first-input error [N] | failed | fell back | OSQP iterations, constrained: median / p90 / max | "
-           "repeats bit-identical | wall: median / constrained median / max |")
+
+    def med(s, k):
+        return statistics.median(s[k])
+
+    print(
+        f"\nMPC N = 20, closed loops of {STEPS} steps on the linear model from the paper's start + {N_STATES} "
+        f"states at 1-2x it; per-step solve time [ms] in thread CPU time (the machine is shared: wall time "
+        f"adds descheduling, its median and max are the last columns), medians of {a.repeats} repeats; "
+        f"ratio: constrained median / the baseline's ({BASELINE}), repeat by repeat"
+    )
+    hdr = (
+        "| backend | steps | all: median | p99 | max | constrained: median | p99 | max | vs baseline | "
+        "first-input error [N] | failed | fell back | OSQP iterations, constrained: median / p90 / max | "
+        "repeats bit-identical | wall: median / constrained median / max |"
+    )
     print(hdr)
     print("|" + "---|" * 15)
     for name, s in stats.items():
         if "error" in s:
             print(f"| {name} | not installable: {s['error'][0]} |" + " |" * 13)
             continue
-        print(f"| {name} | {s['n'][0]} | {med(s, 'median'):.3f} | {med(s, 'p99'):.3f} | {med(s, 'max'):.2f} | "
-              f"{med(s, 'c_median'):.3f} | {med(s, 'c_p99'):.3f} | {med(s, 'c_max'):.2f} | {med(s, 'ratio'):.2f}x | "
-              f"{s['err'][0]:.1e}{'' if s['err'][0] <= U_TOL else ' (> 1e-5)'} | {100 * s['fail'][0]:.1f} % | "
-              f"{100 * s['fb'][0]:.1f} % | {s['its'][0]} | {('yes' if s['same'][0] else 'no') if 'same' in s else '—'} | "
-              f"{med(s, 'wall_median'):.3f} / {med(s, 'wall_c_median'):.3f} / "
-              f"{med(s, 'wall_max'):.1f} |")
-    print("\nfailed: no backend answered (the saturated LQR was sent); fell back: share of the constrained steps "
-          "the condensed DAQP answered after the OSQP backend gave up (no certified polish within its "
-          f"{SPARSE_OSQP_OPTIONS['max_iter']}-iteration budget); OSQP iterations: per constrained step, all chunks")
+        print(
+            f"| {name} | {s['n'][0]} | {med(s, 'median'):.3f} | {med(s, 'p99'):.3f} | {med(s, 'max'):.2f} | "
+            f"{med(s, 'c_median'):.3f} | {med(s, 'c_p99'):.3f} | {med(s, 'c_max'):.2f} | {med(s, 'ratio'):.2f}x | "
+            f"{s['err'][0]:.1e}{'' if s['err'][0] <= U_TOL else ' (> 1e-5)'} | {100 * s['fail'][0]:.1f} % | "
+            f"{100 * s['fb'][0]:.1f} % | {s['its'][0]} | {('yes' if s['same'][0] else 'no') if 'same' in s else '—'} | "
+            f"{med(s, 'wall_median'):.3f} / {med(s, 'wall_c_median'):.3f} / "
+            f"{med(s, 'wall_max'):.1f} |"
+        )
+    print(
+        "\nfailed: no backend answered (the saturated LQR was sent); fell back: share of the constrained steps "
+        "the condensed DAQP answered after the OSQP backend gave up (no certified polish within its "
+        f"{SPARSE_OSQP_OPTIONS['max_iter']}-iteration budget); OSQP iterations: per constrained step, all chunks"
+    )
 
 
 if __name__ == "__main__":

@@ -38,10 +38,15 @@ def main() -> None:
     t = time.perf_counter()
     sl = slice_xn(d, xf, ("r", "rdot"), np.zeros(16), grid=50, exact=False)
     t_grid.append(time.perf_counter() - t)
-    print(f"X_f: k* = {xf.k_star}, {xf.n_before} -> {xf.n_after} inequalities; exact slice: {len(poly)} vertices; "
-          f"grid {sl.feasible.mean():.1%} feasible")
-    for name, ts, goal in (("X_f, 16 states (no cache)", t_xf, 5), ("exact slice, 64 directions", t_poly, 10),
-                           ("50 x 50 feasibility grid", t_grid, 60)):
+    print(
+        f"X_f: k* = {xf.k_star}, {xf.n_before} -> {xf.n_after} inequalities; exact slice: {len(poly)} vertices; "
+        f"grid {sl.feasible.mean():.1%} feasible"
+    )
+    for name, ts, goal in (
+        ("X_f, 16 states (no cache)", t_xf, 5),
+        ("exact slice, 64 directions", t_poly, 10),
+        ("50 x 50 feasibility grid", t_grid, 60),
+    ):
         med = statistics.median(ts)
         print(f"{name:32s} {med:8.2f} s   goal <= {goal} s: {'ok' if med <= goal else 'MISS'} ({med / goal:.2f} of it)")
 

@@ -17,9 +17,16 @@ from quadpend.apps import sweep
 
 
 def spec(n_runs: int, duration: float) -> sweep.SweepSpec:
-    return sweep.SweepSpec(name="bench", base={}, random=sweep.RandomSpec(
-        n=n_runs, seed=0, vary_seed=True, axes={"x0.r": sweep.RandomAxis(uniform=(-0.03, 0.03)),
-                                                "x0.x": sweep.RandomAxis(uniform=(-0.5, 0.5))}))
+    return sweep.SweepSpec(
+        name="bench",
+        base={},
+        random=sweep.RandomSpec(
+            n=n_runs,
+            seed=0,
+            vary_seed=True,
+            axes={"x0.r": sweep.RandomAxis(uniform=(-0.03, 0.03)), "x0.x": sweep.RandomAxis(uniform=(-0.5, 0.5))},
+        ),
+    )
 
 
 def main() -> None:
@@ -27,8 +34,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=64)
     ap.add_argument("--duration", type=float, default=10.0)
     a = ap.parse_args()
-    base = {"name": "bench", "timing": {"duration_s": a.duration}, "controller": {"type": "mpc"},
-            "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5}}
+    base = {
+        "name": "bench",
+        "timing": {"duration_s": a.duration},
+        "controller": {"type": "mpc"},
+        "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5},
+    }
     runs = sweep.expand(spec(a.runs, a.duration), base)
     times = {}
     with tempfile.TemporaryDirectory() as d:
@@ -37,11 +48,18 @@ def main() -> None:
         sweep.execute(runs, sweep.Results(Path(d) / "serial"), workers=0)
         times["serial (in process)"] = (time.perf_counter() - t, 0.0)
         from dask.distributed import Client, LocalCluster
+
         for nw in (1, 2):
             t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=nw, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                                   silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=nw,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",
+                worker_dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+            )
             addr = cluster.scheduler_address
             start = time.perf_counter() - t0
             t = time.perf_counter()
@@ -50,7 +68,9 @@ def main() -> None:
             Client(addr).close()
             cluster.close()
     ser = times["serial (in process)"][0]
-    print(f"{a.runs} runs of a {a.duration:g} s regulation-MPC episode (batched {sweep.default_batch_size(a.runs, 2)} per task)")
+    print(
+        f"{a.runs} runs of a {a.duration:g} s regulation-MPC episode (batched {sweep.default_batch_size(a.runs, 2)} per task)"
+    )
     print(f"{'engine':24s} {'wall [s]':>9s} {'start-up [s]':>13s} {'per run [ms]':>13s} {'overhead/run [ms]':>18s}")
     for k, (w, s) in times.items():
         nw = 1 if "1 worker" in k or "serial" in k else 2

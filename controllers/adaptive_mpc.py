@@ -50,8 +50,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-
-from typing import Literal, Union
+from typing import ClassVar, Literal
 
 import numpy as np
 import scipy.linalg
@@ -60,14 +59,20 @@ import scipy.sparse
 from pydantic import Field, PositiveFloat
 
 import quadpend.controllers.models.nonlinear as nlm
-from quadpend.controllers.models.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
-from quadpend.controllers.models.circle import (CircleError, Nominal, linearize_C, nominal, nominal_and_linearization,
-                                         world_to_C_point)
 from quadpend.controllers.config import InputWeight, PredictiveDesign, StateWeight
 from quadpend.controllers.design.context import DesignContext, horizon_steps, pad_states, weight_matrix
-from quadpend.controllers.design.grid import DesignGrid
-from quadpend.controllers.models.linear import LinearModel, zoh
 from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.design.grid import DesignGrid
+from quadpend.controllers.models.actuation import MOTOR_STATES, CommandPipeline, with_motor_lag
+from quadpend.controllers.models.circle import (
+    CircleError,
+    Nominal,
+    linearize_C,
+    nominal,
+    nominal_and_linearization,
+    world_to_C_point,
+)
+from quadpend.controllers.models.linear import LinearModel, zoh
 from quadpend.controllers.qp.condensed import PredictionQP, QPSolution, solver_settings
 from quadpend.controllers.registry import register
 from quadpend.core import schedule
@@ -114,8 +119,9 @@ def zoh_numpy(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np
     return E[:n, :n], E[:n, n:]
 
 
-def dare_doubling(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: float = 1e-15,
-                  max_iter: int = 60) -> np.ndarray | None:
+def dare_doubling(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: float = 1e-15, max_iter: int = 60
+) -> np.ndarray | None:
     """Stabilising solution P (n, n) of ``P = A'PA - A'PB (R + B'PB)^-1 B'PA + Q`` by the
     structure-preserving doubling algorithm (Chu, Fan, Lin & Wang 2004: ``H_k -> P`` quadratically,
     ~8-12 iterations of a few n x n products here); None when it does not converge (the caller falls
@@ -240,15 +246,15 @@ class CircleQP(PredictionQP):
         t0 = time.perf_counter()
         x0 = np.asarray(x0, float)
         V = self._Sint @ x0
-        if not (V <= self._h_int).all():
+        if not (self._h_int >= V).all():
             sol = super().solve(x0, interior_shortcut=False)
             return dataclasses.replace(sol, solve_s=time.perf_counter() - t0)
         be = self.__dict__.get("_native")
         if be is not None:
             be.forget()  # the next constrained step does not follow this one's solution
         z = self._Zint @ x0
-        U = V[:self.nv].reshape(self.N, self.m)
-        return QPSolution(U[0], U, z[self.nv:], True, time.perf_counter() - t0, z, True, "interior")
+        U = V[: self.nv].reshape(self.N, self.m)
+        return QPSolution(U[0], U, z[self.nv :], True, time.perf_counter() - t0, z, True, "interior")
 
     # Two matrices only states() and residuals() read, rebuilt on demand: they are 45 % of a design's
     # memory (0.3 of 0.7 MB; the Fig 14 run keeps 141 designs)
@@ -320,8 +326,10 @@ class AdaptiveCircleMPC:
             node of ``interpolate`` has no admissible circle, the exact design at (R, Omega) is used.
     """
 
-    diagnostics = {
-        "euler_C": Diagnostic("rad", "vector", ("yaw_C", "pitch_C", "roll_C"), description="attitude in the rotating frame C"),
+    diagnostics: ClassVar[dict[str, Diagnostic]] = {
+        "euler_C": Diagnostic(
+            "rad", "vector", ("yaw_C", "pitch_C", "roll_C"), description="attitude in the rotating frame C"
+        ),
         "p_nominal_m": Diagnostic("m", description="radial pendulum offset of the nominal circle"),
         "p_actual_m": Diagnostic("m", description="radial pendulum offset in C"),
         "radial_error_m": Diagnostic("m", description="distance from the axis minus the reference radius"),
@@ -339,13 +347,29 @@ class AdaptiveCircleMPC:
     #: scipy's hybr nominal, one scalar derivative_C per difference, scipy's DARE, PredictionQP)
     design_path: Literal["fast", "reference"] = "fast"
 
-    def __init__(self, params: QuadParams, dt_s: float, Q: np.ndarray, R: np.ndarray, terminal,
-                 horizon: int, estimator: PassThroughEstimator, adaptive: bool = True,
-                 quantum: tuple[float, float] = (0.01, 0.005), initial: tuple[float, float] = (0.0, 0.0),
-                 max_pendulum_angle_deg: float = 50.0, solver: str = "daqp",
-                 u_lower=None, u_upper=None, motor_lag: bool = False, latency_steps: int = 0,
-                 predictor: str = "nonlinear", u_initial=None, design_grid: str = "interpolate",
-                 grid: tuple[float, float] = (GRID_R_M, GRID_OMEGA_RADPS)):
+    def __init__(
+        self,
+        params: QuadParams,
+        dt_s: float,
+        Q: np.ndarray,
+        R: np.ndarray,
+        terminal,
+        horizon: int,
+        estimator: PassThroughEstimator,
+        adaptive: bool = True,
+        quantum: tuple[float, float] = (0.01, 0.005),
+        initial: tuple[float, float] = (0.0, 0.0),
+        max_pendulum_angle_deg: float = 50.0,
+        solver: str = "daqp",
+        u_lower=None,
+        u_upper=None,
+        motor_lag: bool = False,
+        latency_steps: int = 0,
+        predictor: str = "nonlinear",
+        u_initial=None,
+        design_grid: str = "interpolate",
+        grid: tuple[float, float] = (GRID_R_M, GRID_OMEGA_RADPS),
+    ):
         self.params, self.dt_s, self.N = params, dt_s, horizon
         self.motor_lag = bool(motor_lag)
         if self.motor_lag and not params.motor_tau_s > 0:
@@ -387,8 +411,9 @@ class AdaptiveCircleMPC:
         self.thrust_limits_N = (self.hover + self.u_lower, self.hover + self.u_upper)  # absolute, per rotor
         # the commands in flight and the modelled motor thrusts, in hover-deviation coordinates (the
         # motor lag is the same for every design: f does not depend on x)
-        self.pipeline = CommandPipeline.queue_only(dt_s, params.motor_tau_s if self.motor_lag else 0.0,
-                                                   latency_steps, self.u_lower, self.u_upper, u_initial)
+        self.pipeline = CommandPipeline.queue_only(
+            dt_s, params.motor_tau_s if self.motor_lag else 0.0, latency_steps, self.u_lower, self.u_upper, u_initial
+        )
 
     def reset(self) -> None:
         self.estimator.reset()
@@ -454,7 +479,8 @@ class AdaptiveCircleMPC:
             raise CircleError(
                 f"the circle R = {R:g} m, Omega = {Om:g} rad/s needs rotor thrusts {np.round(nom.thrust_N, 4).tolist()} N, "
                 f"outside the actuator band hover + [{self.u_lower.min():.4g}, {self.u_upper.max():.4g}] N = "
-                f"[{lo_abs.max():.4g}, {hi_abs.min():.4g}] N per rotor (actuators:)")
+                f"[{lo_abs.max():.4g}, {hi_abs.min():.4g}] N per rotor (actuators:)"
+            )
         return nom
 
     def _cached(self, key: tuple) -> tuple[Design, bool]:
@@ -487,15 +513,16 @@ class AdaptiveCircleMPC:
                     hit = hit and h
                 return out, hit
         if self.design_grid in ("exact", "interpolate"):  # interpolate: where a node around (R, Omega) has
-            hit = self._exact_point == (R, Om)             # no admissible circle, the exact design there
+            hit = self._exact_point == (R, Om)  # no admissible circle, the exact design there
             if not hit:
                 old = self.cache.pop(("exact",), None)
                 if old is not None:
                     self._bounds_about.pop(id(old.qp), None)
                 nom, A, B = nominal_and_linearization(self.params, R, Om, 0.0, self.max_angle)
                 self._check_band(nom, R, Om)
-                self.cache[("exact",)] = (self.reference_design(R, Om) if self.design_path == "reference"
-                                          else self._fast_design(nom, A, B))
+                self.cache[("exact",)] = (
+                    self.reference_design(R, Om) if self.design_path == "reference" else self._fast_design(nom, A, B)
+                )
                 self._exact_point = (R, Om)
             return [(self.cache[("exact",)], 1.0)], hit
         d, hit = self.design(R, Om)
@@ -542,8 +569,12 @@ class AdaptiveCircleMPC:
         """The weighted nominal of the designs in use: state, thrusts and (R, Omega)."""
         n0 = designs[0][0].nom
         return dataclasses.replace(
-            n0, R=sum(w * d.nom.R for d, w in designs), Omega=sum(w * d.nom.Omega for d, w in designs),
-            x=sum(w * d.nom.x for d, w in designs), thrust_N=sum(w * d.nom.thrust_N for d, w in designs))
+            n0,
+            R=sum(w * d.nom.R for d, w in designs),
+            Omega=sum(w * d.nom.Omega for d, w in designs),
+            x=sum(w * d.nom.x for d, w in designs),
+            thrust_N=sum(w * d.nom.thrust_N for d, w in designs),
+        )
 
     def _use_bounds(self, d: Design, nom: Nominal) -> None:
         """Set design ``d``'s QP bounds to the band about ``nom``'s thrusts (its own, unless it is
@@ -586,7 +617,7 @@ class AdaptiveCircleMPC:
             designs = [(d0, 1.0)]
         relin = 0.0 if hit else time.perf_counter() - t0
         Om_model = Om if self.adaptive else self.initial[1]
-        f = self.pipeline.augment(np.zeros(STATES.size))[STATES.size:]  # modelled motor thrusts now (hover deviations)
+        f = self.pipeline.augment(np.zeros(STATES.size))[STATES.size :]  # modelled motor thrusts now (hover deviations)
         xc = world_to_C_point(x, th, Om)
         nonlinear = self.predictor == "nonlinear" and self.pipeline.L
         if nonlinear:  # the state when the new command lands, the same for every design
@@ -624,13 +655,24 @@ class AdaptiveCircleMPC:
             failed, interior = failed or not sol.ok, interior and sol.interior
         u = np.clip(u, self.u_lower, self.u_upper)  # the QP's bounds are the band; clip its round-off
         self.pipeline.push(u)
-        return Command(u, x_hat=x, info={
-            "euler_C": np.array([xc[_I["alpha"]], xc[_I["beta"]], xc[_I["gamma"]]]),
-            "p_nominal_m": p_nom, "p_actual_m": xc[_I["r"]], "radial_error_m": xc[_I["x"]] - R,
-            "altitude_error_m": xc[_I["z"]] - z_ref, "relin_ms": relin * 1e3, "solve_ms": solve_s * 1e3,
-            "cache_hit": float(hit), "qp_failed": float(failed), "qp_interior": float(interior),
-            "omega_model_radps": Om_model, "n_designs": float(len(designs)),
-        })
+        return Command(
+            u,
+            x_hat=x,
+            info={
+                "euler_C": np.array([xc[_I["alpha"]], xc[_I["beta"]], xc[_I["gamma"]]]),
+                "p_nominal_m": p_nom,
+                "p_actual_m": xc[_I["r"]],
+                "radial_error_m": xc[_I["x"]] - R,
+                "altitude_error_m": xc[_I["z"]] - z_ref,
+                "relin_ms": relin * 1e3,
+                "solve_ms": solve_s * 1e3,
+                "cache_hit": float(hit),
+                "qp_failed": float(failed),
+                "qp_interior": float(interior),
+                "omega_model_radps": Om_model,
+                "n_designs": float(len(designs)),
+            },
+        )
 
 
 class AdaptiveMPCConfig(PredictiveDesign):
@@ -640,35 +682,53 @@ class AdaptiveMPCConfig(PredictiveDesign):
     type: Literal["adaptive_mpc"] = "adaptive_mpc"
     Q: StateWeight = 15.0
     R: InputWeight = 0.8
-    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(
-        "dare", description="'dare': per (R, Omega) design the DARE of its (A, B, Q, R), the LQR cost-to-go, so "
-                            "N = 20 steps suffice at 10-100 Hz; p: P = p I (the paper: 20 I, which needs a horizon "
-                            "of ~2 s: it falls at 50 Hz with N = 20)")
+    terminal_cost: Literal["dare"] | PositiveFloat = Field(
+        "dare",
+        description="'dare': per (R, Omega) design the DARE of its (A, B, Q, R), the LQR cost-to-go, so "
+        "N = 20 steps suffice at 10-100 Hz; p: P = p I (the paper: 20 I, which needs a horizon "
+        "of ~2 s: it falls at 50 Hz with N = 20)",
+    )
     adaptive: bool = Field(True, description="false: keep the model of the initial (R, Omega)")
     design_grid: Literal["interpolate", "nearest", "exact"] = Field(
-        "interpolate", description="'interpolate': designs at the nodes of the grid grid_R_m x grid_omega_radps, "
-                                   "built when first needed, and the command interpolated (bilinear) between the "
-                                   "nodes' commands; 'nearest': the design at the nearest point of the quantum grid "
-                                   "(a new design every 0.005 rad/s); 'exact': a design at exactly (R, Omega) "
-                                   "whenever it changes (the reference the interpolation error is measured against)")
-    grid_R_m: PositiveFloat = Field(GRID_R_M, le=MAX_GRID, description="node spacing in R of design_grid: "
-                                    "interpolate, m (at most 0.5: the error grows with its square)")
+        "interpolate",
+        description="'interpolate': designs at the nodes of the grid grid_R_m x grid_omega_radps, "
+        "built when first needed, and the command interpolated (bilinear) between the "
+        "nodes' commands; 'nearest': the design at the nearest point of the quantum grid "
+        "(a new design every 0.005 rad/s); 'exact': a design at exactly (R, Omega) "
+        "whenever it changes (the reference the interpolation error is measured against)",
+    )
+    grid_R_m: PositiveFloat = Field(
+        GRID_R_M,
+        le=MAX_GRID,
+        description="node spacing in R of design_grid: interpolate, m (at most 0.5: the error grows with its square)",
+    )
     grid_omega_radps: PositiveFloat = Field(
-        GRID_OMEGA_RADPS, le=MAX_GRID, description="node spacing in Omega of design_grid: interpolate, rad/s, at "
-                                                   "most 0.5 (measured command error against exact designs: see "
-                                                   "benchmarks/bench_adaptive.py)")
-    quantum_R_m: PositiveFloat = Field(0.01, description="grid of design_grid: nearest (and of the non-adaptive "
-                                                         "design, and where a node of the interpolation grid has no "
-                                                         "admissible circle), m")
+        GRID_OMEGA_RADPS,
+        le=MAX_GRID,
+        description="node spacing in Omega of design_grid: interpolate, rad/s, at "
+        "most 0.5 (measured command error against exact designs: see "
+        "benchmarks/bench_adaptive.py)",
+    )
+    quantum_R_m: PositiveFloat = Field(
+        0.01,
+        description="grid of design_grid: nearest (and of the non-adaptive "
+        "design, and where a node of the interpolation grid has no "
+        "admissible circle), m",
+    )
     quantum_omega_radps: PositiveFloat = Field(0.005, description="the same in Omega, rad/s")
-    precompute: bool = Field(False, description="build every (R, Omega) design the schedule visits at start-up, "
-                                                "so no control step pays for a re-linearisation (~1-2 ms each)")
+    precompute: bool = Field(
+        False,
+        description="build every (R, Omega) design the schedule visits at start-up, "
+        "so no control step pays for a re-linearisation (~1-2 ms each)",
+    )
     latency_predictor: Literal["nonlinear", "linear"] = Field(
-        "nonlinear", description="advance the state through the commands in flight with the nonlinear model (RK4), "
-                                 "or with the current design's linear model (at 10 Hz with one period of latency "
-                                 "and a 15 ms motor lag the linear one falls from Omega = 2.3-3.6 rad/s, by radius; "
-                                 "the nonlinear one holds up to 4.0 rad/s; median step 0.66 ms instead of 0.13 ms "
-                                 "at 10 Hz)")
+        "nonlinear",
+        description="advance the state through the commands in flight with the nonlinear model (RK4), "
+        "or with the current design's linear model (at 10 Hz with one period of latency "
+        "and a 15 ms motor lag the linear one falls from Omega = 2.3-3.6 rad/s, by radius; "
+        "the nonlinear one holds up to 4.0 rad/s; median step 0.66 ms instead of 0.13 ms "
+        "at 10 Hz)",
+    )
 
 
 def _schedule_times(c, duration_s: float) -> np.ndarray:
@@ -679,7 +739,7 @@ def _schedule_times(c, duration_s: float) -> np.ndarray:
             t.append([sch.ramp.t0_s, sch.ramp.t1_s])
         elif hasattr(sch, "steps"):
             t.append([ts for ts, _ in sch.steps])
-    return np.clip(np.unique(np.concatenate(t + [[c.start_s]])), 0.0, duration_s)
+    return np.clip(np.unique(np.concatenate([*t, [c.start_s]])), 0.0, duration_s)
 
 
 @register("adaptive_mpc", config=AdaptiveMPCConfig)
@@ -688,14 +748,33 @@ def build_adaptive_mpc(cfg: AdaptiveMPCConfig, ctx: DesignContext) -> AdaptiveCi
         raise ValueError("adaptive_mpc needs a circle reference (references.circle)")
     c = ctx.circle
     t0 = max(0.0, c.start_s)
-    initial = (float(schedule.evaluate(c.radius_m, 0.0)), float(schedule.evaluate(c.omega_radps, t0)) if c.start_s <= 0 else 0.0)
+    initial = (
+        float(schedule.evaluate(c.radius_m, 0.0)),
+        float(schedule.evaluate(c.omega_radps, t0)) if c.start_s <= 0 else 0.0,
+    )
     Qm, Rm = weight_matrix(cfg.Q, STATES), weight_matrix(cfg.R, INPUTS)
-    ctrl = AdaptiveCircleMPC(ctx.params, ctx.ctrl_dt_s, Qm, Rm, cfg.terminal_cost, horizon_steps(cfg, ctx.ctrl_dt_s),
-                             PassThroughEstimator(ctx.channels), cfg.adaptive,
-                             (cfg.quantum_R_m, cfg.quantum_omega_radps), initial, ctx.max_pendulum_angle_deg, cfg.solver,
-                             ctx.u_lower_N, ctx.u_upper_N, ctx.motor_lag(cfg.model_motor_lag),
-                             ctx.latency_steps if cfg.compensate_latency else 0, cfg.latency_predictor,
-                             ctx.u_initial_N, cfg.design_grid, (cfg.grid_R_m, cfg.grid_omega_radps))
+    ctrl = AdaptiveCircleMPC(
+        ctx.params,
+        ctx.ctrl_dt_s,
+        Qm,
+        Rm,
+        cfg.terminal_cost,
+        horizon_steps(cfg, ctx.ctrl_dt_s),
+        PassThroughEstimator(ctx.channels),
+        cfg.adaptive,
+        (cfg.quantum_R_m, cfg.quantum_omega_radps),
+        initial,
+        ctx.max_pendulum_angle_deg,
+        cfg.solver,
+        ctx.u_lower_N,
+        ctx.u_upper_N,
+        ctx.motor_lag(cfg.model_motor_lag),
+        ctx.latency_steps if cfg.compensate_latency else 0,
+        cfg.latency_predictor,
+        ctx.u_initial_N,
+        cfg.design_grid,
+        (cfg.grid_R_m, cfg.grid_omega_radps),
+    )
     # build the first model(s) now: errors surface at build time
     ctrl.designs(*initial) if cfg.adaptive else ctrl.design(*initial)
     if cfg.adaptive:  # every circle of the schedule must have a nominal inside the band (sampled + breakpoints)

@@ -7,17 +7,26 @@ names it, never a silently unused attribute.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Optional, Union
+from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, StrictBool, field_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    StrictBool,
+    field_validator,
+)
 
 from quadpend.core.layout import INPUTS, STATES, Layout
 
 #: A diagonal weight: a scalar (times identity), or {name: value} with an optional ``scale`` entry
 #: for the unnamed diagonal (see :func:`quadpend.controllers.design.context.weight_matrix`).
-Weight = Union[float, dict[str, float]]
+Weight = float | dict[str, float]
 #: The 16 states and the two wind-force disturbance states of the output MPC's Kalman filter.
-AUGMENTED = Layout(STATES.names + ("d_x", "d_y"), "state or disturbance")
+AUGMENTED = Layout((*STATES.names, "d_x", "d_y"), "state or disturbance")
 
 
 def check_weight(w: Weight, layout: Layout) -> Weight:
@@ -52,16 +61,22 @@ class HoverDesign(ControllerConfig):
     Q: StateWeight = 10.0
     R: InputWeight = 0.1
     model_coupling: bool = Field(True, description="design on the hover model with pendulum-mass coupling")
-    model_motor_lag: Optional[StrictBool] = Field(
-        None, description="design on the model with the motor lag (4 rotor-thrust states, open-loop "
-                          "tracked from the commands); default: on when the plant has motor_tau_s > 0")
+    model_motor_lag: StrictBool | None = Field(
+        None,
+        description="design on the model with the motor lag (4 rotor-thrust states, open-loop "
+        "tracked from the commands); default: on when the plant has motor_tau_s > 0",
+    )
     compensate_latency: StrictBool = Field(
-        True, description="predict the state through the commands in flight (timing.latency_steps) and "
-                          "feed the estimator the applied inputs; false: a design blind to the delay")
+        True,
+        description="predict the state through the commands in flight (timing.latency_steps) and "
+        "feed the estimator the applied inputs; false: a design blind to the delay",
+    )
     max_yaw_error_rad: PositiveFloat = Field(
-        0.5, description="the yaw error the design acts on is limited to +-this (rad), so a large turn runs at a "
-                         "bounded yaw rate: the hover model assumes a slow heading change (turns of 2-3 rad while "
-                         "translating made aggressive tunings fall)")
+        0.5,
+        description="the yaw error the design acts on is limited to +-this (rad), so a large turn runs at a "
+        "bounded yaw rate: the hover model assumes a slow heading change (turns of 2-3 rad while "
+        "translating made aggressive tunings fall)",
+    )
 
 
 #: The longest prediction horizon, in control steps (the condensed QP has 4 N variables and N^2 blocks).
@@ -71,21 +86,29 @@ MAX_HORIZON_STEPS = 500
 class PredictiveDesign(HoverDesign):
     """The fields every shipped MPC shares: horizon, terminal weight, QP backend."""
 
-    horizon: PositiveInt = Field(20, le=MAX_HORIZON_STEPS, description="prediction horizon in control steps (see horizon_s)")
-    horizon_s: Optional[PositiveFloat] = Field(
-        None, description="prediction horizon in seconds; overrides horizon: N = ceil(horizon_s / ctrl_dt_s)")
-    terminal_cost: Union[Literal["dare"], PositiveFloat] = Field(
-        "dare", description="'dare' (the LQR cost-to-go) or p for P = p I")
+    horizon: PositiveInt = Field(
+        20, le=MAX_HORIZON_STEPS, description="prediction horizon in control steps (see horizon_s)"
+    )
+    horizon_s: PositiveFloat | None = Field(
+        None, description="prediction horizon in seconds; overrides horizon: N = ceil(horizon_s / ctrl_dt_s)"
+    )
+    terminal_cost: Literal["dare"] | PositiveFloat = Field(
+        "dare", description="'dare' (the LQR cost-to-go) or p for P = p I"
+    )
     terminal_scale: PositiveFloat = Field(1.0, description="beta: the terminal weight is beta * P (paper §III)")
-    solver: str = Field("daqp", description="QP backend: daqp (DAQP's own workspace, set up once, warm-started; "
-                                             "the default), osqp (sparse form, set up once), piqp_native, "
-                                             "proxqp_native, tinympc, qpsolvers:NAME or any qpsolvers name "
-                                             "(quadprog, piqp, proxqp, ...: through qpsolvers)")
+    solver: str = Field(
+        "daqp",
+        description="QP backend: daqp (DAQP's own workspace, set up once, warm-started; "
+        "the default), osqp (sparse form, set up once), piqp_native, "
+        "proxqp_native, tinympc, qpsolvers:NAME or any qpsolvers name "
+        "(quadprog, piqp, proxqp, ...: through qpsolvers)",
+    )
 
     @field_validator("solver")
     @classmethod
     def _solver(cls, v):
         from quadpend.controllers.qp.backends import check_solver
+
         try:
             return check_solver(v)
         except ImportError as e:  # a known backend whose package is missing: the message names the extra

@@ -13,23 +13,23 @@ from __future__ import annotations
 import numpy as np
 
 from quadpend.controllers.models.actuation import CommandPipeline
-from quadpend.core.interface import Measurement, PassThroughEstimator, ReferenceSample
 from quadpend.controllers.models.frames import yaw_error
+from quadpend.core.interface import Measurement, PassThroughEstimator, ReferenceSample
 
 
 class HoverFeedback:
-    def __init__(self, estimator: PassThroughEstimator, pipeline: CommandPipeline,
-                 max_yaw_error_rad: float = np.inf):
+    def __init__(self, estimator: PassThroughEstimator, pipeline: CommandPipeline, max_yaw_error_rad: float = np.inf):
         self.estimator = estimator
         self.pipeline = pipeline
         self.max_yaw_error_rad = max_yaw_error_rad
 
     @classmethod
-    def for_design(cls, cfg, ctx, model) -> "HoverFeedback":
+    def for_design(cls, cfg, ctx, model) -> HoverFeedback:
         """The front of a :class:`~quadpend.controllers.config.HoverDesign` config on ``model`` (its
         discrete design model) in the :class:`~quadpend.controllers.design.context.DesignContext` ``ctx``."""
-        return cls(PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency),
-                   cfg.max_yaw_error_rad)
+        return cls(
+            PassThroughEstimator(ctx.channels), ctx.pipeline(model, cfg.compensate_latency), cfg.max_yaw_error_rad
+        )
 
     def reset(self) -> None:
         self.estimator.reset()

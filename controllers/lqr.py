@@ -27,8 +27,13 @@ class LQRController:
     """State feedback ``u = -K e`` on the error ``e`` of :class:`~quadpend.controllers.feedback.HoverFeedback`
     (yaw frame, motor thrusts when modelled, predicted through the latency), optionally saturated."""
 
-    def __init__(self, gain: LQRGain, front: HoverFeedback,
-                 band_N: tuple[np.ndarray, np.ndarray] | None = None, saturation: str = "clip"):
+    def __init__(
+        self,
+        gain: LQRGain,
+        front: HoverFeedback,
+        band_N: tuple[np.ndarray, np.ndarray] | None = None,
+        saturation: str = "clip",
+    ):
         self.gain = gain
         self.front = front
         self.band_N = band_N

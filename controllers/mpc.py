@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, PositiveFloat, ValidationInfo, field_validator
@@ -10,8 +10,8 @@ from pydantic import Field, PositiveFloat, ValidationInfo, field_validator
 from quadpend.controllers.config import PredictiveDesign
 from quadpend.controllers.design.context import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import HoverFeedback
-from quadpend.controllers.qp.condensed import SPARSE_SOLVERS, PredictionQP
 from quadpend.controllers.qp.backends import CONDENSED_BACKENDS, qpsolvers_name
+from quadpend.controllers.qp.condensed import SPARSE_SOLVERS, PredictionQP
 from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.controllers.registry import register
 from quadpend.core.interface import Command, Diagnostic, Measurement, ReferenceSample
@@ -31,7 +31,7 @@ class RegulationMPC:
     sparse backend, e.g. OSQP, failed and the condensed DAQP problem answered).
     """
 
-    diagnostics = {
+    diagnostics: ClassVar[dict[str, Diagnostic]] = {
         "solve_ms": Diagnostic("ms", description="QP solve time (both problems when the fallback ran)"),
         "slack_max": Diagnostic("state units", description="largest state-constraint slack"),
         "slack_active": Diagnostic(description="1: the state constraints were softened at this step"),
@@ -40,8 +40,13 @@ class RegulationMPC:
         "qp_fallback": Diagnostic(description="1: the sparse backend failed and the condensed DAQP problem answered"),
     }
 
-    def __init__(self, qp: PredictionQP | SparseQP, front: HoverFeedback,
-                 fallback: PredictionQP | SparseQP | None = None, terminal_set=None):
+    def __init__(
+        self,
+        qp: PredictionQP | SparseQP,
+        front: HoverFeedback,
+        fallback: PredictionQP | SparseQP | None = None,
+        terminal_set=None,
+    ):
         """``qp`` is solved every step; ``fallback`` (the softened problem) only when ``qp`` fails,
         e.g. a hard-constrained ``qp`` that is infeasible ("hard first" softening); ``terminal_set``:
         X_f when the terminal constraint is on (for the ``x0_in_xf`` metric)."""
@@ -64,14 +69,18 @@ class RegulationMPC:
             solve_s += sol.solve_s
         slack = float(np.max(sol.slack)) if sol.slack.size and sol.ok else 0.0
         self.front.commit(sol.u0)
-        return Command(sol.u0, {
-            "solve_ms": solve_s * 1e3,
-            "slack_max": slack,
-            "slack_active": float(slack > SLACK_ACTIVE or hard_infeasible > 0),
-            "qp_failed": float(not sol.ok),
-            "qp_interior": float(sol.interior),
-            "qp_fallback": float(sol.ok and sol.fell_back),  # the sparse backend failed; DAQP answered
-        }, x_hat=x_hat)
+        return Command(
+            sol.u0,
+            {
+                "solve_ms": solve_s * 1e3,
+                "slack_max": slack,
+                "slack_active": float(slack > SLACK_ACTIVE or hard_infeasible > 0),
+                "qp_failed": float(not sol.ok),
+                "qp_interior": float(sol.interior),
+                "qp_fallback": float(sol.ok and sol.fell_back),  # the sparse backend failed; DAQP answered
+            },
+            x_hat=x_hat,
+        )
 
 
 class MPCConfig(PredictiveDesign):
@@ -79,16 +88,22 @@ class MPCConfig(PredictiveDesign):
     within the thrust band, the scenario's ``constraints:`` on states (softened, exact penalty)."""
 
     type: Literal["mpc"] = "mpc"
-    formulation: Optional[Literal["condensed", "sparse"]] = Field(
-        None, description="default: sparse for osqp/clarabel/piqp/highs/proxqp (qpsolvers), condensed otherwise")
-    softening: Optional[Literal["slack", "hard_first"]] = Field(
-        None, description="slack: exact-penalty slacks in every QP; hard_first: hard QP, the slack QP only "
-                          "when it is infeasible (default for sparse: ADMM converges slowly on large penalties)")
+    formulation: Literal["condensed", "sparse"] | None = Field(
+        None, description="default: sparse for osqp/clarabel/piqp/highs/proxqp (qpsolvers), condensed otherwise"
+    )
+    softening: Literal["slack", "hard_first"] | None = Field(
+        None,
+        description="slack: exact-penalty slacks in every QP; hard_first: hard QP, the slack QP only "
+        "when it is infeasible (default for sparse: ADMM converges slowly on large penalties)",
+    )
     soft_weight: PositiveFloat = Field(1e6, description="exact-penalty weight per unit of state-constraint slack")
-    interior_shortcut: bool = Field(True, description="skip the solver when the unconstrained optimum is feasible "
-                                                       "(exact: it is then the QP's solution)")
+    interior_shortcut: bool = Field(
+        True,
+        description="skip the solver when the unconstrained optimum is feasible (exact: it is then the QP's solution)",
+    )
     terminal_constraint: Literal["none", "xf"] = Field(
-        "none", description="xf: x_N in X_f (Algorithm 1, cached), softened like the state constraints")
+        "none", description="xf: x_N in X_f (Algorithm 1, cached), softened like the state constraints"
+    )
 
     @field_validator("formulation")
     @classmethod
@@ -98,9 +113,11 @@ class MPCConfig(PredictiveDesign):
         except (ValueError, ImportError):
             return v  # an unknown solver is reported by the solver check
         if v == "condensed" and name == "osqp":
-            raise ValueError("formulation: condensed with solver osqp: OSQP's ADMM on the condensed problem (dense "
-                             "rows) does not reach the accuracy the MPC needs (measured: failed solves, first "
-                             "inputs off by up to 0.15 N); use formulation: sparse, or a condensed backend (daqp)")
+            raise ValueError(
+                "formulation: condensed with solver osqp: OSQP's ADMM on the condensed problem (dense "
+                "rows) does not reach the accuracy the MPC needs (measured: failed solves, first "
+                "inputs off by up to 0.15 N); use formulation: sparse, or a condensed backend (daqp)"
+            )
         return v
 
 
@@ -112,28 +129,51 @@ def build_mpc(cfg: MPCConfig, ctx: DesignContext) -> RegulationMPC:
     terminal = xf = None
     if cfg.terminal_constraint == "xf":
         from quadpend.controllers.sets.admissible import terminal_set_for
+
         if model.n != STATES.size:
-            raise ValueError("terminal_constraint: xf is computed on the 16-state model; "
-                             "set model_motor_lag: false to use it on a plant with motor lag")
+            raise ValueError(
+                "terminal_constraint: xf is computed on the 16-state model; "
+                "set model_motor_lag: false to use it on a plant with motor lag"
+            )
         if not np.allclose(ctx.u_lower_N, -ctx.u_upper_N):
             raise ValueError("terminal_constraint: xf needs a symmetric thrust band")
         if not names:
             raise ValueError("terminal_constraint: xf needs state constraints (the scenario's constraints:)")
-        xf = terminal_set_for(model.A - model.B @ gain.K, gain.K, ctx.u_upper_N, STATES.indices(names), bounds,
-                              list(STATES.names))
+        xf = terminal_set_for(
+            model.A - model.B @ gain.K, gain.K, ctx.u_upper_N, STATES.indices(names), bounds, list(STATES.names)
+        )
         terminal = (xf.H, xf.h)
-    formulation = cfg.formulation or ("sparse" if qpsolvers_name(cfg.solver) in SPARSE_SOLVERS
-                                      and cfg.solver not in CONDENSED_BACKENDS else "condensed")
+    formulation = cfg.formulation or (
+        "sparse"
+        if qpsolvers_name(cfg.solver) in SPARSE_SOLVERS and cfg.solver not in CONDENSED_BACKENDS
+        else "condensed"
+    )
     softening = cfg.softening or ("hard_first" if formulation == "sparse" else "slack")
     cls = SparseQP if formulation == "sparse" else PredictionQP
     if cfg.solver == "tinympc":  # its own MPC-structured problem (hard state bounds)
         from quadpend.controllers.qp.tinympc import TinyMPCQP
+
         cls, softening = TinyMPCQP, "slack"
 
     def make(soft: bool):
-        return cls(model.A, model.B, Qm, Rm, P, horizon_steps(cfg, ctx.ctrl_dt_s), gain.K, ctx.u_lower_N,
-                   ctx.u_upper_N, STATES.indices(names), -bounds, bounds, terminal=terminal,
-                   soft_weight=cfg.soft_weight, solver=cfg.solver, soft=soft)
+        return cls(
+            model.A,
+            model.B,
+            Qm,
+            Rm,
+            P,
+            horizon_steps(cfg, ctx.ctrl_dt_s),
+            gain.K,
+            ctx.u_lower_N,
+            ctx.u_upper_N,
+            STATES.indices(names),
+            -bounds,
+            bounds,
+            terminal=terminal,
+            soft_weight=cfg.soft_weight,
+            solver=cfg.solver,
+            soft=soft,
+        )
 
     if softening == "slack" or not names:
         qp, fallback = make(True), None

@@ -33,16 +33,21 @@ import importlib.util
 import os
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any, Callable
+from typing import Any
 
 from quadpend.controllers.config import ControllerConfig
 
 ENTRY_POINT_GROUP = "quadpend.controllers"
 #: the modules of the shipped controllers, imported on the first lookup (they register themselves)
-BUILTIN_MODULES = ("quadpend.controllers.lqr", "quadpend.controllers.mpc", "quadpend.controllers.output_mpc",
-                   "quadpend.controllers.adaptive_mpc")
+BUILTIN_MODULES = (
+    "quadpend.controllers.lqr",
+    "quadpend.controllers.mpc",
+    "quadpend.controllers.output_mpc",
+    "quadpend.controllers.adaptive_mpc",
+)
 _DOTTED = re.compile(r"^[A-Za-z]\w*(\.[A-Za-z]\w*)*$")  # no part may start with "_"
 _NAME = re.compile(r"^[A-Za-z][\w.\-]*$")
 MAX_TYPE_LENGTH = 200
@@ -75,8 +80,10 @@ def register(name: str | None = None, *, config: type[ControllerConfig]):
     if not (isinstance(config, type) and issubclass(config, ControllerConfig)):
         raise TypeError(f"config must be a quadpend ControllerConfig subclass, got {config!r}")
     if name is not None and not (isinstance(name, str) and len(name) <= 100 and _NAME.fullmatch(name)):
-        raise ValueError(f"controller name {name!r}: letters, digits, '_', '.', '-', starting with a letter "
-                         "(':' is for package.module:Class references)")
+        raise ValueError(
+            f"controller name {name!r}: letters, digits, '_', '.', '-', starting with a letter "
+            "(':' is for package.module:Class references)"
+        )
     _load_builtins()  # a shipped name is taken whatever the import order
 
     def decorate(obj):
@@ -127,7 +134,7 @@ def _site_folders() -> tuple[str, ...]:
     paths = sysconfig.get_paths()
     found = [paths.get(k) for k in ("purelib", "platlib")]
     try:
-        found += site.getsitepackages() + [site.getusersitepackages()]
+        found += [*site.getsitepackages(), site.getusersitepackages()]
     except AttributeError:  # (an embedded interpreter without site's helpers)
         pass
     return tuple(os.path.realpath(p) for p in found if p)
@@ -195,30 +202,38 @@ def _import_ref(ref: str) -> Entry:
         raise UnknownControllerError(f"controller {ref!r}: standard-library modules are not controllers")
     if mod_name not in sys.modules:
         if os.environ.get("QUADPEND_IMPORT_CONTROLLERS", "1") == "0":
-            raise UnknownControllerError(f"controller {ref!r}: importing controller modules is off "
-                                         "(QUADPEND_IMPORT_CONTROLLERS=0); use a registered or entry-point name")
+            raise UnknownControllerError(
+                f"controller {ref!r}: importing controller modules is off "
+                "(QUADPEND_IMPORT_CONTROLLERS=0); use a registered or entry-point name"
+            )
         try:
             local = _in_current_folder_only(top)
         except Exception:  # noqa: BLE001 - a broken package surfaces on import below
             local = False
         if local:
-            raise UnknownControllerError(f"controller {ref!r}: {top!r} would be imported from the current folder; "
-                                         "put its folder on PYTHONPATH or install it")
+            raise UnknownControllerError(
+                f"controller {ref!r}: {top!r} would be imported from the current folder; "
+                "put its folder on PYTHONPATH or install it"
+            )
     try:
         module = importlib.import_module(mod_name)
     except ImportError as e:
-        raise UnknownControllerError(f"controller {ref!r}: cannot import {mod_name!r} ({e}); is it installed "
-                                     "or on PYTHONPATH?") from None
+        raise UnknownControllerError(
+            f"controller {ref!r}: cannot import {mod_name!r} ({e}); is it installed or on PYTHONPATH?"
+        ) from None
     except Exception as e:  # noqa: BLE001 - a module that fails on import (SyntaxError, its own errors)
-        raise UnknownControllerError(f"controller {ref!r}: importing {mod_name!r} failed: "
-                                     f"{type(e).__name__}: {e}") from None
+        raise UnknownControllerError(
+            f"controller {ref!r}: importing {mod_name!r} failed: {type(e).__name__}: {e}"
+        ) from None
     obj: Any = module
     for part in attr.split("."):
         obj = getattr(obj, part, None)
     entry = REGISTRY.get(ref) or (entry_of(obj) if obj is not None else None)
     if entry is None:
-        raise UnknownControllerError(f"controller {ref!r}: {'no such name' if obj is None else 'not registered'} "
-                                     f"in {mod_name} (decorate it with @quadpend.register(config=...))")
+        raise UnknownControllerError(
+            f"controller {ref!r}: {'no such name' if obj is None else 'not registered'} "
+            f"in {mod_name} (decorate it with @quadpend.register(config=...))"
+        )
     return entry
 
 
@@ -256,8 +271,10 @@ def get(name: str) -> Entry:
         return REGISTRY[name]
     if name in _entry_point_errors:
         raise UnknownControllerError(f"controller {name!r}: {_entry_point_errors[name]}")
-    raise UnknownControllerError(f"unknown controller {name!r}; available: {', '.join(available())} "
-                                 "(or package.module:Class of a registered controller)")
+    raise UnknownControllerError(
+        f"unknown controller {name!r}; available: {', '.join(available())} "
+        "(or package.module:Class of a registered controller)"
+    )
 
 
 def available() -> list[str]:
@@ -274,8 +291,10 @@ def entry_for_config(cfg: ControllerConfig) -> Entry:
     _load_builtins()
     matches = [e for e in REGISTRY.values() if e.config is type(cfg)]
     if len(matches) != 1:
-        raise UnknownControllerError(f"{type(cfg).__name__} has no type and is registered "
-                                     f"{'by ' + ', '.join(e.name for e in matches) if matches else 'nowhere'}")
+        raise UnknownControllerError(
+            f"{type(cfg).__name__} has no type and is registered "
+            f"{'by ' + ', '.join(e.name for e in matches) if matches else 'nowhere'}"
+        )
     return matches[0]
 
 
@@ -302,5 +321,15 @@ def build(cfg: ControllerConfig, ctx) -> Any:
     return entry_for_config(cfg).factory(cfg, ctx)
 
 
-__all__ = ["REGISTRY", "Entry", "register", "get", "available", "validate", "build", "ControllerConfig",
-           "UnknownControllerError", "ENTRY_POINT_GROUP"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "REGISTRY",
+    "ControllerConfig",
+    "Entry",
+    "UnknownControllerError",
+    "available",
+    "build",
+    "get",
+    "register",
+    "validate",
+]

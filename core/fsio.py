@@ -23,8 +23,8 @@ import errno
 import os
 import stat
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 #: the lock file each written folder holds (empty; an advisory lock is taken on it)
 LOCK_NAME = ".quadpend.lock"
@@ -58,8 +58,10 @@ def check_path_text(path: str | os.PathLike, what: str = "--out") -> Path:
         raise OutputError(f"{what}: a path of {len(raw)} bytes; at most {MAX_PATH_BYTES}")
     for part in Path(text).parts:
         if len(part.encode("utf-8")) > MAX_NAME_BYTES:
-            raise OutputError(f"{what}: the name {part[:40]!r}... is {len(part.encode())} bytes long; "
-                              f"at most {MAX_NAME_BYTES} per folder or file name")
+            raise OutputError(
+                f"{what}: the name {part[:40]!r}... is {len(part.encode())} bytes long; "
+                f"at most {MAX_NAME_BYTES} per folder or file name"
+            )
     return Path(text)
 
 
@@ -81,8 +83,9 @@ def _refuse_link(p: Path, what: str) -> None:
             target = os.readlink(p)
         except OSError:
             target = "?"
-        raise OutputError(f"{what} {p}: is a symbolic link (to {target}); quadpend does not write through links: "
-                          "name the real folder")
+        raise OutputError(
+            f"{what} {p}: is a symbolic link (to {target}); quadpend does not write through links: name the real folder"
+        )
 
 
 def out_folder(root: str | os.PathLike, *parts: str, what: str = "--out") -> Path:
@@ -159,11 +162,10 @@ def replacing(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (a temporary file in its folder, then ``os.replace``)."""
     path = Path(path)
-    with replacing(path) as tmp:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+    with replacing(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
     return path
 
 

@@ -13,8 +13,9 @@ State-feedback and output-feedback controllers share this shape: full-state feed
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal, Mapping, Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -194,7 +195,8 @@ class PassThroughEstimator:
         if missing:
             raise ValueError(
                 "a state-feedback controller needs every state measured; the sensors lack "
-                + ", ".join(missing) + " (use sensors.channels: full_state, or an output-feedback controller)"
+                + ", ".join(missing)
+                + " (use sensors.channels: full_state, or an output-feedback controller)"
             )
         self._idx = np.array([channel_names.index(n) for n in STATES.names])
 

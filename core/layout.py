@@ -21,22 +21,48 @@ Every array indexed by state or input goes through these names; never write ``x[
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Iterable, Mapping
 
 import numpy as np
 
 STATE_NAMES: tuple[str, ...] = (
-    "r", "rdot", "x", "xdot", "beta", "betadot",
-    "s", "sdot", "y", "ydot", "gamma", "gammadot",
-    "z", "zdot", "alpha", "alphadot",
+    "r",
+    "rdot",
+    "x",
+    "xdot",
+    "beta",
+    "betadot",
+    "s",
+    "sdot",
+    "y",
+    "ydot",
+    "gamma",
+    "gammadot",
+    "z",
+    "zdot",
+    "alpha",
+    "alphadot",
 )
 INPUT_NAMES: tuple[str, ...] = ("u1", "u2", "u3", "u4")
 
 STATE_UNITS: dict[str, str] = {
-    "r": "m", "rdot": "m/s", "x": "m", "xdot": "m/s", "beta": "rad", "betadot": "rad/s",
-    "s": "m", "sdot": "m/s", "y": "m", "ydot": "m/s", "gamma": "rad", "gammadot": "rad/s",
-    "z": "m", "zdot": "m/s", "alpha": "rad", "alphadot": "rad/s",
+    "r": "m",
+    "rdot": "m/s",
+    "x": "m",
+    "xdot": "m/s",
+    "beta": "rad",
+    "betadot": "rad/s",
+    "s": "m",
+    "sdot": "m/s",
+    "y": "m",
+    "ydot": "m/s",
+    "gamma": "rad",
+    "gammadot": "rad/s",
+    "z": "m",
+    "zdot": "m/s",
+    "alpha": "rad",
+    "alphadot": "rad/s",
 }
 
 
@@ -72,9 +98,7 @@ class Layout:
         try:
             return self._index[name]  # type: ignore[attr-defined]
         except KeyError:
-            raise UnknownNameError(
-                f"unknown {self.kind} {name!r}; known: {', '.join(self.names)}"
-            ) from None
+            raise UnknownNameError(f"unknown {self.kind} {name!r}; known: {', '.join(self.names)}") from None
 
     def indices(self, names: Iterable[str]) -> list[int]:
         return [self.index(n) for n in names]

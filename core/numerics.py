@@ -7,8 +7,9 @@ from collections.abc import Callable
 import numpy as np
 
 
-def jacobians(f: Callable[[np.ndarray, np.ndarray], np.ndarray], x0: np.ndarray, u0: np.ndarray,
-              eps_x: float, eps_u: float) -> tuple[np.ndarray, np.ndarray]:
+def jacobians(
+    f: Callable[[np.ndarray, np.ndarray], np.ndarray], x0: np.ndarray, u0: np.ndarray, eps_x: float, eps_u: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Central finite-difference Jacobians ``A = df/dx``, ``B = df/du`` of ``f(x, u)`` at ``(x0, u0)``.
 
     Column ``i`` of ``A`` is ``(f(x0 + eps_x e_i, u0) - f(x0 - eps_x e_i, u0)) / (2 eps_x)``, and

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Mapping
+from typing import Any
 
 #: The paper's thrust band about hover, N per rotor (its eq. 12).
 PAPER_THRUST_BAND_N = 0.1
@@ -61,8 +62,15 @@ class QuadParams:
     def __post_init__(self) -> None:
         object.__setattr__(self, "vehicle_inertia_kgm2", tuple(float(v) for v in self.vehicle_inertia_kgm2))
         object.__setattr__(self, "rotor_thrust_gain", tuple(float(v) for v in self.rotor_thrust_gain))
-        positive = ["g_mps2", "vehicle_mass_kg", "arm_length_m", "pendulum_length_m",
-                    "pendulum_mass_kg", "pendulum_gyration_radius_m", "timestep_s"]
+        positive = [
+            "g_mps2",
+            "vehicle_mass_kg",
+            "arm_length_m",
+            "pendulum_length_m",
+            "pendulum_mass_kg",
+            "pendulum_gyration_radius_m",
+            "timestep_s",
+        ]
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -77,11 +85,15 @@ class QuadParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f"{name} must be a non-negative finite number, got {v!r}")
-        if len(self.rotor_thrust_gain) != 4 or not all(math.isfinite(v) and 0 <= v <= 10 for v in self.rotor_thrust_gain):
+        if len(self.rotor_thrust_gain) != 4 or not all(
+            math.isfinite(v) and 0 <= v <= 10 for v in self.rotor_thrust_gain
+        ):
             raise ParameterError(f"rotor_thrust_gain must be four numbers in [0, 10], got {self.rotor_thrust_gain!r}")
         if not (math.isfinite(self.pivot_offset_m) and abs(self.pivot_offset_m) < 0.5 * self.pendulum_length_m):
-            raise ParameterError(f"pivot_offset_m must be finite and below half the pendulum length "
-                                 f"({0.5 * self.pendulum_length_m:g} m), got {self.pivot_offset_m!r}")
+            raise ParameterError(
+                f"pivot_offset_m must be finite and below half the pendulum length "
+                f"({0.5 * self.pendulum_length_m:g} m), got {self.pivot_offset_m!r}"
+            )
         if self.pendulum_gyration_radius_m >= self.pendulum_length_m:
             raise ParameterError("pendulum_gyration_radius_m must be much smaller than pendulum_length_m")
         if not (0 <= self.thrust_min_N < self.thrust_max_N):
@@ -117,7 +129,7 @@ class QuadParams:
         """Highest admissible thrust deviation from hover, N."""
         return self.thrust_max_N - self.hover_thrust_N
 
-    def replace(self, **changes: Any) -> "QuadParams":
+    def replace(self, **changes: Any) -> QuadParams:
         """A copy with fields changed; unknown fields raise :class:`ParameterError`."""
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
@@ -127,7 +139,7 @@ class QuadParams:
 
     # ---- reading the MJCF ---------------------------------------------------------------
     @classmethod
-    def from_mjcf(cls, path: str | None = None) -> "QuadParams":
+    def from_mjcf(cls, path: str | None = None) -> QuadParams:
         """Read the base parameters from the MJCF (default ``assets/quadpend.xml``)."""
         return _from_mjcf(str(path) if path else None)
 

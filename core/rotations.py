@@ -19,7 +19,7 @@ def wrap_angle(a):
         w = math.remainder(float(a), 2.0 * math.pi)
         return math.pi if w == -math.pi else w
     w = np.remainder(np.asarray(a, dtype=float), 2 * np.pi)  # [0, 2 pi]; 2 pi itself by rounding
-    return np.where(w > np.pi, w - 2 * np.pi, w)              # exact (Sterbenz), so never below -pi
+    return np.where(w > np.pi, w - 2 * np.pi, w)  # exact (Sterbenz), so never below -pi
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -42,11 +42,13 @@ def matrix_from_euler(alpha: float, beta: float, gamma: float) -> np.ndarray:
     ca, sa = math.cos(alpha), math.sin(alpha)
     cb, sb = math.cos(beta), math.sin(beta)
     cg, sg = math.cos(gamma), math.sin(gamma)
-    return np.array([
-        [ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg],
-        [sa * cb, sa * sb * sg + ca * cg, sa * sb * cg - ca * sg],
-        [-sb, cb * sg, cb * cg],
-    ])
+    return np.array(
+        [
+            [ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg],
+            [sa * cb, sa * sb * sg + ca * cg, sa * sb * cg - ca * sg],
+            [-sb, cb * sg, cb * cg],
+        ]
+    )
 
 
 def euler_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
@@ -69,11 +71,13 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:

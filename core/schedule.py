@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import bisect
-from typing import Union
+import itertools
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, model_validator
@@ -41,12 +41,12 @@ class StepsSchedule(BaseModel):
         ts = [t for t, _ in self.steps]
         if not ts:
             raise ValueError("steps must not be empty")
-        if any(b <= a for a, b in zip(ts, ts[1:])):
+        if any(b <= a for a, b in itertools.pairwise(ts)):
             raise ValueError("steps times must be strictly increasing")
         return self
 
 
-Schedule = Union[float, RampSchedule, StepsSchedule]
+Schedule = float | RampSchedule | StepsSchedule
 
 
 def evaluate(s: Schedule, t_s: float | np.ndarray) -> float | np.ndarray:

@@ -17,7 +17,6 @@ from typing import Any
 
 import yaml
 
-
 #: the largest scenario, sweep or robustness file read, bytes (the shipped ones are under 4 kB)
 MAX_FILE_BYTES = 1024 * 1024
 #: the deepest nesting of mappings and sequences (a scenario needs 5; a sweep's inline base 7)
@@ -40,17 +39,16 @@ class StrictLoader(yaml.SafeLoader):
     def compose_node(self, parent, index):
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
-            raise yaml.composer.ComposerError(None, None, "aliases (*name) are not allowed here",
-                                              event.start_mark)
+            raise yaml.composer.ComposerError(None, None, "aliases (*name) are not allowed here", event.start_mark)
         event = self.peek_event()
         self._nodes += 1
         if self._nodes > MAX_NODES:
-            raise yaml.composer.ComposerError(None, None, f"more than {MAX_NODES} values in one file",
-                                              event.start_mark)
+            raise yaml.composer.ComposerError(None, None, f"more than {MAX_NODES} values in one file", event.start_mark)
         if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
             if self._depth >= MAX_DEPTH:
-                raise yaml.composer.ComposerError(None, None, f"nested more than {MAX_DEPTH} levels deep",
-                                                  event.start_mark)
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested more than {MAX_DEPTH} levels deep", event.start_mark
+                )
             self._depth += 1
             try:
                 return super().compose_node(parent, index)
@@ -62,21 +60,27 @@ class StrictLoader(yaml.SafeLoader):
         try:
             return super().construct_yaml_int(node)
         except ValueError as e:  # e.g. over 4300 digits (Python's limit on converting text to int)
-            raise yaml.constructor.ConstructorError(None, None, f"an integer of {len(node.value)} characters: "
-                                                    f"{' '.join(str(e).split())[:80]}", node.start_mark) from None
+            raise yaml.constructor.ConstructorError(
+                None,
+                None,
+                f"an integer of {len(node.value)} characters: {' '.join(str(e).split())[:80]}",
+                node.start_mark,
+            ) from None
 
     def compose_mapping_node(self, anchor):
         node = super().compose_mapping_node(anchor)
         if len(node.value) > MAX_SEQUENCE_ITEMS:
-            raise yaml.composer.ComposerError(None, None, f"a mapping of {len(node.value)} keys; at most "
-                                              f"{MAX_SEQUENCE_ITEMS}", node.start_mark)
+            raise yaml.composer.ComposerError(
+                None, None, f"a mapping of {len(node.value)} keys; at most {MAX_SEQUENCE_ITEMS}", node.start_mark
+            )
         return node
 
     def compose_sequence_node(self, anchor):
         node = super().compose_sequence_node(anchor)
         if len(node.value) > MAX_SEQUENCE_ITEMS:
-            raise yaml.composer.ComposerError(None, None, f"a list of {len(node.value)} items; at most "
-                                              f"{MAX_SEQUENCE_ITEMS}", node.start_mark)
+            raise yaml.composer.ComposerError(
+                None, None, f"a list of {len(node.value)} items; at most {MAX_SEQUENCE_ITEMS}", node.start_mark
+            )
         return node
 
     def construct_mapping(self, node, deep=False):

@@ -25,9 +25,15 @@ ROW = "| {name} | {status} | {settle} | {peak:.2f} | {final:.4f} | {rms:.3f} | {
 
 def row(name: str, m: dict) -> str:
     settle = m["settling_time_s"].get("x")
-    return ROW.format(name=name, status=m["status"], settle="-" if settle is None else f"{settle:.2f}",
-                      peak=m["peak_pendulum_angle_deg"], final=m["final_abs_error"].get("x", float("nan")),
-                      rms=m["rms_tracking_error_m"] or float("nan"), sat=100 * (m["saturated_fraction"] or 0.0))
+    return ROW.format(
+        name=name,
+        status=m["status"],
+        settle="-" if settle is None else f"{settle:.2f}",
+        peak=m["peak_pendulum_angle_deg"],
+        final=m["final_abs_error"].get("x", float("nan")),
+        rms=m["rms_tracking_error_m"] or float("nan"),
+        sat=100 * (m["saturated_fraction"] or 0.0),
+    )
 
 
 def main() -> None:
@@ -50,12 +56,16 @@ def main() -> None:
     ppo = E.evaluate(lambda obs, info: model.predict(obs, deterministic=True)[0], "lqr_hover", out=out, record=True)
     mpc = quadpend.simulate("lqr_hover", controller={"type": "mpc", "Q": 10.0, "R": 0.1})
     lqr = quadpend.simulate("lqr_hover")
-    lines = [f"PPO, {a.steps} env steps ({train_s / 60:.1f} min on this machine), seed {a.seed}; "
-             "all from the lqr_hover start (r = 0.01 m, x = 0.2 m), paper preset",
-             "", "| controller | status | settle x [s] | peak pendulum [deg] | final abs x [m] | RMS tracking [m] | saturated % |",
-             "|---|---|---|---|---|---|---|",
-             row("PPO (stable-baselines3)", ppo.metrics), row("regulation MPC (N = 20)", mpc.metrics),
-             row("LQR", lqr.metrics)]
+    lines = [
+        f"PPO, {a.steps} env steps ({train_s / 60:.1f} min on this machine), seed {a.seed}; "
+        "all from the lqr_hover start (r = 0.01 m, x = 0.2 m), paper preset",
+        "",
+        "| controller | status | settle x [s] | peak pendulum [deg] | final abs x [m] | RMS tracking [m] | saturated % |",
+        "|---|---|---|---|---|---|---|",
+        row("PPO (stable-baselines3)", ppo.metrics),
+        row("regulation MPC (N = 20)", mpc.metrics),
+        row("LQR", lqr.metrics),
+    ]
     text = "\n".join(lines)
     print(text)
     (out / "results.md").write_text(text + "\n")

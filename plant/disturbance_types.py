@@ -14,4 +14,4 @@ from quadpend.plant.turbulence import Dryden
 
 #: the config classes, in the order the schema lists them
 DISTURBANCE_TYPES = (Wind, Step, Gust, Dryden)
-DisturbanceSpec = Annotated[Union[DISTURBANCE_TYPES], Field(discriminator="type")]
+DisturbanceSpec = Annotated[Union[DISTURBANCE_TYPES], Field(discriminator="type")]  # noqa: UP007 - a Union of the registry's tuple (X | Y cannot spread one)

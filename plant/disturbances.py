@@ -19,7 +19,7 @@ start time lies inside it.
 from __future__ import annotations
 
 import math
-from typing import ClassVar, Literal, Optional, Protocol
+from typing import ClassVar, Literal, Protocol
 
 import numpy as np
 from pydantic import PositiveFloat, field_validator
@@ -94,8 +94,15 @@ class Gusts:
     not the gust is on (switching it on later does not shift the stream).
     """
 
-    def __init__(self, std_N: np.ndarray, tau_s: float, mean_N: np.ndarray, start_s: float,
-                 stop_s: float | None, rng: np.random.Generator):
+    def __init__(
+        self,
+        std_N: np.ndarray,
+        tau_s: float,
+        mean_N: np.ndarray,
+        start_s: float,
+        stop_s: float | None,
+        rng: np.random.Generator,
+    ):
         self.std_N, self.tau_s, self.mean_N = np.asarray(std_N, float), float(tau_s), np.asarray(mean_N, float)
         self.start_s, self.stop_s, self.rng = start_s, (math.inf if stop_s is None else stop_s), rng
         self._a = 0.0
@@ -196,7 +203,7 @@ class Step(DisturbanceConfig):
 
     type: Literal["step"]
     at_s: float
-    until_s: Optional[float] = None
+    until_s: float | None = None
     force_N: Vec3 = Vec3()
     torque_Nm: Vec3 = Vec3()
 
@@ -214,7 +221,7 @@ class Gust(DisturbanceConfig):
     tau_s: PositiveFloat = 0.5
     mean_N: Vec3 = Vec3()
     start_s: float = 0.0
-    stop_s: Optional[float] = None
+    stop_s: float | None = None
 
     def build(self, rng: np.random.Generator) -> Gusts:
         return Gusts(self.std_N.array(), self.tau_s, self.mean_N.array(), self.start_s, self.stop_s, rng)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, ClassVar, Literal, Optional, Union
+from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, field_validator, model_validator
@@ -55,7 +55,7 @@ class FaultConfig(Strict):
 
     type: str
     at_s: NonNegativeFloat = 0.0
-    until_s: Optional[float] = None
+    until_s: float | None = None
     stage: ClassVar[str] = ""
 
     @model_validator(mode="after")
@@ -129,13 +129,14 @@ class RotorStuck(ActuatorFault):
 
     type: Literal["rotor_stuck"]
     order: ClassVar[int] = 2
-    thrust_N: Optional[NonNegativeFloat] = Field(None, description="absolute thrust it is stuck at, N")
+    thrust_N: NonNegativeFloat | None = Field(None, description="absolute thrust it is stuck at, N")
 
     def check(self, ctx: FaultContext) -> None:
         lo, hi = (g * ctx.rotor_gain[self.rotor - 1] for g in ctx.thrust_range_N)
         if self.thrust_N is not None and not lo <= self.thrust_N <= hi:
-            raise ValueError(f"thrust_N = {self.thrust_N:g} N is outside what rotor {self.rotor} can make "
-                             f"({lo:g}-{hi:g} N)")
+            raise ValueError(
+                f"thrust_N = {self.thrust_N:g} N is outside what rotor {self.rotor} can make ({lo:g}-{hi:g} N)"
+            )
 
     def describe(self) -> str:
         at = f"{self.thrust_N:g} N" if self.thrust_N is not None else "its thrust at the onset"
@@ -144,7 +145,9 @@ class RotorStuck(ActuatorFault):
     def act(self, made_N, gain, memory, now_N=None) -> None:
         i = self.rotor - 1
         if "value" not in memory:
-            memory["value"] = self.thrust_N if self.thrust_N is not None else float((made_N if now_N is None else now_N)[i])
+            memory["value"] = (
+                self.thrust_N if self.thrust_N is not None else float((made_N if now_N is None else now_N)[i])
+            )
         made_N[i] = memory["value"]
 
 
@@ -240,7 +243,7 @@ class DropoutBurst(SensorFault):
     """Channels (``all`` by default) are lost: flagged invalid, their last value held."""
 
     type: Literal["dropout_burst"]
-    channels: Union[Literal["all"], list[str]] = "all"
+    channels: Literal["all"] | list[str] = "all"
 
     @field_validator("channels", mode="before")
     @classmethod
@@ -276,7 +279,7 @@ class LatencyStep(FaultConfig):
 
 #: Every fault type a scenario may name (its ``type`` tag selects the config).
 FAULT_TYPES = (RotorLoss, RotorStuck, ThrustBias, SensorBias, SensorFreeze, DropoutBurst, LatencyStep)
-FaultSpec = Annotated[Union[FAULT_TYPES], Field(discriminator="type")]
+FaultSpec = Annotated[Union[FAULT_TYPES], Field(discriminator="type")]  # noqa: UP007 - a Union of the registry's tuple (X | Y cannot spread one)
 
 
 class FaultSet:
@@ -289,24 +292,36 @@ class FaultSet:
         self.faults = list(faults)
         for f in self.faults:
             f.check(ctx)
-        self.actuator = sorted(((f, *f.steps(ctx.physics_dt_s)) for f in self.faults if f.stage == "actuator"),
-                               key=lambda e: e[0].order)
+        self.actuator = sorted(
+            ((f, *f.steps(ctx.physics_dt_s)) for f in self.faults if f.stage == "actuator"), key=lambda e: e[0].order
+        )
         self.range_N = ctx.thrust_range_N
         self.plant_gain = np.asarray(ctx.rotor_gain, float)
         chan = {n: i for i, n in enumerate(ctx.channels)}
-        self.sensor = [(f, *f.steps(ctx.ctrl_dt_s),
-                        np.array([chan[n] for n in f.names()] if f.names() else range(len(ctx.channels)), dtype=int))
-                       for f in self.faults if f.stage == "sensor"]
+        self.sensor = [
+            (
+                f,
+                *f.steps(ctx.ctrl_dt_s),
+                np.array([chan[n] for n in f.names()] if f.names() else range(len(ctx.channels)), dtype=int),
+            )
+            for f in self.faults
+            if f.stage == "sensor"
+        ]
         self.timing = [(f, *f.steps(ctx.ctrl_dt_s)) for f in self.faults if f.stage == "timing"]
-        def at(step: int, dt_s: float) -> float:  # the step's start time, without float noise (0.6, not 0.6000000000000001)
+
+        def at(
+            step: int, dt_s: float
+        ) -> float:  # the step's start time, without float noise (0.6, not 0.6000000000000001)
             return round(step * dt_s, 12)
 
         timed = [(f, at(a, ctx.physics_dt_s), at(b, ctx.physics_dt_s)) for f, a, b in self.actuator]
         timed += [(f, at(a, ctx.ctrl_dt_s), at(b, ctx.ctrl_dt_s)) for f, a, b, *_ in self.sensor + self.timing]
         #: onsets and ends at the physics step / control instant where they take effect (the runner
         #: keeps those inside what was simulated)
-        self.events = sorted((e for f, on, off in timed if on <= duration_s
-                              for e in f.events(on, off if off <= duration_s else None)), key=lambda e: e.t_s)
+        self.events = sorted(
+            (e for f, on, off in timed if on <= duration_s for e in f.events(on, off if off <= duration_s else None)),
+            key=lambda e: e.t_s,
+        )
         self._edges = sorted({e for _, a, b in self.actuator for e in (a, b)})
         self.reset()
 
@@ -321,8 +336,12 @@ class FaultSet:
                 return e
         return _NEVER
 
-    def actuation(self, n: int, thrust_N: np.ndarray, now_N: np.ndarray | None = None,
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def actuation(
+        self,
+        n: int,
+        thrust_N: np.ndarray,
+        now_N: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At physics step ``n``, for the thrusts ``thrust_N`` (4,) N the runner commands: (the
         command MuJoCo gets (4,) N, the actuator gain relative to the plant's own (4,), the thrust the
         rotors are driven to make (4,) N = gain x plant gain x command, which MuJoCo applies without

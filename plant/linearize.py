@@ -10,10 +10,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from quadpend.plant.plant import Plant
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.core.numerics import jacobians
 from quadpend.core.params import QuadParams
+from quadpend.plant.plant import Plant
 
 
 class MujocoDerivative:
@@ -29,8 +29,9 @@ class MujocoDerivative:
         if force_W is not None:
             self.plant.set_wrench(force_W)
 
-    def derivative(self, x: np.ndarray, thrust_N: np.ndarray, force_W: np.ndarray | None = None,
-                   h: float = 1e-6) -> np.ndarray:
+    def derivative(
+        self, x: np.ndarray, thrust_N: np.ndarray, force_W: np.ndarray | None = None, h: float = 1e-6
+    ) -> np.ndarray:
         """d/dt of the 16-state at ``x`` with absolute thrusts ``thrust_N`` (4,) N."""
         m, d = self.model, self.data
         self._set(x, thrust_N, force_W)
@@ -48,8 +49,9 @@ class MujocoDerivative:
         return self.map.to_state(self.data.qpos, self.data.qvel)
 
 
-def linearize_continuous(params: QuadParams, x0: np.ndarray | None = None, u0_dev_N: np.ndarray | None = None,
-                         eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+def linearize_continuous(
+    params: QuadParams, x0: np.ndarray | None = None, u0_dev_N: np.ndarray | None = None, eps: float = 1e-5
+) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of the MuJoCo plant in continuous time about ``x0`` and hover + ``u0_dev_N``."""
     md = MujocoDerivative(params)
     x0 = np.zeros(STATES.size) if x0 is None else np.asarray(x0, float)

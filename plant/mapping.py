@@ -21,9 +21,11 @@ from quadpend.core.rotations import (
 
 _I = {n: STATES.index(n) for n in STATES.names}
 _R, _RDOT, _S, _SDOT, _X, _Y, _Z, _XDOT, _YDOT, _ZDOT = STATES.indices(
-    ["r", "rdot", "s", "sdot", "x", "y", "z", "xdot", "ydot", "zdot"])
+    ["r", "rdot", "s", "sdot", "x", "y", "z", "xdot", "ydot", "zdot"]
+)
 _ALPHA, _BETA, _GAMMA, _ALPHADOT, _BETADOT, _GAMMADOT = STATES.indices(
-    ["alpha", "beta", "gamma", "alphadot", "betadot", "gammadot"])
+    ["alpha", "beta", "gamma", "alphadot", "betadot", "gammadot"]
+)
 
 
 class StateMap:
@@ -55,8 +57,16 @@ class StateMap:
         """(the 16 state values in layout order, the cosine of the pendulum's tilt from the world
         vertical) of ``qpos`` (nq,) and ``qvel`` (nv,) as plain float lists: the runner's per-period
         path (one formula with :meth:`to_state` and :meth:`cos_tilt`, bit for bit)."""
-        return _state_values(_SCALAR, qpos[self.q_pos_W], qpos[self.q_quat_WB], qvel[self.v_lin_W],
-                             qvel[self.v_ang_B], qpos[self.q_quat_BP], qvel[self.v_ang_P], self.L)
+        return _state_values(
+            _SCALAR,
+            qpos[self.q_pos_W],
+            qpos[self.q_quat_WB],
+            qvel[self.v_lin_W],
+            qvel[self.v_ang_B],
+            qpos[self.q_quat_BP],
+            qvel[self.v_ang_P],
+            self.L,
+        )
 
     def cos_tilt(self, qpos: np.ndarray) -> float:
         """Cosine of the pendulum's tilt from the world vertical, ``(R_WB R_BP e_z)_z``, of ``qpos``
@@ -80,7 +90,9 @@ class StateMap:
         r, s, rd, sd = x[_I["r"]], x[_I["s"]], x[_I["rdot"]], x[_I["sdot"]]
         zeta2 = self.L**2 - r * r - s * s
         if zeta2 <= 0:
-            raise ValueError(f"pendulum offset sqrt(r^2+s^2) = {math.sqrt(r*r+s*s):.3f} m must be < L = {self.L} m")
+            raise ValueError(
+                f"pendulum offset sqrt(r^2+s^2) = {math.sqrt(r * r + s * s):.3f} m must be < L = {self.L} m"
+            )
         zeta = math.sqrt(zeta2)
         dp = np.array([r, -s, zeta])
         dp_dot = np.array([rd, -sd, -(r * rd + s * sd) / zeta])
@@ -95,11 +107,26 @@ class _Ops:
     """The elementary functions :func:`_state_values` uses, for floats or for arrays."""
 
     def __init__(self, sqrt, asin, atan2, cos, sin, tan, clip1):
-        self.sqrt, self.asin, self.atan2, self.cos, self.sin, self.tan, self.clip1 = sqrt, asin, atan2, cos, sin, tan, clip1
+        self.sqrt, self.asin, self.atan2, self.cos, self.sin, self.tan, self.clip1 = (
+            sqrt,
+            asin,
+            atan2,
+            cos,
+            sin,
+            tan,
+            clip1,
+        )
 
 
-_SCALAR = _Ops(math.sqrt, math.asin, math.atan2, math.cos, math.sin, math.tan,
-               lambda a: a if -1.0 <= a <= 1.0 else (1.0 if a > 1.0 else -1.0 if a < -1.0 else a))  # NaN stays NaN
+_SCALAR = _Ops(
+    math.sqrt,
+    math.asin,
+    math.atan2,
+    math.cos,
+    math.sin,
+    math.tan,
+    lambda a: a if -1.0 <= a <= 1.0 else (1.0 if a > 1.0 else -1.0 if a < -1.0 else a),
+)  # NaN stays NaN
 _ARRAY = _Ops(np.sqrt, np.arcsin, np.arctan2, np.cos, np.sin, np.tan, lambda a: np.clip(a, -1.0, 1.0))
 
 
@@ -111,9 +138,11 @@ def _rotation(f: _Ops, q) -> tuple:
     if f is _SCALAR and n == 0.0:
         n = math.nan  # no rotation: NaN, as for arrays (not a ZeroDivisionError)
     w, x, y, z = w / n, x / n, y / n, z / n
-    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
 
 
 def _cos_tilt(f: _Ops, q_WB, q_BP):
@@ -144,7 +173,11 @@ def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> tuple[li
     bdot = cg * wy - sg * wz
     adot = yaw_part / f.cos(beta)
     # the pendulum's angular velocity: omega_B + R_BP omega_P (vehicle frame), then world frame
-    ax, ay, az = wx + b00 * ux + b01 * uy + b02 * uz, wy + b10 * ux + b11 * uy + b12 * uz, wz + b20 * ux + b21 * uy + b22 * uz
+    ax, ay, az = (
+        wx + b00 * ux + b01 * uy + b02 * uz,
+        wy + b10 * ux + b11 * uy + b12 * uz,
+        wz + b20 * ux + b21 * uy + b22 * uz,
+    )
     ox, oy, oz = r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az, r20 * ax + r21 * ay + r22 * az
     # the pendulum's centre of mass minus the pivot, world frame: L R_WB R_BP e_z
     dx = L * (r00 * b02 + r01 * b12 + r02 * b22)
@@ -164,8 +197,16 @@ def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> tuple[li
 def states_from_mujoco(smap: StateMap, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
     """Vectorised :meth:`StateMap.to_state`: (T, nq), (T, nv) -> (T, 16), the same formula on columns."""
     qp, qv = np.ascontiguousarray(qpos.T), np.ascontiguousarray(qvel.T)  # one contiguous row per coordinate
-    vals = _state_values(_ARRAY, qp[smap.q_pos_W], qp[smap.q_quat_WB], qv[smap.v_lin_W], qv[smap.v_ang_B],
-                         qp[smap.q_quat_BP], qv[smap.v_ang_P], smap.L)[0]
+    vals = _state_values(
+        _ARRAY,
+        qp[smap.q_pos_W],
+        qp[smap.q_quat_WB],
+        qv[smap.v_lin_W],
+        qv[smap.v_ang_B],
+        qp[smap.q_quat_BP],
+        qv[smap.v_ang_P],
+        smap.L,
+    )[0]
     X = np.empty((qpos.shape[0], STATES.size))
     for i, v in enumerate(vals):
         X[:, i] = v

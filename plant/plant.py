@@ -11,10 +11,10 @@ import copy
 import mujoco
 import numpy as np
 
-from quadpend.plant.mapping import StateMap
-from quadpend.plant.model import XFRC_FORCE, XFRC_TORQUE, compile_model, thrust_actuator_ids
 from quadpend.core.layout import INPUTS
 from quadpend.core.params import QuadParams
+from quadpend.plant.mapping import StateMap
+from quadpend.plant.model import XFRC_FORCE, XFRC_TORQUE, compile_model, thrust_actuator_ids
 
 
 class Plant:
@@ -30,7 +30,9 @@ class Plant:
         self._act = thrust_actuator_ids(self.model)
         # where set_thrust writes: a slice when the rotors are consecutive actuators (cheaper per period)
         a0 = int(self._act[0])
-        self._ctrl_at = slice(a0, a0 + self._act.size) if (self._act == np.arange(a0, a0 + self._act.size)).all() else self._act
+        self._ctrl_at = (
+            slice(a0, a0 + self._act.size) if (self._act == np.arange(a0, a0 + self._act.size)).all() else self._act
+        )
         self._gear0 = self.model.actuator_gear[self._act].copy()  # (4, 6) thrust and yaw reaction per N
         self._private = private_model
         self._vehicle = self.model.body("vehicle").id

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from quadpend.core.interface import ReferenceSample, frozen
 from quadpend.core import schedule
+from quadpend.core.interface import ReferenceSample, frozen
 from quadpend.core.layout import STATES
 
 _X, _Y, _Z, _A = (STATES.index(n) for n in ("x", "y", "z", "alpha"))

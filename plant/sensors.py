@@ -26,8 +26,14 @@ class SensorSuite:
         rng: the generator all noise is drawn from.
     """
 
-    def __init__(self, channels: tuple[str, ...], noise_std: np.ndarray, bias: np.ndarray,
-                 dropout_prob: float, rng: np.random.Generator):
+    def __init__(
+        self,
+        channels: tuple[str, ...],
+        noise_std: np.ndarray,
+        bias: np.ndarray,
+        dropout_prob: float,
+        rng: np.random.Generator,
+    ):
         self.names = tuple(channels)
         self.noise_std = np.asarray(noise_std, float)
         self.bias = np.asarray(bias, float)

@@ -54,7 +54,7 @@ stays near hover); no angular (p, q, r) gust components.
 from __future__ import annotations
 
 import math
-from typing import ClassVar, Literal, Optional
+from typing import ClassVar, Literal
 
 import numpy as np
 import scipy.linalg
@@ -69,7 +69,9 @@ LOW_ALTITUDE_MAX_M = 1000 * FT_M
 #: Wind speed at 20 ft (kt) by MIL-HDBK-1797 severity.
 W20_KT = {"light": 15.0, "moderate": 30.0, "severe": 45.0}
 _ZERO = np.zeros(3)
-_CHUNK = 4096  # physics steps of the process generated at a time (a fixed size: the stream depends only on the generator)
+_CHUNK = (
+    4096  # physics steps of the process generated at a time (a fixed size: the stream depends only on the generator)
+)
 
 
 def low_altitude_turbulence(altitude_m: float, severity: str) -> tuple[np.ndarray, np.ndarray]:
@@ -83,8 +85,7 @@ def low_altitude_turbulence(altitude_m: float, severity: str) -> tuple[np.ndarra
     return np.array([sigma_uv, sigma_uv, sigma_w]), np.array([L_u_ft, L_u_ft / 2, h_ft / 2]) * FT_M
 
 
-def dryden_psd(omega_radps: np.ndarray, sigma_mps: np.ndarray, length_m: np.ndarray,
-               airspeed_mps: float) -> np.ndarray:
+def dryden_psd(omega_radps: np.ndarray, sigma_mps: np.ndarray, length_m: np.ndarray, airspeed_mps: float) -> np.ndarray:
     """The analytic one-sided Dryden spectra of u, v, w in time: (len(omega), 3), (m/s)^2 / (rad/s),
     at ``omega_radps`` (rad/s) for a field convected at ``airspeed_mps`` (1797 scale lengths ``length_m``)."""
     Om = np.asarray(omega_radps, float)[:, None] / airspeed_mps  # spatial frequency, rad/m
@@ -94,8 +95,9 @@ def dryden_psd(omega_radps: np.ndarray, sigma_mps: np.ndarray, length_m: np.ndar
     return np.where([True, False, False], lo, hi) / airspeed_mps
 
 
-def shaping_filters(sigma_mps: np.ndarray, length_m: np.ndarray, airspeed_mps: float
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def shaping_filters(
+    sigma_mps: np.ndarray, length_m: np.ndarray, airspeed_mps: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The three shaping filters as one block-diagonal state space ``x' = A x + B eta``, ``(u, v, w) = C x``:
     A (5, 5) 1/s, B (5, 3) 1/sqrt(s), C (3, 5) m/s, driven by unit-intensity white noise ``eta`` (3,).
 
@@ -174,9 +176,19 @@ class DrydenTurbulence:
     shift it); it is generated in fixed chunks of steps ahead of use.
     """
 
-    def __init__(self, sigma_mps, length_m, airspeed_mps: float, direction_rad: float, include_mean_wind: bool,
-                 cd_area_m2: float, air_density_kgpm3: float, start_s: float, stop_s: float | None,
-                 rng: np.random.Generator):
+    def __init__(
+        self,
+        sigma_mps,
+        length_m,
+        airspeed_mps: float,
+        direction_rad: float,
+        include_mean_wind: bool,
+        cd_area_m2: float,
+        air_density_kgpm3: float,
+        start_s: float,
+        stop_s: float | None,
+        rng: np.random.Generator,
+    ):
         self.sigma_mps, self.length_m = np.asarray(sigma_mps, float), np.asarray(length_m, float)
         self.airspeed_mps = float(airspeed_mps)
         c, s = math.cos(direction_rad), math.sin(direction_rad)
@@ -267,36 +279,51 @@ class Dryden(DisturbanceConfig):
     type: Literal["dryden"]
     random: ClassVar[bool] = True
     severity: Literal["light", "moderate", "severe"] = Field(
-        description="W20 (wind at 20 ft) = 15 / 30 / 45 kt; sigma_w = 0.1 W20")
-    altitude_m: float = Field(3.0, description="height above ground, m (0 < h <= 304.8 m = 1000 ft; below ~3 m "
-                                               "= 10 ft the handbook's formulas are extrapolated)")
-    airspeed_mps: float = Field(5.0, description="mean wind speed, m/s, that convects the frozen turbulence "
-                                                 "past the hovering vehicle (0 < V <= 50)")
-    direction_deg: float = Field(0.0, description="mean-wind heading in the world x-y plane, deg (0: towards +x, "
-                                                  "90: towards +y)")
+        description="W20 (wind at 20 ft) = 15 / 30 / 45 kt; sigma_w = 0.1 W20"
+    )
+    altitude_m: float = Field(
+        3.0,
+        description="height above ground, m (0 < h <= 304.8 m = 1000 ft; below ~3 m "
+        "= 10 ft the handbook's formulas are extrapolated)",
+    )
+    airspeed_mps: float = Field(
+        5.0,
+        description="mean wind speed, m/s, that convects the frozen turbulence past the hovering vehicle (0 < V <= 50)",
+    )
+    direction_deg: float = Field(
+        0.0, description="mean-wind heading in the world x-y plane, deg (0: towards +x, 90: towards +y)"
+    )
     include_mean_wind: bool = Field(True, description="false: the turbulence alone (still convected at airspeed_mps)")
-    cd_area_m2: float = Field(0.015, description=(
-        "drag coefficient x reference area, m^2: the 0.34 m span vehicle (rotor tip to tip ~0.34 m + props) "
-        "seen edge-on is ~0.34 m x ~0.04 m = 0.014 m^2 of frame, motors and blade discs; with Cd ~ 1.1 "
-        "for such bluff parts, CdA ~ 0.015 m^2 (0 < CdA <= 1)"))
+    cd_area_m2: float = Field(
+        0.015,
+        description=(
+            "drag coefficient x reference area, m^2: the 0.34 m span vehicle (rotor tip to tip ~0.34 m + props) "
+            "seen edge-on is ~0.34 m x ~0.04 m = 0.014 m^2 of frame, motors and blade discs; with Cd ~ 1.1 "
+            "for such bluff parts, CdA ~ 0.015 m^2 (0 < CdA <= 1)"
+        ),
+    )
     air_density_kgpm3: float = Field(1.225, description="rho, kg/m^3 (ISA sea level; 0 < rho <= 2)")
     start_s: float = Field(0.0, description="the wind acts from this time, s")
-    stop_s: Optional[float] = Field(None, description="until this time, s (null: to the end)")
+    stop_s: float | None = Field(None, description="until this time, s (null: to the end)")
 
     @field_validator("altitude_m")
     @classmethod
     def _altitude(cls, h):
         if not 0.5 <= h <= LOW_ALTITUDE_MAX_M:
-            raise ValueError(f"{h:g} m is outside the MIL-HDBK-1797 low-altitude model here (0.5 m, the "
-                             f"vehicle's own scale, <= h <= {LOW_ALTITUDE_MAX_M:g} m = 1000 ft)")
+            raise ValueError(
+                f"{h:g} m is outside the MIL-HDBK-1797 low-altitude model here (0.5 m, the "
+                f"vehicle's own scale, <= h <= {LOW_ALTITUDE_MAX_M:g} m = 1000 ft)"
+            )
         return h
 
     @field_validator("airspeed_mps")
     @classmethod
     def _airspeed(cls, v):
         if not 0.5 <= v <= 50:
-            raise ValueError(f"{v:g} m/s: the mean wind speed convecting the turbulence must be in [0.5, 50] m/s "
-                             "(a frozen field needs a positive speed; beyond 50 m/s no quadrotor holds station)")
+            raise ValueError(
+                f"{v:g} m/s: the mean wind speed convecting the turbulence must be in [0.5, 50] m/s "
+                "(a frozen field needs a positive speed; beyond 50 m/s no quadrotor holds station)"
+            )
         return v
 
     @field_validator("direction_deg")
@@ -334,5 +361,15 @@ class Dryden(DisturbanceConfig):
 
     def build(self, rng: np.random.Generator) -> DrydenTurbulence:
         sigma, L = self.parameters()
-        return DrydenTurbulence(sigma, L, self.airspeed_mps, math.radians(self.direction_deg), self.include_mean_wind,
-                                self.cd_area_m2, self.air_density_kgpm3, self.start_s, self.stop_s, rng)
+        return DrydenTurbulence(
+            sigma,
+            L,
+            self.airspeed_mps,
+            math.radians(self.direction_deg),
+            self.include_mean_wind,
+            self.cd_area_m2,
+            self.air_density_kgpm3,
+            self.start_s,
+            self.stop_s,
+            rng,
+        )

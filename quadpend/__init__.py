@@ -14,16 +14,26 @@ from __future__ import annotations
 import importlib
 
 _API = {
-    "simulate": "quadpend.pipeline", "load_scenario": "quadpend.pipeline", "Result": "quadpend.pipeline",
-    "resolve_scenario": "quadpend.pipeline", "ScenarioError": "quadpend.sim.scenario",
-    "Scenario": "quadpend.sim.scenario", "register": "quadpend.controllers.registry",
-    "ControllerConfig": "quadpend.controllers.config", "HoverDesign": "quadpend.controllers.config",
-    "DesignContext": "quadpend.controllers.design.context", "Command": "quadpend.core.interface",
-    "Measurement": "quadpend.core.interface", "ReferenceSample": "quadpend.core.interface",
-    "Diagnostic": "quadpend.core.interface", "Controller": "quadpend.core.interface",
-    "STATES": "quadpend.core.layout", "INPUTS": "quadpend.core.layout", "Trajectory": "quadpend.sim.trajectory",
+    "simulate": "quadpend.pipeline",
+    "load_scenario": "quadpend.pipeline",
+    "Result": "quadpend.pipeline",
+    "resolve_scenario": "quadpend.pipeline",
+    "ScenarioError": "quadpend.sim.scenario",
+    "Scenario": "quadpend.sim.scenario",
+    "register": "quadpend.controllers.registry",
+    "ControllerConfig": "quadpend.controllers.config",
+    "HoverDesign": "quadpend.controllers.config",
+    "DesignContext": "quadpend.controllers.design.context",
+    "Command": "quadpend.core.interface",
+    "Measurement": "quadpend.core.interface",
+    "ReferenceSample": "quadpend.core.interface",
+    "Diagnostic": "quadpend.core.interface",
+    "Controller": "quadpend.core.interface",
+    "STATES": "quadpend.core.layout",
+    "INPUTS": "quadpend.core.layout",
+    "Trajectory": "quadpend.sim.trajectory",
 }
-__all__ = sorted(_API)
+__all__ = sorted(_API)  # noqa: PLE0605 - the names are the keys of _API, resolved lazily by __getattr__
 
 
 def __getattr__(name: str):

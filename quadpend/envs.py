@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import os
 import uuid
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -46,8 +47,14 @@ from quadpend.sim.score import score
 from quadpend.sim.setup import build
 
 #: The randomised start of ``quadpend/Balance-v0``: uniform offsets added to lqr_hover's x0 (m, rad).
-BALANCE_RANGES = {"r": (-0.02, 0.02), "s": (-0.02, 0.02), "x": (-0.2, 0.2), "y": (-0.2, 0.2),
-                   "beta": (-0.05, 0.05), "gamma": (-0.05, 0.05)}
+BALANCE_RANGES = {
+    "r": (-0.02, 0.02),
+    "s": (-0.02, 0.02),
+    "x": (-0.2, 0.2),
+    "y": (-0.2, 0.2),
+    "beta": (-0.05, 0.05),
+    "gamma": (-0.05, 0.05),
+}
 
 
 class _NoController:
@@ -80,18 +87,29 @@ class QuadpendEnv(gym.Env):
         hover_action: (4,) the action of zero thrust deviation (0 only for a symmetric band).
     """
 
-    metadata = {"render_modes": ["rgb_array", "rerun"]}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "rerun"]}
 
-    def __init__(self, scenario: Any = "lqr_hover", *, randomize: Mapping[str, tuple[float, float]] | None = None,
-                 reward_weights: Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | None = None,
-                 render_mode: str | None = None, rerun_path: str | Path | None = None,
-                 width: int = 480, height: int = 360, observe_reference: bool = False):
+    def __init__(
+        self,
+        scenario: Any = "lqr_hover",
+        *,
+        randomize: Mapping[str, tuple[float, float]] | None = None,
+        reward_weights: Mapping[str, Any] | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        rerun_path: str | Path | None = None,
+        width: int = 480,
+        height: int = 360,
+        observe_reference: bool = False,
+    ):
         self.scenario, source = _load(scenario, None, overrides, None)
         self.setup = build(self.scenario, source, controller=_NoController())
         self.episode = Episode(self.setup)
         self.channels = self.setup.sensors.names
         self.observe_reference = bool(observe_reference)
-        self._n_extra = (STATES.size + (3 if self.scenario.references.circle is not None else 0)) if observe_reference else 0
+        self._n_extra = (
+            (STATES.size + (3 if self.scenario.references.circle is not None else 0)) if observe_reference else 0
+        )
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.scenario.timing.ctrl_dt_s)}
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.channels) + self._n_extra,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (INPUTS.size,), np.float64)
@@ -129,8 +147,9 @@ class QuadpendEnv(gym.Env):
             # the scenario's own streams (sensor noise, gusts) restart from this seed; an unseeded
             # first reset draws one from the env's generator, so unseeded envs differ
             s = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
-            self.setup = build(self.scenario.model_copy(update={"seed": s}), self.setup.source,
-                               controller=_NoController())
+            self.setup = build(
+                self.scenario.model_copy(update={"seed": s}), self.setup.source, controller=_NoController()
+            )
             self.episode = Episode(self.setup)
         x0 = self._x0.copy()
         for n, (a, b) in self.randomize.items():
@@ -154,7 +173,11 @@ class QuadpendEnv(gym.Env):
         if not self.observe_reference:
             return y
         ex = self._ref.extras
-        circle = [ex.get("radius_m", 0.0), ex.get("omega_radps", 0.0), ex.get("theta_rad", 0.0)] if self._n_extra > STATES.size else []
+        circle = (
+            [ex.get("radius_m", 0.0), ex.get("omega_radps", 0.0), ex.get("theta_rad", 0.0)]
+            if self._n_extra > STATES.size
+            else []
+        )
         return np.concatenate([y, self._ref.x_ref, circle])
 
     def _final_measurement(self) -> np.ndarray:
@@ -177,8 +200,11 @@ class QuadpendEnv(gym.Env):
         """:meth:`step` with the command given as rotor-thrust deviations (4,) in N (not scaled; the
         runner clips them to the band as for any controller)."""
         if self._over:
-            raise RuntimeError("no episode has started: call reset() first" if self._episodes == 0 else
-                               "the episode is over (terminated or truncated): call reset()")
+            raise RuntimeError(
+                "no episode has started: call reset() first"
+                if self._episodes == 0
+                else "the episode is over (terminated or truncated): call reset()"
+            )
         u = np.asarray(u_N, dtype=float)
         if u.shape != (INPUTS.size,) or not np.all(np.isfinite(u)):
             raise ValueError(f"command must be {INPUTS.size} finite thrust deviations in N, got {u_N!r}")
@@ -209,10 +235,17 @@ class QuadpendEnv(gym.Env):
     def _info(self, x_true: np.ndarray | None = None) -> dict:
         ep = self.episode
         k = max(ep.k - 1, 0)
-        return {"x_true": self.episode.state() if x_true is None else x_true, "x_ref": self._ref.x_ref.copy(),
-                "reference_extras": dict(self._ref.extras), "t_s": ep.t_end_s if ep.status != "ok" else ep.k * self.scenario.timing.ctrl_dt_s,
-                "u_applied_N": ep.u_app[k].copy(), "valid": ep.valid[min(ep.k, ep.K - 1)].copy(),
-                "channels": self.channels, "status": ep.status, "message": ep.message}
+        return {
+            "x_true": self.episode.state() if x_true is None else x_true,
+            "x_ref": self._ref.x_ref.copy(),
+            "reference_extras": dict(self._ref.extras),
+            "t_s": ep.t_end_s if ep.status != "ok" else ep.k * self.scenario.timing.ctrl_dt_s,
+            "u_applied_N": ep.u_app[k].copy(),
+            "valid": ep.valid[min(ep.k, ep.K - 1)].copy(),
+            "channels": self.channels,
+            "status": ep.status,
+            "message": ep.message,
+        }
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -221,20 +254,28 @@ class QuadpendEnv(gym.Env):
             plant = self.setup.plant
             if self._renderer is None:
                 if not (os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY")):
-                    raise RuntimeError("render_mode='rgb_array' needs an OpenGL context: headless, set MUJOCO_GL=egl "
-                                       "(Debian: libegl1) or MUJOCO_GL=osmesa (libosmesa6) before importing mujoco")
+                    raise RuntimeError(
+                        "render_mode='rgb_array' needs an OpenGL context: headless, set MUJOCO_GL=egl "
+                        "(Debian: libegl1) or MUJOCO_GL=osmesa (libosmesa6) before importing mujoco"
+                    )
                 try:
                     self._renderer = mujoco.Renderer(plant.model, self.size[1], self.size[0])
-                except Exception as e:  # e.g. PyOpenGL's NullFunctionError when libOSMesa is missing
+                except Exception as e:  # noqa: BLE001 - any failure to make a GL context, e.g. PyOpenGL's NullFunctionError when libOSMesa is missing
                     gl = os.environ.get("MUJOCO_GL", "the display")
-                    raise RuntimeError(f"render_mode='rgb_array': no OpenGL context with {gl} ({type(e).__name__}: "
-                                       f"{e}); headless, install libegl1 for MUJOCO_GL=egl or libosmesa6 for "
-                                       f"MUJOCO_GL=osmesa") from None
+                    raise RuntimeError(
+                        f"render_mode='rgb_array': no OpenGL context with {gl} ({type(e).__name__}: "
+                        f"{e}); headless, install libegl1 for MUJOCO_GL=egl or libosmesa6 for "
+                        f"MUJOCO_GL=osmesa"
+                    ) from None
                 self._camera = mujoco.MjvCamera()
                 self._camera.distance, self._camera.elevation, self._camera.azimuth = 3.0, -20.0, 135.0
             # aimed at the middle of the rod (rod and vehicle in view), following the vehicle
             g = self.setup.geometry
-            self._camera.lookat[:] = plant.data.qpos[plant.map.q_pos_W] + [0.0, 0.0, g["pivot_offset_m"] + 0.5 * g["rod_length_m"]]
+            self._camera.lookat[:] = plant.data.qpos[plant.map.q_pos_W] + [
+                0.0,
+                0.0,
+                g["pivot_offset_m"] + 0.5 * g["rod_length_m"],
+            ]
             self._renderer.update_scene(plant.data, self._camera)
             return self._renderer.render()
         if self.render_mode == "rerun":
@@ -245,15 +286,19 @@ class QuadpendEnv(gym.Env):
 
                 fsio.out_folder(self.rerun_path.parent, what="rerun_path's folder")
                 self._staged = fsio.Staged(self.rerun_path, ".rrd")  # in place at close(), whole
-                self._rec = rr.RecordingStream("quadpend-env", recording_id=f"{self.scenario.name}-{uuid.uuid4().hex[:8]}")
+                self._rec = rr.RecordingStream(
+                    "quadpend-env", recording_id=f"{self.scenario.name}-{uuid.uuid4().hex[:8]}"
+                )
                 self._rec.set_log_time_enabled(False)
                 self._rec.save(str(self._staged.tmp))
             plant, rec = self.setup.plant, self._rec
             q = plant.data.qpos
             rec.set_time("episode", sequence=self._episodes)
             rec.set_time("sim_time", duration=float(plant.data.time))
-            rec.log("world/vehicle", rr.Transform3D(translation=q[plant.map.q_pos_W],
-                                                    quaternion=np.roll(q[plant.map.q_quat_WB], -1)))
+            rec.log(
+                "world/vehicle",
+                rr.Transform3D(translation=q[plant.map.q_pos_W], quaternion=np.roll(q[plant.map.q_quat_WB], -1)),
+            )
             x = plant.state()
             for name in ("x", "y", "z", "r", "s"):
                 rec.log(f"states/{name}/true", rr.Scalars(float(x[STATES.index(name)])))
@@ -276,9 +321,16 @@ class QuadpendEnv(gym.Env):
         return self.episode.trajectory()
 
 
-def evaluate(policy: Callable[[np.ndarray, dict], Any], scenario: Any = "lqr_hover", *,
-             out: str | Path | None = None, record: bool = False, seed: int | None = None,
-             overrides: Mapping[str, Any] | None = None, actions: str = "scaled") -> Result:
+def evaluate(
+    policy: Callable[[np.ndarray, dict], Any],
+    scenario: Any = "lqr_hover",
+    *,
+    out: str | Path | None = None,
+    record: bool = False,
+    seed: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    actions: str = "scaled",
+) -> Result:
     """Run ``policy(obs, info)`` for one episode of ``scenario`` and score it exactly as ``quadpend
     run`` scores a shipped controller: the :class:`~quadpend.pipeline.Result` (its ``metrics`` is the
     same document), written to ``out`` as ``<name>.metrics.json`` (and ``.rrd`` with ``record``).
@@ -344,6 +396,7 @@ def controller_policy(controller) -> Callable[[np.ndarray, dict], Command]:
     """A quadpend controller (``reset``/``step``) as a policy for :func:`evaluate`: its measurement is
     the observation, its reference (with the circle's extras) comes from ``info``; it returns the
     controller's :class:`Command`, so its diagnostics are recorded too."""
+
     def policy(obs: np.ndarray, info: dict) -> Command:
         if info["t_s"] == 0.0:
             controller.reset()
@@ -356,10 +409,11 @@ def controller_policy(controller) -> Callable[[np.ndarray, dict], Command]:
 
 # the registered tasks pay 1 per step survived, so balancing beats an early fall for a learner
 _TASK_REWARD = {"Q": 1.0, "R": 0.1, "alive": 1.0}
-for _id, _kw in (("quadpend/Balance-v0", {"scenario": "lqr_hover", "randomize": BALANCE_RANGES,
-                                          "reward_weights": _TASK_REWARD}),
-                 ("quadpend/Track-v0", {"scenario": "paper/fig11_output_mpc", "reward_weights": _TASK_REWARD})):
+for _id, _kw in (
+    ("quadpend/Balance-v0", {"scenario": "lqr_hover", "randomize": BALANCE_RANGES, "reward_weights": _TASK_REWARD}),
+    ("quadpend/Track-v0", {"scenario": "paper/fig11_output_mpc", "reward_weights": _TASK_REWARD}),
+):
     if _id not in gym.registry:
         gym.register(_id, entry_point="quadpend.envs:QuadpendEnv", kwargs=_kw)
 
-__all__ = ["QuadpendEnv", "evaluate", "controller_policy", "Command"]
+__all__ = ["Command", "QuadpendEnv", "controller_policy", "evaluate"]

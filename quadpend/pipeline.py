@@ -14,9 +14,10 @@ Layer: above :mod:`quadpend.sim` (schema, setup, runner, score, recording); belo
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -26,13 +27,25 @@ from quadpend.core.paths import scenarios_dir, sweeps_dir
 from quadpend.sim.metrics import check_expect
 from quadpend.sim.overrides import apply_overrides
 from quadpend.sim.runner import run
-from quadpend.sim.scenario import MAX_SEED, Scenario, ScenarioError, load_scenario as _load_file, scenario_from_dict
+from quadpend.sim.scenario import MAX_SEED, Scenario, ScenarioError, scenario_from_dict
+from quadpend.sim.scenario import load_scenario as _load_file
 from quadpend.sim.score import score, score_trajectory
 from quadpend.sim.setup import Setup, build
 from quadpend.sim.trajectory import Trajectory
 
-__all__ = ["load_scenario", "simulate", "Result", "build", "run", "score", "score_trajectory", "Setup",
-           "resolve_scenario", "resolve_sweep", "ScenarioError"]
+__all__ = [
+    "Result",
+    "ScenarioError",
+    "Setup",
+    "build",
+    "load_scenario",
+    "resolve_scenario",
+    "resolve_sweep",
+    "run",
+    "score",
+    "score_trajectory",
+    "simulate",
+]
 
 
 def resolve_named(arg: str | Path, folder: Path, what: str) -> Path:
@@ -59,8 +72,13 @@ def resolve_sweep(arg: str | Path) -> Path:
     return resolve_named(arg, sweeps_dir(), "sweep (see sweeps/)")
 
 
-def load_scenario(scenario: str | Path | Mapping | Scenario, *, seed: int | None = None,
-                  overrides: Mapping[str, Any] | None = None, source: str | None = None) -> Scenario:
+def load_scenario(
+    scenario: str | Path | Mapping | Scenario,
+    *,
+    seed: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    source: str | None = None,
+) -> Scenario:
     """A validated :class:`Scenario` from a shipped name, a YAML path, a mapping or a Scenario.
 
     Args:
@@ -84,20 +102,25 @@ def _as_config(controller) -> ControllerConfig | dict | None:
     if isinstance(controller, type):
         entry = registry.entry_of(controller)
         if entry is None:
-            raise TypeError(f"controller={controller.__name__}: a class must be registered with @quadpend.register "
-                            "(or pass an instance, or a factory f(DesignContext))")
+            raise TypeError(
+                f"controller={controller.__name__}: a class must be registered with @quadpend.register "
+                "(or pass an instance, or a factory f(DesignContext))"
+            )
         return {"type": entry.name}
     return None
 
 
 def _load(scenario, seed, overrides, source) -> tuple[Scenario, str]:
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
-                             or not 0 <= seed <= MAX_SEED):
+    if seed is not None and (
+        isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED
+    ):
         raise TypeError(f"seed= takes an integer from 0 to 2**63 - 1, got {seed!r}")
     if overrides is not None and not isinstance(overrides, Mapping):
         raise TypeError(f"overrides= takes a mapping {{dotted path: value}}, got {type(overrides).__name__}")
     if not isinstance(scenario, (Scenario, Mapping, str, Path)):
-        raise TypeError(f"scenario: a shipped name, a YAML path, a mapping or a Scenario, got {type(scenario).__name__}")
+        raise TypeError(
+            f"scenario: a shipped name, a YAML path, a mapping or a Scenario, got {type(scenario).__name__}"
+        )
     if isinstance(scenario, Scenario):
         scn, src = scenario, source or "<scenario>"
     elif isinstance(scenario, Mapping):
@@ -166,8 +189,15 @@ class Result:
         """(T,) the true series of one named state (``STATES``), SI units, at ``t_s``."""
         return self.trajectory.state(name)
 
-    def save(self, out: str | Path, name: str | None = None, *, recording: bool = True,
-             metrics_file: bool = True, live: str | None = None) -> SavedRun:
+    def save(
+        self,
+        out: str | Path,
+        name: str | None = None,
+        *,
+        recording: bool = True,
+        metrics_file: bool = True,
+        live: str | None = None,
+    ) -> SavedRun:
         """Write ``<out>/<name>.rrd`` (the Rerun recording) and ``<out>/<name>.metrics.json``; ``name``
         defaults to the scenario's name. ``live`` (a gRPC URL): also send the finished run to a viewer
         there (``simulate(live=...)`` streams it while it runs instead); raises
@@ -185,8 +215,7 @@ class Result:
                 from quadpend.sim.recording import save_recording
 
                 staged.append(fsio.Staged(out / f"{stem}.rrd", ".rrd"))
-                save_recording(staged[-1].tmp, self.trajectory, self.scenario_yaml(), self.metrics,
-                               self.setup.geometry)
+                save_recording(staged[-1].tmp, self.trajectory, self.scenario_yaml(), self.metrics, self.setup.geometry)
             if metrics_file:
                 staged.append(fsio.Staged(out / f"{stem}.metrics.json"))
                 staged[-1].tmp.write_text(json.dumps(self.metrics, indent=2) + "\n", encoding="utf-8")
@@ -213,21 +242,36 @@ class Result:
     def __repr__(self) -> str:
         m = self.metrics
         settle = (m.get("settling_time_s") or {}).get("x")
-        return (f"Result({self.name!r}, status={self.status!r}, settling_time_s.x={settle}, "
-                f"peak_pendulum_angle_deg={m.get('peak_pendulum_angle_deg')}, failures={len(self.failures)})")
+        return (
+            f"Result({self.name!r}, status={self.status!r}, settling_time_s.x={settle}, "
+            f"peak_pendulum_angle_deg={m.get('peak_pendulum_angle_deg')}, failures={len(self.failures)})"
+        )
 
 
 def metrics_document(scn: Scenario, source: str, metrics: dict) -> dict:
     """The metrics of a run with what identifies it and the verdict of its ``expect:`` block."""
     failures = check_expect(metrics, scn.expect) if scn.expect else []
-    return {"scenario": scn.name, "source": source, "seed": scn.seed, **metrics,
-            "expect": {"checked": bool(scn.expect), "failures": failures}}
+    return {
+        "scenario": scn.name,
+        "source": source,
+        "seed": scn.seed,
+        **metrics,
+        "expect": {"checked": bool(scn.expect), "failures": failures},
+    }
 
 
-def simulate(scenario: str | Path | Mapping | Scenario, controller: Any = None, *, seed: int | None = None,
-             overrides: Mapping[str, Any] | None = None, record: str | Path | None = None,
-             progress: Callable[[int, int], None] | None = None, source: str | None = None,
-             live: str | None = None, realtime: bool = False) -> Result:
+def simulate(
+    scenario: str | Path | Mapping | Scenario,
+    controller: Any = None,
+    *,
+    seed: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    record: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    source: str | None = None,
+    live: str | None = None,
+    realtime: bool = False,
+) -> Result:
     """Load (see :func:`load_scenario`), build, run and score one scenario.
 
     Args:
@@ -274,6 +318,7 @@ def simulate(scenario: str | Path | Mapping | Scenario, controller: Any = None, 
             stream.progress(k, n)
             if user_progress is not None:
                 user_progress(k, n)
+
     try:
         tr = run(setup, progress=progress)
     except BaseException:

@@ -18,8 +18,22 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-ARRAYS = ("t_s", "x_true", "qpos", "qvel", "force_W", "torque_W", "y", "valid", "x_ref", "x_hat", "u_cmd_N",
-          "u_applied_N", "thrust_cmd_N", "thrust_N")
+ARRAYS = (
+    "t_s",
+    "x_true",
+    "qpos",
+    "qvel",
+    "force_W",
+    "torque_W",
+    "y",
+    "valid",
+    "x_ref",
+    "x_hat",
+    "u_cmd_N",
+    "u_applied_N",
+    "thrust_cmd_N",
+    "thrust_N",
+)
 
 
 def cases() -> list[tuple[str, object]]:
@@ -28,8 +42,10 @@ def cases() -> list[tuple[str, object]]:
     from quadpend.core.paths import scenarios_dir
 
     root = scenarios_dir()
-    out: list[tuple[str, object]] = [(p.relative_to(root).with_suffix("").as_posix(), p.relative_to(root).with_suffix("").as_posix())
-                                     for p in sorted(root.rglob("*.yaml"))]
+    out: list[tuple[str, object]] = [
+        (p.relative_to(root).with_suffix("").as_posix(), p.relative_to(root).with_suffix("").as_posix())
+        for p in sorted(root.rglob("*.yaml"))
+    ]
     for controller in E.CONTROLLERS:
         for preset in E.PRESETS:
             for rate in E.RATES_HZ:
@@ -79,8 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     old = json.loads(Path(a.compare).read_text())
     diff = sorted(k for k in set(old) | set(got) if old.get(k) != got.get(k))
     for k in diff:
-        fields = sorted(f for f in set(old.get(k, {})) | set(got.get(k, {}))
-                        if old.get(k, {}).get(f) != got.get(k, {}).get(f))
+        fields = sorted(
+            f for f in set(old.get(k, {})) | set(got.get(k, {})) if old.get(k, {}).get(f) != got.get(k, {}).get(f)
+        )
         print(f"DIFFERS {k}: {', '.join(fields)}")
     print(f"{len(got) - len(diff)} of {len(set(old) | set(got))} runs bit-identical")
     return 1 if diff else 0

@@ -34,9 +34,14 @@ def _run(ctrl, preset, rate, lat, tau_ms, seed) -> tuple[bool, str, dict]:
     ok, why = E.verdict(ctrl, m)
     fx = (m.get("final_abs_error") or {}).get("x")
     ww = m.get("wind_windows") or []
-    summary = {"status": m.get("status"), "message": m.get("message", ""), "final_x_m": fx,
-               "wind2_end_m": ww[1]["end_error_m"] if len(ww) > 1 else None,
-               "peak_deg": m.get("peak_pendulum_angle_deg"), "wall_s": m.get("wall_time_s")}
+    summary = {
+        "status": m.get("status"),
+        "message": m.get("message", ""),
+        "final_x_m": fx,
+        "wind2_end_m": ww[1]["end_error_m"] if len(ww) > 1 else None,
+        "peak_deg": m.get("peak_pendulum_angle_deg"),
+        "wall_s": m.get("wall_time_s"),
+    }
     return ok, why, summary
 
 
@@ -109,31 +114,49 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
         lines += [f"## {ctrl}", "", "| preset | rate | lag 0 ms | lag 15 ms | lag 30 ms |", "|---|---|---|---|---|"]
         for preset in E.PRESETS:
             for rate in E.RATES_HZ:
-                cells = [_cell_text(E.max_surviving(results[(ctrl, preset, rate, tau)]), rate)
-                         for tau in E.MOTOR_TAUS_MS]
+                cells = [
+                    _cell_text(E.max_surviving(results[(ctrl, preset, rate, tau)]), rate) for tau in E.MOTOR_TAUS_MS
+                ]
                 lines.append(f"| {preset} | {rate} Hz | " + " | ".join(cells) + " |")
         lines.append("")
     # why cells stop where they stop
-    lines += ["## Where the cells end", "",
-              "The first failing latency of each cell, with the failing run (for output_mpc "
-              "the lowest failing seed, and how many of the seeds fail).", "",
-              "| controller | preset | rate | lag | first failing latency | seed | why |", "|---|---|---|---|---|---|---|"]
-    for (ctrl, preset, rate, tau), surv in sorted(results.items(), key=lambda kv: (E.CONTROLLERS.index(kv[0][0]),) + kv[0][1:]):
+    lines += [
+        "## Where the cells end",
+        "",
+        "The first failing latency of each cell, with the failing run (for output_mpc "
+        "the lowest failing seed, and how many of the seeds fail).",
+        "",
+        "| controller | preset | rate | lag | first failing latency | seed | why |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (ctrl, preset, rate, tau), surv in sorted(
+        results.items(), key=lambda kv: (E.CONTROLLERS.index(kv[0][0]), *kv[0][1:])
+    ):
         fails = [lat for lat in sorted(surv) if not surv[lat]]
         if not fails:
             continue
         lat = fails[0]
-        bad = [(s, why) for (c, p, r, la, t, s), (ok, why, _) in sorted(details.items())
-               if (c, p, r, la, t) == (ctrl, preset, rate, lat, tau) and not ok]
+        bad = [
+            (s, why)
+            for (c, p, r, la, t, s), (ok, why, _) in sorted(details.items())
+            if (c, p, r, la, t) == (ctrl, preset, rate, lat, tau) and not ok
+        ]
         seed, why = bad[0]
         extra = ""
         nseed = f"{seed} ({len(bad)} of {len(E.seeds(ctrl))} fail)"
-        lines.append(f"| {ctrl} | {preset} | {rate} Hz | {tau} ms | {lat} ({lat * 1000 // rate} ms) | "
-                     f"{nseed} | {why}{extra} |")
+        lines.append(
+            f"| {ctrl} | {preset} | {rate} Hz | {tau} ms | {lat} ({lat * 1000 // rate} ms) | {nseed} | {why}{extra} |"
+        )
     lines.append("")
     # the margin of the passing regulation cells at latency 0: the 1 cm final-error criterion is tight
-    lines += ["## Final x error at latency 0 (regulation controllers, lag 0 / 15 / 30 ms)", "",
-              f"The x step leaves {E.REGULATION_DURATION_S - E.REGULATION_STEP['at_s']:g} s to settle 0.5 m within 1 cm.", "", "| controller | preset | rate | final \\|x − x_ref\\| [mm] |", "|---|---|---|---|"]
+    lines += [
+        "## Final x error at latency 0 (regulation controllers, lag 0 / 15 / 30 ms)",
+        "",
+        f"The x step leaves {E.REGULATION_DURATION_S - E.REGULATION_STEP['at_s']:g} s to settle 0.5 m within 1 cm.",
+        "",
+        "| controller | preset | rate | final \\|x − x_ref\\| [mm] |",
+        "|---|---|---|---|",
+    ]
     for ctrl in E.REGULATION_CONTROLLERS:
         for preset in E.PRESETS:
             for rate in E.RATES_HZ:
@@ -143,20 +166,26 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
                     vals.append("—" if fx is None else f"{1e3 * fx:.2f}")
                 lines.append(f"| {ctrl} | {preset} | {rate} Hz | {' / '.join(vals)} |")
     lines.append("")
-    lines += ["## Notes (checked by hand when the script was written, 2026-12-15; not re-measured by it)", "",
-              "* The controllers' `horizon` is in steps, so the shipped output-MPC tuning (horizon 20) looks "
-              "0.2 s ahead at 100 Hz against 2 s at 10 Hz. On `paper` (±0.1 N) at 100 Hz with 30 ms lag it "
-              "falls 2–3 s after the 1 m step (rotors on the band 70–80 % of the steps); with horizon 50 "
-              "seeds 1 and 2 of that cell pass at latency 0 (horizon 100 too, at ~10x the compute).",
-              "* Recording rate never enters: runs are not recorded (`recording.enabled: false`, rate = the "
-              "control rate); `tests/test_envelope_property.py` samples other recording rates.", ""]
+    lines += [
+        "## Notes (checked by hand when the script was written, 2026-12-15; not re-measured by it)",
+        "",
+        "* The controllers' `horizon` is in steps, so the shipped output-MPC tuning (horizon 20) looks "
+        "0.2 s ahead at 100 Hz against 2 s at 10 Hz. On `paper` (±0.1 N) at 100 Hz with 30 ms lag it "
+        "falls 2–3 s after the 1 m step (rotors on the band 70–80 % of the steps); with horizon 50 "
+        "seeds 1 and 2 of that cell pass at latency 0 (horizon 100 too, at ~10x the compute).",
+        "* Recording rate never enters: runs are not recorded (`recording.enabled: false`, rate = the "
+        "control rate); `tests/test_envelope_property.py` samples other recording rates.",
+        "",
+    ]
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "docs/envelope.md"), help="markdown tables (default docs/envelope.md)")
-    ap.add_argument("--json", default=str(E.JSON_PATH), help="the data quadpend.apps.envelope reads (default apps/envelope.json)")
+    ap.add_argument(
+        "--json", default=str(E.JSON_PATH), help="the data quadpend.apps.envelope reads (default apps/envelope.json)"
+    )
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     a = ap.parse_args(argv)
 
@@ -171,8 +200,11 @@ def main(argv: list[str] | None = None) -> int:
             for job, ok, why, summary in f.result():
                 details[job] = (ok, why, summary)
             done += 1
-            print(f"  {done}/{len(jobs)} cells, {len(details)} runs, {time.perf_counter() - t0:.0f} s",
-                  file=sys.stderr, flush=True)
+            print(
+                f"  {done}/{len(jobs)} cells, {len(details)} runs, {time.perf_counter() - t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     wall = time.perf_counter() - t0
 
     results: dict[tuple, dict[int, bool]] = {}

@@ -52,8 +52,13 @@ CHILD = textwrap.dedent("""
 def measure(scenario: dict, record: bool) -> dict:
     """Peak resident bytes a run of ``scenario`` adds in a fresh process (with its recording saved
     if ``record``), with its sizes: ``{"bytes", "status", "n_phys", "n_ctrl", "n_rec"}``."""
-    p = subprocess.run([sys.executable, "-c", CHILD, json.dumps(scenario), "1" if record else "0"],
-                       capture_output=True, text=True, timeout=900, check=True)
+    p = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps(scenario), "1" if record else "0"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=True,
+    )
     got = json.loads(p.stdout.strip().splitlines()[-1])
     got["n_rec"] = (got["n_phys"] - 1) // got["spr"] + 1 if record else 0
     return got
@@ -73,13 +78,31 @@ def cases() -> list[tuple[str, str, dict, bool]]:
     out = []
     for dur in (100.0, 400.0):
         out.append(("physics", f"lqr 10 Hz, {dur:g} s", {**lqr, "timing": {"duration_s": dur}}, False))
-        out.append(("recorded", f"lqr 10 Hz, {dur:g} s, 500 Hz recording",
-                    {**lqr, "timing": {"duration_s": dur}, "recording": {"rate_hz": 500}}, True))
+        out.append(
+            (
+                "recorded",
+                f"lqr 10 Hz, {dur:g} s, 500 Hz recording",
+                {**lqr, "timing": {"duration_s": dur}, "recording": {"rate_hz": 500}},
+                True,
+            )
+        )
     out.append(("control", "lqr 500 Hz, 100 s", {**lqr, "timing": {"duration_s": 100.0, "ctrl_dt_s": 0.002}}, False))
-    out.append(("control", "mpc 100 Hz, 100 s", {**lqr, "controller": {"type": "mpc", "horizon": 10},
-                                               "timing": {"duration_s": 100.0, "ctrl_dt_s": 0.01}}, False))
-    out.append(("control", "output_mpc 100 Hz, 100 s", {**_fig11(), "name": "mem",
-                                                       "timing": {"duration_s": 100.0, "ctrl_dt_s": 0.01}}, False))
+    out.append(
+        (
+            "control",
+            "mpc 100 Hz, 100 s",
+            {**lqr, "controller": {"type": "mpc", "horizon": 10}, "timing": {"duration_s": 100.0, "ctrl_dt_s": 0.01}},
+            False,
+        )
+    )
+    out.append(
+        (
+            "control",
+            "output_mpc 100 Hz, 100 s",
+            {**_fig11(), "name": "mem", "timing": {"duration_s": 100.0, "ctrl_dt_s": 0.01}},
+            False,
+        )
+    )
     return out
 
 
@@ -96,14 +119,22 @@ def main(argv: list[str] | None = None) -> int:
             cost = (got["bytes"] - max(per["physics"]) * got["n_phys"]) / got["n_ctrl"]
         per[family].append(cost)
         rows.append((label, got["status"], got["n_phys"], got["n_ctrl"], got["n_rec"], got["bytes"] / 2**20, cost))
-        print(f"{label:32s} {got['status']:4s} {got['n_phys']:>8d} physics {got['n_ctrl']:>7d} control "
-              f"{got['n_rec']:>7d} recorded  {got['bytes'] / 2**20:8.1f} MB  {cost:7.0f} B per {family} item", flush=True)
+        print(
+            f"{label:32s} {got['status']:4s} {got['n_phys']:>8d} physics {got['n_ctrl']:>7d} control "
+            f"{got['n_rec']:>7d} recorded  {got['bytes'] / 2**20:8.1f} MB  {cost:7.0f} B per {family} item",
+            flush=True,
+        )
     from quadpend.sim import budget
 
-    for family, const in (("physics", budget.BYTES_PER_PHYSICS_STEP), ("control", budget.BYTES_PER_CONTROL_STEP),
-                          ("recorded", budget.BYTES_PER_RECORDED_SAMPLE)):
-        print(f"{family:9s} measured at most {max(per[family]):6.0f} B; sim/budget.py uses {const} B "
-              f"({const / max(per[family]):.2f}x)")
+    for family, const in (
+        ("physics", budget.BYTES_PER_PHYSICS_STEP),
+        ("control", budget.BYTES_PER_CONTROL_STEP),
+        ("recorded", budget.BYTES_PER_RECORDED_SAMPLE),
+    ):
+        print(
+            f"{family:9s} measured at most {max(per[family]):6.0f} B; sim/budget.py uses {const} B "
+            f"({const / max(per[family]):.2f}x)"
+        )
     return 0
 
 

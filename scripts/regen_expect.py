@@ -25,9 +25,17 @@ from quadpend.pipeline import simulate
 from quadpend.sim.metrics import lookup
 
 REL = 0.10
-ABS = {"settling_time_s": 0.2, "steps": 0.2, "peak_pendulum_angle_deg": 0.5, "saturated_fraction": 0.005,
-       "final_abs_error": 1e-3, "rms_tracking_error_m": 5e-3, "input_total_variation_N": 0.05,
-       "overshoot_pct": 1.0, "max_abs_input_N": 1e-6}
+ABS = {
+    "settling_time_s": 0.2,
+    "steps": 0.2,
+    "peak_pendulum_angle_deg": 0.5,
+    "saturated_fraction": 0.005,
+    "final_abs_error": 1e-3,
+    "rms_tracking_error_m": 5e-3,
+    "input_total_variation_N": 0.05,
+    "overshoot_pct": 1.0,
+    "max_abs_input_N": 1e-6,
+}
 
 
 #: Bounds that state a limit rather than a measurement (the thrust band, "never"): kept as written.
@@ -63,7 +71,9 @@ def regenerate(path: Path) -> tuple[dict, list[str]]:
             if want.max is not None:
                 b["max"] = 0.0 if got == 0 and want.max == 0 else round(got * (1 + REL) + _abs(key), 6)
             new[key] = b
-        notes.append(f"{key}: measured {got!r} -> {new[key]!r} (was {want if isinstance(want, (str, bool)) else want.model_dump(exclude_none=True)})")
+        notes.append(
+            f"{key}: measured {got!r} -> {new[key]!r} (was {want if isinstance(want, (str, bool)) else want.model_dump(exclude_none=True)})"
+        )
     return new, notes
 
 

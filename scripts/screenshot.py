@@ -37,8 +37,10 @@ NO_RENDERER = {
     "No suitable adapter": "no GPU adapter",
     "panicked": "the viewer crashed",
 }
-INSTALL_HINT = ("the Rerun viewer needs a Vulkan driver to render headless: on Debian/Ubuntu install the "
-                "system package mesa-vulkan-drivers (lavapipe, CPU), e.g. `apt-get install mesa-vulkan-drivers`")
+INSTALL_HINT = (
+    "the Rerun viewer needs a Vulkan driver to render headless: on Debian/Ubuntu install the "
+    "system package mesa-vulkan-drivers (lavapipe, CPU), e.g. `apt-get install mesa-vulkan-drivers`"
+)
 
 
 class CannotRender(RuntimeError):
@@ -65,7 +67,7 @@ def plotted_fraction(png: Path) -> float:
     except ImportError:
         return 1.0
     a = np.asarray(Image.open(png).convert("RGB")).astype(int)
-    right = a[:, int(0.4 * a.shape[1]):]
+    right = a[:, int(0.4 * a.shape[1]) :]
     hits = sum(int((np.abs(right - c).sum(axis=2) < 60).sum()) for c in PLOT_COLORS)
     return hits / (right.shape[0] * right.shape[1])
 
@@ -98,13 +100,14 @@ def vulkan_drivers(dirs=None) -> list[Path]:
     if named and dirs is None:
         return [Path(p) for p in named.split(os.pathsep) if p and Path(p).is_file()]
     found: list[Path] = []
-    for d in (ICD_DIRS if dirs is None else dirs):
+    for d in ICD_DIRS if dirs is None else dirs:
         found += sorted(Path(d).glob("*.json")) if Path(d).is_dir() else []
     return found
 
 
-def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 800), timeout_s: float = 90.0,
-               attempts: int = 6) -> Path:
+def screenshot(
+    rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 800), timeout_s: float = 90.0, attempts: int = 6
+) -> Path:
     """Open ``rrd`` in the viewer (its default blueprint), headless, and save the window to ``png``.
 
     The viewer takes its screenshot ten frames after start-up; should the recording not have
@@ -129,8 +132,10 @@ def screenshot(rrd: str | Path, png: str | Path, size: tuple[int, int] = (1400, 
                 break
         shutil.move(str(best), png)
     if best_score < DRAWN_FRACTION:
-        raise NotLoaded(f"wrote {png}, but in {attempts} attempts the viewer always took its screenshot before "
-                        "the recording had loaded (empty plots); retry when the machine is less busy")
+        raise NotLoaded(
+            f"wrote {png}, but in {attempts} attempts the viewer always took its screenshot before "
+            "the recording had loaded (empty plots); retry when the machine is less busy"
+        )
     return png
 
 
@@ -142,12 +147,24 @@ def _shot(rrd: Path, out: Path, size: tuple[int, int], timeout_s: float) -> Path
     is taken) the plots are usually still empty; a piped stream is read whole, and the time cursor
     follows it to the end of the run. ``--port auto``: a viewer of its own, never one already
     running on 9876."""
-    cmd = [rerun_executable(), "-", "--headless", "--screenshot-to", str(out),
-           "--window-size", f"{size[0]}x{size[1]}", "--port", "auto", "--bind", "127.0.0.1"]
+    cmd = [
+        rerun_executable(),
+        "-",
+        "--headless",
+        "--screenshot-to",
+        str(out),
+        "--window-size",
+        f"{size[0]}x{size[1]}",
+        "--port",
+        "auto",
+        "--bind",
+        "127.0.0.1",
+    ]
     try:
         with open(rrd, "rb") as stdin:
-            p = subprocess.run(cmd, stdin=stdin, capture_output=True, text=True, timeout=timeout_s, check=False,
-                               start_new_session=True)
+            p = subprocess.run(
+                cmd, stdin=stdin, capture_output=True, text=True, timeout=timeout_s, check=False, start_new_session=True
+            )
     except subprocess.TimeoutExpired:
         raise CannotRender(f"the viewer wrote no screenshot within {timeout_s:g} s; {INSTALL_HINT}") from None
     log = p.stdout + p.stderr

@@ -23,8 +23,11 @@ MAX_RUN_BYTES = 6 * 2**30
 
 def run_bytes(n_physics_steps: int, n_control_steps: int, n_recorded_samples: int = 0) -> int:
     """Estimated peak memory of a run, bytes."""
-    return (BYTES_PER_PHYSICS_STEP * n_physics_steps + BYTES_PER_CONTROL_STEP * n_control_steps
-            + BYTES_PER_RECORDED_SAMPLE * n_recorded_samples)
+    return (
+        BYTES_PER_PHYSICS_STEP * n_physics_steps
+        + BYTES_PER_CONTROL_STEP * n_control_steps
+        + BYTES_PER_RECORDED_SAMPLE * n_recorded_samples
+    )
 
 
 def size_problem(n_physics_steps: int, n_control_steps: int, n_recorded_samples: int) -> str | None:
@@ -36,12 +39,18 @@ def size_problem(n_physics_steps: int, n_control_steps: int, n_recorded_samples:
     def gb(b: float) -> str:
         return f"{b / 2**30:.3g} GiB" if b < 2**30 * 1e6 else f"~1e{len(str(int(b))) - 10} GiB"
 
-    parts = [f"{_count(n_physics_steps)} physics steps ({gb(BYTES_PER_PHYSICS_STEP * n_physics_steps)})",
-             f"{_count(n_control_steps)} control steps ({gb(BYTES_PER_CONTROL_STEP * n_control_steps)})"]
+    parts = [
+        f"{_count(n_physics_steps)} physics steps ({gb(BYTES_PER_PHYSICS_STEP * n_physics_steps)})",
+        f"{_count(n_control_steps)} control steps ({gb(BYTES_PER_CONTROL_STEP * n_control_steps)})",
+    ]
     if n_recorded_samples:
-        parts.append(f"{_count(n_recorded_samples)} recorded samples ({gb(BYTES_PER_RECORDED_SAMPLE * n_recorded_samples)})")
-    return (f"the run would need about {gb(need)} of memory ({', '.join(parts)}); at most {gb(MAX_RUN_BYTES)} "
-            "per run: shorten it, control or record at a lower rate, or disable the recording")
+        parts.append(
+            f"{_count(n_recorded_samples)} recorded samples ({gb(BYTES_PER_RECORDED_SAMPLE * n_recorded_samples)})"
+        )
+    return (
+        f"the run would need about {gb(need)} of memory ({', '.join(parts)}); at most {gb(MAX_RUN_BYTES)} "
+        "per run: shorten it, control or record at a lower rate, or disable the recording"
+    )
 
 
 def _count(n: int) -> str:

@@ -13,7 +13,8 @@ used (:func:`wrap_angle`).
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -37,11 +38,30 @@ SETTLING_FRACTION = 0.02
 SETTLING_FLOOR = 1e-4
 
 KNOWN_METRICS = (
-    "status", "message", "sim_time_s", "settling_time_s", "overshoot_pct", "steps",
-    "peak_pendulum_angle_deg", "max_constraint_violation", "constraint_violation", "saturated_fraction",
-    "rms_tracking_error_m", "final_abs_error", "max_abs_error", "max_abs_input_N", "input_total_variation_N",
-    "compute_ms", "deadline_misses", "wall_time_s", "real_time_factor", "controller", "wind_windows", "x0_in_xf",
-    "circle", "events",
+    "status",
+    "message",
+    "sim_time_s",
+    "settling_time_s",
+    "overshoot_pct",
+    "steps",
+    "peak_pendulum_angle_deg",
+    "max_constraint_violation",
+    "constraint_violation",
+    "saturated_fraction",
+    "rms_tracking_error_m",
+    "final_abs_error",
+    "max_abs_error",
+    "max_abs_input_N",
+    "input_total_variation_N",
+    "compute_ms",
+    "deadline_misses",
+    "wall_time_s",
+    "real_time_factor",
+    "controller",
+    "wind_windows",
+    "x0_in_xf",
+    "circle",
+    "events",
 )
 
 #: Position error (max of |x - x_ref|, |y - y_ref|) below which a wind window counts as rejected, m.
@@ -63,8 +83,9 @@ def reference_states(circle=None) -> tuple[str, ...]:
     return STATE_NAMES_ALL if circle is None else CIRCLE_STATES
 
 
-def settling_time(t: np.ndarray, e: np.ndarray, scale: float, fraction: float = SETTLING_FRACTION,
-                  floor: float = SETTLING_FLOOR) -> float | None:
+def settling_time(
+    t: np.ndarray, e: np.ndarray, scale: float, fraction: float = SETTLING_FRACTION, floor: float = SETTLING_FLOOR
+) -> float | None:
     """Time from ``t[0]`` after which ``|e|`` stays within ``max(fraction * scale, floor)``; None if
     ``e`` is outside the band at the last sample (not settled)."""
     band = max(fraction * scale, floor)
@@ -77,8 +98,9 @@ def settling_time(t: np.ndarray, e: np.ndarray, scale: float, fraction: float = 
     return float(t[last + 1] - t[0])
 
 
-def _segment_metrics(t, X, ref, e0_ref=None, fraction=SETTLING_FRACTION, floor=SETTLING_FLOOR,
-                     names=None) -> tuple[dict, dict]:
+def _segment_metrics(
+    t, X, ref, e0_ref=None, fraction=SETTLING_FRACTION, floor=SETTLING_FLOOR, names=None
+) -> tuple[dict, dict]:
     """Settling time and overshoot (%) per state (``names``, default all) for one constant-reference
     segment; the yaw error is wrapped.
 
@@ -121,9 +143,15 @@ def _wind_windows(tr: Trajectory, windows: list[tuple[float, float, np.ndarray]]
             continue
         kk = np.minimum((tr.t_s[sel] / tr.ctrl_dt_s + 1e-9).astype(int), K - 1)
         err = np.maximum(np.abs(tr.x_true[sel, ix] - tr.x_ref[kk, ix]), np.abs(tr.x_true[sel, iy] - tr.x_ref[kk, iy]))
-        row = {"t0_s": t0, "t1_s": t1, "peak_error_m": float(err.max()), "end_error_m": float(err[-1]),
-               "recovery_time_s": _time_to_stay(tr.t_s[sel], err < WIND_RECOVERY_TOL_M),
-               "d_hat_reach_s": None, "d_hat_settling_s": None}
+        row = {
+            "t0_s": t0,
+            "t1_s": t1,
+            "peak_error_m": float(err.max()),
+            "end_error_m": float(err[-1]),
+            "recovery_time_s": _time_to_stay(tr.t_s[sel], err < WIND_RECOVERY_TOL_M),
+            "d_hat_reach_s": None,
+            "d_hat_settling_s": None,
+        }
         d = tr.info.get(DISTURBANCE_ESTIMATE_N)
         if d is not None and d.ndim == 2 and d.shape[1] >= 2:
             cs = (tr.tc_s >= t0) & (tr.tc_s < t1)
@@ -157,8 +185,11 @@ def circle_metrics(tr: Trajectory, circle, g_mps2: float = G_DEFAULT_MPS2) -> di
     from quadpend.controllers.models.circle import pendulum_offset_exact
     from quadpend.plant.references import Reference
 
-    keys = [f"{agg}_{q}" for q in ("radial_error_m", "altitude_error_m", "pendulum_lean_error_m")
-            for agg in ("rms", "max", "final")]
+    keys = [
+        f"{agg}_{q}"
+        for q in ("radial_error_m", "altitude_error_m", "pendulum_lean_error_m")
+        for agg in ("rms", "max", "final")
+    ]
     out: dict[str, Any] = dict.fromkeys(keys)
     K = tr.tc_s.size
     # the instants the reference flew the circle at: the same test as Reference.at's (tc_s is k * dt, the
@@ -196,11 +227,16 @@ def circle_metrics(tr: Trajectory, circle, g_mps2: float = G_DEFAULT_MPS2) -> di
     return out
 
 
-def compute_metrics(tr: Trajectory, constraints: Mapping[str, float] | None = None,
-                    step_times: list[tuple[float, list[str]]] | None = None,
-                    wind_windows: list[tuple[float, float, np.ndarray]] | None = None,
-                    settling_fraction: float = SETTLING_FRACTION, settling_floor: float = SETTLING_FLOOR,
-                    circle=None, params=None) -> dict[str, Any]:
+def compute_metrics(
+    tr: Trajectory,
+    constraints: Mapping[str, float] | None = None,
+    step_times: list[tuple[float, list[str]]] | None = None,
+    wind_windows: list[tuple[float, float, np.ndarray]] | None = None,
+    settling_fraction: float = SETTLING_FRACTION,
+    settling_floor: float = SETTLING_FLOOR,
+    circle=None,
+    params=None,
+) -> dict[str, Any]:
     """All metrics of one run, JSON-serialisable (None where undefined).
 
     Args:
@@ -269,9 +305,14 @@ def _settling(tr: Trajectory, names, step_times, circle, band) -> tuple[dict, di
         d_ref = state_error(R[i0], R[i0 - 1] if i0 > 0 else R[i0])  # a yaw step of +3.1 -> -3.1 is 0.08 rad
         stepped = [n for n in step_names if n in names]
         s_all, o_all = _segment_metrics(t[seg], X[seg], R[seg], e0_ref=-d_ref, names=stepped, **band)
-        steps.append({"at_s": ts, "states": stepped,
-                      "settling_time_s": {n: s_all[n] for n in stepped},
-                      "overshoot_pct": {n: o_all.get(n) for n in stepped}})
+        steps.append(
+            {
+                "at_s": ts,
+                "states": stepped,
+                "settling_time_s": {n: s_all[n] for n in stepped},
+                "overshoot_pct": {n: o_all.get(n) for n in stepped},
+            }
+        )
     return settle, over, steps
 
 
@@ -279,9 +320,16 @@ def _control_rate(tr: Trajectory, names, circle) -> dict[str, Any]:
     """Saturation, tracking, input, compute-time and final/max error metrics (None without steps)."""
     K = tr.tc_s.size
     if not K:
-        return dict(saturated_fraction=None, rms_tracking_error_m=None, max_abs_input_N=None,
-                    input_total_variation_N=None, compute_ms=None, deadline_misses=0, final_abs_error={},
-                    max_abs_error={})
+        return dict(
+            saturated_fraction=None,
+            rms_tracking_error_m=None,
+            max_abs_input_N=None,
+            input_total_variation_N=None,
+            compute_ms=None,
+            deadline_misses=0,
+            final_abs_error={},
+            max_abs_error={},
+        )
     m: dict[str, Any] = {}
     X, ci, sel = tr.x_true, tr.ctrl_index(), STATES.indices(list(names))
     # a step is saturated when any rotor sits on the band (clipped by the runner or the controller)
@@ -315,9 +363,13 @@ def _diagnostic_summary(info: Mapping[str, np.ndarray]) -> dict[str, dict]:
         if arr.ndim == 1:
             a = arr[np.isfinite(arr)]
             with np.errstate(over="ignore"):  # (a sum or square that overflows is not finite: None)
-                ctrl[key] = {"sum": float(a.sum()) if a.size else None, "max": float(a.max()) if a.size else None,
-                             "rms": float(np.sqrt(np.mean(a**2))) if a.size else None,
-                             "median": float(np.median(a)) if a.size else None, "finite_steps": int(a.size)}
+                ctrl[key] = {
+                    "sum": float(a.sum()) if a.size else None,
+                    "max": float(a.max()) if a.size else None,
+                    "rms": float(np.sqrt(np.mean(a**2))) if a.size else None,
+                    "median": float(np.median(a)) if a.size else None,
+                    "finite_steps": int(a.size),
+                }
     return ctrl
 
 

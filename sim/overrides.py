@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 import re
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 #: a dotted path: names (a letter or _, then letters, digits, _) joined by dots, list items as [i]
@@ -19,8 +20,10 @@ def path_problem(path: Any) -> str | None:
     if len(path) > MAX_PATH_CHARS:
         return f"a dotted path of {len(path)} characters; at most {MAX_PATH_CHARS}"
     if not _PATH.fullmatch(path):
-        return (f"{path!r} is not a dotted path such as controller.horizon or disturbances[0].force_N.x "
-                "(names of letters, digits and _, joined by dots; list items as [i])")
+        return (
+            f"{path!r} is not a dotted path such as controller.horizon or disturbances[0].force_N.x "
+            "(names of letters, digits and _, joined by dots; list items as [i])"
+        )
     return None
 
 

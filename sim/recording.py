@@ -33,9 +33,10 @@ import hashlib
 import json
 import socket
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 from urllib.parse import urlparse
 
 import numpy as np
@@ -84,8 +85,15 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of (T, 4) quaternions (w, x, y, z)."""
     aw, ax, ay, az = a.T
     bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=1,
+    )
 
 
 def _z_axis(q: np.ndarray) -> np.ndarray:
@@ -129,13 +137,14 @@ def recorded_steps(tr: Trajectory) -> np.ndarray:
 
 # ---- layout -------------------------------------------------------------------------------------
 
+
 @dataclass
 class Layout:
     """What a run has, so the default blueprint shows panels only for that."""
 
     estimate: bool = True
-    derived: tuple[str, ...] = ()             # labels of ``state`` diagnostics (``target``)
-    disturbance: bool = True                 # a force/torque was applied, or a disturbance estimate exists
+    derived: tuple[str, ...] = ()  # labels of ``state`` diagnostics (``target``)
+    disturbance: bool = True  # a force/torque was applied, or a disturbance estimate exists
     controller_units: dict[str, list[str]] = field(default_factory=lambda: {"ms": ["compute_ms"]})
     #: the 3D camera: (look target (3,), distance, m)
     frame: tuple[np.ndarray, float] | None = None
@@ -143,7 +152,7 @@ class Layout:
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     @classmethod
-    def of(cls, tr: Trajectory, geometry: Mapping[str, float] | None = None) -> "Layout":
+    def of(cls, tr: Trajectory, geometry: Mapping[str, float] | None = None) -> Layout:
         units: dict[str, list[str]] = {"ms": ["compute_ms"]} if tr.tc_s.size else {}
         derived, dist = [], bool(np.any(tr.force_W) or np.any(tr.torque_W))
         for key, arr in tr.info.items():
@@ -170,13 +179,17 @@ class Layout:
             parts = [x_true[:, idx], tr.x_hat[:, idx]]
             if tr.tc_s.size:
                 parts.append(tr.x_ref[:, idx])
-            parts += [arr[:, idx] for key, arr in tr.info.items()
-                      if (_diagnostic_path(key, arr, tr.diagnostics.get(key, Diagnostic())) or "").startswith("states/")]
+            parts += [
+                arr[:, idx]
+                for key, arr in tr.info.items()
+                if (_diagnostic_path(key, arr, tr.diagnostics.get(key, Diagnostic())) or "").startswith("states/")
+            ]
             ranges[title] = _fit_range(np.concatenate([np.ravel(p) for p in parts]))
         lo, hi = float(np.min(tr.u_lower_N)), float(np.max(tr.u_upper_N))
         # the band and what was applied; a command far outside the band (saturated LQR) is cut at 3x it
-        ranges["thrust deviation"] = _fit_range(np.concatenate([[lo, hi], np.ravel(tr.u_applied_N),
-                                                                np.clip(np.ravel(tr.u_cmd_N), 3 * lo, 3 * hi)]))
+        ranges["thrust deviation"] = _fit_range(
+            np.concatenate([[lo, hi], np.ravel(tr.u_applied_N), np.clip(np.ravel(tr.u_cmd_N), 3 * lo, 3 * hi)])
+        )
         return cls(bool(np.isfinite(tr.x_hat).any()), tuple(sorted(set(derived))), dist, units, frame, ranges)
 
 
@@ -210,8 +223,12 @@ def _camera(frame):
         return None
     centre, dist = frame
     view_dir = np.array([1.0, -1.6, 0.9]) / np.linalg.norm([1.0, -1.6, 0.9])  # from the front right, above
-    return rrb.EyeControls3D(kind=rrb.components.Eye3DKind.Orbital, position=(centre + dist * view_dir).tolist(),
-                             look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0])
+    return rrb.EyeControls3D(
+        kind=rrb.components.Eye3DKind.Orbital,
+        position=(centre + dist * view_dir).tolist(),
+        look_target=centre.tolist(),
+        eye_up=[0.0, 0.0, 1.0],
+    )
 
 
 def blueprint(layout: Layout | None = None):
@@ -224,32 +241,49 @@ def blueprint(layout: Layout | None = None):
 
     def ts(name: str, contents: list[str], key: str = ""):
         fit = lay.ranges.get(key)
-        return rrb.TimeSeriesView(name=name, origin="/", contents=contents, plot_legend=legend,
-                                  axis_y=rrb.ScalarAxis(range=fit) if fit else None)
+        return rrb.TimeSeriesView(
+            name=name,
+            origin="/",
+            contents=contents,
+            plot_legend=legend,
+            axis_y=rrb.ScalarAxis(range=fit) if fit else None,
+        )
 
     def states(title: str, unit: str, names: tuple[str, ...]):
-        return ts(f"{title} ({unit})", [f"+ /states/{n}/{k}" for n in names for k in kinds
-                                        if k != "ref" or n in REFERENCED], title)  # only what is logged
+        return ts(
+            f"{title} ({unit})",
+            [f"+ /states/{n}/{k}" for n in names for k in kinds if k != "ref" or n in REFERENCED],
+            title,
+        )  # only what is logged
 
     main = [states(*p) for p in STATE_PANELS[:3]]
     rates = rrb.Tabs(*[states(*p) for p in STATE_PANELS[3:]])
     side = [ts("thrust deviation (N)", ["+ /inputs/**"], "thrust deviation"), rates]
     lower = []
     if lay.disturbance:
-        lower += [ts("disturbance force (N)", ["+ /disturbance/**", "- /disturbance/torque"]),
-                  ts("disturbance torque (N*m)", ["+ /disturbance/torque"])]
+        lower += [
+            ts("disturbance force (N)", ["+ /disturbance/**", "- /disturbance/torque"]),
+            ts("disturbance torque (N*m)", ["+ /disturbance/torque"]),
+        ]
     for unit, keys in lay.controller_units.items():
-        lower.append(ts(f"controller ({unit})" if unit else "controller (flags, counts)",
-                        [f"+ /controller/{k}" for k in keys]))
+        lower.append(
+            ts(f"controller ({unit})" if unit else "controller (flags, counts)", [f"+ /controller/{k}" for k in keys])
+        )
     if lower:
         side.append(rrb.Tabs(*lower))
-    info = rrb.Tabs(rrb.TextLogView(name="events", origin="/events"),
-                    rrb.TextDocumentView(name="metrics", origin="/meta/metrics"),
-                    rrb.TextDocumentView(name="scenario", origin="/meta/scenario"))
+    info = rrb.Tabs(
+        rrb.TextLogView(name="events", origin="/events"),
+        rrb.TextDocumentView(name="metrics", origin="/meta/metrics"),
+        rrb.TextDocumentView(name="scenario", origin="/meta/scenario"),
+    )
     scene = rrb.Spatial3DView(name="3D", origin="/world", eye_controls=_camera(lay.frame))
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(scene, info, row_shares=[3, 1]),
-                       rrb.Vertical(*main), rrb.Vertical(*side), column_shares=[5, 4, 4]),
+        rrb.Horizontal(
+            rrb.Vertical(scene, info, row_shares=[3, 1]),
+            rrb.Vertical(*main),
+            rrb.Vertical(*side),
+            column_shares=[5, 4, 4],
+        ),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         collapse_panels=True,
     )
@@ -257,9 +291,18 @@ def blueprint(layout: Layout | None = None):
 
 # ---- logging ------------------------------------------------------------------------------------
 
+
 def _style(rec, rr, path: str, names: list[str], colors, widths, step: bool = False) -> None:
-    rec.log(path, _series_lines(tuple(names), None if colors is None else tuple(map(tuple, colors)),
-                                None if widths is None else tuple(widths), step), static=True)
+    rec.log(
+        path,
+        _series_lines(
+            tuple(names),
+            None if colors is None else tuple(map(tuple, colors)),
+            None if widths is None else tuple(widths),
+            step,
+        ),
+        static=True,
+    )
 
 
 @functools.lru_cache(maxsize=1024)
@@ -268,9 +311,12 @@ def _series_lines(names: tuple[str, ...], colors, widths, step: bool):
     the series' samples)."""
     import rerun as rr
 
-    return rr.SeriesLines(names=list(names), colors=None if colors is None else [list(c) for c in colors],
-                          widths=None if widths is None else list(widths),
-                          interpolation_mode="StepAfter" if step else None)
+    return rr.SeriesLines(
+        names=list(names),
+        colors=None if colors is None else [list(c) for c in colors],
+        widths=None if widths is None else list(widths),
+        interpolation_mode="StepAfter" if step else None,
+    )
 
 
 def _state_series(rec, rr, kind: str, name: str, t: np.ndarray, y: np.ndarray, style: bool = True) -> None:
@@ -278,8 +324,15 @@ def _state_series(rec, rr, kind: str, name: str, t: np.ndarray, y: np.ndarray, s
     path = f"states/{name}/{kind}"  # by state first: the legend keeps true/est/ref of a state together
     if style:
         # the reference and targets are held over a control period (drawn as steps); states are not
-        _style(rec, rr, path, [f"{name} {kind}"], [_shade(_state_color(name), shade)], [width],
-               step=kind not in ("true", "est"))
+        _style(
+            rec,
+            rr,
+            path,
+            [f"{name} {kind}"],
+            [_shade(_state_color(name), shade)],
+            [width],
+            step=kind not in ("true", "est"),
+        )
     _columns(rec, rr, path, t, y)
 
 
@@ -290,8 +343,17 @@ def _columns(rec, rr, path: str, t: np.ndarray, Y: np.ndarray) -> None:
     rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=rr.Scalars.columns(scalars=Y))
 
 
-def _scalars(rec, rr, path: str, t: np.ndarray, Y: np.ndarray, names: list[str] | None = None,
-             colors=None, widths=None, step: bool = False) -> None:
+def _scalars(
+    rec,
+    rr,
+    path: str,
+    t: np.ndarray,
+    Y: np.ndarray,
+    names: list[str] | None = None,
+    colors=None,
+    widths=None,
+    step: bool = False,
+) -> None:
     if names:
         _style(rec, rr, path, names, colors, widths, step)
     _columns(rec, rr, path, t, Y)
@@ -319,8 +381,17 @@ def _diagnostic(rec, rr, tc: np.ndarray, key: str, arr: np.ndarray, decl: Diagno
         for i, name in enumerate(STATES.names):
             _state_series(rec, rr, decl.label or key, name, tc, arr[:, i])
     elif where.startswith("inputs/"):
-        _scalars(rec, rr, where, tc, arr, [f"{n} {key}" for n in INPUTS.names],
-                 [_shade(c, 0.6) for c in INPUT_COLORS], [1.2] * INPUTS.size, step=True)
+        _scalars(
+            rec,
+            rr,
+            where,
+            tc,
+            arr,
+            [f"{n} {key}" for n in INPUTS.names],
+            [_shade(c, 0.6) for c in INPUT_COLORS],
+            [1.2] * INPUTS.size,
+            step=True,
+        )
     elif where.startswith("disturbance/"):
         _scalars(rec, rr, where, tc, arr, names or [key])
     else:
@@ -335,13 +406,29 @@ def log_scene(rec, geometry: Mapping[str, float]) -> None:
     l = geometry["arm_length_m"]
     L, rod, _ = _rod(geometry)
     rec.log("world/vehicle/hub", rr.Boxes3D(half_sizes=[[0.04, 0.04, 0.015]], colors=[[60, 60, 70]]), static=True)
-    rec.log("world/vehicle/arms", rr.LineStrips3D([[[-l, 0, 0], [l, 0, 0]], [[0, -l, 0], [0, l, 0]]],
-                                                  radii=0.008, colors=[[200, 80, 60], [60, 120, 210]]), static=True)
+    rec.log(
+        "world/vehicle/arms",
+        rr.LineStrips3D(
+            [[[-l, 0, 0], [l, 0, 0]], [[0, -l, 0], [0, l, 0]]], radii=0.008, colors=[[200, 80, 60], [60, 120, 210]]
+        ),
+        static=True,
+    )
     rotors = np.array([[l, 0, 0.01], [-l, 0, 0.01], [0, -l, 0.01], [0, l, 0.01]])
-    rec.log("world/vehicle/rotors", rr.Ellipsoids3D(centers=rotors, half_sizes=[[0.06, 0.06, 0.004]] * 4,
-                                                    colors=[[220, 80, 50]] * 2 + [[50, 120, 220]] * 2,
-                                                    labels=list(INPUTS.names)), static=True)
-    rec.log("world/pendulum/rod", rr.LineStrips3D([[[0, 0, 0], [0, 0, rod]]], radii=0.005, colors=[[230, 200, 50]]), static=True)
+    rec.log(
+        "world/vehicle/rotors",
+        rr.Ellipsoids3D(
+            centers=rotors,
+            half_sizes=[[0.06, 0.06, 0.004]] * 4,
+            colors=[[220, 80, 50]] * 2 + [[50, 120, 220]] * 2,
+            labels=list(INPUTS.names),
+        ),
+        static=True,
+    )
+    rec.log(
+        "world/pendulum/rod",
+        rr.LineStrips3D([[[0, 0, 0], [0, 0, rod]]], radii=0.005, colors=[[230, 200, 50]]),
+        static=True,
+    )
     rec.log("world/pendulum/com", rr.Points3D([[0, 0, L]], radii=0.02, colors=[[240, 130, 30]]), static=True)
     rec.log("world/pendulum/tip", rr.Points3D([[0, 0, rod]], radii=0.015, colors=[[230, 130, 30]]), static=True)
 
@@ -373,10 +460,12 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     force_W, torque_W = tr.force_W[every], tr.torque_W[every]
     pos, q_wb, pivot, q_wp, tip = pendulum_pose(qpos, tr.coordinates, geometry)
     idx = [rr.TimeColumn(TIMELINE, duration=t)]
-    rec.send_columns("world/vehicle", indexes=idx,
-                     columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wb)))
-    rec.send_columns("world/pendulum", indexes=idx,
-                     columns=rr.Transform3D.columns(translation=pivot, quaternion=_xyzw(q_wp)))
+    rec.send_columns(
+        "world/vehicle", indexes=idx, columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wb))
+    )
+    rec.send_columns(
+        "world/pendulum", indexes=idx, columns=rr.Transform3D.columns(translation=pivot, quaternion=_xyzw(q_wp))
+    )
     _trails(rec, rr, pos, tip)
     if tr.tc_s.size:
         ref_pos = tr.x_ref[:, STATES.indices(["x", "y", "z"])]
@@ -393,20 +482,57 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
                 _state_series(rec, rr, "est", name, tc, tr.x_hat[:, i])
         for j, ch in enumerate(tr.meas_names):
             _columns(rec, rr, f"meas/{ch}", tc, tr.y[:, j])
-        _scalars(rec, rr, "inputs/command", tc, tr.u_cmd_N, [f"{n} cmd" for n in INPUTS.names],
-                 list(INPUT_COLORS), [2.0] * INPUTS.size, step=True)
-        _scalars(rec, rr, "inputs/applied", tc, tr.u_applied_N, [f"{n} applied" for n in INPUTS.names],
-                 [_shade(c, 0.35) for c in INPUT_COLORS], [1.2] * INPUTS.size, step=True)
+        _scalars(
+            rec,
+            rr,
+            "inputs/command",
+            tc,
+            tr.u_cmd_N,
+            [f"{n} cmd" for n in INPUTS.names],
+            list(INPUT_COLORS),
+            [2.0] * INPUTS.size,
+            step=True,
+        )
+        _scalars(
+            rec,
+            rr,
+            "inputs/applied",
+            tc,
+            tr.u_applied_N,
+            [f"{n} applied" for n in INPUTS.names],
+            [_shade(c, 0.35) for c in INPUT_COLORS],
+            [1.2] * INPUTS.size,
+            step=True,
+        )
         if tr.thrust_N.shape[0] == tr.t_s.shape[0] and np.isfinite(tr.hover_thrust_N):
-            _scalars(rec, rr, "inputs/made", t, tr.thrust_N[every] - tr.hover_thrust_N,
-                     [f"{n} made" for n in INPUTS.names], [_shade(c, 0.6) for c in INPUT_COLORS], [1.0] * INPUTS.size)
-        _scalars(rec, rr, "inputs/bounds", tc, np.column_stack([np.full(tc.size, tr.u_lower_N[0]), np.full(tc.size, tr.u_upper_N[0])]),
-                 ["thrust min", "thrust max"], [[140, 140, 140]] * 2, [1.0, 1.0])
+            _scalars(
+                rec,
+                rr,
+                "inputs/made",
+                t,
+                tr.thrust_N[every] - tr.hover_thrust_N,
+                [f"{n} made" for n in INPUTS.names],
+                [_shade(c, 0.6) for c in INPUT_COLORS],
+                [1.0] * INPUTS.size,
+            )
+        _scalars(
+            rec,
+            rr,
+            "inputs/bounds",
+            tc,
+            np.column_stack([np.full(tc.size, tr.u_lower_N[0]), np.full(tc.size, tr.u_upper_N[0])]),
+            ["thrust min", "thrust max"],
+            [[140, 140, 140]] * 2,
+            [1.0, 1.0],
+        )
         _scalars(rec, rr, "controller/compute_ms", tc, tr.compute_s * 1e3, ["compute (ms)"], [[150, 150, 150]], [1.0])
         for key, arr in tr.info.items():
             _diagnostic(rec, rr, tc, key, arr, tr.diagnostics.get(key, Diagnostic()))
         # mark the steps whose QP had to soften its state constraints or failed
-        for key, what in (("slack_active", "state constraints softened"), ("qp_failed", "QP failed: saturated LQR fallback")):
+        for key, what in (
+            ("slack_active", "state constraints softened"),
+            ("qp_failed", "QP failed: saturated LQR fallback"),
+        ):
             arr = tr.info.get(key)
             if arr is not None and arr.ndim == 1:
                 for k in np.nonzero(arr > 0)[0]:
@@ -417,7 +543,11 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
         _scalars(rec, rr, "disturbance/torque", t, torque_W, ["Tx", "Ty", "Tz"], list(PALETTE), [2.0] * 3)
     log_events(rec, getattr(tr, "events", ()))
 
-    rec.log("meta/scenario", rr.TextDocument(f"```yaml\n{scenario_yaml}\n```", media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log(
+        "meta/scenario",
+        rr.TextDocument(f"```yaml\n{scenario_yaml}\n```", media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
     rec.log("meta/metrics", rr.TextDocument(json.dumps(metrics, indent=2), media_type="text/plain"), static=True)
     rec.set_time(TIMELINE, duration=tr.duration_s)
     level = "INFO" if tr.status == "ok" else "WARN"
@@ -439,8 +569,14 @@ def _stream(name: str, scenario_yaml: str):
     return rec
 
 
-def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
-                   geometry: Mapping[str, float], live: str | None = None) -> Path:
+def save_recording(
+    path: str | Path,
+    tr: Trajectory,
+    scenario_yaml: str,
+    metrics: Mapping[str, Any],
+    geometry: Mapping[str, float],
+    live: str | None = None,
+) -> Path:
     """Write ``path`` (.rrd, with the run's default blueprint) as it is named: callers that write into
     a user's folder stage it (:class:`quadpend.core.fsio.Staged`). ``live`` (a gRPC URL) also sends the
     finished run there (:func:`send_live`)."""
@@ -457,8 +593,9 @@ def save_recording(path: str | Path, tr: Trajectory, scenario_yaml: str, metrics
     return path
 
 
-def send_live(live: str, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
-              geometry: Mapping[str, float]) -> None:
+def send_live(
+    live: str, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any], geometry: Mapping[str, float]
+) -> None:
     """Send a finished run to the viewer at ``live`` (checked first: :class:`LiveError` when nothing
     answers there)."""
     error = LiveStream(live, tr.name, geometry, scenario_yaml=scenario_yaml).finish(tr, scenario_yaml, metrics)
@@ -467,6 +604,7 @@ def send_live(live: str, tr: Trajectory, scenario_yaml: str, metrics: Mapping[st
 
 
 # ---- live ---------------------------------------------------------------------------------------
+
 
 class LiveError(ConnectionError):
     """Nothing listens at the live URL, or the URL is not a Rerun gRPC URL (one line)."""
@@ -491,8 +629,10 @@ def check_listener(url: str, timeout_s: float = 3.0) -> None:
     try:
         sock = socket.create_connection((u.hostname, port), timeout=timeout_s)
     except (OSError, ValueError) as e:  # (ValueError: a host name IDNA cannot encode)
-        raise LiveError(f"no Rerun viewer or server listens at {url} ({getattr(e, 'strerror', None) or e}); start one with "
-                        f"`rerun` (viewer) or `rerun --serve-grpc` (headless)") from None
+        raise LiveError(
+            f"no Rerun viewer or server listens at {url} ({getattr(e, 'strerror', None) or e}); start one with "
+            f"`rerun` (viewer) or `rerun --serve-grpc` (headless)"
+        ) from None
     try:  # a gRPC server speaks HTTP/2: it answers the client preface with its SETTINGS and acknowledges ours
         if u.scheme == "rerun+https":
             import ssl
@@ -504,13 +644,17 @@ def check_listener(url: str, timeout_s: float = 3.0) -> None:
         sock.sendall(HTTP2_PREFACE + HTTP2_EMPTY_SETTINGS)
         acked = _settings_acknowledged(sock, time.monotonic() + timeout_s)
     except (OSError, ValueError) as e:
-        raise LiveError(f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
-                        f"({getattr(e, 'strerror', None) or e or 'timed out'}) within {timeout_s:g} s") from None
+        raise LiveError(
+            f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
+            f"({getattr(e, 'strerror', None) or e or 'timed out'}) within {timeout_s:g} s"
+        ) from None
     finally:
         sock.close()
     if not acked:
-        raise LiveError(f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
-                        f"(no HTTP/2 reply within {timeout_s:g} s); start a viewer with `rerun`")
+        raise LiveError(
+            f"{url}: something accepts connections there but does not answer as a Rerun gRPC server "
+            f"(no HTTP/2 reply within {timeout_s:g} s); start a viewer with `rerun`"
+        )
 
 
 def _settings_acknowledged(sock, deadline: float, max_bytes: int = 65536) -> bool:
@@ -520,14 +664,14 @@ def _settings_acknowledged(sock, deadline: float, max_bytes: int = 65536) -> boo
         sock.settimeout(max(0.01, deadline - time.monotonic()))
         try:
             chunk = sock.recv(4096)
-        except (TimeoutError, socket.timeout):
+        except TimeoutError:
             return False
         if not chunk:
             return False
         buf += chunk
         i = 0
         while i + 9 <= len(buf):
-            length, kind, flags = int.from_bytes(buf[i:i + 3], "big"), buf[i + 3], buf[i + 4]
+            length, kind, flags = int.from_bytes(buf[i : i + 3], "big"), buf[i + 3], buf[i + 4]
             if kind == 0x4 and flags & 0x1:
                 return True
             i += 9 + length
@@ -580,8 +724,18 @@ class LiveStream:
     inputs, estimates, measurements, diagnostics, events), and the run's final layout.
     """
 
-    def __init__(self, url: str, name: str, geometry: Mapping[str, float], *, setup=None,
-                 realtime: bool = False, flush_s: float = 0.25, layout: Layout | None = None, scenario_yaml: str = ""):
+    def __init__(
+        self,
+        url: str,
+        name: str,
+        geometry: Mapping[str, float],
+        *,
+        setup=None,
+        realtime: bool = False,
+        flush_s: float = 0.25,
+        layout: Layout | None = None,
+        scenario_yaml: str = "",
+    ):
         check_listener(url)
         self.url, self.geometry, self.setup, self.realtime, self.flush_s = url, dict(geometry), setup, realtime, flush_s
         self.rec = _stream(name, scenario_yaml)
@@ -596,7 +750,7 @@ class LiveStream:
         self.error = ""
 
     @classmethod
-    def for_setup(cls, url: str, setup, geometry: Mapping[str, float], realtime: bool = False) -> "LiveStream":
+    def for_setup(cls, url: str, setup, geometry: Mapping[str, float], realtime: bool = False) -> LiveStream:
         import yaml
 
         lay = Layout(disturbance=bool(setup.disturbances.active))
@@ -629,8 +783,12 @@ class LiveStream:
         coords = {"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP}
         pos, q_wb, pivot, q_wp, tip = pendulum_pose(qpos, coords, self.geometry)
         rec, idx = self.rec, [rr.TimeColumn(TIMELINE, duration=t)]
-        rec.send_columns("world/vehicle", indexes=idx, columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wb)))
-        rec.send_columns("world/pendulum", indexes=idx, columns=rr.Transform3D.columns(translation=pivot, quaternion=_xyzw(q_wp)))
+        rec.send_columns(
+            "world/vehicle", indexes=idx, columns=rr.Transform3D.columns(translation=pos, quaternion=_xyzw(q_wb))
+        )
+        rec.send_columns(
+            "world/pendulum", indexes=idx, columns=rr.Transform3D.columns(translation=pivot, quaternion=_xyzw(q_wp))
+        )
         self._trail.append(pos)
         self._tip.append(tip)
         _trails(rec, rr, np.concatenate(self._trail), np.concatenate(self._tip))

@@ -18,11 +18,13 @@ from quadpend.sim.setup import Setup
 from quadpend.sim.trajectory import Trajectory
 
 #: what MuJoCo's warnings mean, for the message of a run that ends at one
-WARNING_TEXT = {int(mujoco.mjtWarning.mjWARN_BADQACC): "bad accelerations",
-                int(mujoco.mjtWarning.mjWARN_BADQVEL): "bad velocities",
-                int(mujoco.mjtWarning.mjWARN_BADQPOS): "bad positions",
-                int(mujoco.mjtWarning.mjWARN_INERTIA): "a singular inertia matrix",
-                int(mujoco.mjtWarning.mjWARN_BADCTRL): "bad controls"}
+WARNING_TEXT = {
+    int(mujoco.mjtWarning.mjWARN_BADQACC): "bad accelerations",
+    int(mujoco.mjtWarning.mjWARN_BADQVEL): "bad velocities",
+    int(mujoco.mjtWarning.mjWARN_BADQPOS): "bad positions",
+    int(mujoco.mjtWarning.mjWARN_INERTIA): "a singular inertia matrix",
+    int(mujoco.mjtWarning.mjWARN_BADCTRL): "bad controls",
+}
 #: the shortest run of physics steps with constant inputs that one ``mujoco.rollout`` call takes (shorter
 #: runs, e.g. under turbulence that changes every step, are stepped in a Python loop: cheaper there)
 ROLLOUT_MIN_STEPS = 4
@@ -66,8 +68,12 @@ class Episode:
         self._sensors = np.empty((T, plant.model.nsensordata))
         self._cos_tilt_col = int(plant.model.sensor("pendulum_axis_W").adr[0]) + 2
         # the force each thrust actuator applied over a step (MuJoCo's, after lag and clamp, before the gear)
-        self._force_cols = np.array([int(plant.model.sensor(f"{a}_force").adr[0]) for a in
-                                     (plant.model.actuator(int(i)).name for i in plant._act)])
+        self._force_cols = np.array(
+            [
+                int(plant.model.sensor(f"{a}_force").adr[0])
+                for a in (plant.model.actuator(int(i)).name for i in plant._act)
+            ]
+        )
         # thrust made per newton of actuator force at every physics step (only a rotor fault changes it)
         self._gain = np.empty((T, INPUTS.size)) if setup.faults.actuator else None
         self.force, self.torque = np.zeros((T, 3)), np.zeros((T, 3))
@@ -165,8 +171,9 @@ class Episode:
             self._last = (n, *self.setup.plant.map.state_and_cos_tilt(row[self._q], row[self._v]))
         return self._last[1:]
 
-    def apply(self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None,
-              compute_s: float = float("nan")) -> None:
+    def apply(
+        self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None, compute_s: float = float("nan")
+    ) -> None:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
         control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
         k, spc = self.k, self.spc
@@ -184,9 +191,12 @@ class Episode:
         except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
             self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
             del self.infos[k:]
-            self.end("interrupted" if isinstance(e, KeyboardInterrupt) else "error",
-                     f"interrupted at t = {self.t_s:.2f} s" if isinstance(e, KeyboardInterrupt)
-                     else f"{type(e).__name__} while simulating t = {self.t_s:.2f} s: {e}")
+            self.end(
+                "interrupted" if isinstance(e, KeyboardInterrupt) else "error",
+                f"interrupted at t = {self.t_s:.2f} s"
+                if isinstance(e, KeyboardInterrupt)
+                else f"{type(e).__name__} while simulating t = {self.t_s:.2f} s: {e}",
+            )
             raise
         if ended:
             return
@@ -197,14 +207,19 @@ class Episode:
         self.k = k + 1
         if not all(map(math.isfinite, plant.data.qacc.tolist())):
             self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
-        elif (self._sensors[n0 + 1:end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
-              or not self._last_state()[1] >= self.cos_fall):                         # and the last one
+        elif (
+            self._sensors[n0 + 1 : end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
+            or not self._last_state()[1] >= self.cos_fall
+        ):  # and the last one
             # the run ends at the first physics step of this period past the limit
-            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0:end + 1, self._q]) >= self.cos_fall))
+            past = np.flatnonzero(~(pendulum_cos_tilt(plant.map, self.full[n0 : end + 1, self._q]) >= self.cos_fall))
             first = n0 + int(past[0]) if past.size else end
             self._cut(first)
-            self.end("fell", f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
-                             f"at t = {self._t(first)} s")
+            self.end(
+                "fell",
+                f"pendulum beyond {self.setup.scenario.termination.max_pendulum_angle_deg:g} deg "
+                f"at t = {self._t(first)} s",
+            )
         if self.bounds and self.status == "ok" and self.k >= self.K:  # the last period's: no instant follows
             self._beyond_bounds(self._last_state()[0])
 
@@ -287,7 +302,9 @@ class Episode:
         first = self.n_rec - 1
         if self.k:
             lo = first - self.spc + 1
-            X = states_from_mujoco(self.setup.plant.map, self.full[lo:first + 1, self._q], self.full[lo:first + 1, self._v])
+            X = states_from_mujoco(
+                self.setup.plant.map, self.full[lo : first + 1, self._q], self.full[lo : first + 1, self._v]
+            )
             beyond = np.flatnonzero(np.any([np.abs(X[:, i]) > b for i, b in self.bounds], axis=0))
             first = lo + int(beyond[0]) if beyond.size else first
             name = next(STATES.names[i] for i, b in self.bounds if abs(X[first - lo, i]) > b)
@@ -332,9 +349,17 @@ class Episode:
             inputs = self._inputs[:, : stop - n]
             get_state(model, data, inputs[0, 0], self._spec_in)
             inputs[0, 1:] = inputs[0, 0]
-            self._rollout.rollout([model], [data], full[n : n + 1], inputs, control_spec=self._spec_in,
-                                  skip_checks=True, nstep=stop - n, state=full[None, n + 1 : stop + 1],
-                                  sensordata=sensors[None, n + 1 : stop + 1])
+            self._rollout.rollout(
+                [model],
+                [data],
+                full[n : n + 1],
+                inputs,
+                control_spec=self._spec_in,
+                skip_checks=True,
+                nstep=stop - n,
+                state=full[None, n + 1 : stop + 1],
+                sensordata=sensors[None, n + 1 : stop + 1],
+            )
         else:
             for i in range(n, stop):
                 mj_step(model, data)
@@ -384,17 +409,37 @@ class Episode:
             status, message = "error", bad
         dt_ctrl = scn.timing.ctrl_dt_s
         return Trajectory(
-            name=scn.name, ctrl_dt_s=dt_ctrl, steps_per_record=setup.steps_per_record,
-            pendulum_length_m=plant.params.pendulum_length_m, u_lower_N=self.lo_eff, u_upper_N=self.hi_eff,
-            t_s=np.arange(n_rec) * plant.dt_s, x_true=states_from_mujoco(plant.map, qpos, qvel), qpos=qpos,
-            qvel=qvel, force_W=self.force[:n_rec], torque_W=self.torque[:n_rec], tc_s=np.arange(k_done) * dt_ctrl,
-            meas_names=setup.sensors.names, y=self.Y[sl], valid=self.valid[sl], x_ref=self.x_ref[sl],
-            x_hat=self.x_hat[sl], u_cmd_N=self.u_cmd[sl], u_applied_N=self.u_app[sl], thrust_cmd_N=self.thrust[sl],
-            thrust_N=self._thrust_made(n_rec), hover_thrust_N=float(self.hover),
-            compute_s=self.compute[sl], info=info, diagnostics=declared_diagnostics(setup.controller),
+            name=scn.name,
+            ctrl_dt_s=dt_ctrl,
+            steps_per_record=setup.steps_per_record,
+            pendulum_length_m=plant.params.pendulum_length_m,
+            u_lower_N=self.lo_eff,
+            u_upper_N=self.hi_eff,
+            t_s=np.arange(n_rec) * plant.dt_s,
+            x_true=states_from_mujoco(plant.map, qpos, qvel),
+            qpos=qpos,
+            qvel=qvel,
+            force_W=self.force[:n_rec],
+            torque_W=self.torque[:n_rec],
+            tc_s=np.arange(k_done) * dt_ctrl,
+            meas_names=setup.sensors.names,
+            y=self.Y[sl],
+            valid=self.valid[sl],
+            x_ref=self.x_ref[sl],
+            x_hat=self.x_hat[sl],
+            u_cmd_N=self.u_cmd[sl],
+            u_applied_N=self.u_app[sl],
+            thrust_cmd_N=self.thrust[sl],
+            thrust_N=self._thrust_made(n_rec),
+            hover_thrust_N=float(self.hover),
+            compute_s=self.compute[sl],
+            info=info,
+            diagnostics=declared_diagnostics(setup.controller),
             coordinates={"p_W": plant.map.q_pos_W, "q_WB": plant.map.q_quat_WB, "q_BP": plant.map.q_quat_BP},
             events=[e for e in setup.faults.events if e.t_s < (n_rec - 1) * plant.dt_s - 1e-12],  # those that acted
-            status=status, message=message, wall_s=self.wall_s,
+            status=status,
+            message=message,
+            wall_s=self.wall_s,
         )
 
 
@@ -423,13 +468,13 @@ def run(setup: Setup, progress=None) -> Trajectory:
             try:
                 cmd = ctrl.step(*obs)
                 u, info, xh = unpack_command(cmd, nu, nx)
-            except Exception as e:  # a controller bug ends the run, and the run keeps its data
+            except Exception as e:  # noqa: BLE001 - a controller bug ends the run, and the run keeps its data
                 ep.end("error", f"controller raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
                 break
             try:
                 ep.apply(u, info, xh, perf() - c0)
             except Exception:  # noqa: BLE001 - a bug inside the period (a disturbance, a fault model): the
-                break          # episode has ended with status error and its message; the run keeps its data
+                break  # episode has ended with status error and its message; the run keeps its data
             if progress is not None:
                 progress(ep.k, ep.K)
     except KeyboardInterrupt:
@@ -468,7 +513,9 @@ def _real(a, what: str) -> np.ndarray:
     take True for 1 N)."""
     a = np.asarray(a)
     if a.dtype.kind in "bc":
-        raise ControllerOutputError(f"{what} must be real numbers, got {'booleans' if a.dtype.kind == 'b' else 'complex numbers'}")
+        raise ControllerOutputError(
+            f"{what} must be real numbers, got {'booleans' if a.dtype.kind == 'b' else 'complex numbers'}"
+        )
     return a.astype(float, copy=False)
 
 
@@ -509,7 +556,7 @@ def _stack_info(infos: list[dict], K: int) -> tuple[dict[str, np.ndarray], str]:
         except (TypeError, ValueError) as e:
             bad = bad or f"controller diagnostic {key!r} is malformed ({e}); it was left out"
             continue
-        arr = np.full((K,) + shape, np.nan)
+        arr = np.full((K, *shape), np.nan)
         for i, a in enumerate(arrs):
             if a is not None:
                 arr[i] = a

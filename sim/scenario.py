@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -26,7 +26,6 @@ from quadpend.plant.disturbance_types import DisturbanceSpec
 from quadpend.plant.faults import FaultSpec
 from quadpend.plant.references import Reference
 from quadpend.plant.sensors import SensorSuite
-
 
 #: the most disturbances, and the most faults, one scenario may hold
 MAX_COMPONENTS = 64
@@ -51,12 +50,21 @@ class ScenarioError(ValueError):
         super().__init__(f"{where}: {field}: {message}" if field else f"{where}: {message}")
 
 
-
-
 #: QuadParams fields a truth plant may perturb (``model.plant_scale`` / ``model.plant_overrides``)
-PLANT_FIELDS = ("vehicle_mass_kg", "vehicle_inertia_kgm2", "arm_length_m", "pendulum_length_m", "pendulum_mass_kg",
-                "yaw_coefficient_m", "rotor_thrust_gain", "pivot_offset_m", "motor_tau_s", "thrust_min_N",
-                "thrust_max_N", "pendulum_gyration_radius_m")
+PLANT_FIELDS = (
+    "vehicle_mass_kg",
+    "vehicle_inertia_kgm2",
+    "arm_length_m",
+    "pendulum_length_m",
+    "pendulum_mass_kg",
+    "yaw_coefficient_m",
+    "rotor_thrust_gain",
+    "pivot_offset_m",
+    "motor_tau_s",
+    "thrust_min_N",
+    "thrust_max_N",
+    "pendulum_gyration_radius_m",
+)
 
 
 def _check_plant_fields(d: dict) -> dict:
@@ -73,11 +81,15 @@ class ModelSection(_Strict):
 
     preset: str = Field("paper", description="parameter preset: paper or physical")
     overrides: dict[str, float] = Field(default_factory=dict, description="QuadParams fields to change")
-    plant_scale: dict[str, float] = Field(default_factory=dict, description="factor on the truth plant's value "
-                                          "of a field; the controllers design on the nominal value")
-    plant_overrides: dict[str, Union[float, list[float]]] = Field(
-        default_factory=dict, description="the truth plant's value of a field (e.g. pivot_offset_m: 0.05, "
-                                          "rotor_thrust_gain: [1, 1, 0.9, 1]); the controllers design on the nominal")
+    plant_scale: dict[str, float] = Field(
+        default_factory=dict,
+        description="factor on the truth plant's value of a field; the controllers design on the nominal value",
+    )
+    plant_overrides: dict[str, float | list[float]] = Field(
+        default_factory=dict,
+        description="the truth plant's value of a field (e.g. pivot_offset_m: 0.05, "
+        "rotor_thrust_gain: [1, 1, 0.9, 1]); the controllers design on the nominal",
+    )
 
     @field_validator("plant_scale")
     @classmethod
@@ -97,14 +109,16 @@ class ModelSection(_Strict):
 class Timing(_Strict):
     duration_s: PositiveFloat = 10.0
     ctrl_dt_s: PositiveFloat = 0.1
-    physics_dt_s: Optional[PositiveFloat] = Field(None, description="override the MJCF timestep")
+    physics_dt_s: PositiveFloat | None = Field(None, description="override the MJCF timestep")
     latency_steps: NonNegativeInt = Field(0, strict=True, description="controller latency in whole control periods")
 
     @model_validator(mode="after")
     def _latency_within_run(self):
         if self.latency_steps * self.ctrl_dt_s >= self.duration_s:
-            raise ValueError(f"latency_steps = {self.latency_steps} ({self.latency_steps * self.ctrl_dt_s:g} s) "
-                             f"is not shorter than the run ({self.duration_s:g} s): no command would ever act")
+            raise ValueError(
+                f"latency_steps = {self.latency_steps} ({self.latency_steps * self.ctrl_dt_s:g} s) "
+                f"is not shorter than the run ({self.duration_s:g} s): no command would ever act"
+            )
         return self
 
 
@@ -112,9 +126,9 @@ class Actuators(_Strict):
     """Thrust band the runner clips to, as deviations from hover in N per rotor. Default: the preset's
     physical limits. ``band_N: b`` is shorthand for lower = -b, upper = +b."""
 
-    band_N: Optional[PositiveFloat] = None
-    lower_N: Optional[float] = None
-    upper_N: Optional[float] = None
+    band_N: PositiveFloat | None = None
+    lower_N: float | None = None
+    upper_N: float | None = None
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -143,8 +157,8 @@ class Sensors(_Strict):
     """Measured channels (16-state names, or body rates omega_x/y/z in rad/s), with white noise
     (standard deviation per channel, SI units), constant bias and per-sample dropout probability."""
 
-    channels: Union[Literal["full_state"], list[str]] = "full_state"
-    noise_std: Union[float, dict[str, float]] = 0.0
+    channels: Literal["full_state"] | list[str] = "full_state"
+    noise_std: float | dict[str, float] = 0.0
     bias: dict[str, float] = Field(default_factory=dict)
     dropout_prob: float = Field(0.0, ge=0.0, lt=1.0)
 
@@ -184,10 +198,10 @@ class Setpoint(_Strict):
     """From ``at_s`` on, hold these position/yaw targets (others keep their previous value)."""
 
     at_s: float = Field(ge=0.0)
-    x: Optional[float] = None
-    y: Optional[float] = None
-    z: Optional[float] = None
-    alpha: Optional[float] = None
+    x: float | None = None
+    y: float | None = None
+    z: float | None = None
+    alpha: float | None = None
 
 
 class Circle(_Strict):
@@ -197,12 +211,14 @@ class Circle(_Strict):
     omega_radps: Schedule
     altitude_m: Schedule = 0.0
     start_s: float = 0.0
-    start_on_circle: bool = Field(False, description="start on the nominal circle at t = 0; x0 then gives "
-                                                      "offsets in the rotating frame C")
+    start_on_circle: bool = Field(
+        False, description="start on the nominal circle at t = 0; x0 then gives offsets in the rotating frame C"
+    )
 
     @model_validator(mode="after")
     def _radius(self):
         from quadpend.core.schedule import value_range
+
         lo, _ = value_range(self.radius_m)
         if lo < 0:
             raise ValueError(f"radius_m must be >= 0, the schedule reaches {lo} m")
@@ -211,12 +227,14 @@ class Circle(_Strict):
 
 class References(_Strict):
     setpoints: list[Setpoint] = Field(default_factory=list)
-    circle: Optional[Circle] = None
+    circle: Circle | None = None
 
     def build(self, duration_s: float) -> Reference:
         """The reference of this section over a run of ``duration_s``."""
-        setpoints = [(sp.at_s, {k: v for k, v in sp.model_dump().items() if k != "at_s" and v is not None})
-                     for sp in self.setpoints]
+        setpoints = [
+            (sp.at_s, {k: v for k, v in sp.model_dump().items() if k != "at_s" and v is not None})
+            for sp in self.setpoints
+        ]
         return Reference(setpoints, self.circle, duration_s)
 
 
@@ -230,8 +248,9 @@ class Termination(_Strict):
     when a named state leaves its bound."""
 
     max_pendulum_angle_deg: float = Field(50.0, gt=0.0, le=180.0)
-    max_abs: dict[str, float] = Field(default_factory=lambda: {
-        "x": 100.0, "y": 100.0, "z": 100.0, "beta": 1.4, "gamma": 1.4})
+    max_abs: dict[str, float] = Field(
+        default_factory=lambda: {"x": 100.0, "y": 100.0, "z": 100.0, "beta": 1.4, "gamma": 1.4}
+    )
 
     @field_validator("max_abs")
     @classmethod
@@ -248,30 +267,43 @@ class MetricsSection(_Strict):
 
 
 class Bound(_Strict):
-    min: Optional[float] = None
-    max: Optional[float] = None
+    min: float | None = None
+    max: float | None = None
 
 
-ExpectValue = Union[Bound, str, bool]
+ExpectValue = Bound | str | bool
 
 
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
-    seed: int = Field(0, strict=True, ge=0, le=MAX_SEED,
-                      description="one numpy Generator; sensors and each disturbance get child streams (0 .. 2**63 - 1)")
+    seed: int = Field(
+        0,
+        strict=True,
+        ge=0,
+        le=MAX_SEED,
+        description="one numpy Generator; sensors and each disturbance get child streams (0 .. 2**63 - 1)",
+    )
     model: ModelSection = ModelSection()
     timing: Timing = Timing()
     x0: dict[str, float] = Field(default_factory=dict, description="initial 16-state by name")
-    controller: Any = Field(default_factory=lambda: registry.validate({"type": "lqr"}),
-                            description="a registered controller type and its config fields")
+    controller: Any = Field(
+        default_factory=lambda: registry.validate({"type": "lqr"}),
+        description="a registered controller type and its config fields",
+    )
     actuators: Actuators = Actuators()
     constraints: dict[str, float] = Field(default_factory=dict, description="|x_i| <= bound, by state name")
     sensors: Sensors = Sensors()
-    disturbances: list[DisturbanceSpec] = Field(default_factory=list, max_length=MAX_COMPONENTS,
-                                                 description=f"at most {MAX_COMPONENTS} (each acts at every physics step)")
-    faults: list[FaultSpec] = Field(default_factory=list, max_length=MAX_COMPONENTS,
-                                    description=f"rotor, sensor and timing faults from a time on (at most {MAX_COMPONENTS})")
+    disturbances: list[DisturbanceSpec] = Field(
+        default_factory=list,
+        max_length=MAX_COMPONENTS,
+        description=f"at most {MAX_COMPONENTS} (each acts at every physics step)",
+    )
+    faults: list[FaultSpec] = Field(
+        default_factory=list,
+        max_length=MAX_COMPONENTS,
+        description=f"rotor, sensor and timing faults from a time on (at most {MAX_COMPONENTS})",
+    )
     references: References = References()
     recording: Recording = Recording()
     termination: Termination = Termination()
@@ -308,6 +340,7 @@ class Scenario(_Strict):
     @classmethod
     def _expect(cls, d):
         from quadpend.sim.metrics import KNOWN_METRICS
+
         per_state = ("settling_time_s", "overshoot_pct", "final_abs_error", "max_abs_error", "constraint_violation")
         for k in d:
             parts = k.split(".")
@@ -331,14 +364,18 @@ class Scenario(_Strict):
         if abs(periods - round(periods)) > 1e-6 * max(1.0, periods):
             lo, hi = math.floor(periods) * t.ctrl_dt_s, math.ceil(periods) * t.ctrl_dt_s
             use = f"{round(lo, 9):g} or {round(hi, 9):g}" if lo > 0 else f"{round(hi, 9):g}"  # (0 is refused)
-            raise ValueError(f"duration_s = {t.duration_s:g} s is not a whole number of control periods "
-                             f"({t.ctrl_dt_s:g} s): use {use}")
+            raise ValueError(
+                f"duration_s = {t.duration_s:g} s is not a whole number of control periods "
+                f"({t.ctrl_dt_s:g} s): use {use}"
+            )
         return max(1, round(periods))
 
     def steps_per_ctrl(self, physics_dt_s: float) -> int:
         n = self.timing.ctrl_dt_s / physics_dt_s
         if not math.isfinite(n) or abs(n - round(n)) > 1e-9 or round(n) < 1:
-            raise ValueError(f"ctrl_dt_s = {self.timing.ctrl_dt_s} must be a multiple of the physics step {physics_dt_s}")
+            raise ValueError(
+                f"ctrl_dt_s = {self.timing.ctrl_dt_s} must be a multiple of the physics step {physics_dt_s}"
+            )
         return round(n)
 
     def steps_per_record(self, physics_dt_s: float) -> int:
@@ -347,25 +384,34 @@ class Scenario(_Strict):
         rate that divides the physics rate works with any control rate); ValueError otherwise."""
         physics_hz = 1.0 / physics_dt_s
         if self.recording.rate_hz > physics_hz * (1 + 1e-9):
-            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} exceeds the physics rate "
-                             f"{physics_hz:g} Hz (nothing happens between physics steps)")
+            raise ValueError(
+                f"recording.rate_hz = {self.recording.rate_hz:g} exceeds the physics rate "
+                f"{physics_hz:g} Hz (nothing happens between physics steps)"
+            )
         if self.recording.rate_hz * self.timing.duration_s < 1.0:
-            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} records no sample after t = 0 in a "
-                             f"{self.timing.duration_s:g} s run")
+            raise ValueError(
+                f"recording.rate_hz = {self.recording.rate_hz:g} records no sample after t = 0 in a "
+                f"{self.timing.duration_s:g} s run"
+            )
         ratio = 1.0 / (self.recording.rate_hz * physics_dt_s)  # (finite where 1 / physics_dt_s overflows)
         if not math.isfinite(ratio):
-            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} with a physics step of {physics_dt_s:g} s "
-                             "is no sampling period")
+            raise ValueError(
+                f"recording.rate_hz = {self.recording.rate_hz:g} with a physics step of {physics_dt_s:g} s "
+                "is no sampling period"
+            )
         n = max(1, round(ratio))
         if abs(ratio - n) > 1e-6 * ratio:  # it would be rounded silently (333 Hz recorded at 250 Hz)
             lo, hi = max(1, math.floor(ratio)), math.ceil(ratio)
             near = sorted({round(physics_hz / hi, 6), round(physics_hz / lo, 6)})
-            raise ValueError(f"recording.rate_hz = {self.recording.rate_hz:g} does not divide the physics rate "
-                             f"{physics_hz:g} Hz (a sample every {ratio:.4g} physics steps): use "
-                             + " or ".join(f"{r:g}" for r in near) + " Hz")
+            raise ValueError(
+                f"recording.rate_hz = {self.recording.rate_hz:g} does not divide the physics rate "
+                f"{physics_hz:g} Hz (a sample every {ratio:.4g} physics steps): use "
+                + " or ".join(f"{r:g}" for r in near)
+                + " Hz"
+            )
         return n
 
-    def with_overrides(self, **changes: Any) -> "Scenario":
+    def with_overrides(self, **changes: Any) -> Scenario:
         data = self.model_dump(mode="python")
         data.update(changes)
         return Scenario.model_validate(data)
@@ -380,12 +426,12 @@ def _line_map(text: str) -> dict[tuple, int]:
         lines.setdefault(path, node.start_mark.line + 1)
         if isinstance(node, yaml.MappingNode):
             for k, v in node.value:
-                p = path + (k.value,)
+                p = (*path, k.value)
                 lines[p] = k.start_mark.line + 1
                 walk(v, p)
         elif isinstance(node, yaml.SequenceNode):
             for i, v in enumerate(node.value):
-                walk(v, path + (i,))
+                walk(v, (*path, i))
 
     try:
         root = yamlio.compose(text)
@@ -403,7 +449,8 @@ def _clean_loc(loc: tuple, data: Any, keep_missing: bool = True) -> tuple:
     out, node = [], data
     for i, part in enumerate(loc):
         present = (isinstance(node, dict) and part in node) or (
-            isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node))
+            isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node)
+        )
         if present:
             out.append(part)
             node = node[part]
@@ -490,8 +537,12 @@ def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None =
         stem = Path(source).stem if source != "<scenario>" else "scenario"
         problem = name_problem(stem)
         if problem:
-            raise ScenarioError(source, "name", f"the file's name {stem!r} cannot name the run ({problem}); "
-                                "give the scenario a name:", line_of(("name",), text))
+            raise ScenarioError(
+                source,
+                "name",
+                f"the file's name {stem!r} cannot name the run ({problem}); give the scenario a name:",
+                line_of(("name",), text),
+            )
         scn = scn.model_copy(update={"name": stem})
     return scn
 
@@ -531,8 +582,12 @@ def read_yaml(path: str | Path) -> tuple[Any, str]:
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = mark.line + 1 if mark else None
-        raise ScenarioError(src, _field_on_line(text, line) if isinstance(e, yaml.constructor.ConstructorError) else "",
-                            f"invalid YAML: {getattr(e, 'problem', e)}", line) from None
+        raise ScenarioError(
+            src,
+            _field_on_line(text, line) if isinstance(e, yaml.constructor.ConstructorError) else "",
+            f"invalid YAML: {getattr(e, 'problem', e)}",
+            line,
+        ) from None
     except (ValueError, OverflowError) as e:  # PyYAML's own conversions, e.g. an integer of over 4300 digits
         raise ScenarioError(src, "", f"invalid YAML value: {str(e)[:200]}") from None
     return (data if data is not None else {}), text
@@ -544,4 +599,3 @@ def load_scenario(path: str | Path) -> Scenario:
     if data == {}:
         raise ScenarioError(str(path), "", "empty scenario (give at least a name, a controller or an x0)")
     return scenario_from_dict(data, str(path), text)
-

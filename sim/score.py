@@ -17,8 +17,16 @@ def score_trajectory(scn: Scenario, tr: Trajectory, params=None) -> dict:
     params = params if params is not None else scenario_params(scn)
     step_times = scn.references.build(scn.timing.duration_s).step_times()
     windows = [w for d in scn.disturbances for w in d.constant_windows()]
-    return compute_metrics(tr, scn.constraints, step_times, windows, scn.metrics.settling_fraction,
-                           scn.metrics.settling_floor, circle=scn.references.circle, params=params)
+    return compute_metrics(
+        tr,
+        scn.constraints,
+        step_times,
+        windows,
+        scn.metrics.settling_fraction,
+        scn.metrics.settling_floor,
+        circle=scn.references.circle,
+        params=params,
+    )
 
 
 def score(setup, tr: Trajectory) -> dict:

@@ -49,8 +49,12 @@ class Setup:
         1.15 m, so the tip is not at 2 L) and the pivot's height above the vehicle's centre of mass, m."""
         p = self.plant.params
         rod_half_m = float(self.plant.model.geom("pendulum_rod").size[1])  # capsule: radius, half-length
-        return {"arm_length_m": p.arm_length_m, "pendulum_length_m": p.pendulum_length_m,
-                "rod_length_m": 2.0 * rod_half_m, "pivot_offset_m": p.pivot_offset_m}
+        return {
+            "arm_length_m": p.arm_length_m,
+            "pendulum_length_m": p.pendulum_length_m,
+            "rod_length_m": 2.0 * rod_half_m,
+            "pivot_offset_m": p.pivot_offset_m,
+        }
 
 
 def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -84,7 +88,9 @@ def scenario_params(scn: Scenario, source: str = "<scenario>") -> QuadParams:
         return _params_of(key)
     except (ParameterError, TypeError) as e:
         named = [k for k in scn.model.overrides if str(e).startswith(k)]
-        field = "model.preset" if "preset" in str(e) else (f"model.overrides.{named[0]}" if named else "model.overrides")
+        field = (
+            "model.preset" if "preset" in str(e) else (f"model.overrides.{named[0]}" if named else "model.overrides")
+        )
         raise ScenarioError(source, field, str(e)) from None
 
 
@@ -105,12 +111,18 @@ def check_timing(scn: Scenario, source: str = "<scenario>") -> tuple[QuadParams,
     params = scenario_params(scn, source)
     if 0 < params.motor_tau_s < params.timestep_s:
         # RK4 integrates act' = (u - act)/tau stably only for tau > ~dt/2.8; below one step it is no lag
-        raise ScenarioError(source, "model.overrides.motor_tau_s",
-                            f"{params.motor_tau_s:g} s is shorter than the physics step {params.timestep_s:g} s "
-                            "(use 0 for no lag, or a lag of at least one step)")
+        raise ScenarioError(
+            source,
+            "model.overrides.motor_tau_s",
+            f"{params.motor_tau_s:g} s is shorter than the physics step {params.timestep_s:g} s "
+            "(use 0 for no lag, or a lag of at least one step)",
+        )
     if params.motor_tau_s > 1.0:
-        raise ScenarioError(source, "model.overrides.motor_tau_s",
-                            f"{params.motor_tau_s:g} s is not a rotor's time constant (at most 1 s; hardware: ~0.015 s)")
+        raise ScenarioError(
+            source,
+            "model.overrides.motor_tau_s",
+            f"{params.motor_tau_s:g} s is not a rotor's time constant (at most 1 s; hardware: ~0.015 s)",
+        )
     try:
         spc = scn.steps_per_ctrl(params.timestep_s)
     except ValueError as e:
@@ -148,8 +160,11 @@ def plant_params(scn: Scenario, nominal: QuadParams, source: str = "<scenario>")
     for k, f in m.plant_scale.items():
         v = getattr(nominal, k)
         if (np.asarray(v) == 0).all():
-            raise ScenarioError(source, f"model.plant_scale.{k}", f"the nominal value is 0, which no factor "
-                                f"changes; set it under model.plant_overrides.{k}")
+            raise ScenarioError(
+                source,
+                f"model.plant_scale.{k}",
+                f"the nominal value is 0, which no factor changes; set it under model.plant_overrides.{k}",
+            )
         changes[k] = tuple(f * x for x in v) if isinstance(v, tuple) else f * v
     for k, v in m.plant_overrides.items():
         n = len(getattr(nominal, k)) if isinstance(getattr(nominal, k), tuple) else None
@@ -204,14 +219,20 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
     circle = scn.references.circle
     if circle is not None:
         if params.pivot_offset_m:
-            raise ScenarioError(source, "model.overrides.pivot_offset_m",
-                                "the circle's design models put the pivot at the centre of mass; offset only the "
-                                "truth plant (model.plant_overrides.pivot_offset_m)")
+            raise ScenarioError(
+                source,
+                "model.overrides.pivot_offset_m",
+                "the circle's design models put the pivot at the centre of mass; offset only the "
+                "truth plant (model.plant_overrides.pivot_offset_m)",
+            )
         x0, u_initial = _check_circle(scn, params, source, x0)
     truth = plant_params(scn, params, source)
     if 0 < truth.motor_tau_s < truth.timestep_s:
-        raise ScenarioError(source, "model.plant_overrides.motor_tau_s",
-                            f"{truth.motor_tau_s:g} s is shorter than the physics step {truth.timestep_s:g} s")
+        raise ScenarioError(
+            source,
+            "model.plant_overrides.motor_tau_s",
+            f"{truth.motor_tau_s:g} s is shorter than the physics step {truth.timestep_s:g} s",
+        )
     try:
         plant = Plant(truth, private_model=any(f.stage == "actuator" for f in scn.faults))
     except ValueError as e:  # MuJoCo's compiler rejects the model (e.g. a mass below mjMINVAL)
@@ -225,21 +246,39 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
     if not (np.all(lo < 0) and np.all(hi > 0)):
         raise ScenarioError(source, "actuators", f"thrust band [{lo[0]}, {hi[0]}] N must contain hover (0)")
     sensors = scn.sensors.build(sensor_rng)
-    ctx = DesignContext(params, scn.timing.ctrl_dt_s, lo, hi, sensors.names, dict(scn.constraints), circle,
-                        scn.termination.max_pendulum_angle_deg, scn.timing.duration_s, scn.timing.latency_steps,
-                        u_initial)
+    ctx = DesignContext(
+        params,
+        scn.timing.ctrl_dt_s,
+        lo,
+        hi,
+        sensors.names,
+        dict(scn.constraints),
+        circle,
+        scn.termination.max_pendulum_angle_deg,
+        scn.timing.duration_s,
+        scn.timing.latency_steps,
+        u_initial,
+    )
     try:
         controller = _controller(scn, ctx, controller)
     except np.linalg.LinAlgError as e:  # e.g. a Riccati equation without a solution at this period
-        raise ScenarioError(source, "controller", f"the design failed ({e}) at timing.ctrl_dt_s = "
-                            f"{scn.timing.ctrl_dt_s:g} s; check the control period and the weights") from None
+        raise ScenarioError(
+            source,
+            "controller",
+            f"the design failed ({e}) at timing.ctrl_dt_s = "
+            f"{scn.timing.ctrl_dt_s:g} s; check the control period and the weights",
+        ) from None
     except (ValueError, UnknownNameError) as e:  # UnknownNameError: e.g. kalman_Q naming d_x without disturbance states
         raise ScenarioError(source, "controller", str(e)) from None
     except Exception as e:  # noqa: BLE001 - a user's controller that fails to construct is bad input too
         raise ScenarioError(source, "controller", f"building it raised {type(e).__name__}: {e}") from None
     if not (callable(getattr(controller, "step", None)) and callable(getattr(controller, "reset", None))):
-        raise ScenarioError(source, "controller", f"the factory returned {type(controller).__name__}, not a "
-                                                  f"controller (an object with reset() and step(meas, ref))")
+        raise ScenarioError(
+            source,
+            "controller",
+            f"the factory returned {type(controller).__name__}, not a "
+            f"controller (an object with reset() and step(meas, ref))",
+        )
     try:
         declared_diagnostics(controller)
     except TypeError as e:
@@ -247,10 +286,34 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
     reference = scn.references.build(scn.timing.duration_s)
     disturbances = DisturbanceSum([d.build(rng) for d, rng in zip(scn.disturbances, dist_rngs)])
     disturbances.bind(plant.dt_s)
-    faults = _faults(scn, source, FaultContext(plant.dt_s, scn.timing.ctrl_dt_s, sensors.names,
-                                               (truth.thrust_min_N, truth.thrust_max_N), truth.rotor_thrust_gain))
-    return Setup(scn, source, params, plant, sensors, disturbances, faults, reference, controller,
-                 ctx, x0, u_initial, spc, spr, n_ctrl)
+    faults = _faults(
+        scn,
+        source,
+        FaultContext(
+            plant.dt_s,
+            scn.timing.ctrl_dt_s,
+            sensors.names,
+            (truth.thrust_min_N, truth.thrust_max_N),
+            truth.rotor_thrust_gain,
+        ),
+    )
+    return Setup(
+        scn,
+        source,
+        params,
+        plant,
+        sensors,
+        disturbances,
+        faults,
+        reference,
+        controller,
+        ctx,
+        x0,
+        u_initial,
+        spc,
+        spr,
+        n_ctrl,
+    )
 
 
 def _faults(scn: Scenario, source: str, ctx: FaultContext) -> FaultSet:
@@ -260,17 +323,22 @@ def _faults(scn: Scenario, source: str, ctx: FaultContext) -> FaultSet:
             f.check(ctx)
         except ValueError as e:
             raise ScenarioError(source, f"faults[{i}]", str(e)) from None
-        dt_s, instants = (ctx.physics_dt_s, "physics step") if f.stage == "actuator" else (ctx.ctrl_dt_s, "control instant")
+        dt_s, instants = (
+            (ctx.physics_dt_s, "physics step") if f.stage == "actuator" else (ctx.ctrl_dt_s, "control instant")
+        )
         first, end = f.steps(dt_s)
         if f.until_s is not None and first >= end:
-            raise ScenarioError(source, f"faults[{i}].until_s",
-                                f"the window [{f.at_s:g}, {f.until_s:g}) s holds no {instants} (one every {dt_s:g} s): "
-                                f"the fault would never act")
+            raise ScenarioError(
+                source,
+                f"faults[{i}].until_s",
+                f"the window [{f.at_s:g}, {f.until_s:g}) s holds no {instants} (one every {dt_s:g} s): "
+                f"the fault would never act",
+            )
         if getattr(f, "latency_steps", 0) * scn.timing.ctrl_dt_s >= scn.timing.duration_s:
-            raise ScenarioError(source, f"faults[{i}].latency_steps", "is not shorter than the run: no command would act")
+            raise ScenarioError(
+                source, f"faults[{i}].latency_steps", "is not shorter than the run: no command would act"
+            )
     return FaultSet(list(scn.faults), ctx, scn.timing.duration_s)
-
-
 
 
 def _controller(scn: Scenario, ctx: DesignContext, override) -> Controller:
@@ -282,5 +350,6 @@ def _controller(scn: Scenario, ctx: DesignContext, override) -> Controller:
         return override
     if callable(override):
         return override(ctx)
-    raise TypeError(f"controller: expected a config, a controller (reset/step) or a factory(context), "
-                    f"got {type(override).__name__}")
+    raise TypeError(
+        f"controller: expected a config, a controller (reset/step) or a factory(context), got {type(override).__name__}"
+    )

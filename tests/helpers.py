@@ -30,8 +30,14 @@ def write_yaml(tmp_path: Path, data: dict | str, name: str = "scn.yaml") -> Path
 def cli(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
     """Run ``python -m quadpend ARGS`` (the same entry point as the ``quadpend`` script)."""
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "quadpend", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=kw.get("cwd", REPO))
+    return subprocess.run(
+        [sys.executable, "-m", "quadpend", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=kw.get("cwd", REPO),
+    )
 
 
 def cli_in_process(capsys, *args: str) -> subprocess.CompletedProcess:
@@ -59,8 +65,7 @@ def run_paper(name: str, seed: int | None = None):
     return res.trajectory, res.metrics
 
 
-def synthetic(t_s, x_true, x_ref, ctrl_dt_s: float, L: float = 0.565, u_applied_N=None, band_N: float = 1.0,
-              info=None):
+def synthetic(t_s, x_true, x_ref, ctrl_dt_s: float, L: float = 0.565, u_applied_N=None, band_N: float = 1.0, info=None):
     """A trajectory without a plant or controller (for metrics with hand-computed answers): record-rate
     ``x_true`` (T, 16) at ``t_s`` (T,), control-rate ``x_ref`` (K, 16), commands ``u_applied_N`` (K, 4)
     (default 0) inside a symmetric band of ``band_N``, diagnostics ``info`` (name -> (K,) or (K, m))."""
@@ -71,9 +76,55 @@ def synthetic(t_s, x_true, x_ref, ctrl_dt_s: float, L: float = 0.565, u_applied_
     K, T = x_ref.shape[0], t_s.size
     u = np.zeros((K, 4)) if u_applied_N is None else np.asarray(u_applied_N, float)
     return Trajectory(
-        name="synthetic", ctrl_dt_s=ctrl_dt_s, steps_per_record=1, pendulum_length_m=L,
-        u_lower_N=np.full(4, -band_N), u_upper_N=np.full(4, band_N), t_s=t_s, x_true=x_true,
-        qpos=np.zeros((T, 1)), qvel=np.zeros((T, 1)), force_W=np.zeros((T, 3)), torque_W=np.zeros((T, 3)),
-        tc_s=np.arange(K) * ctrl_dt_s, meas_names=(), y=np.zeros((K, 0)), valid=np.zeros((K, 0), bool),
-        x_ref=x_ref, x_hat=np.full((K, 16), np.nan), u_cmd_N=u, u_applied_N=u, thrust_cmd_N=u + 1.0,
-        thrust_N=np.ones((T, 4)), compute_s=np.zeros(K), info=dict(info or {}), wall_s=1.0)
+        name="synthetic",
+        ctrl_dt_s=ctrl_dt_s,
+        steps_per_record=1,
+        pendulum_length_m=L,
+        u_lower_N=np.full(4, -band_N),
+        u_upper_N=np.full(4, band_N),
+        t_s=t_s,
+        x_true=x_true,
+        qpos=np.zeros((T, 1)),
+        qvel=np.zeros((T, 1)),
+        force_W=np.zeros((T, 3)),
+        torque_W=np.zeros((T, 3)),
+        tc_s=np.arange(K) * ctrl_dt_s,
+        meas_names=(),
+        y=np.zeros((K, 0)),
+        valid=np.zeros((K, 0), bool),
+        x_ref=x_ref,
+        x_hat=np.full((K, 16), np.nan),
+        u_cmd_N=u,
+        u_applied_N=u,
+        thrust_cmd_N=u + 1.0,
+        thrust_N=np.ones((T, 4)),
+        compute_s=np.zeros(K),
+        info=dict(info or {}),
+        wall_s=1.0,
+    )
+
+
+# ---- the MPC tests' design: the paper's bounds and start (shared by test_mpc, test_osqp_path, test_qp_backends)
+def _spread():
+    from quadpend.core.layout import STATES
+
+    return STATES.vector(
+        {
+            **PAPER_BOUNDS,
+            "x": 1,
+            "y": 1,
+            "z": 1,
+            "alpha": 0.5,
+            "rdot": 0.5,
+            "sdot": 0.5,
+            "betadot": 1,
+            "gammadot": 1,
+            "alphadot": 1,
+        }
+    )
+
+
+PAPER_BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
+PAPER_X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
+SPREAD = _spread()  # per-state spread of the accuracy states (the constraint box, and comparable for the rest)
+U_TOL = 1e-5  # first-input agreement required of every backend

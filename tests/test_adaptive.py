@@ -6,14 +6,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import run_paper
-
-from quadpend.controllers.models.circle import (C_to_world, linearize_C, nominal, pendulum_offset_exact,
-                                         pendulum_offset_one_step, world_to_C, derivative_C)
+from quadpend.controllers.models.circle import (
+    C_to_world,
+    derivative_C,
+    linearize_C,
+    nominal,
+    pendulum_offset_exact,
+    pendulum_offset_one_step,
+    world_to_C,
+)
 from quadpend.controllers.models.linear import hover_model, zoh
 from quadpend.core.layout import STATES
-from quadpend.plant.linearize import MujocoDerivative
 from quadpend.core.params import make_params
 from quadpend.pipeline import build, run
+from quadpend.plant.linearize import MujocoDerivative
 from quadpend.sim.scenario import ScenarioError, scenario_from_dict
 
 
@@ -84,15 +90,28 @@ def test_hover_limit(preset):
 CIRCLE = {"radius_m": 2.0, "omega_radps": 1.0, "altitude_m": 1.0, "start_on_circle": True}
 
 
-@pytest.mark.parametrize("circle, words, preset", [
-    ({**CIRCLE, "radius_m": -1.0}, "radius_m must be >= 0", "paper"),
-    ({**CIRCLE, "omega_radps": {"ramp": {"start": 1.0, "end": 3.0, "t1_s": 2.0}}}, "no equilibrium within the pendulum limit", "physical"),
-    ({**CIRCLE, "radius_m": 3.0, "omega_radps": 1.7}, "outside the limits", "paper"),
-])
+@pytest.mark.parametrize(
+    "circle, words, preset",
+    [
+        ({**CIRCLE, "radius_m": -1.0}, "radius_m must be >= 0", "paper"),
+        (
+            {**CIRCLE, "omega_radps": {"ramp": {"start": 1.0, "end": 3.0, "t1_s": 2.0}}},
+            "no equilibrium within the pendulum limit",
+            "physical",
+        ),
+        ({**CIRCLE, "radius_m": 3.0, "omega_radps": 1.7}, "outside the limits", "paper"),
+    ],
+)
 def test_bad_schedules_are_rejected(circle, words, preset):
     with pytest.raises(ScenarioError, match=words) as e:
-        scn = scenario_from_dict({"timing": {"duration_s": 3}, "references": {"circle": circle},
-                                  "model": {"preset": preset}, "controller": {"type": "adaptive_mpc"}})
+        scn = scenario_from_dict(
+            {
+                "timing": {"duration_s": 3},
+                "references": {"circle": circle},
+                "model": {"preset": preset},
+                "controller": {"type": "adaptive_mpc"},
+            }
+        )
         build(scn)
     assert "references.circle" in str(e.value)
 
@@ -129,22 +148,44 @@ def test_adaptive_beats_the_fixed_linearisation(adaptive):
 
 def test_recording_shows_the_circle(adaptive, tmp_path):
     from rerun.chunk import RrdReader
+
     from quadpend.sim.recording import save_recording
+
     tr, m = adaptive
     p = save_recording(tmp_path / "c.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
     paths = set(RrdReader(str(p)).store().schema().entity_paths())
-    for e in ["/world/reference", "/world/trails/vehicle", "/world/trails/tip", "/controller/euler_C",
-              "/controller/p_nominal_m", "/controller/p_actual_m"]:
+    for e in [
+        "/world/reference",
+        "/world/trails/vehicle",
+        "/world/trails/tip",
+        "/controller/euler_C",
+        "/controller/p_nominal_m",
+        "/controller/p_actual_m",
+    ]:
         assert e in paths, e
 
 
 @pytest.mark.parametrize("design_grid, expected", [("nearest", 21), ("interpolate", 2)])
 def test_precomputed_designs_leave_no_cache_miss_in_the_loop(design_grid, expected):
-    scn = scenario_from_dict({"timing": {"duration_s": 3},
-                              "references": {"circle": {"radius_m": 1.0, "omega_radps": {"ramp": {"start": 0.5, "end": 0.6, "t1_s": 3.0}},
-                                                        "altitude_m": 1.0, "start_on_circle": True}},
-                              "controller": {"type": "adaptive_mpc", "precompute": True, "design_grid": design_grid,
-                                             "grid_omega_radps": 0.1}})
+    scn = scenario_from_dict(
+        {
+            "timing": {"duration_s": 3},
+            "references": {
+                "circle": {
+                    "radius_m": 1.0,
+                    "omega_radps": {"ramp": {"start": 0.5, "end": 0.6, "t1_s": 3.0}},
+                    "altitude_m": 1.0,
+                    "start_on_circle": True,
+                }
+            },
+            "controller": {
+                "type": "adaptive_mpc",
+                "precompute": True,
+                "design_grid": design_grid,
+                "grid_omega_radps": 0.1,
+            },
+        }
+    )
     setup = build(scn)
     n_designs = len(setup.controller.cache)
     tr = run(setup)
@@ -154,14 +195,17 @@ def test_precomputed_designs_leave_no_cache_miss_in_the_loop(design_grid, expect
 
 
 # ---- actuator band, terminal cost, motor lag, latency ---------------------------------------------
-def _circle_scn(R=1.0, Om=1.0, dt=0.1, preset="physical", dur=6.0, actuators=None, overrides=None, latency=0,
-                ctrl=None, x0=None):
-    d = {"timing": {"duration_s": dur, "ctrl_dt_s": dt, "latency_steps": latency},
-         "model": {"preset": preset, "overrides": overrides or {}},
-         "x0": x0 if x0 is not None else {"r": 0.03},
-         "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
-         "controller": {"type": "adaptive_mpc", **(ctrl or {})},
-         "recording": {"enabled": False, "rate_hz": 100}}
+def _circle_scn(
+    R=1.0, Om=1.0, dt=0.1, preset="physical", dur=6.0, actuators=None, overrides=None, latency=0, ctrl=None, x0=None
+):
+    d = {
+        "timing": {"duration_s": dur, "ctrl_dt_s": dt, "latency_steps": latency},
+        "model": {"preset": preset, "overrides": overrides or {}},
+        "x0": x0 if x0 is not None else {"r": 0.03},
+        "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+        "controller": {"type": "adaptive_mpc", **(ctrl or {})},
+        "recording": {"enabled": False, "rate_hz": 100},
+    }
     if actuators:
         d["actuators"] = actuators
     return scenario_from_dict(d)
@@ -185,17 +229,26 @@ def test_the_scenario_band_bounds_the_qp_and_nothing_is_clipped_behind_its_back(
 
 def test_a_circle_whose_nominal_leaves_the_band_is_refused_at_build(tmp_path):
     from helpers import cli, write_yaml
+
     # R = 2 m, Omega = 1.6 rad/s needs ~0.17 N above hover per rotor: inside the hardware band, not in +-0.06 N
     with pytest.raises(ScenarioError, match="outside the actuator band") as e:
         build(_circle_scn(2.0, 1.6, actuators={"band_N": 0.06}))
     assert e.value.field == "controller"
     # ... also when only a later part of the schedule leaves it (a ramp), before anything flies
     with pytest.raises(ScenarioError, match="outside the actuator band"):
-        build(_circle_scn(2.0, {"ramp": {"start": 0.5, "end": 1.6, "t0_s": 1.0, "t1_s": 5.0}},
-                          actuators={"band_N": 0.06}))
-    path = write_yaml(tmp_path, {"timing": {"duration_s": 2.0}, "model": {"preset": "physical"},
-                                 "actuators": {"band_N": 0.06}, "controller": {"type": "adaptive_mpc"},
-                                 "references": {"circle": {"radius_m": 2.0, "omega_radps": 1.6, "start_on_circle": True}}})
+        build(
+            _circle_scn(2.0, {"ramp": {"start": 0.5, "end": 1.6, "t0_s": 1.0, "t1_s": 5.0}}, actuators={"band_N": 0.06})
+        )
+    path = write_yaml(
+        tmp_path,
+        {
+            "timing": {"duration_s": 2.0},
+            "model": {"preset": "physical"},
+            "actuators": {"band_N": 0.06},
+            "controller": {"type": "adaptive_mpc"},
+            "references": {"circle": {"radius_m": 2.0, "omega_radps": 1.6, "start_on_circle": True}},
+        },
+    )
     r = cli("run", str(path), "--no-record", "--out", str(tmp_path))
     err = r.stderr.strip()
     assert r.returncode == 2 and len(err.splitlines()) == 1 and "controller" in err and "actuator band" in err, err
@@ -203,6 +256,7 @@ def test_a_circle_whose_nominal_leaves_the_band_is_refused_at_build(tmp_path):
 
 def test_dare_terminal_cost_per_design_is_the_default():
     import scipy.linalg
+
     setup = build(_circle_scn(1.0, {"ramp": {"start": 1.0, "end": 1.02, "t1_s": 1.0}}, dur=1.0))
     c = setup.controller
     assert c.terminal == "dare"
@@ -269,19 +323,30 @@ TOL_NOMINAL, TOL_AB, TOL_KP_REL, TOL_U = 1e-11, 2e-7, 1e-6, 1e-6
 
 def _fast_and_reference(c, R, Om):
     from quadpend.controllers.models.circle import nominal_and_linearization
+
     fast = c._fast_design(*nominal_and_linearization(c.params, R, Om, 0.0, c.max_angle))  # what design() builds
     return fast, c.reference_design(R, Om)
 
 
-@pytest.mark.parametrize("preset, terminal, lag, dt", [("paper", 20.0, False, 0.1), ("paper", "dare", False, 0.02),
-                                                       ("physical", "dare", True, 0.02)])
+@pytest.mark.parametrize(
+    "preset, terminal, lag, dt",
+    [("paper", 20.0, False, 0.1), ("paper", "dare", False, 0.02), ("physical", "dare", True, 0.02)],
+)
 def test_fast_designs_equal_the_from_scratch_design(preset, terminal, lag, dt):
     """At grid points, and off the grid (the fast path built at exactly (R, Omega)), the fast design
     equals the original construction: nominal, A, B, K, P, bounds, and the QP's first input on random
     states, some of them far enough out for the band to be active."""
-    setup = build(_circle_scn(2.0, 1.0, dt=dt, preset=preset, dur=dt * 2,
-                              overrides={"motor_tau_s": 0.015} if lag else None,
-                              ctrl={"terminal_cost": terminal}))
+    setup = build(
+        _circle_scn(
+            2.0,
+            1.0,
+            dt=dt,
+            preset=preset,
+            dur=dt * 2,
+            overrides={"motor_tau_s": 0.015} if lag else None,
+            ctrl={"terminal_cost": terminal},
+        )
+    )
     c = setup.controller
     rng = np.random.default_rng(0)
     for R, Om in [(2.0, 1.0), (2.0, 0.5037), (0.73, 1.21), (0.1, 3.9) if preset == "physical" else (0.1, 2.0)]:
@@ -302,6 +367,7 @@ def test_condensing_builds_the_same_qp_as_prediction_qp():
     """CircleQP has every attribute PredictionQP sets (a new one there shows up here), equal to round-off;
     its solves, states and residuals agree."""
     from quadpend.controllers.qp.condensed import PredictionQP
+
     c = build(_circle_scn(2.0, 1.0, preset="paper", dur=0.2)).controller
     d = next(iter(c.cache.values()))
     ref = PredictionQP(d.A, d.B, c.Q, c.R, d.P, c.N, d.K, d.lo, d.hi, solver=c.solver)
@@ -323,8 +389,10 @@ def test_condensing_builds_the_same_qp_as_prediction_qp():
 
 def test_dare_by_doubling_matches_scipy():
     import scipy.linalg
+
     from quadpend.controllers.adaptive_mpc import dare_doubling
     from quadpend.controllers.design.context import pad_states
+
     p = make_params("physical")
     for dt, (R, Om) in [(0.1, (2.0, 1.0)), (0.01, (0.0, 0.0)), (0.01, (0.5, 3.8))]:
         A, B = zoh(*linearize_C(p, nominal(p, R, Om)), dt)
@@ -334,6 +402,7 @@ def test_dare_by_doubling_matches_scipy():
             assert np.abs(P - Ps).max() <= 1e-10 * np.abs(Ps).max()
     # the padded (singular) weight of the motor-lag model
     from quadpend.controllers.models.actuation import with_motor_lag
+
     lag = with_motor_lag(hover_model(p), 0.015)
     A, B = zoh(lag.A, lag.B, 0.02)
     Q = pad_states(15 * np.eye(16), 20)
@@ -344,6 +413,7 @@ def test_dare_by_doubling_matches_scipy():
 def test_batched_frame_maps_and_dynamics_equal_the_scalar_ones():
     import quadpend.controllers.models.nonlinear as nlm
     from quadpend.controllers.models import circle
+
     rng = np.random.default_rng(3)
     X = rng.normal(size=(25, 16)) * 0.3
     X[:, STATES.indices(["r", "s"])] *= 0.3  # the pendulum stays on its sphere (|offset| < L)
@@ -371,13 +441,28 @@ def test_newton_nominal_equals_hybr(preset):
 def test_episode_commands_match_the_from_scratch_designs():
     """A compressed Fig 14 ramp (a new design almost every step): every command of the fast path is
     within 1e-6 N of the original construction's (measured 1.3e-8 N on the full 40 s Fig 14 run)."""
-    d = {"model": {"preset": "paper"}, "timing": {"duration_s": 3.0}, "x0": {"r": 0.03},
-         "references": {"circle": {"radius_m": 2.0, "omega_radps": {"ramp": {"start": 0.5, "end": 0.62, "t0_s": 0.5,
-                                                                              "t1_s": 2.5}},
-                                   "altitude_m": 1.0, "start_on_circle": True}},
-         "controller": {"type": "adaptive_mpc", "horizon": 20, "Q": 15.0, "R": 0.8, "terminal_cost": 20.0,
-                        "design_grid": "nearest"},
-         "recording": {"enabled": False}}
+    d = {
+        "model": {"preset": "paper"},
+        "timing": {"duration_s": 3.0},
+        "x0": {"r": 0.03},
+        "references": {
+            "circle": {
+                "radius_m": 2.0,
+                "omega_radps": {"ramp": {"start": 0.5, "end": 0.62, "t0_s": 0.5, "t1_s": 2.5}},
+                "altitude_m": 1.0,
+                "start_on_circle": True,
+            }
+        },
+        "controller": {
+            "type": "adaptive_mpc",
+            "horizon": 20,
+            "Q": 15.0,
+            "R": 0.8,
+            "terminal_cost": 20.0,
+            "design_grid": "nearest",
+        },
+        "recording": {"enabled": False},
+    }
     runs = []
     for path in ("fast", "reference"):
         setup = build(scenario_from_dict(d))
@@ -396,8 +481,12 @@ def test_a_schedule_at_one_instant_equals_the_array_evaluation(t, kind):
     """The scalar path (the reference evaluates three schedules every control step) gives the same bits
     as the array path, on and off the ramp and the step times."""
     from quadpend.core import schedule as S
-    sch = {"constant": 1.5, "ramp": S.RampSchedule(ramp=S.Ramp(start=0.5, end=1.2, t0_s=5.0, t1_s=35.0)),
-           "steps": S.StepsSchedule(steps=[(0.0, 1.0), (2.0, 3.0), (5.5, -1.0)])}[kind]
+
+    sch = {
+        "constant": 1.5,
+        "ramp": S.RampSchedule(ramp=S.Ramp(start=0.5, end=1.2, t0_s=5.0, t1_s=35.0)),
+        "steps": S.StepsSchedule(steps=[(0.0, 1.0), (2.0, 3.0), (5.5, -1.0)]),
+    }[kind]
     for ti in (t, 5.0, 35.0, 2.0, 5.5):
         got = S.evaluate(sch, ti)
         assert type(got) is float and got == float(S.evaluate(sch, np.array([ti]))[0])

@@ -38,12 +38,14 @@ PHYSICAL = make_params("physical")
 def _scenario(hz, R, Om, lag=False, latency=0, preset="physical", actuators=None, controller=None):
     ctrl = {"type": "adaptive_mpc", **(controller or {})}
     dur = 10.0 if hz == 10 else 6.0
-    d = {"timing": {"duration_s": dur, "ctrl_dt_s": RATES[hz], "latency_steps": latency},
-         "model": {"preset": preset, "overrides": {"motor_tau_s": TAU} if lag else {}},
-         "x0": {"r": 0.02},
-         "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
-         "controller": ctrl,
-         "recording": {"enabled": False, "rate_hz": 100}}
+    d = {
+        "timing": {"duration_s": dur, "ctrl_dt_s": RATES[hz], "latency_steps": latency},
+        "model": {"preset": preset, "overrides": {"motor_tau_s": TAU} if lag else {}},
+        "x0": {"r": 0.02},
+        "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+        "controller": ctrl,
+        "recording": {"enabled": False, "rate_hz": 100},
+    }
     if actuators:
         d["actuators"] = actuators
     return scenario_from_dict(d)
@@ -125,8 +127,13 @@ def _lean_deg(R, Om):
 
 
 @settings(max_examples=16, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-@given(hz=st.sampled_from(sorted(RATES)), R=st.floats(0.1, 2.0), Om=st.floats(0.0, 4.17),
-       lag=st.booleans(), latency=st.sampled_from([0, 1]))
+@given(
+    hz=st.sampled_from(sorted(RATES)),
+    R=st.floats(0.1, 2.0),
+    Om=st.floats(0.0, 4.17),
+    lag=st.booleans(),
+    latency=st.sampled_from([0, 1]),
+)
 def test_sampled_circles_inside_the_envelope_balance(hz, R, Om, lag, latency):
     assume(_lean_deg(R, Om) <= 47.5)  # margin to the 50 deg termination (the 2 cm push)
     if hz == 10 and latency:  # the latent 10 Hz envelope (see LATENT_10HZ_EDGES)
@@ -135,12 +142,15 @@ def test_sampled_circles_inside_the_envelope_balance(hz, R, Om, lag, latency):
     _check_balanced(tr, (hz, R, Om, lag, latency))
 
 
-@pytest.mark.parametrize("R, Om, actuators, field, words", [
-    (2.0, 3.0, None, "references.circle", "no equilibrium within the pendulum limit"),   # leans 55 deg
-    (2.0, 4.17, None, "references.circle", "no equilibrium within the pendulum limit"),  # leans 69 deg
-    (1.0, 4.17, {"band_N": 0.5}, "controller", "outside the actuator band"),  # needs +1.3 N per rotor
-    (1.0, 4.17, {"upper_N": 1.0}, "controller", "outside the actuator band"),
-])
+@pytest.mark.parametrize(
+    "R, Om, actuators, field, words",
+    [
+        (2.0, 3.0, None, "references.circle", "no equilibrium within the pendulum limit"),  # leans 55 deg
+        (2.0, 4.17, None, "references.circle", "no equilibrium within the pendulum limit"),  # leans 69 deg
+        (1.0, 4.17, {"band_N": 0.5}, "controller", "outside the actuator band"),  # needs +1.3 N per rotor
+        (1.0, 4.17, {"upper_N": 1.0}, "controller", "outside the actuator band"),
+    ],
+)
 def test_circles_outside_the_envelope_are_refused_at_build(R, Om, actuators, field, words):
     with pytest.raises(ScenarioError, match=words) as e:
         build(_scenario(50, R, Om, actuators=actuators))

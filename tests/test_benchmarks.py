@@ -9,15 +9,32 @@ import pytest
 from helpers import REPO
 
 
-@pytest.mark.parametrize("script, rows", [
-    ("bench_closed_loop.py", ["physics only (baseline)", "LQR's physics, replayed", "LQR, run only",
-                              "LQR, run + metrics + .rrd", "LQR at 100 Hz, run only", "MPC, run + metrics + .rrd"]),
-    ("bench_env.py", ["runner (baseline)", "env ", "vector x2 (per env)"]),
-    ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
-])
+@pytest.mark.parametrize(
+    "script, rows",
+    [
+        (
+            "bench_closed_loop.py",
+            [
+                "physics only (baseline)",
+                "LQR's physics, replayed",
+                "LQR, run only",
+                "LQR, run + metrics + .rrd",
+                "LQR at 100 Hz, run only",
+                "MPC, run + metrics + .rrd",
+            ],
+        ),
+        ("bench_env.py", ["runner (baseline)", "env ", "vector x2 (per env)"]),
+        ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
+    ],
+)
 def test_a_quick_benchmark_runs_and_prints_its_rows(script, rows):
-    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), "--repeats", "1"], capture_output=True,
-                         text=True, timeout=300, cwd=REPO)
+    out = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / script), "--repeats", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=REPO,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert "machine: " in out.stdout
     for row in rows:

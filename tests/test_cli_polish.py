@@ -36,8 +36,12 @@ def _rerun_binary() -> str:
 def listener(tmp_path):
     """A real `rerun --save` gRPC server on a free loopback port: (url, the .rrd it writes)."""
     port, got = _free_port(), tmp_path / "received.rrd"
-    srv = subprocess.Popen([_rerun_binary(), "--save", str(got), "--bind", "127.0.0.1", "--port", str(port)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    srv = subprocess.Popen(
+        [_rerun_binary(), "--save", str(got), "--bind", "127.0.0.1", "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     try:
         for _ in range(100):
@@ -94,8 +98,10 @@ def test_live_takes_no_value_and_a_url_is_not_a_scenario(tmp_path, capsys):
     assert b.scenarios == ["lqr_saturated"] and b.connect.endswith("/proxy") and b.realtime
     _one_line_exit_2(_main(capsys, "run", "rerun+http://127.0.0.1:9876/proxy", "--out", str(tmp_path)), "--connect")
     _one_line_exit_2(_main(capsys, "run", "lqr_hover", "--realtime", "--out", str(tmp_path)), "--realtime", "--live")
-    _one_line_exit_2(_main(capsys, "run", "lqr_hover", "--connect", "http://127.0.0.1:1/x", "--out", str(tmp_path)),
-                     "not a Rerun gRPC URL")
+    _one_line_exit_2(
+        _main(capsys, "run", "lqr_hover", "--connect", "http://127.0.0.1:1/x", "--out", str(tmp_path)),
+        "not a Rerun gRPC URL",
+    )
 
 
 def test_streams_while_simulated_and_the_physics_is_the_same(listener, tmp_path):
@@ -122,8 +128,9 @@ def test_streams_while_simulated_and_the_physics_is_the_same(listener, tmp_path)
     assert wall >= 2.0  # --realtime: 2 s simulated took at least 2 s
     assert np.array_equal(live.trajectory.x_true, plain.trajectory.x_true)
     assert np.array_equal(live.trajectory.u_applied_N, plain.trajectory.u_applied_N)
-    assert {k: v for k, v in live.metrics.items() if k not in TIMING} == \
-        {k: v for k, v in plain.metrics.items() if k not in TIMING}
+    assert {k: v for k, v in live.metrics.items() if k not in TIMING} == {
+        k: v for k, v in plain.metrics.items() if k not in TIMING
+    }
     for _ in range(50):  # the server writes what it receives; wait for the whole run
         if _rows_or_none(got, "/states/x/true") >= 101:
             break
@@ -163,8 +170,14 @@ def _list(env_cols: str | None, *args: str) -> list[str]:
     env = {k: v for k, v in os.environ.items() if k != "COLUMNS"}
     if env_cols is not None:
         env["COLUMNS"] = env_cols
-    p = subprocess.run([sys.executable, "-m", "quadpend", "list", *args], capture_output=True, text=True,
-                       env=env, cwd=REPO, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "quadpend", "list", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=REPO,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     return p.stdout.splitlines()
 
@@ -235,13 +248,22 @@ def test_screenshot_says_clearly_when_the_viewer_cannot_render(tmp_path):
     rrd = tmp_path / "x.rrd"
     rrd.write_bytes(b"")  # never read: the viewer fails before loading
     env = dict(os.environ, VK_ICD_FILENAMES="/nonexistent.json", VK_DRIVER_FILES="/nonexistent.json")
-    p = subprocess.run([sys.executable, str(SCREENSHOT), str(rrd), str(tmp_path / "x.png"), "--attempts", "1"],
-                       capture_output=True, text=True, env=env, timeout=60)
+    p = subprocess.run(
+        [sys.executable, str(SCREENSHOT), str(rrd), str(tmp_path / "x.png"), "--attempts", "1"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert p.returncode == 3, p.stdout + p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert "mesa-vulkan-drivers" in p.stderr and not (tmp_path / "x.png").exists()
-    missing = subprocess.run([sys.executable, str(SCREENSHOT), str(tmp_path / "no.rrd"), str(tmp_path / "x.png")],
-                             capture_output=True, text=True, timeout=60)
+    missing = subprocess.run(
+        [sys.executable, str(SCREENSHOT), str(tmp_path / "no.rrd"), str(tmp_path / "x.png")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert missing.returncode == 2 and "no such recording" in missing.stderr
 
 
@@ -253,8 +275,12 @@ def test_screenshot_renders_a_recording_with_its_plots_drawn(tmp_path):
 
     rrd = simulate(SHORT).save(tmp_path).rrd_path
     png = tmp_path / "shot.png"
-    p = subprocess.run([sys.executable, str(SCREENSHOT), str(rrd), str(png), "--size", "700x400", "--attempts", "2"],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, str(SCREENSHOT), str(rrd), str(png), "--size", "700x400", "--attempts", "2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     spec = importlib.util.spec_from_file_location("screenshot", SCREENSHOT)
     mod = importlib.util.module_from_spec(spec)

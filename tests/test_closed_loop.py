@@ -13,21 +13,19 @@ import numpy as np
 import pytest
 
 import quadpend
-
-from quadpend.sim.runner import Episode
-
+from helpers import REPO, write_yaml
 from quadpend.controllers import registry
 from quadpend.controllers.design.context import weight_matrix
-from quadpend.controllers.models.linear import discretize, hover_model
 from quadpend.controllers.design.gains import dlqr
 from quadpend.controllers.lqr import saturate
-from helpers import REPO, write_yaml
-from quadpend.plant.disturbances import Gusts
+from quadpend.controllers.models.linear import discretize, hover_model
 from quadpend.core.layout import INPUTS, STATES
-from quadpend.sim.metrics import compute_metrics
 from quadpend.pipeline import build, run
-from quadpend.sim.scenario import scenario_from_dict
+from quadpend.plant.disturbances import Gusts
 from quadpend.plant.sensors import SensorSuite
+from quadpend.sim.metrics import compute_metrics
+from quadpend.sim.runner import Episode
+from quadpend.sim.scenario import scenario_from_dict
 
 S = STATES.index
 
@@ -62,7 +60,7 @@ def test_lqr_on_mujoco_matches_the_linear_prediction(paper):
     K = setup.controller.gain.K
     x = setup.x0.copy()
     worst = 0.0
-    for k, i in enumerate(tr.ctrl_index()):
+    for i in tr.ctrl_index():
         worst = max(worst, np.abs(tr.x_true[i] - x).max())
         x = dm.A @ x + dm.B @ (-K @ x)
     assert worst < 1e-3, worst
@@ -129,23 +127,39 @@ def test_rollout_runs_equal_single_steps(monkeypatch, case):
     bit-identical to stepping every physics step in Python, also when MuJoCo warns mid-period (a
     rollout stops at a warning; the runner then steps that period one by one)."""
     import quadpend.sim.runner as runner
+
     if case == "faults_and_wind":
-        d = {"model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}}, "seed": 4,
-             "timing": {"duration_s": 3.0, "ctrl_dt_s": 0.02, "latency_steps": 1}, "x0": {"alpha": 0.7, "r": 0.01},
-             "faults": [{"type": "rotor_loss", "rotor": 2, "effectiveness": 0.9, "at_s": 1.0},
-                        {"type": "thrust_bias", "rotor": 3, "bias_N": 0.05, "at_s": 1.003, "until_s": 1.5}],
-             "disturbances": [{"type": "step", "force_N": {"x": 0.2}, "at_s": 0.507, "until_s": 2.011},
-                              {"type": "gust", "std_N": {"y": 0.05}, "tau_s": 0.5, "start_s": 2.2}]}
+        d = {
+            "model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}},
+            "seed": 4,
+            "timing": {"duration_s": 3.0, "ctrl_dt_s": 0.02, "latency_steps": 1},
+            "x0": {"alpha": 0.7, "r": 0.01},
+            "faults": [
+                {"type": "rotor_loss", "rotor": 2, "effectiveness": 0.9, "at_s": 1.0},
+                {"type": "thrust_bias", "rotor": 3, "bias_N": 0.05, "at_s": 1.003, "until_s": 1.5},
+            ],
+            "disturbances": [
+                {"type": "step", "force_N": {"x": 0.2}, "at_s": 0.507, "until_s": 2.011},
+                {"type": "gust", "std_N": {"y": 0.05}, "tau_s": 0.5, "start_s": 2.2},
+            ],
+        }
     else:  # a 1e12 N push makes MuJoCo's accelerations blow up 3 steps into a period
-        d = {"x0": {"r": 0.01}, "timing": {"duration_s": 2.0},
-             "disturbances": [{"type": "step", "force_N": {"x": 1e12}, "at_s": 1.006, "until_s": 1.02}]}
+        d = {
+            "x0": {"r": 0.01},
+            "timing": {"duration_s": 2.0},
+            "disturbances": [{"type": "step", "force_N": {"x": 1e12}, "at_s": 1.006, "until_s": 1.02}],
+        }
     fast = run(build(scenario_from_dict(d)))
     monkeypatch.setattr(runner, "ROLLOUT_MIN_STEPS", 10**9)
     slow = run(build(scenario_from_dict(d)))
     assert fast.status == slow.status and fast.message == slow.message
     assert fast.status == ("ok" if case == "faults_and_wind" else "diverged"), fast.message
-    for a, b in [(fast.qpos, slow.qpos), (fast.qvel, slow.qvel), (fast.u_applied_N, slow.u_applied_N),
-                 (fast.force_W, slow.force_W)]:
+    for a, b in [
+        (fast.qpos, slow.qpos),
+        (fast.qvel, slow.qvel),
+        (fast.u_applied_N, slow.u_applied_N),
+        (fast.force_W, slow.force_W),
+    ]:
         np.testing.assert_array_equal(a, b)
 
 
@@ -154,9 +168,13 @@ def test_the_episode_state_is_the_plant_state_at_every_instant(how):
     """The runner computes each period's last state once (for the fall check and the next
     observation): it is what MuJoCo holds, bit for bit, at every control instant and after the run
     ends inside a period."""
-    d = {"x0": {"r": 0.01, "x": 0.2, "alpha": 2.0}, "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.02}, "seed": 3,
-         "sensors": {"noise_std": 0.001},
-         "disturbances": [{"type": "gust", "std_N": {"y": 0.05}, "tau_s": 0.3}]}
+    d = {
+        "x0": {"r": 0.01, "x": 0.2, "alpha": 2.0},
+        "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.02},
+        "seed": 3,
+        "sensors": {"noise_std": 0.001},
+        "disturbances": [{"type": "gust", "std_N": {"y": 0.05}, "tau_s": 0.3}],
+    }
     if how == "fell":
         d.update(x0={"r": 0.3}, controller={"type": "lqr"})
     if how == "bound":
@@ -181,6 +199,7 @@ def test_a_controller_cannot_unfreeze_what_later_instants_share():
     """The setpoint of a segment and the all-valid mask are shared between instants (one array each):
     a controller that turns writing back on gets numpy's error, the run ends as ``error``, and the
     record is what the reference and the sensors gave."""
+
     class Unfreezer:
         def __init__(self, what):
             self.what, self.k = what, 0
@@ -197,8 +216,10 @@ def test_a_controller_cannot_unfreeze_what_later_instants_share():
             return quadpend.Command(np.zeros(4))
 
     for what in ("x_ref", "valid"):
-        setup = build(scenario_from_dict({"timing": {"duration_s": 1.0}, "references": {"setpoints": [{"at_s": 0.5, "x": 0.5}]}}),
-                      controller=Unfreezer(what))
+        setup = build(
+            scenario_from_dict({"timing": {"duration_s": 1.0}, "references": {"setpoints": [{"at_s": 0.5, "x": 0.5}]}}),
+            controller=Unfreezer(what),
+        )
         tr = run(setup)
         assert tr.status == "error" and "WRITEABLE" in tr.message, tr.message
         assert tr.x_ref[:, STATES.index("x")].tolist() == [0.0, 0.0] and tr.valid.all()  # (the third step raised)
@@ -208,10 +229,17 @@ def test_a_controller_cannot_unfreeze_what_later_instants_share():
 def test_what_later_instants_share_cannot_be_unfrozen_through_its_base():
     """An audit un-froze the shared arrays through ``.base`` (a view of a read-only array that owned
     its memory): they now live on immutable memory, refused at every level."""
-    setup = build(scenario_from_dict({"timing": {"duration_s": 0.3}, "references": {"setpoints": [{"at_s": 0.1, "x": 0.5}]}}))
-    shared = [setup.reference.at(0.0).x_ref, setup.reference.at(0.2).x_ref, setup.sensors.measure(0.0, np.zeros(16)).valid]
+    setup = build(
+        scenario_from_dict({"timing": {"duration_s": 0.3}, "references": {"setpoints": [{"at_s": 0.1, "x": 0.5}]}})
+    )
+    shared = [
+        setup.reference.at(0.0).x_ref,
+        setup.reference.at(0.2).x_ref,
+        setup.sensors.measure(0.0, np.zeros(16)).valid,
+    ]
     import copy
     import pickle
+
     ref2, sens2 = pickle.loads(pickle.dumps(setup.reference)), copy.deepcopy(setup.sensors)  # (copies stay immutable)
     shared += [ref2.at(0.0).x_ref, ref2.at(0.2).x_ref, sens2.measure(0.0, np.zeros(16)).valid]
     for arr in shared:
@@ -226,6 +254,7 @@ def test_a_controller_that_reuses_its_buffers_gets_what_it_returned_recorded_and
     """A controller that returns the same command array and the same diagnostics dict every step,
     rewriting them in place: the latency queue and the record hold what each step returned (an audit:
     the queue followed the buffer, and every diagnostic read as the last step's)."""
+
     class Reuser:
         def __init__(self, inner):
             self.inner, self.u, self.info, self.arr = inner, np.zeros(4), {}, np.zeros(2)
@@ -247,7 +276,9 @@ def test_a_controller_that_reuses_its_buffers_gets_what_it_returned_recorded_and
     setup.controller = Reuser(setup.controller)
     reused = run(setup)
     assert reused.status == fresh.status and np.array_equal(reused.x_true, fresh.x_true)
-    np.testing.assert_array_equal(reused.u_applied_N[2:], np.clip(reused.u_cmd_N[:-2], reused.u_lower_N, reused.u_upper_N))
+    np.testing.assert_array_equal(
+        reused.u_applied_N[2:], np.clip(reused.u_cmd_N[:-2], reused.u_lower_N, reused.u_upper_N)
+    )
     np.testing.assert_array_equal(reused.info["t"], reused.tc_s)
     np.testing.assert_array_equal(reused.info["pair"], np.column_stack([reused.tc_s, -reused.tc_s]))
 
@@ -255,6 +286,7 @@ def test_a_controller_that_reuses_its_buffers_gets_what_it_returned_recorded_and
 def test_a_controller_unfreezing_its_own_measurement_changes_nothing_kept():
     """``meas.y`` is the controller's own copy: written into after un-freezing it (deliberately), it
     changes neither the record nor what dropout holds for later instants."""
+
     class Scribbler:
         def __init__(self, inner):
             self.inner = inner
@@ -268,8 +300,13 @@ def test_a_controller_unfreezing_its_own_measurement_changes_nothing_kept():
             meas.y[:] = 5.0
             return cmd
 
-    d = {"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 3.0}, "seed": 2,
-         "sensors": {"noise_std": 0.001, "dropout_prob": 0.3}, "controller": {"type": "output_mpc"}}
+    d = {
+        "x0": {"r": 0.01, "x": 0.2},
+        "timing": {"duration_s": 3.0},
+        "seed": 2,
+        "sensors": {"noise_std": 0.001, "dropout_prob": 0.3},
+        "controller": {"type": "output_mpc"},
+    }
     base = run(build(scenario_from_dict(d)))
     setup = build(scenario_from_dict(d))
     setup.controller = Scribbler(setup.controller)
@@ -355,7 +392,7 @@ def test_latency_delays_the_command():
     """One control period (0.1 s) of latency topples the paper's LQR when the design ignores it
     (``compensate_latency: false``): the pendulum's unstable pole (~4.2 rad/s) leaves no phase margin.
     Predicting the state through the command in flight (the default) balances it again."""
-    _, _, tr0, m0 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5}})
+    _, _, _tr0, m0 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5}})
     blind = {"type": "lqr", "compensate_latency": False}
     _, _, tr1, m1 = _run({"x0": {"r": 0.01}, "timing": {"duration_s": 5, "latency_steps": 1}, "controller": blind})
     assert np.all(tr1.u_applied_N[0] == 0)
@@ -373,8 +410,13 @@ def test_fall_ends_the_run_with_status():
 
 
 def test_divergence_ends_the_run_with_status():
-    _, _, tr, m = _run({"x0": {"beta": 0.3}, "timing": {"duration_s": 10},
-                        "controller": {"type": "saturated_lqr", "saturation": "scale"}})
+    _, _, _tr, m = _run(
+        {
+            "x0": {"beta": 0.3},
+            "timing": {"duration_s": 10},
+            "controller": {"type": "saturated_lqr", "saturation": "scale"},
+        }
+    )
     assert m["status"] == "diverged" and "beta beyond its bound" in m["message"]
 
 
@@ -387,9 +429,13 @@ def test_bad_controller_output_is_an_error_status():
 
 
 # ---- determinism ---------------------------------------------------------------------------
-NOISY = {"x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 3}, "seed": 3,
-         "sensors": {"noise_std": 0.001, "dropout_prob": 0.05},
-         "disturbances": [{"type": "gust", "std_N": {"x": 0.02, "y": 0.02}, "tau_s": 0.3}]}
+NOISY = {
+    "x0": {"r": 0.01, "x": 0.2},
+    "timing": {"duration_s": 3},
+    "seed": 3,
+    "sensors": {"noise_std": 0.001, "dropout_prob": 0.05},
+    "disturbances": [{"type": "gust", "std_N": {"x": 0.02, "y": 0.02}, "tau_s": 0.3}],
+}
 VOLATILE = {"wall_time_s", "real_time_factor", "compute_ms", "deadline_misses"}
 
 
@@ -453,8 +499,12 @@ def test_gusts_have_the_stated_statistics():
 
 
 def test_wind_windows_reach_the_plant_and_push_it():
-    _, _, tr, _ = _run({"timing": {"duration_s": 3},
-                        "disturbances": [{"type": "wind", "force_N": {"x": 0.05}, "windows": [[1.0, 2.0]]}]})
+    _, _, tr, _ = _run(
+        {
+            "timing": {"duration_s": 3},
+            "disturbances": [{"type": "wind", "force_N": {"x": 0.05}, "windows": [[1.0, 2.0]]}],
+        }
+    )
     on = (tr.t_s >= 1.0) & (tr.t_s < 2.0)
     assert np.all(tr.force_W[on, 0] == 0.05) and np.all(tr.force_W[~on & (tr.t_s < 2.99), 0] == 0)
     i1 = np.searchsorted(tr.t_s, 1.3)
@@ -462,7 +512,9 @@ def test_wind_windows_reach_the_plant_and_push_it():
 
 
 def test_setpoint_step_is_tracked_and_scored():
-    _, _, tr, m = _run({"timing": {"duration_s": 12}, "references": {"setpoints": [{"at_s": 2.0, "x": 0.5, "alpha": 0.1}]}})
+    _, _, tr, m = _run(
+        {"timing": {"duration_s": 12}, "references": {"setpoints": [{"at_s": 2.0, "x": 0.5, "alpha": 0.1}]}}
+    )
     assert m["status"] == "ok"
     assert tr.state("x")[-1] == pytest.approx(0.5, abs=2e-3) and tr.state("alpha")[-1] == pytest.approx(0.1, abs=1e-3)
     (step,) = m["steps"]
@@ -471,9 +523,18 @@ def test_setpoint_step_is_tracked_and_scored():
 
 
 def test_circle_reference():
-    scn = scenario_from_dict({"timing": {"duration_s": 4},
-                              "references": {"circle": {"radius_m": 1.0, "omega_radps": {"ramp": {"start": 0.0, "end": 1.0, "t1_s": 2.0}},
-                                                        "altitude_m": 0.5}}})
+    scn = scenario_from_dict(
+        {
+            "timing": {"duration_s": 4},
+            "references": {
+                "circle": {
+                    "radius_m": 1.0,
+                    "omega_radps": {"ramp": {"start": 0.0, "end": 1.0, "t1_s": 2.0}},
+                    "altitude_m": 0.5,
+                }
+            },
+        }
+    )
     ref = build(scn).reference
     for t in (0.0, 1.0, 3.0):
         r = ref.at(t)
@@ -486,15 +547,25 @@ def test_circle_reference():
 
 # ---- CLI robustness ------------------------------------------------------------------------
 def test_diverging_run_keeps_recording_and_metrics(tmp_path):
-    from helpers import cli
     import json
-    path = write_yaml(tmp_path, {"name": "div", "x0": {"beta": 0.3}, "timing": {"duration_s": 10},
-                                 "controller": {"type": "saturated_lqr", "saturation": "scale"}})
+
+    from helpers import cli
+
+    path = write_yaml(
+        tmp_path,
+        {
+            "name": "div",
+            "x0": {"beta": 0.3},
+            "timing": {"duration_s": 10},
+            "controller": {"type": "saturated_lqr", "saturation": "scale"},
+        },
+    )
     r = cli("run", str(path), "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "div.metrics.json").read_text())
     assert m["status"] == "diverged"
     from rerun.chunk import RrdReader
+
     assert "/world/vehicle" in RrdReader(str(tmp_path / "div.rrd")).store().schema().entity_paths()
 
 
@@ -512,9 +583,17 @@ def _wait_for_cpu(pid: int, cpu_s: float, timeout_s: float = 120.0) -> None:
 
 def test_ctrl_c_keeps_what_was_recorded(tmp_path):
     import json
-    path = write_yaml(tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 6000}})  # (3e6 steps: fits)
-    p = subprocess.Popen([sys.executable, "-m", "quadpend.apps.cli", "run", str(path), "--out", str(tmp_path)],
-                         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    path = write_yaml(
+        tmp_path, {"name": "long", "x0": {"r": 0.01}, "timing": {"duration_s": 6000}}
+    )  # (3e6 steps: fits)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "quadpend.apps.cli", "run", str(path), "--out", str(tmp_path)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     _wait_for_cpu(p.pid, 6.0)  # past start-up (imports, model compile): the run loop is going
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
@@ -523,8 +602,12 @@ def test_ctrl_c_keeps_what_was_recorded(tmp_path):
     m = json.loads((tmp_path / "long.metrics.json").read_text())
     assert m["status"] == "interrupted" and 0 < m["sim_time_s"] < 20000
     from rerun.chunk import RrdReader
-    rows = sum(c.num_rows for c in RrdReader(str(tmp_path / "long.rrd")).store().stream().filter(is_static=False)
-               if c.entity_path == "/states/x/true")
+
+    rows = sum(
+        c.num_rows
+        for c in RrdReader(str(tmp_path / "long.rrd")).store().stream().filter(is_static=False)
+        if c.entity_path == "/states/x/true"
+    )
     assert rows == round(m["sim_time_s"] * 50) + 1
 
 
@@ -534,9 +617,17 @@ def test_a_diverging_run_ends_at_the_step_mujoco_warns_on_with_finite_metrics():
     where MuJoCo reports bad accelerations, its trajectory stops at that (finite) state and its metrics
     are numbers, not nulls."""
     from quadpend.sim.score import score
-    setup = build(scenario_from_dict({"model": {"preset": "physical"}, "x0": {"r": 0.01, "x": 0.2},
-                                      "timing": {"duration_s": 3.0},
-                                      "disturbances": [{"type": "step", "at_s": 0.503, "force_N": {"x": 1e12}}]}))
+
+    setup = build(
+        scenario_from_dict(
+            {
+                "model": {"preset": "physical"},
+                "x0": {"r": 0.01, "x": 0.2},
+                "timing": {"duration_s": 3.0},
+                "disturbances": [{"type": "step", "at_s": 0.503, "force_N": {"x": 1e12}}],
+            }
+        )
+    )
     tr = run(setup)
     assert tr.status == "diverged" and "bad accelerations at t = 0.504 s" in tr.message, tr.message
     assert tr.t_s[-1] == pytest.approx(0.504) and np.isfinite(tr.x_true).all()
@@ -550,7 +641,12 @@ def test_a_fall_and_a_bound_end_the_run_at_the_physics_step_they_happen(ctrl_dt_
     first physics step past them, whatever the control rate: the trajectory's last state is past the
     limit and the one before it is not."""
     from quadpend.plant.mapping import pendulum_cos_tilt
-    base = {"model": {"preset": "physical"}, "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 3.0, "ctrl_dt_s": ctrl_dt_s}}
+
+    base = {
+        "model": {"preset": "physical"},
+        "x0": {"r": 0.01, "x": 0.2},
+        "timing": {"duration_s": 3.0, "ctrl_dt_s": ctrl_dt_s},
+    }
     push = {"disturbances": [{"type": "step", "at_s": 0.5, "force_N": {"x": 3.0}}]}
     setup = build(scenario_from_dict({**base, **push, "termination": {"max_abs": {"x": 0.3}}}))
     tr = run(setup)
@@ -587,9 +683,17 @@ def test_the_peak_pendulum_angle_goes_past_90_degrees_with_a_limit_beyond_it():
         def step(self, meas, ref):
             return Command(np.zeros(4))
 
-    setup = build(scenario_from_dict({"model": {"preset": "physical"}, "x0": {"r": 0.05}, "timing": {"duration_s": 5.0},
-                                      "termination": {"max_pendulum_angle_deg": 120,
-                                                      "max_abs": {"beta": 10.0, "gamma": 10.0}}}), controller=Hover())
+    setup = build(
+        scenario_from_dict(
+            {
+                "model": {"preset": "physical"},
+                "x0": {"r": 0.05},
+                "timing": {"duration_s": 5.0},
+                "termination": {"max_pendulum_angle_deg": 120, "max_abs": {"beta": 10.0, "gamma": 10.0}},
+            }
+        ),
+        controller=Hover(),
+    )
     tr = run(setup)
     m = score(setup, tr)
     assert tr.status == "fell" and "120 deg" in tr.message, tr.message
@@ -602,11 +706,13 @@ def test_a_fall_between_two_control_instants_is_seen():
     pendulum's axis is a MuJoCo sensor a rollout returns per step), so a 6.842 deg limit ends the run at
     0.284 s, the first step past it; the audit that found it saw status ok."""
     import quadpend
+
     free = quadpend.simulate("paper/fig4_mpc_outside_xf", overrides={"timing.duration_s": 1.0})
     peak = free.metrics["peak_pendulum_angle_deg"]
     limit = peak - 0.003
-    r = quadpend.simulate("paper/fig4_mpc_outside_xf", overrides={"timing.duration_s": 1.0,
-                                                                   "termination.max_pendulum_angle_deg": limit})
+    r = quadpend.simulate(
+        "paper/fig4_mpc_outside_xf", overrides={"timing.duration_s": 1.0, "termination.max_pendulum_angle_deg": limit}
+    )
     assert r.metrics["status"] == "fell" and r.trajectory.t_s[-1] % 0.1 > 1e-9  # inside a period
     n = r.trajectory.t_s.size
     assert np.array_equal(r.trajectory.qpos, free.trajectory.qpos[:n])  # the same run, cut where it passed
@@ -618,6 +724,7 @@ def test_a_bound_crossed_in_the_last_control_period_ends_the_run():
     it as terminated, not truncated."""
     import quadpend
     import quadpend.envs as E
+
     over = {"timing.duration_s": 0.5, "x0.x": 0.0, "x0.xdot": 1.0, "termination.max_abs": {"x": 0.45}}
     r = quadpend.simulate("lqr_hover", overrides=over)
     x = r.trajectory.state("x")

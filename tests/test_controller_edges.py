@@ -10,12 +10,11 @@ import numpy as np
 import pytest
 
 import quadpend
+from helpers import cli_in_process, write_yaml
 from quadpend.core.interface import Command
 from quadpend.envs import controller_policy, evaluate
 from quadpend.pipeline import build
 from quadpend.sim.scenario import ScenarioError, scenario_from_dict
-
-from helpers import cli_in_process, write_yaml
 
 SHORT = {"x0": {"r": 0.01, "x": 0.1}, "timing": {"duration_s": 1.0}}
 
@@ -41,11 +40,14 @@ def simulate_with(make, scenario=SHORT):
     return quadpend.simulate(scenario, controller=ctrl)
 
 
-@pytest.mark.parametrize("make, words", [
-    (lambda c, k: Command(c.u_N + 0j), "complex"),
-    (lambda c, k: Command(np.array([True, False, True, False])), "booleans"),
-    (lambda c, k: Command(c.u_N, x_hat=np.array([0.5])), "x_hat has shape (1,)"),
-])
+@pytest.mark.parametrize(
+    "make, words",
+    [
+        (lambda c, k: Command(c.u_N + 0j), "complex"),
+        (lambda c, k: Command(np.array([True, False, True, False])), "booleans"),
+        (lambda c, k: Command(c.u_N, x_hat=np.array([0.5])), "x_hat has shape (1,)"),
+    ],
+)
 def test_a_command_numpy_would_misread_ends_the_run_as_error(make, words):
     """A complex command (numpy drops the imaginary part with a warning), booleans (True would be 1 N)
     or an estimate numpy would broadcast are errors naming what is wrong, not runs that go on."""
@@ -62,9 +64,11 @@ def test_diagnostics_are_recorded_as_each_step_returned_them(holder):
 
     def make(c, k):
         buf[:] = k, -k
-        value = {"list of 0-d arrays": [buf[0:1].reshape(()), buf[1:2].reshape(())],
-                 "tuple of arrays": (buf[0:1].reshape(()), buf[1:2].reshape(())),
-                 "memoryview": memoryview(buf)}[holder]
+        value = {
+            "list of 0-d arrays": [buf[0:1].reshape(()), buf[1:2].reshape(())],
+            "tuple of arrays": (buf[0:1].reshape(()), buf[1:2].reshape(())),
+            "memoryview": memoryview(buf),
+        }[holder]
         return Command(c.u_N, {"v": value})
 
     tr = simulate_with(make).trajectory
@@ -94,11 +98,14 @@ def test_a_raising_policy_ends_the_episode_as_error_with_its_data():
     assert res.trajectory.tc_s.size == 5 and res.metrics["status"] == "error"
 
 
-@pytest.mark.parametrize("make, words", [
-    (lambda c, k: Command(c.u_N, x_hat=np.array([0.5])), "Command.x_hat has shape (1,)"),
-    (lambda c, k: Command(c.u_N, info=[1.0]), "Command.info is a list"),
-    (lambda c, k: Command(c.u_N + 0j), "complex"),
-])
+@pytest.mark.parametrize(
+    "make, words",
+    [
+        (lambda c, k: Command(c.u_N, x_hat=np.array([0.5])), "Command.x_hat has shape (1,)"),
+        (lambda c, k: Command(c.u_N, info=[1.0]), "Command.info is a list"),
+        (lambda c, k: Command(c.u_N + 0j), "complex"),
+    ],
+)
 def test_evaluate_checks_a_command_as_the_runner_does(make, words):
     inner = build(scenario_from_dict(SHORT)).controller
     policy = controller_policy(inner)
@@ -116,11 +123,19 @@ def test_controller_policy_and_simulate_agree_bit_for_bit():
 def test_a_run_that_ends_as_error_exits_1_with_its_files_saved(tmp_path, capsys, monkeypatch):
     """A controller that raises is no result: ``quadpend run`` exits 1 (with or without --check), says
     which run on stderr, and keeps its recording and metrics."""
-    scn = write_yaml(tmp_path, {"name": "broken", **SHORT, "controller": {"type": "lqr"},
-                                "disturbances": [{"type": "step", "force_N": {"x": 1.0}, "at_s": 0.5}]})
+    scn = write_yaml(
+        tmp_path,
+        {
+            "name": "broken",
+            **SHORT,
+            "controller": {"type": "lqr"},
+            "disturbances": [{"type": "step", "force_N": {"x": 1.0}, "at_s": 0.5}],
+        },
+    )
     ok = cli_in_process(capsys, "run", str(scn), "--out", str(tmp_path / "ok"), "--no-record")
     assert ok.returncode == 0, ok.stderr
     import quadpend.plant.disturbances as D
+
     orig = D.DisturbanceSum.segment
 
     def broken(self, n, v_W=None):
@@ -132,7 +147,9 @@ def test_a_run_that_ends_as_error_exits_1_with_its_files_saved(tmp_path, capsys,
     out = cli_in_process(capsys, "run", str(scn), "--out", str(tmp_path / "bad"))
     assert out.returncode == 1 and "status error (data saved, see the lines above): broken" in out.stderr, out.stderr
     why = next(ln for ln in out.stderr.splitlines() if ln.startswith("broken: status error"))
-    assert "at t = 0.5 s" in why and "RuntimeError" in why and "model bug" in why, out.stderr  # the cause, on the terminal
+    assert "at t = 0.5 s" in why and "RuntimeError" in why and "model bug" in why, (
+        out.stderr
+    )  # the cause, on the terminal
     m = json.loads((tmp_path / "bad" / "broken.metrics.json").read_text())
     assert m["status"] == "error" and "model bug" in m["message"] and (tmp_path / "bad" / "broken.rrd").stat().st_size
 

@@ -19,8 +19,8 @@ import pytest
 
 import quadpend
 from quadpend.controllers.adaptive_mpc import GRID_OMEGA_RADPS, GRID_R_M, AdaptiveMPCConfig
-from quadpend.controllers.models.circle import world_to_C, world_to_C_point
 from quadpend.controllers.design.grid import CommandComparison, DesignGrid
+from quadpend.controllers.models.circle import world_to_C, world_to_C_point
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run
 from quadpend.sim.scenario import load_scenario, scenario_from_dict
@@ -40,10 +40,14 @@ def _with(d: dict, **ctrl) -> dict:
 
 
 def _circle(preset, dt, R, Om, dur, x0=None, **ctrl) -> dict:
-    return {"model": {"preset": preset}, "timing": {"duration_s": dur, "ctrl_dt_s": dt},
-            "x0": {"r": 0.03} if x0 is None else x0,
-            "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
-            "controller": {"type": "adaptive_mpc", **ctrl}, "recording": {"enabled": False}}
+    return {
+        "model": {"preset": preset},
+        "timing": {"duration_s": dur, "ctrl_dt_s": dt},
+        "x0": {"r": 0.03} if x0 is None else x0,
+        "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+        "controller": {"type": "adaptive_mpc", **ctrl},
+        "recording": {"enabled": False},
+    }
 
 
 def same_state_errors(d: dict, *candidates: dict) -> list[np.ndarray]:
@@ -93,13 +97,14 @@ def test_fig14_interpolation_error_bound_and_it_beats_the_former_default():
     interp, nearest = same_state_errors(_shipped(FIG14), {}, {"design_grid": "nearest"})
     assert interp.max() <= BOUND_FIG14_N  # measured 1.5e-4 N
     assert interp.max() < nearest.max()  # measured 2.0e-3 N: the rule that chose the default spacing
-    assert np.sqrt(np.mean(interp ** 2)) <= 9e-5  # measured 6.2e-5 N
+    assert np.sqrt(np.mean(interp**2)) <= 9e-5  # measured 6.2e-5 N
     assert interp.max() > 1e-5  # the interpolation is in use (Omega ramps between nodes)
 
 
 def test_50hz_circle_interpolation_error_bound():
-    d = _circle("physical", 0.02, 0.5, {"ramp": {"start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0,
-                x0={"r": 0.02})
+    d = _circle(
+        "physical", 0.02, 0.5, {"ramp": {"start": 2.0, "end": 3.5, "t0_s": 1.0, "t1_s": 9.0}}, 10.0, x0={"r": 0.02}
+    )
     (du,) = same_state_errors(d, {})
     assert du.max() <= BOUND_50HZ_N  # measured 3.6e-4 N
 
@@ -171,9 +176,13 @@ def test_at_the_band_edge_interpolation_flies_what_the_exact_design_flies():
     """Paper preset, R = 1.995 m, Omega = 1.405 rad/s: a node's nominal leaves the +-0.1 N band (the former
     fallback, the nearest quantum point, did too: the build was refused); the exact design at the point
     flies it like design_grid: exact (the audit's case)."""
-    d = {"model": {"preset": "paper"}, "timing": {"duration_s": 4.0}, "x0": {"r": 0.01},
-         "references": {"circle": {"radius_m": 1.995, "omega_radps": 1.405, "altitude_m": 1.0, "start_on_circle": True}},
-         "controller": {"type": "adaptive_mpc", "Q": 15.0, "R": 0.8}}
+    d = {
+        "model": {"preset": "paper"},
+        "timing": {"duration_s": 4.0},
+        "x0": {"r": 0.01},
+        "references": {"circle": {"radius_m": 1.995, "omega_radps": 1.405, "altitude_m": 1.0, "start_on_circle": True}},
+        "controller": {"type": "adaptive_mpc", "Q": 15.0, "R": 0.8},
+    }
     a = quadpend.simulate(d)
     b = quadpend.simulate(_with(d, design_grid="exact"))
     assert a.metrics["status"] == b.metrics["status"] == "ok"
@@ -186,26 +195,35 @@ def test_between_nodes_on_the_paper_band_the_interpolated_law_holds_the_circle(R
     acts about the interpolated nominal, so no node meets the band and the altitude stays within 1 mm of
     the exact design's (an audit measured 17-23 mm with each node about its own nominal, where the nodes'
     corrections were clipped before they could cancel; nearest, the former default, holds 4-61 mm)."""
-    d = {"model": {"preset": "paper"}, "timing": {"duration_s": 8.0},
-         "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
-         "controller": {"type": "adaptive_mpc", "Q": 15.0, "R": 0.8}}
-    a, b = quadpend.simulate(d).metrics["controller"], quadpend.simulate(_with(d, design_grid="exact")).metrics["controller"]
+    d = {
+        "model": {"preset": "paper"},
+        "timing": {"duration_s": 8.0},
+        "references": {"circle": {"radius_m": R, "omega_radps": Om, "altitude_m": 1.0, "start_on_circle": True}},
+        "controller": {"type": "adaptive_mpc", "Q": 15.0, "R": 0.8},
+    }
+    a, b = (
+        quadpend.simulate(d).metrics["controller"],
+        quadpend.simulate(_with(d, design_grid="exact")).metrics["controller"],
+    )
     assert a["n_designs"]["max"] >= 2  # interpolated, not on a node
     assert abs(a["altitude_error_m"]["rms"] - b["altitude_error_m"]["rms"]) < 1e-3
     assert a["qp_interior"]["sum"] == b["qp_interior"]["sum"]
 
 
-@pytest.mark.parametrize("field, value", [("grid_R_m", 1e9), ("grid_omega_radps", 0.6), ("grid_R_m", 0.0),
-                                          ("grid_omega_radps", -1.0)])
+@pytest.mark.parametrize(
+    "field, value", [("grid_R_m", 1e9), ("grid_omega_radps", 0.6), ("grid_R_m", 0.0), ("grid_omega_radps", -1.0)]
+)
 def test_a_grid_spacing_out_of_range_is_an_error_naming_it(field, value):
     from quadpend.sim.scenario import ScenarioError
+
     with pytest.raises(ScenarioError, match=f"controller.{field}"):
         build(scenario_from_dict(_with(_shipped(FIG14), **{field: value})))
 
 
 def test_precompute_and_reference_path_still_work_with_interpolation():
-    d = _circle("paper", 0.1, 2.0, {"ramp": {"start": 0.5, "end": 0.62, "t0_s": 0.5, "t1_s": 2.5}}, 3.0,
-                terminal_cost=20.0)
+    d = _circle(
+        "paper", 0.1, 2.0, {"ramp": {"start": 0.5, "end": 0.62, "t0_s": 0.5, "t1_s": 2.5}}, 3.0, terminal_cost=20.0
+    )
     pre = build(scenario_from_dict(_with(d, precompute=True)))
     assert len(pre.controller.cache) == 4  # nodes 0.5, 0.55, 0.6, 0.65
     fast = run(pre)
@@ -218,7 +236,9 @@ def test_precompute_and_reference_path_still_work_with_interpolation():
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_adaptive", scenarios_dir().parent / "benchmarks" / "bench_adaptive.py")
+    spec = importlib.util.spec_from_file_location(
+        "bench_adaptive", scenarios_dir().parent / "benchmarks" / "bench_adaptive.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -228,12 +248,16 @@ def test_the_benchmark_measures_the_default_path():
     bench = _bench()
     cfg = AdaptiveMPCConfig()
     assert cfg.design_grid == "interpolate" and (cfg.grid_R_m, cfg.grid_omega_radps) == (GRID_R_M, GRID_OMEGA_RADPS)
-    assert bench.DEFAULT == cfg and GRID_OMEGA_RADPS in bench.SPACINGS
+    assert cfg == bench.DEFAULT and GRID_OMEGA_RADPS in bench.SPACINGS
     # the shipped Fig 14 sets none of the new fields: simulate (what the benchmark times) flies the default
     import yaml
+
     raw = yaml.safe_load((scenarios_dir() / f"{FIG14}.yaml").read_text())["controller"]
     assert not {"design_grid", "grid_R_m", "grid_omega_radps", "precompute"} & set(raw)
     c = bench.fig14_setup("default").controller
-    assert c.design_grid == "interpolate" and (c.grid.spacing_R_m, c.grid.spacing_omega_radps) == (GRID_R_M, GRID_OMEGA_RADPS)
+    assert c.design_grid == "interpolate" and (c.grid.spacing_R_m, c.grid.spacing_omega_radps) == (
+        GRID_R_M,
+        GRID_OMEGA_RADPS,
+    )
     assert len(c.cache) == 1  # not precomputed: only the first node, built at build time
     assert len(bench.fig14_setup("floor").controller.cache) == 15

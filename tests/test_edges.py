@@ -56,8 +56,10 @@ def test_a_link_planted_at_a_runs_file_is_replaced_not_followed(tmp_path, capsys
 def test_an_out_folder_that_is_a_link_is_refused_before_anything_runs(tmp_path, capsys):
     (tmp_path / "real").mkdir()
     (tmp_path / "out").symlink_to(tmp_path / "real")
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(tmp_path / "out")),
-           "is a symbolic link")
+    _exit2(
+        cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(tmp_path / "out")),
+        "is a symbolic link",
+    )
     assert list((tmp_path / "real").iterdir()) == []
 
 
@@ -107,15 +109,23 @@ def test_links_in_a_sweeps_folder_are_never_followed(tmp_path, capsys, plant):
 def test_a_folder_where_a_file_goes_is_refused_before_the_run(tmp_path, capsys):
     out = tmp_path / "out"
     (out / "short.rrd").mkdir(parents=True)
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(out)), "short.rrd", "is a folder")
+    _exit2(
+        cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(out)), "short.rrd", "is a folder"
+    )
     assert not (out / "short.metrics.json").exists()
 
 
 # ---- 2. two writers on one output -------------------------------------------------------------------
 def _spawn(*args: str, cwd: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.Popen([sys.executable, "-m", "quadpend", *args], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "quadpend", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_two_sweeps_of_one_name_on_one_folder_keep_every_row(tmp_path):
@@ -123,8 +133,18 @@ def test_two_sweeps_of_one_name_on_one_folder_keep_every_row(tmp_path):
     both finish and the table holds all 12 rows (it kept 8 of 16 and one process crashed before)."""
     specs = []
     for i, xs in enumerate(([0.01, 0.02, 0.03, 0.04, 0.05, 0.06], [0.11, 0.12, 0.13, 0.14, 0.15, 0.16])):
-        specs.append(write_yaml(tmp_path, {"name": "shared", "base": {**SHORT, "timing": {"duration_s": 0.3}},
-                                           "batch_size": 1, "grid": {"x0.x": xs}}, f"s{i}.yaml"))
+        specs.append(
+            write_yaml(
+                tmp_path,
+                {
+                    "name": "shared",
+                    "base": {**SHORT, "timing": {"duration_s": 0.3}},
+                    "batch_size": 1,
+                    "grid": {"x0.x": xs},
+                },
+                f"s{i}.yaml",
+            )
+        )
     procs = [_spawn("sweep", str(s), "--out", "out", "--workers", "0", "--quiet", cwd=tmp_path) for s in specs]
     for p in procs:
         _, err = p.communicate(timeout=240)
@@ -133,8 +153,9 @@ def test_two_sweeps_of_one_name_on_one_folder_keep_every_row(tmp_path):
 
     rows = pq.read_table(tmp_path / "out" / "shared" / "results.parquet").to_pylist()
     assert len(rows) == 12 and len({r["run_id"] for r in rows}) == 12
-    assert sorted(r["axis:x0.x"] for r in rows) == pytest.approx(sorted([0.01 * k for k in range(1, 7)] +
-                                                                        [0.1 + 0.01 * k for k in range(1, 7)]))
+    assert sorted(r["axis:x0.x"] for r in rows) == pytest.approx(
+        sorted([0.01 * k for k in range(1, 7)] + [0.1 + 0.01 * k for k in range(1, 7)])
+    )
 
 
 def _recorded_scenario(rrd: Path) -> dict:
@@ -165,29 +186,52 @@ def test_two_runs_of_one_scenario_at_once_leave_a_pair_from_one_run(tmp_path):
 
 
 # ---- 3. sizes before allocation ---------------------------------------------------------------------
-@pytest.mark.parametrize("spec, words", [
-    ({"grid": {f"x0.{s}": [0.001 * i for i in range(24)] for s in ("x", "y", "z", "r", "s", "xdot", "ydot", "zdot")}},
-     ["expands to 1.101e+11 runs", "at most 20000"]),
-    ({"repeat": 1000000000}, ["1e+09 runs"]),
-    ({"repeat": 1e9}, ["repeat", "integer"]),
-    ({"random": {"n": 1000000000, "axes": {"x0.x": {"uniform": [0, 0.1]}}}}, ["1e+09 runs"]),
-    ({"grid": {"x0.x": [0.0] * 10001}}, ["a list of 10001 items", "at most 10000"]),
-])
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        (
+            {
+                "grid": {
+                    f"x0.{s}": [0.001 * i for i in range(24)] for s in ("x", "y", "z", "r", "s", "xdot", "ydot", "zdot")
+                }
+            },
+            ["expands to 1.101e+11 runs", "at most 20000"],
+        ),
+        ({"repeat": 1000000000}, ["1e+09 runs"]),
+        ({"repeat": 1e9}, ["repeat", "integer"]),
+        ({"random": {"n": 1000000000, "axes": {"x0.x": {"uniform": [0, 0.1]}}}}, ["1e+09 runs"]),
+        ({"grid": {"x0.x": [0.0] * 10001}}, ["a list of 10001 items", "at most 10000"]),
+    ],
+)
 def test_a_sweep_too_big_is_refused_from_its_arithmetic_at_once(tmp_path, capsys, spec, words):
     t0 = time.perf_counter()
-    p = cli_in_process(capsys, "sweep", str(write_yaml(tmp_path, {"name": "big", "base": SHORT, **spec})),
-                       "--out", str(tmp_path / "o"), "--workers", "0")
+    p = cli_in_process(
+        capsys,
+        "sweep",
+        str(write_yaml(tmp_path, {"name": "big", "base": SHORT, **spec})),
+        "--out",
+        str(tmp_path / "o"),
+        "--workers",
+        "0",
+    )
     _exit2(p, *words)
     assert time.perf_counter() - t0 < 20 and not (tmp_path / "o").exists()
 
 
 def test_a_robustness_spec_too_big_is_refused_before_it_is_resolved(tmp_path, capsys):
-    spec = {"name": "big", "base": SHORT, "seeds": 10000, "controllers": {f"c{i}": {"controller": {"type": "lqr"}}
-                                                                           for i in range(3)},
-            "axes": {"m": {"path": "model.plant_scale.vehicle_mass_kg", "levels": [1.0, 1.1]}}}
+    spec = {
+        "name": "big",
+        "base": SHORT,
+        "seeds": 10000,
+        "controllers": {f"c{i}": {"controller": {"type": "lqr"}} for i in range(3)},
+        "axes": {"m": {"path": "model.plant_scale.vehicle_mass_kg", "levels": [1.0, 1.1]}},
+    }
     t0 = time.perf_counter()
-    _exit2(cli_in_process(capsys, "robustness", str(write_yaml(tmp_path, spec)), "--out", str(tmp_path / "o")),
-           "60000 runs", "at most 20000")
+    _exit2(
+        cli_in_process(capsys, "robustness", str(write_yaml(tmp_path, spec)), "--out", str(tmp_path / "o")),
+        "60000 runs",
+        "at most 20000",
+    )
     assert time.perf_counter() - t0 < 20
 
 
@@ -205,33 +249,61 @@ def test_deep_nesting_is_one_line_not_a_recursion_error(tmp_path, capsys, where)
         text, cmd, line = f"name: deep\nbase: lqr_hover\ngrid: {{x0.x: [{_nested(500)}]}}\n", "sweep", 3
     f = tmp_path / "deep.yaml"
     f.write_text(text)
-    _exit2(cli_in_process(capsys, cmd, str(f), "--out", str(tmp_path / "o")), "nested more than 32 levels",
-           f"deep.yaml:{line}:")
+    _exit2(
+        cli_in_process(capsys, cmd, str(f), "--out", str(tmp_path / "o")),
+        "nested more than 32 levels",
+        f"deep.yaml:{line}:",
+    )
 
 
 def test_a_huge_file_and_thousands_of_gusts_are_refused_at_once(tmp_path, capsys):
     big = tmp_path / "big.yaml"
     big.write_text("name: big\ndescription: " + "x" * (50 * 2**20) + "\n")
     t0 = time.perf_counter()
-    _exit2(cli_in_process(capsys, "run", str(big), "--out", str(tmp_path / "o")), f"{big.stat().st_size} bytes",
-           "at most 1048576")
+    _exit2(
+        cli_in_process(capsys, "run", str(big), "--out", str(tmp_path / "o")),
+        f"{big.stat().st_size} bytes",
+        "at most 1048576",
+    )
     gusts = [{"type": "gust", "std_N": {"x": 0.01}} for _ in range(20000)]
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, {**SHORT, "disturbances": gusts})), "--out",
-                          str(tmp_path / "o")), "a list of 20000 items")
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, {**SHORT, "disturbances": gusts[:65]})), "--out",
-                          str(tmp_path / "o")), "disturbances", "at most 64")
+    _exit2(
+        cli_in_process(
+            capsys, "run", str(write_yaml(tmp_path, {**SHORT, "disturbances": gusts})), "--out", str(tmp_path / "o")
+        ),
+        "a list of 20000 items",
+    )
+    _exit2(
+        cli_in_process(
+            capsys,
+            "run",
+            str(write_yaml(tmp_path, {**SHORT, "disturbances": gusts[:65]})),
+            "--out",
+            str(tmp_path / "o"),
+        ),
+        "disturbances",
+        "at most 64",
+    )
     assert time.perf_counter() - t0 < 30
 
 
-@pytest.mark.parametrize("changes, field", [
-    ({"timing": {"duration_s": 20000.0}}, "timing.duration_s"),                       # 1e7 physics steps (13 GB)
-    ({"timing": {"duration_s": 4000.0, "ctrl_dt_s": 0.002}}, "timing.ctrl_dt_s"),     # an MPC at every physics step
-    ({"timing": {"duration_s": 6000.0}, "recording": {"rate_hz": 500}}, "recording.rate_hz"),  # 3e6 recorded samples
-])
+@pytest.mark.parametrize(
+    "changes, field",
+    [
+        ({"timing": {"duration_s": 20000.0}}, "timing.duration_s"),  # 1e7 physics steps (13 GB)
+        ({"timing": {"duration_s": 4000.0, "ctrl_dt_s": 0.002}}, "timing.ctrl_dt_s"),  # an MPC at every physics step
+        (
+            {"timing": {"duration_s": 6000.0}, "recording": {"rate_hz": 500}},
+            "recording.rate_hz",
+        ),  # 3e6 recorded samples
+    ],
+)
 def test_a_run_too_big_for_memory_is_refused_naming_what_takes_it(changes, field, capsys, tmp_path):
     d = {**SHORT, **changes, "controller": {"type": "mpc", "horizon": 5}}
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, d)), "--out", str(tmp_path / "o")),
-           f"{field}: the run would need about", "at most 6 GiB per run")
+    _exit2(
+        cli_in_process(capsys, "run", str(write_yaml(tmp_path, d)), "--out", str(tmp_path / "o")),
+        f"{field}: the run would need about",
+        "at most 6 GiB per run",
+    )
 
 
 def _script(name: str):
@@ -250,10 +322,17 @@ def test_the_memory_estimate_bounds_what_a_run_takes(controller, ctrl_dt_s, rate
     estimate is no more than 3x it."""
     from quadpend.sim import budget
 
-    base = ({"controller": {"type": "lqr"}} if controller == "lqr" else
-            yaml.safe_load((REPO / "scenarios/paper/fig11_output_mpc_realistic_noise.yaml").read_text()))
-    d = {**base, "name": "mem", "timing": {"duration_s": 40.0, "ctrl_dt_s": ctrl_dt_s},
-         "recording": {"rate_hz": rate_hz}}
+    base = (
+        {"controller": {"type": "lqr"}}
+        if controller == "lqr"
+        else yaml.safe_load((REPO / "scenarios/paper/fig11_output_mpc_realistic_noise.yaml").read_text())
+    )
+    d = {
+        **base,
+        "name": "mem",
+        "timing": {"duration_s": 40.0, "ctrl_dt_s": ctrl_dt_s},
+        "recording": {"rate_hz": rate_hz},
+    }
     d.pop("expect", None)
     got = _script("measure_memory").measure(d, record=True)
     assert got["status"] == "ok"
@@ -299,8 +378,16 @@ def test_every_top_level_stdlib_module_is_refused_and_never_imported():
 
 
 def test_the_stdlib_test_package_is_refused_from_a_scenario(tmp_path, capsys):
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, {**SHORT, "controller": {"type": "test.support:X"}})),
-                          "--out", str(tmp_path / "o")), "standard-library modules are not controllers")
+    _exit2(
+        cli_in_process(
+            capsys,
+            "run",
+            str(write_yaml(tmp_path, {**SHORT, "controller": {"type": "test.support:X"}})),
+            "--out",
+            str(tmp_path / "o"),
+        ),
+        "standard-library modules are not controllers",
+    )
     assert "test.support" not in sys.modules
 
 
@@ -314,7 +401,7 @@ def _entry(tmp_path: Path) -> tuple[Path, dict]:
 CRAFTED = {
     "huge_claim": lambda d: {**d, "H": [[0.0] * 16] * 0, "h": [], "n_inequalities_after": 10**12},
     "wrong_shape": lambda d: {**d, "H": [row[:15] for row in d["H"]]},
-    "nan": lambda d: {**d, "h": [float("nan")] + d["h"][1:]},
+    "nan": lambda d: {**d, "h": [float("nan"), *d["h"][1:]]},
     "strings": lambda d: {**d, "H": [["a"] * 16 for _ in d["H"]]},
     "empty": lambda d: {**d, "H": [], "h": [], "n_inequalities_after": 0},
     "bools": lambda d: {**d, "h": [True] * len(d["h"])},
@@ -347,8 +434,9 @@ def test_a_crafted_cache_entry_is_recomputed(tmp_path, monkeypatch, fig4_design,
     assert fig4_design.terminal_set().info["cached"] is True  # the entry was rewritten intact
 
 
-def test_a_cache_entry_that_is_a_link_or_a_cache_folder_that_is_a_file_costs_only_the_caching(tmp_path, monkeypatch,
-                                                                                                fig4_design):
+def test_a_cache_entry_that_is_a_link_or_a_cache_folder_that_is_a_file_costs_only_the_caching(
+    tmp_path, monkeypatch, fig4_design
+):
     monkeypatch.setenv("QUADPEND_CACHE", str(tmp_path))
     first = fig4_design.terminal_set()
     entry, _ = _entry(tmp_path)
@@ -395,8 +483,15 @@ def test_a_listener_that_never_answers_is_exit_2_within_seconds(tmp_path):
     t.start()
     try:
         t0 = time.perf_counter()
-        p = cli("run", str(write_yaml(tmp_path, SHORT)), "--connect", f"rerun+http://127.0.0.1:{port}/proxy",
-                "--out", str(tmp_path / "o"), timeout=60)
+        p = cli(
+            "run",
+            str(write_yaml(tmp_path, SHORT)),
+            "--connect",
+            f"rerun+http://127.0.0.1:{port}/proxy",
+            "--out",
+            str(tmp_path / "o"),
+            timeout=60,
+        )
         _exit2(p, "does not answer as a Rerun gRPC server")
         assert time.perf_counter() - t0 < 30 and held
     finally:
@@ -409,8 +504,15 @@ def test_a_viewer_that_answers_its_settings_and_then_nothing_is_exit_2(tmp_path,
     srv, stop = _silent_listener(payload)
     try:
         t0 = time.perf_counter()
-        p = cli("run", str(write_yaml(tmp_path, SHORT)), "--connect", f"rerun+http://127.0.0.1:{srv.getsockname()[1]}/proxy",
-                "--out", str(tmp_path / "o"), timeout=60)
+        p = cli(
+            "run",
+            str(write_yaml(tmp_path, SHORT)),
+            "--connect",
+            f"rerun+http://127.0.0.1:{srv.getsockname()[1]}/proxy",
+            "--out",
+            str(tmp_path / "o"),
+            timeout=60,
+        )
         _exit2(p, "does not answer as a Rerun gRPC server")
         assert time.perf_counter() - t0 < 30
     finally:
@@ -418,27 +520,38 @@ def test_a_viewer_that_answers_its_settings_and_then_nothing_is_exit_2(tmp_path,
         srv.close()
 
 
-@pytest.mark.parametrize("url, words", [("", "--connect needs a URL"), ("  ", "--connect needs a URL"),
-                                        ("http://x/proxy", "not a Rerun gRPC URL"),
-                                        ("rerun+http://127.0.0.1:99999/proxy", "bad port")])
+@pytest.mark.parametrize(
+    "url, words",
+    [
+        ("", "--connect needs a URL"),
+        ("  ", "--connect needs a URL"),
+        ("http://x/proxy", "not a Rerun gRPC URL"),
+        ("rerun+http://127.0.0.1:99999/proxy", "bad port"),
+    ],
+)
 def test_bad_connect_urls(tmp_path, capsys, url, words):
-    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--connect", url, "--out",
-                          str(tmp_path / "o")), words)
+    _exit2(
+        cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--connect", url, "--out", str(tmp_path / "o")),
+        words,
+    )
 
 
 # ---- 7. bad values -----------------------------------------------------------------------------------
-@pytest.mark.parametrize("spec, words", [
-    ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [float("nan"), 1.0]}}}}, ["finite"]),
-    ({"random": {"n": 3, "axes": {"x0.x": {"normal": [0.0, float("inf")]}}}}, ["finite"]),
-    ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [1.0, 0.0]}}}}, ["low <= high"]),
-    ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [-1e308, 1e308]}}}}, ["too far apart"]),
-    ({"random": {"n": 3, "seed": -1, "axes": {"x0.x": {"uniform": [0.0, 1.0]}}}}, ["random.seed"]),
-    ({"random": {"n": 3, "seed": 10**30, "axes": {"x0.x": {"uniform": [0.0, 1.0]}}}}, ["random.seed"]),
-    ({"grid": {"": [1, 2]}}, ["not a dotted path"]),
-    ({"grid": {"x0..x": [1, 2]}}, ["not a dotted path"]),
-    ({"name": "abc\n"}, ["name"]),
-    ({"name": "../x"}, ["name"]),
-])
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [float("nan"), 1.0]}}}}, ["finite"]),
+        ({"random": {"n": 3, "axes": {"x0.x": {"normal": [0.0, float("inf")]}}}}, ["finite"]),
+        ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [1.0, 0.0]}}}}, ["low <= high"]),
+        ({"random": {"n": 3, "axes": {"x0.x": {"uniform": [-1e308, 1e308]}}}}, ["too far apart"]),
+        ({"random": {"n": 3, "seed": -1, "axes": {"x0.x": {"uniform": [0.0, 1.0]}}}}, ["random.seed"]),
+        ({"random": {"n": 3, "seed": 10**30, "axes": {"x0.x": {"uniform": [0.0, 1.0]}}}}, ["random.seed"]),
+        ({"grid": {"": [1, 2]}}, ["not a dotted path"]),
+        ({"grid": {"x0..x": [1, 2]}}, ["not a dotted path"]),
+        ({"name": "abc\n"}, ["name"]),
+        ({"name": "../x"}, ["name"]),
+    ],
+)
 def test_bad_sweep_values_exit_2(tmp_path, capsys, spec, words):
     d = {"name": "bad", "base": SHORT, "grid": {"x0.x": [0.1]}, **spec}
     p = cli_in_process(capsys, "sweep", str(write_yaml(tmp_path, d)), "--out", str(tmp_path / "o"), "--workers", "0")
@@ -453,8 +566,11 @@ def test_a_results_table_that_cannot_be_resumed_is_refused_before_any_run(tmp_pa
     spec = write_yaml(tmp_path, {"name": "t", "base": SHORT, "grid": {"x0.x": [0.1]}})
     folder = tmp_path / "o" / "t"
     folder.mkdir(parents=True)
-    for table, words in ((pa.table({"status": ["ok"]}), "no run_id"), (pa.table({"run_id": ["zz"]}), "run_id 'zz'"),
-                         (pa.table({"run_id": [7]}), "run_id 7")):
+    for table, words in (
+        (pa.table({"status": ["ok"]}), "no run_id"),
+        (pa.table({"run_id": ["zz"]}), "run_id 'zz'"),
+        (pa.table({"run_id": [7]}), "run_id 7"),
+    ):
         pq.write_table(table, folder / "results.parquet")
         t0 = time.perf_counter()
         _exit2(cli_in_process(capsys, "sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"), words)
@@ -464,19 +580,22 @@ def test_a_results_table_that_cannot_be_resumed_is_refused_before_any_run(tmp_pa
     _exit2(cli_in_process(capsys, "sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"), "not a file")
 
 
-@pytest.mark.parametrize("text, words", [
-    ("name: x\nseed: " + "9" * 5000 + "\n", ["scn.yaml:2: seed: invalid YAML: an integer of 5000 characters"]),
-    ("name: x\ntiming:\n  duration_s: " + "9" * 5000 + "\n", ["scn.yaml:3: timing.duration_s"]),
-    ("name: x\nseed: " + "9" * 4000 + "\n", ["seed"]),
-    ("name: x\nx0: {x: " + "9" * 4000 + "}\n", ["x0.x"]),
-    ('name: "a\\ud800b"\n', ["name", "unprintable"]),
-    ('name: "abc\\n"\n', ["name", "unprintable"]),
-    ('name: "abc\\0"\n', ["name"]),
-    ("name: " + "a" * 101 + "\n", ["name", "at most 100"]),
-    ("\ufeffname: bom\nx0: {x: 0.1}\ntiming: {duration_s: 0.2}\nfoo: 1\n", ["foo", "Extra inputs"]),
-    ("name: x\ncontroller: !!python/object:os.system {}\n", ["invalid YAML"]),
-    ("name: x\nrecording: {rate_hz: 333}\n", ["recording.rate_hz", "does not divide", "250 or 500 Hz"]),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("name: x\nseed: " + "9" * 5000 + "\n", ["scn.yaml:2: seed: invalid YAML: an integer of 5000 characters"]),
+        ("name: x\ntiming:\n  duration_s: " + "9" * 5000 + "\n", ["scn.yaml:3: timing.duration_s"]),
+        ("name: x\nseed: " + "9" * 4000 + "\n", ["seed"]),
+        ("name: x\nx0: {x: " + "9" * 4000 + "}\n", ["x0.x"]),
+        ('name: "a\\ud800b"\n', ["name", "unprintable"]),
+        ('name: "abc\\n"\n', ["name", "unprintable"]),
+        ('name: "abc\\0"\n', ["name"]),
+        ("name: " + "a" * 101 + "\n", ["name", "at most 100"]),
+        ("\ufeffname: bom\nx0: {x: 0.1}\ntiming: {duration_s: 0.2}\nfoo: 1\n", ["foo", "Extra inputs"]),
+        ("name: x\ncontroller: !!python/object:os.system {}\n", ["invalid YAML"]),
+        ("name: x\nrecording: {rate_hz: 333}\n", ["recording.rate_hz", "does not divide", "250 or 500 Hz"]),
+    ],
+)
 def test_bad_scenario_values_exit_2(tmp_path, capsys, text, words):
     f = tmp_path / "scn.yaml"
     f.write_text(text, encoding="utf-8", errors="surrogatepass")
@@ -491,7 +610,9 @@ def test_a_file_name_that_cannot_name_a_run_asks_for_a_name(tmp_path, capsys, st
     _exit2(cli_in_process(capsys, "run", str(f), "--out", str(tmp_path / "o")), "give the scenario a name:")
 
 
-@pytest.mark.parametrize("out, words", [("a\0b", "NUL"), ("x" * 300, "at most 255"), ("/".join(["d"] * 2100), "at most 4096")])
+@pytest.mark.parametrize(
+    "out, words", [("a\0b", "NUL"), ("x" * 300, "at most 255"), ("/".join(["d"] * 2100), "at most 4096")]
+)
 def test_bad_out_paths(tmp_path, capsys, out, words):
     _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", out), words)
 
@@ -499,13 +620,31 @@ def test_bad_out_paths(tmp_path, capsys, out, words):
 def test_analysis_and_report_outputs_that_are_files_or_odd_arguments(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
-    _exit2(cli_in_process(capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,rdot", "--grid", "3",
-                          "--out", str(blocker)), "not a folder")
+    _exit2(
+        cli_in_process(
+            capsys,
+            "analyze",
+            "xn",
+            "paper/fig4_mpc_outside_xf",
+            "--slice",
+            "r,rdot",
+            "--grid",
+            "3",
+            "--out",
+            str(blocker),
+        ),
+        "not a folder",
+    )
     _exit2(cli_in_process(capsys, "report", "--quick", "--out", str(blocker)), "not a folder")
     for grid in ("0", "1", "-5", "100000", "1e3", "9" * 50):
-        _exit2(cli_in_process(capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,rdot", "--grid", grid),
-               "--grid", "from 2 to 200")
-    _exit2(cli_in_process(capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,r"), "two different states")
+        _exit2(
+            cli_in_process(capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,rdot", "--grid", grid),
+            "--grid",
+            "from 2 to 200",
+        )
+    _exit2(
+        cli_in_process(capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,r"), "two different states"
+    )
     for args in (["run", "--bogus"], ["sweep"], ["run", "--workers", "3"], ["robustness", "x", "--workers", "-1"]):
         p = cli_in_process(capsys, *args)
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "usage:" not in p.stderr, p.stderr
@@ -517,18 +656,41 @@ def test_matplotlib_writes_only_into_quadpends_cache(tmp_path):
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("MPLCONFIGDIR", "XDG_CACHE_HOME", "XDG_CONFIG_HOME")}
     env.update(HOME=str(home), QUADPEND_CACHE=str(tmp_path / "cache"), PYTHONWARNINGS="ignore")
-    p = subprocess.run([sys.executable, "-m", "quadpend", "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice",
-                        "r,rdot", "--grid", "3", "--out", str(tmp_path / "o")], capture_output=True, text=True,
-                       env=env, timeout=300, cwd=tmp_path)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "quadpend",
+            "analyze",
+            "xn",
+            "paper/fig4_mpc_outside_xf",
+            "--slice",
+            "r,rdot",
+            "--grid",
+            "3",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert p.returncode == 0, p.stderr
     assert list(home.iterdir()) == [] and (tmp_path / "cache" / "matplotlib").is_dir()
     assert sorted(f.name for f in (tmp_path / "o").iterdir() if not f.name.startswith(".")) == [
-        "fig4_mpc_outside_xf.xn_r_rdot.npz", "fig4_mpc_outside_xf.xn_r_rdot.png", "fig4_mpc_outside_xf.xn_r_rdot.rrd"]
+        "fig4_mpc_outside_xf.xn_r_rdot.npz",
+        "fig4_mpc_outside_xf.xn_r_rdot.png",
+        "fig4_mpc_outside_xf.xn_r_rdot.rrd",
+    ]
 
 
 # ---- the recording rate ------------------------------------------------------------------------------
-@pytest.mark.parametrize("hz, ok", [(500.0, True), (250.0, True), (500 / 3, True), (12.5, True), (333.0, False),
-                                    (7.0, False), (499.0, False)])
+@pytest.mark.parametrize(
+    "hz, ok",
+    [(500.0, True), (250.0, True), (500 / 3, True), (12.5, True), (333.0, False), (7.0, False), (499.0, False)],
+)
 def test_a_recording_rate_must_divide_the_physics_rate(hz, ok):
     from quadpend.pipeline import build, load_scenario
     from quadpend.sim.scenario import ScenarioError
@@ -537,7 +699,7 @@ def test_a_recording_rate_must_divide_the_physics_rate(hz, ok):
     if ok:
         assert build(scn).steps_per_record == round(500 / hz)
     else:
-        with pytest.raises(ScenarioError, match="recording.rate_hz: .* does not divide the physics rate 500 Hz"):
+        with pytest.raises(ScenarioError, match=r"recording\.rate_hz: .* does not divide the physics rate 500 Hz"):
             build(scn)
 
 
@@ -578,18 +740,32 @@ def _silent_listener(payload: bytes = b""):
     return srv, stop
 
 
-@pytest.mark.parametrize("address, payload, words", [
-    (None, b"", "does not answer as a dask scheduler"),
-    (None, b"\xff" * 64, "does not answer as a dask scheduler"),  # dask would try to allocate 8 EiB for it
-    ("tcp://", b"", "not an address"), ("garbage", b"", "not an address"),
-    ("tcp://127.0.0.1:1", b"", "cannot reach"), ("tcp://" + "a" * 400 + ":1", b"", "at most 300")])
+@pytest.mark.parametrize(
+    "address, payload, words",
+    [
+        (None, b"", "does not answer as a dask scheduler"),
+        (None, b"\xff" * 64, "does not answer as a dask scheduler"),  # dask would try to allocate 8 EiB for it
+        ("tcp://", b"", "not an address"),
+        ("garbage", b"", "not an address"),
+        ("tcp://127.0.0.1:1", b"", "cannot reach"),
+        ("tcp://" + "a" * 400 + ":1", b"", "at most 300"),
+    ],
+)
 def test_a_scheduler_that_is_not_one_is_exit_2_within_seconds(tmp_path, capsys, address, payload, words):
     srv, stop = _silent_listener(payload)
     try:
         addr = address or f"tcp://127.0.0.1:{srv.getsockname()[1]}"
         t0 = time.perf_counter()
-        p = cli_in_process(capsys, "sweep", str(write_yaml(tmp_path, SWEEP)), "--out", str(tmp_path / "o"),
-                           "--scheduler", addr, "--quiet")
+        p = cli_in_process(
+            capsys,
+            "sweep",
+            str(write_yaml(tmp_path, SWEEP)),
+            "--out",
+            str(tmp_path / "o"),
+            "--scheduler",
+            addr,
+            "--quiet",
+        )
         _exit2(p, words)
         assert time.perf_counter() - t0 < 20
     finally:
@@ -601,8 +777,18 @@ def test_too_many_workers_and_long_urls_and_fifos_are_one_line(tmp_path, capsys)
     spec = str(write_yaml(tmp_path, SWEEP))
     _exit2(cli_in_process(capsys, "sweep", spec, "--workers", "100000"), "4 per core")
     _exit2(cli_in_process(capsys, "run", spec, "--connect", "rerun+http://" + "a" * 100000 + "/proxy"), "at most 300")
-    _exit2(cli_in_process(capsys, "run", spec, "--connect", "rerun+http://" + "a" * 100 + ".x:9876/proxy",
-                          "--out", str(tmp_path / "o")), "no Rerun viewer")
+    _exit2(
+        cli_in_process(
+            capsys,
+            "run",
+            spec,
+            "--connect",
+            "rerun+http://" + "a" * 100 + ".x:9876/proxy",
+            "--out",
+            str(tmp_path / "o"),
+        ),
+        "no Rerun viewer",
+    )
     fifo = tmp_path / "fifo.yaml"
     os.mkfifo(fifo)
     t0 = time.perf_counter()
@@ -610,8 +796,10 @@ def test_too_many_workers_and_long_urls_and_fifos_are_one_line(tmp_path, capsys)
     _exit2(cli_in_process(capsys, "sweep", str(fifo), "--out", str(tmp_path / "o")), "not a regular file")
     big_map = "name: x\nx0:\n" + "".join(f"  k{i}: 0\n" for i in range(10001))
     (tmp_path / "map.yaml").write_text(big_map)
-    _exit2(cli_in_process(capsys, "run", str(tmp_path / "map.yaml"), "--out", str(tmp_path / "o")),
-           "a mapping of 10001 keys")
+    _exit2(
+        cli_in_process(capsys, "run", str(tmp_path / "map.yaml"), "--out", str(tmp_path / "o")),
+        "a mapping of 10001 keys",
+    )
     assert time.perf_counter() - t0 < 20
 
 

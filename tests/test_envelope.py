@@ -17,17 +17,21 @@ from hypothesis import strategies as st
 
 from quadpend.controllers.models.frames import rotate_pairs, wrap_angle
 from quadpend.core.layout import STATES
-from quadpend.plant.model import build_spec, motor_dyntype, thrust_actuator_ids
 from quadpend.core.params import make_params
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run, score
+from quadpend.plant.model import build_spec, motor_dyntype, thrust_actuator_ids
 from quadpend.sim.scenario import load_scenario, scenario_from_dict
 
 ALPHA = STATES.index("alpha")
 X0 = {"r": 0.01, "s": -0.008, "x": 0.2, "y": -0.1, "xdot": 0.05, "sdot": 0.02}
 NOISE_FREE_OUTPUT_MPC = {
-    "type": "output_mpc", "Q": {"scale": 10.0, "x": 300.0, "y": 300.0}, "R": 1.0,
-    "kalman_Q": {"scale": 1.0e-6, "d_x": 1.0e-3, "d_y": 1.0e-3}, "kalman_R": 1.0e-6}
+    "type": "output_mpc",
+    "Q": {"scale": 10.0, "x": 300.0, "y": 300.0},
+    "R": 1.0,
+    "kalman_Q": {"scale": 1.0e-6, "d_x": 1.0e-3, "d_y": 1.0e-3},
+    "kalman_R": 1.0e-6,
+}
 CHANNELS = ["r", "s", "x", "y", "z", "alpha", "beta", "gamma", "betadot", "gammadot"]
 TIMING_FIELDS = ("wall_time_s", "real_time_factor", "compute_ms", "deadline_misses")
 
@@ -52,9 +56,13 @@ def _rotated_case(controller: dict, heading: float) -> dict:
     x0 = rotate_pairs(STATES.vector(X0), -heading)  # yaw frame -> world: turn by +heading
     x0[ALPHA] += heading
     c, s = math.cos(heading), math.sin(heading)
-    d = {"timing": {"duration_s": 4.0}, "controller": controller, "x0": STATES.as_dict(x0),
-         "references": {"setpoints": [{"at_s": 2.0, "x": 0.3 * c - 0.2 * s, "y": 0.3 * s + 0.2 * c, "alpha": heading}]},
-         "disturbances": [{"type": "wind", "force_N": {"x": 0.02 * c, "y": 0.02 * s}, "windows": [[0.5, 1.5]]}]}
+    d = {
+        "timing": {"duration_s": 4.0},
+        "controller": controller,
+        "x0": STATES.as_dict(x0),
+        "references": {"setpoints": [{"at_s": 2.0, "x": 0.3 * c - 0.2 * s, "y": 0.3 * s + 0.2 * c, "alpha": heading}]},
+        "disturbances": [{"type": "wind", "force_N": {"x": 0.02 * c, "y": 0.02 * s}, "windows": [[0.5, 1.5]]}],
+    }
     d["references"]["setpoints"].insert(0, {"at_s": 0.0, "alpha": heading})
     if controller["type"] == "output_mpc":
         d["sensors"] = {"channels": CHANNELS}
@@ -64,10 +72,18 @@ def _rotated_case(controller: dict, heading: float) -> dict:
 _CACHE: dict[str, np.ndarray] = {}
 
 
-@pytest.mark.parametrize("controller", [{"type": "lqr"}, {"type": "saturated_lqr"}, {"type": "mpc"},
-                                        NOISE_FREE_OUTPUT_MPC], ids=lambda c: c["type"])
-@settings(max_examples=4, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@pytest.mark.parametrize(
+    "controller",
+    [{"type": "lqr"}, {"type": "saturated_lqr"}, {"type": "mpc"}, NOISE_FREE_OUTPUT_MPC],
+    ids=lambda c: c["type"],
+)
+@settings(
+    max_examples=4,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
 @given(heading=st.floats(-math.pi, math.pi))
 def test_a_run_at_any_heading_is_the_yaw0_run_rotated(controller, heading):
     """Without noise the run at heading a is the run at heading 0 turned by a, to 1e-6 (the world-
@@ -86,8 +102,14 @@ def test_a_run_at_any_heading_is_the_yaw0_run_rotated(controller, heading):
 
 @pytest.mark.parametrize("ctrl", ["lqr", "mpc"])
 def test_a_turn_across_pi_takes_the_short_way(ctrl):
-    tr, m = _go({"timing": {"duration_s": 8.0}, "controller": {"type": ctrl}, "x0": {"alpha": 3.0, "x": 0.1},
-                 "references": {"setpoints": [{"at_s": 0.0, "alpha": 3.0}, {"at_s": 1.0, "alpha": -3.0}]}})
+    tr, m = _go(
+        {
+            "timing": {"duration_s": 8.0},
+            "controller": {"type": ctrl},
+            "x0": {"alpha": 3.0, "x": 0.1},
+            "references": {"setpoints": [{"at_s": 0.0, "alpha": 3.0}, {"at_s": 1.0, "alpha": -3.0}]},
+        }
+    )
     assert m["status"] == "ok"
     a = tr.state("alpha")
     swept = np.array([wrap_angle(v - 3.0) for v in a])
@@ -132,8 +154,13 @@ def test_physics_and_metrics_do_not_depend_on_the_recording_rate():
 
 def test_wind_window_edges_apply_at_the_physics_steps_they_contain():
     """Edges off the record grid (1.001 s) and float sums (0.1 + 0.2) land on the right physics step."""
-    tr, _ = _go({"timing": {"duration_s": 1.0}, "recording": {"rate_hz": 10},
-                 "disturbances": [{"type": "wind", "force_N": {"x": 0.01}, "windows": [[0.1 + 0.2, 0.501]]}]})
+    tr, _ = _go(
+        {
+            "timing": {"duration_s": 1.0},
+            "recording": {"rate_hz": 10},
+            "disturbances": [{"type": "wind", "force_N": {"x": 0.01}, "windows": [[0.1 + 0.2, 0.501]]}],
+        }
+    )
     n_on = np.nonzero(tr.force_W[:, 0])[0]
     dt = 0.002
     assert n_on[0] == 150 and n_on[-1] == 250  # steps starting at 0.300 s .. 0.500 s (0.501 is inside step 250)
@@ -169,8 +196,11 @@ def test_motor_lag_time_constant_is_motor_tau(integrator):
 def test_output_mpc_survives_latency_offset_free(preset, ctrl_dt, latency):
     """Latency-aware output MPC (filter fed the applied inputs, state predicted through the commands
     in flight): balances, rejects the 5 s wind offset-free, and d_hat is unbiased to < 10 mN."""
-    d = _paper("fig11_output_mpc_realistic_noise", model={"preset": preset},
-               timing={"ctrl_dt_s": ctrl_dt, "latency_steps": latency})
+    d = _paper(
+        "fig11_output_mpc_realistic_noise",
+        model={"preset": preset},
+        timing={"ctrl_dt_s": ctrl_dt, "latency_steps": latency},
+    )
     tr, m = _go(d)
     assert m["status"] == "ok", m["message"]
     late = (tr.tc_s >= 12.0) & (tr.tc_s < 15.0)  # the second wind window, once the estimate settled
@@ -205,6 +235,7 @@ def test_shipped_tunings_survive_15ms_motor_lag(name):
 
 def test_motor_lag_model_needs_a_lagging_plant():
     from quadpend.sim.scenario import ScenarioError
+
     with pytest.raises(ScenarioError, match="model_motor_lag"):
         build(scenario_from_dict({"controller": {"type": "lqr", "model_motor_lag": True}}))
 
@@ -219,8 +250,12 @@ def test_turning_while_translating_balances(case, yaw):
     300): balanced and settled, because the yaw error the design sees is limited (0.5 rad by default)
     and the turn runs at a bounded rate. Unlimited, the same runs fall (the audit's reproduction)."""
     if case == "mpc":
-        d = {"model": {"preset": "paper"}, "timing": {"duration_s": 14.0}, "controller": dict(AGGRESSIVE_MPC),
-             "references": {"setpoints": [{"at_s": 1.0, "x": 1.0, "y": -1.0, "alpha": yaw}]}}
+        d = {
+            "model": {"preset": "paper"},
+            "timing": {"duration_s": 14.0},
+            "controller": dict(AGGRESSIVE_MPC),
+            "references": {"setpoints": [{"at_s": 1.0, "x": 1.0, "y": -1.0, "alpha": yaw}]},
+        }
     else:
         d = _paper("fig11_output_mpc_xy_yaw_step", timing={"duration_s": 16.0})
         d["references"]["setpoints"][0]["alpha"] = yaw

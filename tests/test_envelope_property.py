@@ -20,8 +20,8 @@ DURATION_S = 6.0
 # the output MPC with up to 200 ms of latency needs longer to bring the altitude back after the gust
 # (10 Hz, latency 2: z still 13 cm off at 6 s); the envelope measured it over 20 s
 OUTPUT_MPC_DURATION_S = 12.0
-FINAL_BOUND_M = 0.05   # bounded error: position error at the end of the 6 s run
-PEAK_BOUND_M = 0.6     # ... and over the run (the start is at most 0.28 m off)
+FINAL_BOUND_M = 0.05  # bounded error: position error at the end of the 6 s run
+PEAK_BOUND_M = 0.6  # ... and over the run (the start is at most 0.28 m off)
 YAW_BOUND_RAD = 0.05
 FALL_DEG = 50.0
 
@@ -39,8 +39,12 @@ def cases(draw, controller: str) -> dict:
         "latency_steps": draw(st.integers(0, E.latencies(rate)[-1])),
         "motor_tau_s": draw(st.sampled_from([0.0, 0.015, 0.03])),
         "heading": draw(st.floats(-math.pi, math.pi, exclude_min=True)),
-        "x0": {"r": draw(st.floats(-0.02, 0.02)), "s": draw(st.floats(-0.02, 0.02)),
-               "x": draw(st.floats(-0.2, 0.2)), "y": draw(st.floats(-0.2, 0.2))},
+        "x0": {
+            "r": draw(st.floats(-0.02, 0.02)),
+            "s": draw(st.floats(-0.02, 0.02)),
+            "x": draw(st.floats(-0.2, 0.2)),
+            "y": draw(st.floats(-0.2, 0.2)),
+        },
         "seed": draw(st.integers(0, 2**16)) if controller == "output_mpc" else 0,
     }
 
@@ -48,12 +52,31 @@ def cases(draw, controller: str) -> dict:
 def _scenario(c: dict) -> dict:
     if c["controller"] == "output_mpc":
         # the measured tuning, sensors and noise; its first (1 s) wind window, no step
-        return E.output_mpc_case(c["preset"], c["rate_hz"], c["latency_steps"], c["motor_tau_s"], c["seed"],
-                                 duration_s=OUTPUT_MPC_DURATION_S, heading=c["heading"], x0=c["x0"],
-                                 windows=[[1.0, 2.0]], setpoints=[], record_hz=c["record_hz"])
-    return E.regulation_case(c["controller"], c["preset"], c["rate_hz"], c["latency_steps"], c["motor_tau_s"],
-                             heading=c["heading"], x0=c["x0"], duration_s=DURATION_S, step=None,
-                             record_hz=c["record_hz"])
+        return E.output_mpc_case(
+            c["preset"],
+            c["rate_hz"],
+            c["latency_steps"],
+            c["motor_tau_s"],
+            c["seed"],
+            duration_s=OUTPUT_MPC_DURATION_S,
+            heading=c["heading"],
+            x0=c["x0"],
+            windows=[[1.0, 2.0]],
+            setpoints=[],
+            record_hz=c["record_hz"],
+        )
+    return E.regulation_case(
+        c["controller"],
+        c["preset"],
+        c["rate_hz"],
+        c["latency_steps"],
+        c["motor_tau_s"],
+        heading=c["heading"],
+        x0=c["x0"],
+        duration_s=DURATION_S,
+        step=None,
+        record_hz=c["record_hz"],
+    )
 
 
 def test_the_envelope_table_is_loaded_and_complete():
@@ -77,7 +100,12 @@ def _check_inside(controller: str, c: dict) -> None:
     assert max(pe["x"], pe["y"], pe["z"]) < PEAK_BOUND_M, (c, pe)
 
 
-SETTINGS = dict(deadline=None, database=None, derandomize=True, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+SETTINGS = dict(
+    deadline=None,
+    database=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow],
+)
 
 
 @pytest.mark.parametrize("controller", E.REGULATION_CONTROLLERS)
@@ -112,21 +140,26 @@ def test_within_rejects_cases_outside_the_envelope():
     for c in E.CONTROLLERS:
         for p in E.PRESETS:
             assert not E.within(c, p, 10, 3, 0.0), (c, p)
-    assert not E.within("lqr", "paper", 25, 0, 0.0)        # rate not measured
-    assert not E.within("lqr", "paper", 50, 0, 0.02)       # lag not measured
-    assert not E.within("lqr", "paper", 50, 11, 0.0)       # latency beyond the measured range (200 ms)
+    assert not E.within("lqr", "paper", 25, 0, 0.0)  # rate not measured
+    assert not E.within("lqr", "paper", 50, 0, 0.02)  # lag not measured
+    assert not E.within("lqr", "paper", 50, 11, 0.0)  # latency beyond the measured range (200 ms)
     assert not E.within("lqr", "paper", 50, -1, 0.0)
     assert not E.within("adaptive_mpc", "paper", 10, 0, 0.0)
     assert not E.within("lqr", "lab", 10, 0, 0.0)
     assert E.within("lqr", "paper", 50, 3, 0.015) == ((E.max_latency("lqr", "paper", 50, 0.015) or -1) >= 3)
     # the boundary is real: the first cell outside at latency max+1 fails the criterion on the plant
-    ctrl, preset, rate, tau_ms = next(k for k in sorted(E.ENVELOPE) if k[0] != "output_mpc"
-                                      and (E.ENVELOPE[k] is None or E.ENVELOPE[k] < E.latencies(k[2])[-1]))
+    ctrl, preset, rate, tau_ms = next(
+        k
+        for k in sorted(E.ENVELOPE)
+        if k[0] != "output_mpc" and (E.ENVELOPE[k] is None or E.ENVELOPE[k] < E.latencies(k[2])[-1])
+    )
     documented = E.ENVELOPE[(ctrl, preset, rate, tau_ms)]
     measured = E.latencies(rate)
     lat = measured[0] if documented is None else measured[measured.index(documented) + 1]
-    verdicts = [E.verdict(ctrl, E.run_case(E.measured_case(ctrl, preset, rate, lat, tau_ms / 1000.0, seed)))
-                for seed in E.seeds(ctrl)]  # a cell ends where any of its starts fails
+    verdicts = [
+        E.verdict(ctrl, E.run_case(E.measured_case(ctrl, preset, rate, lat, tau_ms / 1000.0, seed)))
+        for seed in E.seeds(ctrl)
+    ]  # a cell ends where any of its starts fails
     assert not all(ok for ok, _ in verdicts), (ctrl, preset, rate, tau_ms, lat, verdicts)
 
 
@@ -137,7 +170,7 @@ def test_within_rejects_cases_outside_the_envelope():
 # output MPC predicted in the frame of the heading its command lands at and on the nonlinear model
 # (controllers/estimation/propagation.py), 10 Hz with 200 ms fell: a (0.7, -0.7) m step on every seed, a 1 rad
 # turn alone on three seeds of four, and the runs that balanced sank by up to 0.6 m.
-COMBINED_DURATION_S = 14.0   # the 1 m step settles within ~6 s of the command
+COMBINED_DURATION_S = 14.0  # the 1 m step settles within ~6 s of the command
 COMBINED_ALTITUDE_BOUND_M = 0.15  # measured <= 0.06 m (the hover-model filter let it sink 0.35-0.6 m)
 COMBINED_PEAK_DEG = 25.0
 
@@ -150,7 +183,8 @@ def combined_commands(draw) -> dict:
         "latency_steps": draw(st.integers(0, E.latencies(rate)[-1])),  # up to 200 ms
         "motor_tau_s": draw(st.sampled_from([0.0, 0.015, 0.03])),
         "heading": draw(st.floats(-math.pi, math.pi, exclude_min=True)),
-        "x": draw(st.floats(-0.7, 0.7)), "y": draw(st.floats(-0.7, 0.7)),  # |(x, y)| up to ~1 m
+        "x": draw(st.floats(-0.7, 0.7)),
+        "y": draw(st.floats(-0.7, 0.7)),  # |(x, y)| up to ~1 m
         "turn": draw(st.floats(-2.5, 2.5)),
         "seed": draw(st.integers(0, 2**16)),
     }
@@ -166,9 +200,17 @@ def _check_combined(c: dict) -> None:
         assume(False)
     event(f"inside: {cell}")
     target = {"x": c["x"], "y": c["y"], "alpha": c["heading"] + c["turn"]}
-    d = E.output_mpc_case("physical", c["rate_hz"], c["latency_steps"], c["motor_tau_s"], c["seed"],
-                          duration_s=COMBINED_DURATION_S, heading=c["heading"], windows=[[1.0, 2.0]],
-                          setpoints=[{"at_s": 1.0, **target}])
+    d = E.output_mpc_case(
+        "physical",
+        c["rate_hz"],
+        c["latency_steps"],
+        c["motor_tau_s"],
+        c["seed"],
+        duration_s=COMBINED_DURATION_S,
+        heading=c["heading"],
+        windows=[[1.0, 2.0]],
+        setpoints=[{"at_s": 1.0, **target}],
+    )
     res = simulate(d)
     m, tr = res.metrics, res.trajectory
     assert m["status"] == "ok", (c, m["message"])
@@ -181,9 +223,14 @@ def _check_combined(c: dict) -> None:
 
 # the issue's reproductions, always run: 10 Hz, 200 ms, a 1 m step with a 1 rad turn, a 1 m step
 # with a 2.5 rad turn, and the (0.7, -0.7) m step, on seeds that fell
-_ISSUE = [dict(rate_hz=10, latency_steps=2, motor_tau_s=0.0, heading=0.0, seed=s, **cmd)
-          for s, cmd in ((1, {"x": 1.0, "y": 0.0, "turn": 1.0}), (2, {"x": 1.0, "y": 0.0, "turn": 2.5}),
-                         (0, {"x": 0.7, "y": -0.7, "turn": 0.0}))]
+_ISSUE = [
+    dict(rate_hz=10, latency_steps=2, motor_tau_s=0.0, heading=0.0, seed=s, **cmd)
+    for s, cmd in (
+        (1, {"x": 1.0, "y": 0.0, "turn": 1.0}),
+        (2, {"x": 1.0, "y": 0.0, "turn": 2.5}),
+        (0, {"x": 0.7, "y": -0.7, "turn": 0.0}),
+    )
+]
 
 
 @settings(max_examples=5, **SETTINGS)

@@ -1,8 +1,8 @@
 """The Gymnasium environment (issue 15): the API checker, seeding, vector envs, the same numbers as
 ``quadpend run``, rendering."""
 
-import json
 import ctypes.util
+import json
 import os
 import subprocess
 import sys
@@ -62,12 +62,20 @@ def test_the_shipped_lqr_as_a_policy_reproduces_quadpend_run(tmp_path):
     p = cli("run", "lqr_hover", "--out", str(tmp_path / "cli"))
     assert p.returncode == 0, p.stderr
     ref = quadpend.simulate("lqr_hover")
-    res = E.evaluate(E.controller_policy(ref.setup.controller), "lqr_hover", actions="newtons",
-                     out=tmp_path / "env", record=True)
+    res = E.evaluate(
+        E.controller_policy(ref.setup.controller), "lqr_hover", actions="newtons", out=tmp_path / "env", record=True
+    )
     assert res.status == "ok"
     assert np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)  # the same code path: bit for bit
-    scaled = E.evaluate(lambda obs, info: 2 * (E.controller_policy(ref.setup.controller)(obs, info).u_N - res.setup.context.u_lower_N)
-                        / (res.setup.context.u_upper_N - res.setup.context.u_lower_N) - 1, "lqr_hover")
+    scaled = E.evaluate(
+        lambda obs, info: (
+            2
+            * (E.controller_policy(ref.setup.controller)(obs, info).u_N - res.setup.context.u_lower_N)
+            / (res.setup.context.u_upper_N - res.setup.context.u_lower_N)
+            - 1
+        ),
+        "lqr_hover",
+    )
     assert np.max(np.abs(scaled.trajectory.x_true - ref.trajectory.x_true)) < 1e-9  # through the [-1, 1] scaling
     cli_m = json.loads((tmp_path / "cli" / "lqr_hover.metrics.json").read_text())
     env_m = json.loads((tmp_path / "env" / "lqr_hover.metrics.json").read_text())
@@ -107,7 +115,7 @@ def test_vector_envs(vector):
         obs, _ = venv.reset(seed=[0, 1, 2, 3])
         assert obs.shape == (4, 16) and len({o.tobytes() for o in obs}) == 4  # seeded starts differ
         for _ in range(3):
-            obs, r, term, trunc, _ = venv.step(np.zeros((4, 4)))
+            obs, r, _term, _trunc, _ = venv.step(np.zeros((4, 4)))
         assert obs.shape == (4, 16) and r.shape == (4,)
     finally:
         venv.close()
@@ -115,11 +123,17 @@ def test_vector_envs(vector):
 
 def test_rgb_array_render():
     # the whole vehicle and rod in the frame: the lit rows (the black background is ~0) start and end inside it
-    code = ("import quadpend.envs as E, numpy as np; env = E.QuadpendEnv('lqr_hover', render_mode='rgb_array', width=160,"
-            " height=120); env.reset(seed=0); img = env.render(); rows = np.nonzero(img.max(axis=2) > 40)[0];"
-            " print(img.shape, int(img.std() > 1), int(rows.min() > 5 and rows.max() < 115 and np.ptp(rows) > 40))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    code = (
+        "import quadpend.envs as E, numpy as np; env = E.QuadpendEnv('lqr_hover', render_mode='rgb_array', width=160,"
+        " height=120); env.reset(seed=0); img = env.render(); rows = np.nonzero(img.max(axis=2) > 40)[0];"
+        " print(img.shape, int(img.std() > 1), int(rows.min() > 5 and rows.max() < 115 and np.ptp(rows) > 40))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")},
+    )
     if out.returncode and ("EGL" in out.stderr or "OpenGL" in out.stderr or "gl" in out.stderr.lower()):
         pytest.skip(f"no OpenGL context here (install libegl1 / libosmesa6): {out.stderr.strip().splitlines()[-1]}")
     assert out.stdout.split() == ["(120,", "160,", "3)", "1", "1"], out.stderr[-1500:]
@@ -139,9 +153,15 @@ def test_rerun_render_writes_a_recording(tmp_path):
     store = RrdReader(str(path)).store()
     paths = set(store.schema().entity_paths())
     assert {"/world/vehicle", "/states/x/true", "/states/r/true"} <= paths
-    x = [v for c in store.stream().filter(is_static=False) if c.entity_path == "/states/x/true"
-         for v in c.to_record_batch().column("Scalars:scalars").to_pylist()]
-    assert len(x) == 6 and x[-1][0]  # the reset and five steps == pytest.approx(env.setup.plant.state()[quadpend.STATES.index("x")])
+    x = [
+        v
+        for c in store.stream().filter(is_static=False)
+        if c.entity_path == "/states/x/true"
+        for v in c.to_record_batch().column("Scalars:scalars").to_pylist()
+    ]
+    assert (
+        len(x) == 6 and x[-1][0]
+    )  # the reset and five steps == pytest.approx(env.setup.plant.state()[quadpend.STATES.index("x")])
 
 
 # ---- what an independent audit of the env broke (each now a test) ------------------------------
@@ -207,8 +227,9 @@ def test_the_registered_tasks_pay_for_balancing_not_for_falling():
     def ret(policy_name):
         env = gym.make("quadpend/Track-v0", overrides={"timing.duration_s": 6.0}).unwrapped
         obs, info = env.reset(seed=0)
-        pol = E.controller_policy(quadpend.simulate("paper/fig11_output_mpc",
-                                                    overrides={"timing.duration_s": 0.1}).setup.controller)
+        pol = E.controller_policy(
+            quadpend.simulate("paper/fig11_output_mpc", overrides={"timing.duration_s": 0.1}).setup.controller
+        )
         total, done = 0.0, False
         while not done:
             u = pol(obs, info).u_N if policy_name == "mpc" else np.zeros(4)
@@ -239,7 +260,9 @@ def test_a_backend_without_its_library_says_what_to_install(gl):
     code = "import quadpend.envs as E; e = E.QuadpendEnv('lqr_hover', render_mode='rgb_array'); e.reset(seed=0); e.render()"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**env, "MUJOCO_GL": gl})
     last = out.stderr.strip().splitlines()[-1]
-    assert out.returncode == 1 and last.startswith("RuntimeError: render_mode='rgb_array': no OpenGL context with " + gl), last
+    assert out.returncode == 1 and last.startswith(
+        "RuntimeError: render_mode='rgb_array': no OpenGL context with " + gl
+    ), last
     assert "libosmesa6" in last and "libegl1" in last
 
 
@@ -260,15 +283,34 @@ def test_reset_options_are_checked_and_an_observed_reference_is_appended():
 
 # ---- where a user points the env next: rate, latency, motor lag, preset, heading, noise, seed --------
 ENVELOPE = [
-    ("lqr, 50 Hz, latency 2, 15 ms lag, physical", {"model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}},
-                                                    "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.02, "latency_steps": 2},
-                                                    "controller": {"type": "lqr"}}),
-    ("mpc at a 2.5 rad heading, 20 Hz", {"timing": {"duration_s": 2.0, "ctrl_dt_s": 0.05}, "x0": {"alpha": 2.5, "x": 0.1, "r": 0.01},
-                                         "references": {"setpoints": [{"at_s": 0.0, "alpha": 2.5}]},
-                                         "controller": {"type": "mpc", "horizon": 10}, "constraints": {"r": 0.25}}),
-    ("lqr, noisy gusts, 100 Hz recording", {"timing": {"duration_s": 2.0}, "seed": 7, "recording": {"rate_hz": 100.0},
-                                            "sensors": {"noise_std": 0.001},
-                                            "disturbances": [{"type": "gust", "std_N": {"x": 0.02, "y": 0.02}}]}),
+    (
+        "lqr, 50 Hz, latency 2, 15 ms lag, physical",
+        {
+            "model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}},
+            "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.02, "latency_steps": 2},
+            "controller": {"type": "lqr"},
+        },
+    ),
+    (
+        "mpc at a 2.5 rad heading, 20 Hz",
+        {
+            "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.05},
+            "x0": {"alpha": 2.5, "x": 0.1, "r": 0.01},
+            "references": {"setpoints": [{"at_s": 0.0, "alpha": 2.5}]},
+            "controller": {"type": "mpc", "horizon": 10},
+            "constraints": {"r": 0.25},
+        },
+    ),
+    (
+        "lqr, noisy gusts, 100 Hz recording",
+        {
+            "timing": {"duration_s": 2.0},
+            "seed": 7,
+            "recording": {"rate_hz": 100.0},
+            "sensors": {"noise_std": 0.001},
+            "disturbances": [{"type": "gust", "std_N": {"x": 0.02, "y": 0.02}}],
+        },
+    ),
 ]
 
 
@@ -284,6 +326,7 @@ def test_controller_policy_reproduces_simulate_off_the_shipped_scenarios(label, 
 def test_evaluate_records_the_seed_it_ran_with(tmp_path):
     """``evaluate(..., seed=s)`` equals ``simulate(seed=s)`` and says so in its metrics and scenario."""
     from quadpend.pipeline import build
+
     policy = E.controller_policy(build(quadpend.load_scenario("lqr_noisy_gusts")).controller)
     res = E.evaluate(policy, "lqr_noisy_gusts", seed=3, out=tmp_path)
     ref = quadpend.simulate("lqr_noisy_gusts", seed=3)
@@ -297,8 +340,11 @@ def test_the_last_step_returns_the_state_and_time_the_episode_ended_at(case):
     """A fall or a blow-up ends the episode inside a control period: the last step's observation, info
     and reward describe the trajectory's last state and time, not MuJoCo's state at the end of the period
     (an audit found r 0.452 for 0.434, t 0.4 for 0.384 and rewards of -inf after a blow-up)."""
-    over = {"x0": {"r": 0.2, "x": 0.2}} if case == "fall" else \
-        {"disturbances": [{"type": "step", "at_s": 0.503, "force_N": {"x": 1e12}}], "x0": {"r": 0.01}}
+    over = (
+        {"x0": {"r": 0.2, "x": 0.2}}
+        if case == "fall"
+        else {"disturbances": [{"type": "step", "at_s": 0.503, "force_N": {"x": 1e12}}], "x0": {"r": 0.01}}
+    )
     env = E.QuadpendEnv({"model": {"preset": "paper"}, "timing": {"duration_s": 3.0}, **over})
     obs, info = env.reset(seed=0)
     terminated = False

@@ -13,8 +13,11 @@ CASES = [
     ("name: c\nx0: {r: 0.01}\ndisturbances:\n  - type: wind\n    force_N: {x: 1}\n", 4, "disturbances[0].windows"),
     ("name: d\nfaults:\n  - {type: sensor_freeze, channels: [r]}\n  - type: wind\n", 4, "faults[1]"),
     ("name: e\nx0: {r: 0.01}\nfaults:\n  - {type: sensor_freeze, channels: [omega_x], at_s: 1}\n", 4, "faults[0]"),
-    ("name: f\nmodel:\n  preset: physical\n  plant_scale:\n    vehicle_mass_kg: 1.2\n    pivot_offset_m: 2\n",
-     6, "model.plant_scale.pivot_offset_m"),
+    (
+        "name: f\nmodel:\n  preset: physical\n  plant_scale:\n    vehicle_mass_kg: 1.2\n    pivot_offset_m: 2\n",
+        6,
+        "model.plant_scale.pivot_offset_m",
+    ),
 ]
 
 

@@ -42,7 +42,7 @@ def test_settling_at_the_band_boundary_sample():
     e2[3] = 0.02 * (1 + 1e-9)
     assert compute_metrics(_traj({"x": e2}))["settling_time_s"]["x"] == 4 * DT
     # outside at the last sample: never settled
-    assert compute_metrics(_traj({"x": e[:-1] + [0.05]}))["settling_time_s"]["x"] is None
+    assert compute_metrics(_traj({"x": [*e[:-1], 0.05]}))["settling_time_s"]["x"] is None
 
 
 def test_settling_band_floor_and_a_state_that_starts_at_zero():
@@ -111,17 +111,15 @@ def test_rms_tracking_error_covers_x_y_and_z():
     assert compute_metrics(_traj({"x": x, "y": y, "z": z}))["rms_tracking_error_m"] == 13.0
     x2, y2, z2 = x[:4] + [0.0] * 4, y[:4] + [0.0] * 4, z[:4] + [0.0] * 4
     assert compute_metrics(_traj({"x": x2, "y": y2, "z": z2}))["rms_tracking_error_m"] == pytest.approx(
-        13.0 / math.sqrt(2), abs=1e-12)
+        13.0 / math.sqrt(2), abs=1e-12
+    )
     # the reference counts: the same errors about a reference at (1, 1, 1)
     shifted = _traj({"x": [4.0] * n, "y": [5.0] * n, "z": [13.0] * n}, {"x": 1.0, "y": 1.0, "z": 1.0})
     assert compute_metrics(shifted)["rms_tracking_error_m"] == 13.0
 
 
 def test_input_total_variation_sums_every_input_and_step():
-    u = np.array([[0.0, 0.0, 0.0, 0.0],
-                  [0.1, -0.2, 0.0, 0.05],
-                  [0.1, 0.2, -0.3, 0.05],
-                  [0.0, 0.2, -0.3, 0.0]])
+    u = np.array([[0.0, 0.0, 0.0, 0.0], [0.1, -0.2, 0.0, 0.05], [0.1, 0.2, -0.3, 0.05], [0.0, 0.2, -0.3, 0.0]])
     # |0.1|+|-0.2|+0+|0.05| + 0+|0.4|+|-0.3|+0 + |-0.1|+0+0+|-0.05| = 0.35 + 0.7 + 0.15
     m = compute_metrics(_traj({"x": [0.0] * 4}, u_applied_N=u))
     assert m["input_total_variation_N"] == pytest.approx(1.2, abs=1e-12)
@@ -130,11 +128,15 @@ def test_input_total_variation_sums_every_input_and_step():
 
 def test_saturated_fraction_counts_steps_with_any_rotor_on_a_bound():
     band = 0.1
-    u = np.array([[0.0, 0.0, 0.0, 0.0],
-                  [0.1, 0.0, 0.0, 0.0],          # upper bound
-                  [0.0, -0.1, 0.0, 0.0],         # lower bound
-                  [0.0999999, 0.0, 0.0, 0.0],     # 1e-7 inside: not saturated
-                  [0.1, -0.1, 0.1, -0.1]])       # all four: still one step
+    u = np.array(
+        [
+            [0.0, 0.0, 0.0, 0.0],
+            [0.1, 0.0, 0.0, 0.0],  # upper bound
+            [0.0, -0.1, 0.0, 0.0],  # lower bound
+            [0.0999999, 0.0, 0.0, 0.0],  # 1e-7 inside: not saturated
+            [0.1, -0.1, 0.1, -0.1],
+        ]
+    )  # all four: still one step
     m = compute_metrics(_traj({"x": [0.0] * 5}, u_applied_N=u, band_N=band))
     assert m["saturated_fraction"] == 3 / 5
 
@@ -168,7 +170,7 @@ def test_wind_window_recovery_and_estimate_times():
     w = m["wind_windows"][0]
     assert w["peak_error_m"] == 0.02 and w["end_error_m"] == 0.002
     assert w["recovery_time_s"] == pytest.approx(4 * DT, abs=1e-15)
-    assert w["d_hat_reach_s"] == pytest.approx(2 * DT, abs=1e-15)     # index 4 (0.095 >= 0.09)
+    assert w["d_hat_reach_s"] == pytest.approx(2 * DT, abs=1e-15)  # index 4 (0.095 >= 0.09)
     assert w["d_hat_settling_s"] == pytest.approx(4 * DT, abs=1e-15)  # index 6 on (0.08 at 5 is outside)
 
 

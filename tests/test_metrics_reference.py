@@ -11,17 +11,18 @@ import math
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from helpers import synthetic
 from quadpend.controllers.models.circle import C_to_world, nominal, pendulum_offset_exact
 from quadpend.core.layout import STATES
-from quadpend.sim.metrics import CIRCLE_STATES, KNOWN_METRICS, check_expect, compute_metrics, wrap_angle
 from quadpend.core.params import make_params
 from quadpend.core.paths import scenarios_dir
-from quadpend.plant.references import Reference
 from quadpend.pipeline import build, run, score
+from quadpend.plant.references import Reference
+from quadpend.sim.metrics import CIRCLE_STATES, KNOWN_METRICS, check_expect, compute_metrics, wrap_angle
 from quadpend.sim.scenario import Circle, scenario_from_dict
-from helpers import synthetic
 
 I = {n: STATES.index(n) for n in STATES.names}
 UNREFERENCED_ON_A_CIRCLE = sorted(set(STATES.names) - set(CIRCLE_STATES))
@@ -105,7 +106,9 @@ def test_the_nominal_lean_is_the_circle_nominal(preset, R, Om):
     assert abs(n.x[I["s"]]) < 1e-12
 
 
-def _on_circle(circle: Circle, centre: dict, params, tc: np.ndarray, lean_sign: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def _on_circle(
+    circle: Circle, centre: dict, params, tc: np.ndarray, lean_sign: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """(x_true, x_ref) of a vehicle exactly on the nominal circle around ``centre`` at each instant
     (pendulum at its nominal lean, or mirrored outwards with ``lean_sign = -1``)."""
     ref = Reference([(0.0, centre)], circle, float(tc[-1]))
@@ -203,8 +206,21 @@ def test_a_yaw_step_across_the_cut_is_measured_the_short_way():
 
 
 finite_angles = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
-special = st.sampled_from([math.pi, -math.pi, 0.0, -0.0, 2 * math.pi, -2 * math.pi, 3 * math.pi,
-                           math.nextafter(math.pi, 4), math.nextafter(-math.pi, -4), 1e-300, -1e-300])
+special = st.sampled_from(
+    [
+        math.pi,
+        -math.pi,
+        0.0,
+        -0.0,
+        2 * math.pi,
+        -2 * math.pi,
+        3 * math.pi,
+        math.nextafter(math.pi, 4),
+        math.nextafter(-math.pi, -4),
+        1e-300,
+        -1e-300,
+    ]
+)
 
 
 def _circular_distance(a: float, b: float) -> float:
@@ -256,9 +272,12 @@ def test_max_abs_error_covers_the_final_error_of_a_run_that_falls():
 
 
 # ---- the reference at an instant: setpoints held per segment ---------------------------------------
-_SETPOINT = st.tuples(st.sampled_from([0.0, 0.05, 0.1, 0.3, 0.30000000000000004, 1.0, 2.5]),
-                      st.dictionaries(st.sampled_from(["x", "y", "z", "alpha"]),
-                                      st.floats(-3, 3, allow_nan=False), min_size=1, max_size=3))
+_SETPOINT = st.tuples(
+    st.sampled_from([0.0, 0.05, 0.1, 0.3, 0.30000000000000004, 1.0, 2.5]),
+    st.dictionaries(
+        st.sampled_from(["x", "y", "z", "alpha"]), st.floats(-3, 3, allow_nan=False), min_size=1, max_size=3
+    ),
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -293,11 +312,16 @@ def test_on_a_circle_each_instant_gets_its_own_array():
 def test_a_circle_starting_just_after_an_instant_is_scored_from_the_next_one():
     """A start 1e-10 s after the instant at 1.0 s (an audit: the circle score counted that instant,
     where the reference had not started yet, and crashed with KeyError)."""
-    res = quadpend_simulate({"timing": {"duration_s": 2.0},
-                             "references": {"circle": {"radius_m": 0.5, "omega_radps": 0.5, "start_s": 1.0000000001}}})
+    res = quadpend_simulate(
+        {
+            "timing": {"duration_s": 2.0},
+            "references": {"circle": {"radius_m": 0.5, "omega_radps": 0.5, "start_s": 1.0000000001}},
+        }
+    )
     assert res.status == "ok" and res.metrics["circle"]["samples"] == 9  # 1.1 .. 1.9 s
 
 
 def quadpend_simulate(d):
     import quadpend
+
     return quadpend.simulate(d)

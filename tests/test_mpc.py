@@ -6,32 +6,13 @@ import warnings
 import numpy as np
 import pytest
 
-from quadpend.controllers.models.linear import discretize, hover_model
-from quadpend.controllers.design.gains import dlqr
+from helpers import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL
 from quadpend.controllers.qp.condensed import PredictionQP
 from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.core.layout import STATES
-from quadpend.sim.metrics import compute_metrics
 from quadpend.pipeline import build, run
+from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.scenario import scenario_from_dict
-
-PAPER_BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
-PAPER_X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
-SPREAD = STATES.vector({**PAPER_BOUNDS, "x": 1, "y": 1, "z": 1, "alpha": 0.5, "rdot": 0.5, "sdot": 0.5,
-                        "betadot": 1, "gammadot": 1, "alphadot": 1})
-U_TOL = 1e-5  # first-input agreement required of every backend
-
-
-@pytest.fixture(scope="module")
-def design(paper):
-    dm = discretize(hover_model(paper), 0.1)
-    Q, R = 10 * np.eye(16), 0.1 * np.eye(4)
-    g = dlqr(dm, Q, R)
-    b = np.array(list(PAPER_BOUNDS.values()))
-    kw = dict(state_idx=STATES.indices(PAPER_BOUNDS), x_lower=-b, x_upper=b)
-    args = (dm.A, dm.B, Q, R, g.P, 20, g.K, -0.1 * np.ones(4), 0.1 * np.ones(4))
-    return dm, g, args, kw
-
 
 N_DEFAULT = 50  # of the 200 accuracy states, the default run checks the first 50 (`pytest -m slow`: all 200)
 
@@ -160,7 +141,7 @@ def test_sparse_interior_shortcut_is_exact(design, states, terminal):
     declines, the answer is the backend's (the same call as without the shortcut), so only the
     declining itself is checked there: the unconstrained minimiser breaks a bound."""
     _, _, args, kw = design
-    args = args if terminal == "dare" else args[:4] + (np.eye(16),) + args[5:]
+    args = args if terminal == "dare" else (*args[:4], np.eye(16), *args[5:])
     qp = SparseQP(*args, solver="quadprog", **kw)
     X = states[:30]
     idx, bound = STATES.indices(PAPER_BOUNDS), np.array(list(PAPER_BOUNDS.values()))
@@ -180,18 +161,19 @@ def test_sparse_interior_shortcut_is_exact(design, states, terminal):
 
 
 def test_prestabilised_hessian_is_well_conditioned(design):
-    dm, g, args, kw = design
+    _dm, g, args, kw = design
     qp = PredictionQP(*args, **kw)
-    assert np.linalg.cond(qp.H[:qp.nv, :qp.nv]) < 1e5
+    assert np.linalg.cond(qp.H[: qp.nv, : qp.nv]) < 1e5
     # the naive condensed Hessian (K = 0) is what solvers.md warns about
     naive = PredictionQP(*args[:6], np.zeros_like(g.K), *args[7:], **kw)
-    assert np.linalg.cond(naive.H[:naive.nv, :naive.nv]) > 1e10
+    assert np.linalg.cond(naive.H[: naive.nv, : naive.nv]) > 1e10
 
 
 # ---- closed loop on MuJoCo -----------------------------------------------------------------
 def _run(controller, x0, duration=15.0):
-    scn = scenario_from_dict({"x0": x0, "timing": {"duration_s": duration}, "controller": controller,
-                              "constraints": PAPER_BOUNDS})
+    scn = scenario_from_dict(
+        {"x0": x0, "timing": {"duration_s": duration}, "controller": controller, "constraints": PAPER_BOUNDS}
+    )
     setup = build(scn)
     tr = run(setup)
     return tr, compute_metrics(tr, scn.constraints)
@@ -201,7 +183,7 @@ def test_mpc_balances_the_paper_start_state_where_saturated_lqr_falls():
     """From the paper's start both balance once the errors are in the yaw frame (the saturated LQR
     fell in 1.3 s when they were fed in world axes with the start yaw of 0.12 rad), the MPC faster and
     with a smaller peak; from 1.25x that start the saturated LQR falls and the MPC still balances."""
-    tr, m = _run({"type": "mpc"}, PAPER_X0)
+    _tr, m = _run({"type": "mpc"}, PAPER_X0)
     assert m["status"] == "ok" and m["max_abs_input_N"] <= 0.1 + 1e-12
     assert m["saturated_fraction"] > 0  # the band is used
     assert m["final_abs_error"]["x"] < 1e-3 and m["controller"]["qp_failed"]["sum"] == 0
@@ -222,9 +204,13 @@ def test_infeasible_start_never_crashes_the_loop(tmp_path):
     assert np.any(tr.info["slack_active"] > 0)
     # the softened steps are marked in the recording
     from rerun.chunk import RrdReader
+
     from quadpend.sim.recording import save_recording
+
     p = save_recording(tmp_path / "inf.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
-    rows = sum(c.num_rows for c in RrdReader(str(p)).store().stream().filter(is_static=False) if c.entity_path == "/events")
+    rows = sum(
+        c.num_rows for c in RrdReader(str(p)).store().stream().filter(is_static=False) if c.entity_path == "/events"
+    )
     assert rows == int(m["controller"]["slack_active"]["sum"]) + 1  # one per softened step, plus the end
 
 
@@ -238,8 +224,8 @@ def test_fig4_start_is_outside_and_fig5_start_inside_the_terminal_set(design):
     """X_f is the LQR's maximal constraint-admissible set. Fig 4's start is outside it: the LQR input
     there already leaves the band. Fig 5's start is inside: its LQR trajectory on the linear model
     meets no constraint over 60 s and has converged (a sufficient certificate)."""
-    from quadpend.sim.scenario import load_scenario
     from quadpend.core.paths import scenarios_dir
+    from quadpend.sim.scenario import load_scenario
 
     dm, g, _, _ = design
     out = STATES.vector(load_scenario(scenarios_dir() / "paper/fig4_mpc_outside_xf.yaml").x0)

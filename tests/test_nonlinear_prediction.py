@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 import quadpend.controllers.models.nonlinear as nlm
+from quadpend.controllers.estimation.propagation import LinearPropagator, NonlinearPropagator
 from quadpend.controllers.models.disturbance import AugmentedModel, disturbance_input, disturbance_output, output_matrix
 from quadpend.controllers.models.frames import ALPHA
-from quadpend.controllers.estimation.propagation import LinearPropagator, NonlinearPropagator
 from quadpend.core.layout import STATES
 from quadpend.core.params import make_params
 from quadpend.sim.scenario import scenario_from_dict
@@ -39,8 +39,9 @@ def test_scalar_dynamics_equal_the_reference(preset):
         F = rng.normal(size=3) * 0.2
         for force in (None, F):
             ref = nlm.derivative(p, x, T, force)
-            np.testing.assert_allclose(nlm.derivative_point(p, x, T, force), ref, rtol=0,
-                                       atol=1e-13 * max(1.0, np.abs(ref).max()))
+            np.testing.assert_allclose(
+                nlm.derivative_point(p, x, T, force), ref, rtol=0, atol=1e-13 * max(1.0, np.abs(ref).max())
+            )
 
 
 def test_advance_holds_hover_and_converges():
@@ -74,12 +75,14 @@ def test_motor_lag_ends_where_the_discrete_models_put_it():
 
 def _models(preset, dt, lag, channels=MOCAP):
     from quadpend.controllers.design.context import DesignContext
+
     p = make_params(preset, motor_tau_s=0.015 if lag else 0.0)
     ctx = DesignContext(p, dt, np.full(4, -1.0), np.full(4, 1.0), channels)
     model = ctx.discrete_model(True, lag)
     Bd = disturbance_input(p, model, "wind_force")
-    aug = AugmentedModel(model.A, model.B, Bd, output_matrix(channels, model.n), disturbance_output(channels, "wind_force"),
-                         channels)
+    aug = AugmentedModel(
+        model.A, model.B, Bd, output_matrix(channels, model.n), disturbance_output(channels, "wind_force"), channels
+    )
     return p, aug
 
 
@@ -132,9 +135,9 @@ def test_the_pendulum_beyond_its_length_falls_back_to_the_hover_model():
 def test_the_output_mpc_refuses_a_nonlinear_model_with_a_pivot_offset():
     """The nonlinear model puts the pivot at the centre of mass: with a pivot offset in the
     controllers' model the default is the hover model, and asking for the nonlinear one is refused."""
+    from quadpend.apps import envelope as E
     from quadpend.pipeline import build
     from quadpend.sim.scenario import ScenarioError
-    from quadpend.apps import envelope as E
 
     d = E.output_mpc_case("physical", 10, 0, 0.0, 0, duration_s=1.0)
     d["model"]["overrides"] = {"pivot_offset_m": 0.05}

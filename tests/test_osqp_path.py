@@ -12,15 +12,15 @@ import warnings
 
 import numpy as np
 import pytest
+
+import quadpend
+from helpers import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL
 from quadpend.controllers.qp import osqp as osqp_qp
 from quadpend.controllers.qp.condensed import PredictionQP
 from quadpend.controllers.qp.problems import start_states
 from quadpend.controllers.qp.sparse import SparseQP
-from quadpend.sim.scenario import scenario_from_dict
-from test_mpc import PAPER_BOUNDS, PAPER_X0, SPREAD, U_TOL, design  # noqa: F401  (design: the shared MPC design fixture)
-
-import quadpend
 from quadpend.pipeline import build, run, score
+from quadpend.sim.scenario import scenario_from_dict
 
 # one xdist worker runs this module's tests (`--dist loadgroup`), so the quadprog reference on 200 states
 # is computed once, not once per worker
@@ -30,8 +30,9 @@ X0_2X = {k: 2 * v for k, v in PAPER_X0.items()}
 
 
 def _scenario(controller, x0=PAPER_X0, duration=15.0):
-    return scenario_from_dict({"x0": x0, "timing": {"duration_s": duration}, "controller": controller,
-                               "constraints": PAPER_BOUNDS})
+    return scenario_from_dict(
+        {"x0": x0, "timing": {"duration_s": duration}, "controller": controller, "constraints": PAPER_BOUNDS}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -45,15 +46,45 @@ def osqp_mpc():
 
 def _like(qp: SparseQP, **kw):
     """A SparseQP on ``qp``'s data (model, weights, bounds) with other backend settings."""
-    return SparseQP(qp.A, qp.B, qp.Q, qp.R, qp.P, qp.N, qp.K, qp.u_lower, qp.u_upper, qp.state_idx,
-                    qp.x_lower, qp.x_upper, terminal=qp.terminal, soft_weight=qp.soft_weight,
-                    soft_quadratic=qp.soft_quadratic, **kw)
+    return SparseQP(
+        qp.A,
+        qp.B,
+        qp.Q,
+        qp.R,
+        qp.P,
+        qp.N,
+        qp.K,
+        qp.u_lower,
+        qp.u_upper,
+        qp.state_idx,
+        qp.x_lower,
+        qp.x_upper,
+        terminal=qp.terminal,
+        soft_weight=qp.soft_weight,
+        soft_quadratic=qp.soft_quadratic,
+        **kw,
+    )
 
 
 def _condensed(qp: SparseQP, **kw) -> PredictionQP:
-    return PredictionQP(qp.A, qp.B, qp.Q, qp.R, qp.P, qp.N, qp.K, qp.u_lower, qp.u_upper, qp.state_idx,
-                        qp.x_lower, qp.x_upper, terminal=qp.terminal, soft_weight=qp.soft_weight,
-                        soft_quadratic=qp.soft_quadratic, **kw)
+    return PredictionQP(
+        qp.A,
+        qp.B,
+        qp.Q,
+        qp.R,
+        qp.P,
+        qp.N,
+        qp.K,
+        qp.u_lower,
+        qp.u_upper,
+        qp.state_idx,
+        qp.x_lower,
+        qp.x_upper,
+        terminal=qp.terminal,
+        soft_weight=qp.soft_weight,
+        soft_quadratic=qp.soft_quadratic,
+        **kw,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -82,9 +113,11 @@ def _hard_first(mpc, x):
 @pytest.mark.parametrize("path", ["hard", "hard_first", "soft"])
 def test_200_states_no_failure_and_accurate(osqp_mpc, states_and_reference, path):
     X, U_ref = states_and_reference
-    solve = {"hard": lambda x: osqp_mpc.qp.solve(x, interior_shortcut=False),
-             "hard_first": lambda x: _hard_first(osqp_mpc, x),
-             "soft": lambda x: osqp_mpc.fallback.solve(x, interior_shortcut=False)}[path]
+    solve = {
+        "hard": lambda x: osqp_mpc.qp.solve(x, interior_shortcut=False),
+        "hard_first": lambda x: _hard_first(osqp_mpc, x),
+        "soft": lambda x: osqp_mpc.fallback.solve(x, interior_shortcut=False),
+    }[path]
     worst, n_osqp = 0.0, 0
     for x, u_ref in zip(X, U_ref):
         sol = solve(x)
@@ -137,7 +170,7 @@ def test_the_certificate_accepts_only_the_optimum(osqp_mpc, states_and_reference
         def iterate(rows, l=l, u=u):
             lam = np.zeros(o.C.shape[0])
             Cy = np.zeros(o.C.shape[0])
-            Cy[o.nx:] = (l[o.nx:] + np.minimum(u[o.nx:], 1e29)) / 2  # strictly inside the bounds
+            Cy[o.nx :] = (l[o.nx :] + np.minimum(u[o.nx :], 1e29)) / 2  # strictly inside the bounds
             for row in rows:
                 i = np.flatnonzero(o._up == row)
                 lam[o.nx + i] = 1.0 if i.size else 0.0
@@ -203,6 +236,7 @@ def test_osqp_prints_nothing(osqp_mpc, states_and_reference, capfd):
 
 
 # ---- closed loops on the benchmark's hard starts (the linear design model, as bench_qp.py) ----------
+
 
 def _bench_loops(qp, dm, X0, steps=30):
     """Closed loops ``x+ = A x + B u0`` from each start (the QP reset per start, as an episode):
@@ -293,8 +327,13 @@ def test_a_reset_osqp_controller_repeats_its_episode_bit_for_bit():
     infeasible on some steps and the softened one answers): the same controller object after a reset,
     and a freshly built one, repeat the episode bit for bit. (The wall-time budget of the former
     path made this load-dependent.)"""
-    scn = {"name": "rep", "timing": {"duration_s": 3.0}, "x0": X0_2X, "constraints": PAPER_BOUNDS,
-           "controller": {"type": "mpc", "solver": "osqp"}}
+    scn = {
+        "name": "rep",
+        "timing": {"duration_s": 3.0},
+        "x0": X0_2X,
+        "constraints": PAPER_BOUNDS,
+        "controller": {"type": "mpc", "solver": "osqp"},
+    }
     ctrl = build(scenario_from_dict(scn)).controller
     first = quadpend.simulate(scn, controller=ctrl).trajectory
     second = quadpend.simulate(scn, controller=ctrl).trajectory
@@ -317,5 +356,5 @@ def test_osqp_without_state_constraints_runs_like_daqp():
     a = quadpend.simulate({**d, "controller": {"type": "mpc", "solver": "osqp"}}).trajectory
     b = quadpend.simulate({**d, "controller": {"type": "mpc", "solver": "daqp"}}).trajectory
     assert a.status == b.status == "ok" and np.abs(a.u_cmd_N - b.u_cmd_N).max() < 1e-6
-    with pytest.raises(ScenarioError, match="controller.formulation"):
+    with pytest.raises(ScenarioError, match=r"controller\.formulation"):
         quadpend.simulate({**d, "controller": {"type": "mpc", "solver": "osqp", "formulation": "condensed"}})

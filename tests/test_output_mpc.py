@@ -1,15 +1,22 @@
 """Output MPC: disturbance model checks, Kalman gain, target selection, offset-free tracking (issue 5)."""
 
+import itertools
+
 import numpy as np
 import pytest
 import scipy.linalg
 
-from quadpend.controllers.models.disturbance import (AugmentedModel, ModelCheckError, disturbance_input,
-                                           disturbance_output, output_matrix)
-from quadpend.controllers.estimation.estimators import kalman_gain
-from quadpend.controllers.models.linear import discretize, hover_model
-from quadpend.controllers.estimation.targets import TargetSelector
 from helpers import cli_in_process, run_paper, write_yaml
+from quadpend.controllers.estimation.estimators import kalman_gain
+from quadpend.controllers.estimation.targets import TargetSelector
+from quadpend.controllers.models.disturbance import (
+    AugmentedModel,
+    ModelCheckError,
+    disturbance_input,
+    disturbance_output,
+    output_matrix,
+)
+from quadpend.controllers.models.linear import discretize, hover_model
 from quadpend.core.layout import STATES
 from quadpend.pipeline import build, run, score
 
@@ -81,8 +88,22 @@ def _ots(paper, dm, u_band=0.1, bound_beta=0.5):
     H = np.zeros((4, 16))
     for i, n in enumerate(tracked):
         H[i, STATES.index(n)] = 1
-    return TargetSelector(dm.A, dm.B, Bd, H, np.zeros((4, 2)), -u_band * np.ones(4), u_band * np.ones(4),
-                          STATES.indices(["beta", "gamma"]), -bound_beta * np.ones(2), bound_beta * np.ones(2)), Bd, H
+    return (
+        TargetSelector(
+            dm.A,
+            dm.B,
+            Bd,
+            H,
+            np.zeros((4, 2)),
+            -u_band * np.ones(4),
+            u_band * np.ones(4),
+            STATES.indices(["beta", "gamma"]),
+            -bound_beta * np.ones(2),
+            bound_beta * np.ones(2),
+        ),
+        Bd,
+        H,
+    )
 
 
 def test_ots_matches_an_independent_solve(paper, dm):
@@ -102,7 +123,7 @@ def test_ots_matches_an_independent_solve(paper, dm):
 def test_ots_falls_back_to_the_closest_feasible_target(paper, dm):
     """With a tilt bound that the wind's equilibrium violates, the target is the closest feasible one
     (quadprog on the same relaxed problem as an independent solve), flagged infeasible."""
-    ots, Bd, H = _ots(paper, dm, bound_beta=0.01)
+    ots, Bd, _H = _ots(paper, dm, bound_beta=0.01)
     d, y_ref = np.array([0.2, 0.0]), np.zeros(4)
     t = ots.solve(d, y_ref)
     assert not t.feasible
@@ -188,22 +209,41 @@ def test_unobservable_sensor_set_exits_2(tmp_path, capsys):
 
 def test_recording_shows_estimates_targets_and_disturbance(fig11, tmp_path):
     from rerun.chunk import RrdReader
+
     from quadpend.sim.recording import save_recording
+
     tr, m = fig11
     p = save_recording(tmp_path / "f11.rrd", tr, "", m, {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
     paths = set(RrdReader(str(p)).store().schema().entity_paths())
-    for e in ["/states/x/est", "/states/x/target", "/states/beta/target", "/disturbance/d_hat_N",
-              "/disturbance/force", "/inputs/u_target", "/meas/x", "/states/x/true"]:
+    for e in [
+        "/states/x/est",
+        "/states/x/target",
+        "/states/beta/target",
+        "/disturbance/d_hat_N",
+        "/disturbance/force",
+        "/inputs/u_target",
+        "/meas/x",
+        "/states/x/true",
+    ]:
         assert e in paths, e
 
 
 def test_unreachable_target_is_flagged_and_the_loop_goes_on():
     from quadpend.sim.scenario import scenario_from_dict
-    scn = scenario_from_dict({
-        "timing": {"duration_s": 4}, "constraints": {"beta": 0.01, "gamma": 0.01, "r": 0.25, "s": 0.25},
-        "controller": {"type": "output_mpc", "kalman_Q": {"scale": 1e-6, "d_x": 1e-3, "d_y": 1e-3}, "kalman_R": 1e-6},
-        "sensors": {"channels": list(MOCAP)},
-        "disturbances": [{"type": "wind", "force_N": {"x": 0.1}, "windows": [[1.0, 10.0]]}]})
+
+    scn = scenario_from_dict(
+        {
+            "timing": {"duration_s": 4},
+            "constraints": {"beta": 0.01, "gamma": 0.01, "r": 0.25, "s": 0.25},
+            "controller": {
+                "type": "output_mpc",
+                "kalman_Q": {"scale": 1e-6, "d_x": 1e-3, "d_y": 1e-3},
+                "kalman_R": 1e-6,
+            },
+            "sensors": {"channels": list(MOCAP)},
+            "disturbances": [{"type": "wind", "force_N": {"x": 0.1}, "windows": [[1.0, 10.0]]}],
+        }
+    )
     setup = build(scn)
     tr = run(setup)
     m = score(setup, tr)
@@ -217,11 +257,12 @@ def test_gust_rejection_bound(paper, fig11):
     avoid is the early error, which grows with the detection delay. No causal controller (delay >= 1)
     beats the bound: the MuJoCo peak is above it."""
     from quadpend.apps.gust_bound import gust_rejection_bound as bound
+
     F = (0.1, 0.1)
     assert bound(paper, F, 3, 8, 10) <= 1e-6
     assert bound(paper, F, 3, 7, 10) > 1e-3  # ... but not by 0.7 s
     peaks = [bound(paper, F, d, max(d, 1), 10) for d in range(5)]
-    assert all(a < b for a, b in zip(peaks, peaks[1:]))
+    assert all(a < b for a, b in itertools.pairwise(peaks))
     assert 0.015 < peaks[3] < 0.025
     assert fig11[1]["wind_windows"][0]["peak_error_m"] >= peaks[1]
     with pytest.raises(ValueError):
@@ -229,9 +270,13 @@ def test_gust_rejection_bound(paper, fig11):
 
 
 def test_weight_on_a_missing_disturbance_state_exits_2(tmp_path, capsys):
-    path = write_yaml(tmp_path, {"controller": {"type": "output_mpc", "disturbance_model": "none",
-                                                "kalman_Q": {"scale": 1e-6, "d_x": 1e-3}},
-                                 "sensors": {"channels": list(MOCAP)}})
+    path = write_yaml(
+        tmp_path,
+        {
+            "controller": {"type": "output_mpc", "disturbance_model": "none", "kalman_Q": {"scale": 1e-6, "d_x": 1e-3}},
+            "sensors": {"channels": list(MOCAP)},
+        },
+    )
     r = cli_in_process(capsys, "run", str(path), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "controller: unknown state 'd_x'" in r.stderr
@@ -245,22 +290,37 @@ def test_weight_on_a_missing_disturbance_state_exits_2(tmp_path, capsys):
 # <= 6 cm, x and y within 1 cm of the step (to the noise), on seeds 0-3.
 def _combined(step: dict, latency=2, seed=1, duration_s=20.0, **controller):
     from quadpend.apps import envelope as E
-    d = E.output_mpc_case("physical", 10, latency, 0.0, seed, duration_s=duration_s,
-                          setpoints=[{"at_s": 1.0, **step}], windows=[[1.0, 2.0], [10.0, 15.0]])
+
+    d = E.output_mpc_case(
+        "physical",
+        10,
+        latency,
+        0.0,
+        seed,
+        duration_s=duration_s,
+        setpoints=[{"at_s": 1.0, **step}],
+        windows=[[1.0, 2.0], [10.0, 15.0]],
+    )
     d["controller"].update(controller)
     return d
 
 
 def _estimation_rms(tr, name, until_s=6.0):
     k = tr.tc_s < until_s
-    return float(np.sqrt(np.mean((tr.x_hat[k, STATES.index(name)] - tr.x_true[tr.ctrl_index(), STATES.index(name)][k]) ** 2)))
+    return float(
+        np.sqrt(np.mean((tr.x_hat[k, STATES.index(name)] - tr.x_true[tr.ctrl_index(), STATES.index(name)][k]) ** 2))
+    )
 
 
-@pytest.mark.parametrize("step", [{"x": 1.0, "alpha": 1.0}, {"x": 1.0, "alpha": 2.5}, {"x": 0.7, "y": -0.7},
-                                  {"alpha": 1.0}], ids=["x1-yaw1", "x1-yaw2.5", "xy-diagonal", "yaw1"])
+@pytest.mark.parametrize(
+    "step",
+    [{"x": 1.0, "alpha": 1.0}, {"x": 1.0, "alpha": 2.5}, {"x": 0.7, "y": -0.7}, {"alpha": 1.0}],
+    ids=["x1-yaw1", "x1-yaw2.5", "xy-diagonal", "yaw1"],
+)
 def test_a_translation_and_a_turn_together_balance_with_200ms_latency(step):
-    from quadpend.pipeline import simulate
     from quadpend.core.rotations import wrap_angle
+    from quadpend.pipeline import simulate
+
     res = simulate(_combined(step))
     m, tr = res.metrics, res.trajectory
     assert m["status"] == "ok", m["message"]
@@ -277,6 +337,7 @@ def test_the_filter_keeps_the_unmeasured_yaw_and_climb_rates_in_a_diagonal_step(
     nonlinear model; on the hover model they were off by 0.21 rad/s and 0.31 m/s rms (about the true
     rates themselves), and with 200 ms of latency the loop fell."""
     from quadpend.pipeline import simulate
+
     quiet = _combined({"x": 0.7, "y": -0.7}, seed=0, duration_s=12.0)
     quiet["sensors"]["noise_std"] = {}
     res = simulate(quiet)
@@ -296,6 +357,7 @@ def test_on_the_hover_model_the_latency_prediction_ends_in_the_frame_of_the_head
     0.5 rad/s turn), the 1 rad yaw step alone diverged on these seeds (gamma beyond its bound at
     6.5-8.7 s), on the hover model as on the nonlinear one."""
     from quadpend.pipeline import simulate
+
     m = simulate(_combined({"alpha": 1.0}, seed=seed, duration_s=12.0, prediction_model="linear")).metrics
     assert m["status"] == "ok", m["message"]
     assert m["peak_pendulum_angle_deg"] < 15.0 and m["final_abs_error"]["alpha"] < 0.01

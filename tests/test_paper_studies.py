@@ -1,12 +1,14 @@
 """The trends the paper reads off its weight studies (Figs 7-10), checked on the MuJoCo runs of the
 shipped scenarios."""
 
+import itertools
+
 import numpy as np
 import pytest
 
-from quadpend.sim.metrics import compute_metrics
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run
+from quadpend.sim.metrics import compute_metrics
 from quadpend.sim.scenario import load_scenario
 
 
@@ -41,7 +43,7 @@ def test_fig7_small_state_cost_overshoots_more_and_large_cost_saturates(fig7):
     # x no longer overshoots at all once the errors are turned into the yaw frame (its 12 %..3 % came
     # from the start yaw of 0.12 rad mixing y into x); the trend shows on y and z
     over = [m["overshoot_pct"]["y"] for _, m in fig7]
-    assert all(a > b for a, b in zip(over, over[1:])), over
+    assert all(a > b for a, b in itertools.pairwise(over)), over
     over_z = [m["overshoot_pct"]["z"] for _, m in fig7]
     assert over_z[0] > 10 * over_z[1] and over_z[-1] < 0.01, over_z
     assert all(m["overshoot_pct"]["x"] < 0.1 for _, m in fig7)
@@ -52,11 +54,11 @@ def test_fig7_small_state_cost_overshoots_more_and_large_cost_saturates(fig7):
 
 def test_fig8_larger_terminal_weight_settles_faster(fig8):
     settle = [m["settling_time_s"]["x"] for _, m in fig8]
-    assert all(a >= b for a, b in zip(settle, settle[1:])), settle
+    assert all(a >= b for a, b in itertools.pairwise(settle)), settle
     assert settle[0] - settle[-1] > 2.0
 
 
 def test_fig10_small_input_weight_gives_jumpier_inputs(fig9):
     tv = [m["input_total_variation_N"] for _, m in fig9]
-    assert all(a > b for a, b in zip(tv, tv[1:])), tv
+    assert all(a > b for a, b in itertools.pairwise(tv)), tv
     assert np.all([m["status"] == "ok" for _, m in fig9])

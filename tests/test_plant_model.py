@@ -10,11 +10,11 @@ import scipy.linalg
 import quadpend.controllers.models.nonlinear as nlm
 from quadpend.controllers.models.linear import controllability_rank, discretize, hover_model
 from quadpend.core.layout import STATES
+from quadpend.core.params import ParameterError, QuadParams, make_params
+from quadpend.core.paths import model_xml
 from quadpend.plant.linearize import MujocoDerivative, linearize_continuous, linearize_discrete
 from quadpend.plant.mapping import StateMap
 from quadpend.plant.model import compile_model
-from quadpend.core.params import ParameterError, QuadParams, make_params
-from quadpend.core.paths import model_xml
 from quadpend.plant.plant import Plant
 
 S = STATES.index
@@ -24,9 +24,12 @@ S = STATES.index
 def test_every_element_is_named(physical):
     m = compile_model(physical)
     kinds = {
-        "body": (m.nbody, mujoco.mjtObj.mjOBJ_BODY), "joint": (m.njnt, mujoco.mjtObj.mjOBJ_JOINT),
-        "geom": (m.ngeom, mujoco.mjtObj.mjOBJ_GEOM), "site": (m.nsite, mujoco.mjtObj.mjOBJ_SITE),
-        "actuator": (m.nu, mujoco.mjtObj.mjOBJ_ACTUATOR), "light": (m.nlight, mujoco.mjtObj.mjOBJ_LIGHT),
+        "body": (m.nbody, mujoco.mjtObj.mjOBJ_BODY),
+        "joint": (m.njnt, mujoco.mjtObj.mjOBJ_JOINT),
+        "geom": (m.ngeom, mujoco.mjtObj.mjOBJ_GEOM),
+        "site": (m.nsite, mujoco.mjtObj.mjOBJ_SITE),
+        "actuator": (m.nu, mujoco.mjtObj.mjOBJ_ACTUATOR),
+        "light": (m.nlight, mujoco.mjtObj.mjOBJ_LIGHT),
     }
     for kind, (count, obj) in kinds.items():
         for i in range(count):
@@ -68,15 +71,18 @@ def test_presets_reach_the_compiled_model(paper, physical):
     assert np.linalg.norm(m.site("rotor_1_site").pos) == pytest.approx(0.2)
 
 
-@pytest.mark.parametrize("bad, field", [
-    (dict(vehicle_mass_kg=-0.5), "vehicle_mass_kg"),
-    (dict(pendulum_mass_kg=0.0), "pendulum_mass_kg"),
-    (dict(pendulum_length_m=-1.0), "pendulum_length_m"),
-    (dict(arm_length_m=0.0), "arm_length_m"),
-    (dict(thrust_max_N=1.0), "cannot hold hover"),
-    (dict(thrust_min_N=2.0), "cannot hold hover"),
-    (dict(no_such_field=1.0), "no_such_field"),
-])
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        (dict(vehicle_mass_kg=-0.5), "vehicle_mass_kg"),
+        (dict(pendulum_mass_kg=0.0), "pendulum_mass_kg"),
+        (dict(pendulum_length_m=-1.0), "pendulum_length_m"),
+        (dict(arm_length_m=0.0), "arm_length_m"),
+        (dict(thrust_max_N=1.0), "cannot hold hover"),
+        (dict(thrust_min_N=2.0), "cannot hold hover"),
+        (dict(no_such_field=1.0), "no_such_field"),
+    ],
+)
 def test_bad_parameters_name_the_field(bad, field):
     with pytest.raises(ParameterError, match=field):
         make_params("physical", **bad)
@@ -101,9 +107,26 @@ def test_hover_trim_holds_for_10_s(preset, extra):
 
 
 def _random_states(rng, n):
-    scale = STATES.vector({"r": .2, "rdot": 1, "x": 1, "xdot": 2, "beta": .5, "betadot": 2, "s": .2,
-                           "sdot": 1, "y": 1, "ydot": 2, "gamma": .5, "gammadot": 2, "z": 1, "zdot": 1,
-                           "alpha": 2, "alphadot": 2})
+    scale = STATES.vector(
+        {
+            "r": 0.2,
+            "rdot": 1,
+            "x": 1,
+            "xdot": 2,
+            "beta": 0.5,
+            "betadot": 2,
+            "s": 0.2,
+            "sdot": 1,
+            "y": 1,
+            "ydot": 2,
+            "gamma": 0.5,
+            "gammadot": 2,
+            "z": 1,
+            "zdot": 1,
+            "alpha": 2,
+            "alphadot": 2,
+        }
+    )
     return rng.uniform(-1, 1, (n, 16)) * scale
 
 
@@ -157,7 +180,13 @@ def test_state_velocities_agree_with_mujoco(physical, rng):
         xp = md.rollout(x, th, 1)  # one RK4 step of 2 ms
         # compare the finite difference with the mean of the rates at both ends
         fd = (xp - x) / md.model.opt.timestep
-        for pos, vel in (("r", "rdot"), ("s", "sdot"), ("beta", "betadot"), ("gamma", "gammadot"), ("alpha", "alphadot")):
+        for pos, vel in (
+            ("r", "rdot"),
+            ("s", "sdot"),
+            ("beta", "betadot"),
+            ("gamma", "gammadot"),
+            ("alpha", "alphadot"),
+        ):
             mean_rate = 0.5 * (x[S(vel)] + xp[S(vel)])
             assert fd[S(pos)] == pytest.approx(mean_rate, abs=2e-4 * (1 + abs(mean_rate))), pos
         d0 = md.derivative(x, th)
@@ -218,8 +247,9 @@ def test_nonlinear_model_matches_mujoco_accelerations(preset, rng):
         f_mj = md.derivative(x, th)
         # Hehn's pendulum equations driven by MuJoCo's own base acceleration
         a = f_mj[STATES.indices(["xdot", "ydot", "zdot"])]
-        rdd, dydd = nlm.pendulum_accelerations(x[S("r")], -x[S("s")], x[S("rdot")], -x[S("sdot")], a,
-                                               p.pendulum_length_m, p.g_mps2)
+        rdd, dydd = nlm.pendulum_accelerations(
+            x[S("r")], -x[S("s")], x[S("rdot")], -x[S("sdot")], a, p.pendulum_length_m, p.g_mps2
+        )
         ref = f_mj[STATES.indices(["rdot", "sdot"])]
         worst_pend = max(worst_pend, np.max(np.abs(np.array([rdd, -dydd]) - ref) / np.maximum(np.abs(ref), 1e-3)))
         f_np = nlm.derivative(p, x, th)
@@ -248,6 +278,7 @@ def test_wind_force_enters_pendulum_with_opposite_sign(physical):
 
 def test_batch_state_map_matches_single(physical, rng):
     from quadpend.plant.mapping import states_from_mujoco
+
     smap = StateMap(compile_model(physical), physical.pendulum_length_m)
     X = _random_states(rng, 50)
     Q, V = zip(*(smap.to_mujoco(x) for x in X))
@@ -259,6 +290,7 @@ def test_the_per_period_state_and_tilt_are_one_formula(physical, rng):
     and ``cos_tilt`` agree bit for bit; the batch path over a trajectory is the same formula on
     numpy's columns (its trigonometry may differ from ``math``'s in the last bit)."""
     from quadpend.plant.mapping import pendulum_cos_tilt, states_from_mujoco
+
     smap = StateMap(compile_model(physical), physical.pendulum_length_m)
     Q, V = map(np.array, zip(*(smap.to_mujoco(x) for x in _random_states(rng, 50))))
     Q[:, smap.q_quat_WB] *= 1.0 + 1e-3 * rng.standard_normal((50, 1))  # not normalised: both normalise
@@ -280,6 +312,7 @@ def test_a_zero_quaternion_maps_to_nan_not_an_exception(physical):
 
 def states_from_mujoco_one(smap, q, v):
     from quadpend.plant.mapping import states_from_mujoco
+
     with np.errstate(invalid="ignore", divide="ignore"):
         return states_from_mujoco(smap, q[None], v[None])[0]
 

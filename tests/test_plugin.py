@@ -11,20 +11,23 @@ import pytest
 from helpers import REPO, cli, write_yaml
 
 
-
 def readme_block(section: str, lang: str = "python") -> str:
     """The first ``lang`` code block of a README section (so the README's examples are what is tested)."""
     text = (REPO / "README.md").read_text()
-    body = text[text.index(f"## {section}\n"):]
-    body = body[:body.index("\n## ", 3)] if "\n## " in body[3:] else body
+    body = text[text.index(f"## {section}\n") :]
+    body = body[: body.index("\n## ", 3)] if "\n## " in body[3:] else body
     return re.search(rf"```{lang}\n(.*?)```", body, re.S).group(1)
 
 
 # The README's "write your own controller" example, as a user would write it.
 USER_MODULE = readme_block("Write your own controller")
 
-SCENARIO = {"name": "byo", "timing": {"duration_s": 6.0}, "x0": {"r": 0.01, "x": 0.2},
-            "controller": {"type": "mylab.ctrl:UserLQR", "q": 10.0, "r": 0.1}}
+SCENARIO = {
+    "name": "byo",
+    "timing": {"duration_s": 6.0},
+    "x0": {"r": 0.01, "x": 0.2},
+    "controller": {"type": "mylab.ctrl:UserLQR", "q": 10.0, "r": 0.1},
+}
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +47,10 @@ def plugin(tmp_path_factory):
     broken = root / "broken-0.1.dist-info"
     broken.mkdir()
     (broken / "METADATA").write_text("Metadata-Version: 2.1\nName: broken\nVersion: 0.1\n")
-    (broken / "entry_points.txt").write_text("[quadpend.controllers]\nmissing = mylab.nonexistent:Thing\n"
-                                             "malformed = not a reference\nplain = mylab.ctrl:np\n")
+    (broken / "entry_points.txt").write_text(
+        "[quadpend.controllers]\nmissing = mylab.nonexistent:Thing\n"
+        "malformed = not a reference\nplain = mylab.ctrl:np\n"
+    )
     return root
 
 
@@ -80,8 +85,9 @@ def test_the_same_design_matches_the_shipped_lqr(on_path):
 
 
 def test_python_api_takes_an_object_a_config_or_a_factory(on_path):
-    import quadpend
     from mylab.ctrl import UserLQR, UserLQRConfig
+
+    import quadpend
 
     base = {k: v for k, v in SCENARIO.items() if k != "controller"}
     by_cfg = quadpend.simulate(base, controller=UserLQRConfig(r=0.1))
@@ -97,8 +103,11 @@ def test_python_api_takes_an_object_a_config_or_a_factory(on_path):
 
 def test_cli_runs_it_by_module_path_and_by_entry_point(on_path, tmp_path):
     for name, ctype in (("by_module", "mylab.ctrl:UserLQR"), ("by_entry_point", "user_lqr")):
-        scn = write_yaml(tmp_path, {**SCENARIO, "name": name, "controller": {**SCENARIO["controller"], "type": ctype}},
-                         f"{name}.yaml")
+        scn = write_yaml(
+            tmp_path,
+            {**SCENARIO, "name": name, "controller": {**SCENARIO["controller"], "type": ctype}},
+            f"{name}.yaml",
+        )
         p = cli("run", str(scn), "--out", str(tmp_path / "out"))
         assert p.returncode == 0, p.stderr
         m = json.loads((tmp_path / "out" / f"{name}.metrics.json").read_text())
@@ -106,8 +115,15 @@ def test_cli_runs_it_by_module_path_and_by_entry_point(on_path, tmp_path):
 
 
 def test_sweep_workers_import_it(on_path, tmp_path):
-    spec = write_yaml(tmp_path, {"name": "byo_sweep", "base": {**SCENARIO, "controller": {"type": "user_lqr"}},
-                                 "grid": {"controller.r": [0.1, 1.0]}}, "sweep.yaml")
+    spec = write_yaml(
+        tmp_path,
+        {
+            "name": "byo_sweep",
+            "base": {**SCENARIO, "controller": {"type": "user_lqr"}},
+            "grid": {"controller.r": [0.1, 1.0]},
+        },
+        "sweep.yaml",
+    )
     p = cli("sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "2", timeout=600)
     assert p.returncode == 0, p.stderr
     import pyarrow.parquet as pq
@@ -117,14 +133,17 @@ def test_sweep_workers_import_it(on_path, tmp_path):
     assert {r["axis:controller.r"] for r in rows} == {0.1, 1.0}
 
 
-@pytest.mark.parametrize("ctype, words", [
-    ("os:system", "standard-library"),
-    ("mylab.ctrl:np", "not registered"),
-    ("mylab.ctrl:Nope", "no such name"),
-    ("no_such_pkg.mod:X", "cannot import"),
-    ("mylab.ctrl:Us er", "expected package.module:Name"),
-    ("nope", "available: adaptive_mpc"),
-])
+@pytest.mark.parametrize(
+    "ctype, words",
+    [
+        ("os:system", "standard-library"),
+        ("mylab.ctrl:np", "not registered"),
+        ("mylab.ctrl:Nope", "no such name"),
+        ("no_such_pkg.mod:X", "cannot import"),
+        ("mylab.ctrl:Us er", "expected package.module:Name"),
+        ("nope", "available: adaptive_mpc"),
+    ],
+)
 def test_bad_controller_types_exit_2_naming_them(on_path, tmp_path, ctype, words):
     scn = write_yaml(tmp_path, {**SCENARIO, "controller": {"type": ctype}})
     p = cli("run", str(scn), "--out", str(tmp_path / "out"))
@@ -161,8 +180,10 @@ def test_the_readme_api_example_runs(tmp_path, monkeypatch):
     assert scope["lqr"].scenario.controller.type == "saturated_lqr"
 
 
-@pytest.mark.parametrize("name, words", [("missing", "failed to load"), ("malformed", "failed to load"),
-                                         ("plain", "not a registered controller")])
+@pytest.mark.parametrize(
+    "name, words",
+    [("missing", "failed to load"), ("malformed", "failed to load"), ("plain", "not a registered controller")],
+)
 def test_a_broken_entry_point_is_reported_by_name_and_hides_nothing(on_path, tmp_path, name, words):
     scn = write_yaml(tmp_path, {**SCENARIO, "controller": {"type": name}})
     p = cli("run", str(scn), "--out", str(tmp_path / "out"))

@@ -8,15 +8,15 @@ import pickle
 
 import numpy as np
 import pytest
+
+from helpers import PAPER_BOUNDS, U_TOL
 from quadpend.controllers.qp import backends as qp_backends
 from quadpend.controllers.qp import problems
 from quadpend.controllers.qp.condensed import PredictionQP
 from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.core.layout import STATES
-from quadpend.sim.scenario import scenario_from_dict
-from test_mpc import PAPER_BOUNDS, U_TOL, design  # noqa: F401  (design: the shared MPC design fixture)
-
 from quadpend.pipeline import build
+from quadpend.sim.scenario import scenario_from_dict
 
 # one xdist worker runs this module's tests (`--dist loadgroup`), so the quadprog reference
 # is computed once, not once per worker
@@ -31,8 +31,10 @@ def installed(module):
     return importlib.util.find_spec(module) is not None
 
 
-NATIVE = [pytest.param(name, marks=pytest.mark.skipif(not installed(mod), reason=f"{mod} not installed"))
-          for name, mod in (("daqp", "daqp"), ("piqp_native", "piqp"), ("proxqp_native", "proxsuite"))]
+NATIVE = [
+    pytest.param(name, marks=pytest.mark.skipif(not installed(mod), reason=f"{mod} not installed"))
+    for name, mod in (("daqp", "daqp"), ("piqp_native", "piqp"), ("proxqp_native", "proxsuite"))
+]
 #: states per backend (ProxQP takes ~0.5 s a solve here, 1e-9 tolerance; the others < 20 ms)
 SUBSET = {"daqp": N_SUBSET, "piqp_native": N_SUBSET, "proxqp_native": 4}
 
@@ -69,7 +71,7 @@ def test_first_input_matches_reference(design, states_and_reference, solver):
     _, _, args, kw = design
     X, U_ref, _ = states_and_reference
     qp = PredictionQP(*args, solver=solver, **kw)
-    for x, u_ref in zip(X[:SUBSET[solver]], U_ref):
+    for x, u_ref in zip(X[: SUBSET[solver]], U_ref):
         sol = qp.solve(x, interior_shortcut=False)
         assert sol.ok and sol.backend == solver
         assert np.abs(sol.u0 - u_ref).max() <= U_TOL
@@ -164,8 +166,14 @@ def test_tinympc_runs_and_reports_what_it_solved(design, states_and_reference):
 
 # ---- the scenario field --------------------------------------------------------------------
 def _controller(solver):
-    scn = scenario_from_dict({"x0": problems.PAPER_START, "constraints": PAPER_BOUNDS, "timing": {"duration_s": 1.0},
-                              "controller": {"type": "mpc", **({"solver": solver} if solver else {})}})
+    scn = scenario_from_dict(
+        {
+            "x0": problems.PAPER_START,
+            "constraints": PAPER_BOUNDS,
+            "timing": {"duration_s": 1.0},
+            "controller": {"type": "mpc", **({"solver": solver} if solver else {})},
+        }
+    )
     return build(scn).controller
 
 
@@ -200,11 +208,16 @@ def test_missing_package_names_the_extra(monkeypatch):
 
 
 # (osqp too: its budget is iterations, not wall time, so its constrained steps do not depend on the load)
-@pytest.mark.parametrize("solver", ["daqp", "qpsolvers:daqp", "osqp",
-                                    pytest.param("piqp_native", marks=pytest.mark.skipif(not installed("piqp"),
-                                                                                           reason="piqp not installed")),
-                                    pytest.param("tinympc", marks=pytest.mark.skipif(not installed("tinympc"),
-                                                                                       reason="tinympc not installed"))])
+@pytest.mark.parametrize(
+    "solver",
+    [
+        "daqp",
+        "qpsolvers:daqp",
+        "osqp",
+        pytest.param("piqp_native", marks=pytest.mark.skipif(not installed("piqp"), reason="piqp not installed")),
+        pytest.param("tinympc", marks=pytest.mark.skipif(not installed("tinympc"), reason="tinympc not installed")),
+    ],
+)
 def test_a_reset_controller_repeats_its_episode_bit_for_bit(solver):
     """Warm starts live in the backends' workspaces: ``reset()`` must forget them, or a second
     episode of the same controller object (a Gymnasium reset, a sweep worker) differs from the first."""
@@ -212,8 +225,13 @@ def test_a_reset_controller_repeats_its_episode_bit_for_bit(solver):
     from quadpend.pipeline import build
     from quadpend.sim.scenario import scenario_from_dict
 
-    scn = {"name": "rep", "timing": {"duration_s": 3.0}, "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "r": 0.01, "x": 0.2},
-           "constraints": PAPER_BOUNDS, "controller": {"type": "mpc", "horizon": 20, "solver": solver}}
+    scn = {
+        "name": "rep",
+        "timing": {"duration_s": 3.0},
+        "x0": {"beta": 0.1, "s": 0.05, "y": 0.12, "r": 0.01, "x": 0.2},
+        "constraints": PAPER_BOUNDS,
+        "controller": {"type": "mpc", "horizon": 20, "solver": solver},
+    }
     ctrl = build(scenario_from_dict(scn)).controller
     first = quadpend.simulate(scn, controller=ctrl).trajectory
     second = quadpend.simulate(scn, controller=ctrl).trajectory

@@ -2,8 +2,6 @@
 
 import json
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,9 +19,16 @@ pytestmark = pytest.mark.xdist_group("recording")
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("rec")
-    path = write_yaml(tmp, {"name": "rec", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 4},
-                            "sensors": {"noise_std": 0.001},
-                            "disturbances": [{"type": "wind", "force_N": {"y": 0.03}, "windows": [[1, 2]]}]})
+    path = write_yaml(
+        tmp,
+        {
+            "name": "rec",
+            "x0": {"r": 0.01, "x": 0.2},
+            "timing": {"duration_s": 4},
+            "sensors": {"noise_std": 0.001},
+            "disturbances": [{"type": "wind", "force_N": {"y": 0.03}, "windows": [[1, 2]]}],
+        },
+    )
     r = cli("run", str(path), "--out", str(tmp))
     assert r.returncode == 0, r.stderr
     return tmp / "rec.rrd", json.loads((tmp / "rec.metrics.json").read_text())
@@ -50,10 +55,25 @@ def test_recording_has_scene_and_every_state(recorded):
     path, m = recorded
     store = RrdReader(str(path)).store()
     paths = set(store.schema().entity_paths())
-    for e in ["/world", "/world/vehicle", "/world/vehicle/hub", "/world/vehicle/arms", "/world/vehicle/rotors",
-              "/world/pendulum", "/world/pendulum/rod", "/world/trails/vehicle", "/world/trails/tip",
-              "/world/reference", "/inputs/command", "/inputs/applied", "/inputs/bounds",
-              "/disturbance/force", "/controller/compute_ms", "/meta/scenario", "/meta/metrics"]:
+    for e in [
+        "/world",
+        "/world/vehicle",
+        "/world/vehicle/hub",
+        "/world/vehicle/arms",
+        "/world/vehicle/rotors",
+        "/world/pendulum",
+        "/world/pendulum/rod",
+        "/world/trails/vehicle",
+        "/world/trails/tip",
+        "/world/reference",
+        "/inputs/command",
+        "/inputs/applied",
+        "/inputs/bounds",
+        "/disturbance/force",
+        "/controller/compute_ms",
+        "/meta/scenario",
+        "/meta/metrics",
+    ]:
         assert e in paths, e
     rows = _rows(store)
     T = round(m["sim_time_s"] * 50) + 1  # 50 Hz record rate, plus t = 0
@@ -66,7 +86,7 @@ def test_recording_has_scene_and_every_state(recorded):
 
 
 def test_recorded_values_are_the_run(recorded):
-    path, m = recorded
+    path, _m = recorded
     store = RrdReader(str(path)).store()
     x = _series(store, "/states/x/true")
     assert x[0] == pytest.approx(0.2) and abs(x[-1]) < 0.2
@@ -82,9 +102,9 @@ def test_recording_verifies_with_the_rerun_cli(recorded):
 
 def test_logging_is_strict_clean(tmp_path):
     """With strict mode on, every log call in the recorder is valid."""
+    from quadpend.pipeline import build, run
     from quadpend.sim.metrics import compute_metrics
     from quadpend.sim.recording import save_recording
-    from quadpend.pipeline import build, run
     from quadpend.sim.scenario import scenario_from_dict
 
     rr.set_strict_mode(True)
@@ -92,8 +112,13 @@ def test_logging_is_strict_clean(tmp_path):
         scn = scenario_from_dict({"x0": {"r": 0.01}, "timing": {"duration_s": 1}})
         setup = build(scn)
         tr = run(setup)
-        p = save_recording(tmp_path / "s.rrd", tr, "x0: {r: 0.01}", compute_metrics(tr),
-                           {"arm_length_m": 0.17, "pendulum_length_m": 0.565})
+        p = save_recording(
+            tmp_path / "s.rrd",
+            tr,
+            "x0: {r: 0.01}",
+            compute_metrics(tr),
+            {"arm_length_m": 0.17, "pendulum_length_m": 0.565},
+        )
         assert p.stat().st_size > 10_000
     finally:
         rr.set_strict_mode(False)
@@ -171,7 +196,9 @@ def test_recorded_layout_legend_and_geometry(tmp_path):
     assert rod[-1][2] == pytest.approx(1.15)
     tip = np.array(_static(store, "/world/trails/tip", "LineStrips3D:strips")[0])
     piv = [c for c in store.stream().filter(is_static=False) if c.entity_path == "/world/pendulum"]
-    P = np.array([v for c in piv for v in c.to_record_batch().column("Transform3D:translation").to_pylist()]).reshape(-1, 3)
+    P = np.array([v for c in piv for v in c.to_record_batch().column("Transform3D:translation").to_pylist()]).reshape(
+        -1, 3
+    )
     assert np.allclose(np.linalg.norm(tip - P, axis=1), 1.15, atol=1e-6)
     centre, dist = lay.frame
     assert np.all(np.linalg.norm(tip - centre, axis=1) < dist)  # the camera stands outside what it frames
@@ -182,18 +209,38 @@ def _event_rows(store) -> set:
     for c in store.stream().filter(is_static=False):
         if c.entity_path == "/events":
             rb = c.to_record_batch()
-            rows += list(zip(rb.column("sim_time").to_pylist(), rb.column("TextLog:text").to_pylist(),
-                             rb.column("TextLog:level").to_pylist()))
-    return {(round(t.total_seconds(), 6) if hasattr(t, "total_seconds") else round(t / 1e9, 6),
-             txt[0] if isinstance(txt, list) else txt, lv[0] if isinstance(lv, list) else lv) for t, txt, lv in rows}
+            rows += list(
+                zip(
+                    rb.column("sim_time").to_pylist(),
+                    rb.column("TextLog:text").to_pylist(),
+                    rb.column("TextLog:level").to_pylist(),
+                )
+            )
+    return {
+        (
+            round(t.total_seconds(), 6) if hasattr(t, "total_seconds") else round(t / 1e9, 6),
+            txt[0] if isinstance(txt, list) else txt,
+            lv[0] if isinstance(lv, list) else lv,
+        )
+        for t, txt, lv in rows
+    }
 
 
 def test_a_real_faults_events_are_in_the_recording_at_the_time_they_act(tmp_path):
     from quadpend.pipeline import simulate
 
-    res = simulate({"name": "evf", "model": {"preset": "physical"}, "x0": {"r": 0.01}, "timing": {"duration_s": 1},
-                    "faults": [{"type": "rotor_loss", "rotor": 2, "effectiveness": 0.8, "at_s": 0.301},
-                               {"type": "sensor_freeze", "channels": ["x"], "at_s": 0.45, "until_s": 0.7}]})
+    res = simulate(
+        {
+            "name": "evf",
+            "model": {"preset": "physical"},
+            "x0": {"r": 0.01},
+            "timing": {"duration_s": 1},
+            "faults": [
+                {"type": "rotor_loss", "rotor": 2, "effectiveness": 0.8, "at_s": 0.301},
+                {"type": "sensor_freeze", "channels": ["x"], "at_s": 0.45, "until_s": 0.7},
+            ],
+        }
+    )
     got = _event_rows(RrdReader(str(res.save(tmp_path).rrd_path)).store())
     times = sorted((t, txt) for t, txt, lv in got if lv == "WARN" or "cleared" in txt)
     assert [t for t, _ in times] == [0.302, 0.5, 0.7], times  # physics step / control instants where they act
@@ -205,8 +252,10 @@ def test_events_are_logged_at_their_time(tmp_path):
     from quadpend.pipeline import simulate
 
     res = simulate({"name": "ev", "x0": {"r": 0.01}, "timing": {"duration_s": 1}})
-    res.trajectory.events = [Event(0.3, "fault", "rotor u2 loses 30 % thrust", {"rotor": "u2"}),
-                             Event(0.7, "latency", "latency 2 -> 3 steps")]
+    res.trajectory.events = [
+        Event(0.3, "fault", "rotor u2 loses 30 % thrust", {"rotor": "u2"}),
+        Event(0.7, "latency", "latency 2 -> 3 steps"),
+    ]
     store = RrdReader(str(res.save(tmp_path).rrd_path)).store()
     got = _event_rows(store)
     assert (0.3, "fault: rotor u2 loses 30 % thrust", "WARN") in got
@@ -219,13 +268,23 @@ def test_pivot_offset_is_drawn_where_the_plant_has_it(tmp_path):
     pendulum origin is the MuJoCo ball joint's world position at every sample."""
     from quadpend.pipeline import simulate
 
-    res = simulate({"name": "piv", "model": {"preset": "physical", "plant_overrides": {"pivot_offset_m": 0.05}},
-                    "x0": {"r": 0.02, "beta": 0.1}, "timing": {"duration_s": 1}, "recording": {"rate_hz": 500}})
+    res = simulate(
+        {
+            "name": "piv",
+            "model": {"preset": "physical", "plant_overrides": {"pivot_offset_m": 0.05}},
+            "x0": {"r": 0.02, "beta": 0.1},
+            "timing": {"duration_s": 1},
+            "recording": {"rate_hz": 500},
+        }
+    )
     assert res.setup.geometry["pivot_offset_m"] == 0.05
     store = RrdReader(str(res.save(tmp_path).rrd_path)).store()
     piv = [c for c in store.stream().filter(is_static=False) if c.entity_path == "/world/pendulum"]
-    P = np.array([v for c in piv for v in c.to_record_batch().column("Transform3D:translation").to_pylist()]).reshape(-1, 3)
+    P = np.array([v for c in piv for v in c.to_record_batch().column("Transform3D:translation").to_pylist()]).reshape(
+        -1, 3
+    )
     import mujoco
+
     m, d = res.setup.plant.model, mujoco.MjData(res.setup.plant.model)
     jnt = m.joint("pendulum_ball").id
     for i in (0, len(P) // 2, len(P) - 1):
@@ -239,8 +298,15 @@ def test_a_run_that_ends_inside_a_period_records_its_last_state(tmp_path):
     trajectory's last state (an audit found it stopping at the sample before)."""
     from quadpend.pipeline import simulate
 
-    res = simulate({"name": "fall", "model": {"preset": "paper"}, "x0": {"r": 0.2, "x": 0.2},
-                    "timing": {"duration_s": 3.0}, "controller": {"type": "saturated_lqr"}})
+    res = simulate(
+        {
+            "name": "fall",
+            "model": {"preset": "paper"},
+            "x0": {"r": 0.2, "x": 0.2},
+            "timing": {"duration_s": 3.0},
+            "controller": {"type": "saturated_lqr"},
+        }
+    )
     tr = res.trajectory
     assert tr.status == "fell" and round(tr.t_s[-1] * 50) != tr.t_s[-1] * 50  # not on the 50 Hz grid
     store = RrdReader(str(res.save(tmp_path).rrd_path)).store()
@@ -262,6 +328,9 @@ def test_each_distinct_run_has_its_own_recording_id_and_a_repeat_the_same(tmp_pa
         ids.append(RrdReader(str(saved.rrd_path)).recordings()[0].recording_id)
     assert ids[0] != ids[1] and ids[0] == ids[2] and all(i.startswith("ids-") for i in ids)
     out = tmp_path / "merged.rrd"
-    subprocess.run([rerun_exe(), "rrd", "merge", str(tmp_path / "0" / "ids.rrd"), str(tmp_path / "1" / "ids.rrd"),
-                    "-o", str(out)], check=True, capture_output=True)
+    subprocess.run(
+        [rerun_exe(), "rrd", "merge", str(tmp_path / "0" / "ids.rrd"), str(tmp_path / "1" / "ids.rrd"), "-o", str(out)],
+        check=True,
+        capture_output=True,
+    )
     assert len(RrdReader(str(out)).recordings()) == 2  # two runs stay two recordings

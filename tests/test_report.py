@@ -37,8 +37,14 @@ def changed(tmp_path_factory):
     """A second quick report in process (the sections of Figs 3-6 and 14-15), with one scenario
     changed, keeping its figure objects."""
     out = tmp_path_factory.mktemp("changed")
-    return build_report(out, quick=True, overrides={"fig5_mpc_inside_xf": {"x0.x": 0.3}}, progress=None,
-                        keep_figures=True, sections=["horizons", "outside_xf", "circle"])
+    return build_report(
+        out,
+        quick=True,
+        overrides={"fig5_mpc_inside_xf": {"x0.x": 0.3}},
+        progress=None,
+        keep_figures=True,
+        sections=["horizons", "outside_xf", "circle"],
+    )
 
 
 def _claim_rows(md: str) -> list[list[str]]:
@@ -46,7 +52,7 @@ def _claim_rows(md: str) -> list[list[str]]:
     lines = md.splitlines()
     start = next(i for i, l in enumerate(lines) if l.startswith("| figure"))
     rows = []
-    for l in lines[start + 2:]:
+    for l in lines[start + 2 :]:
         if not l.startswith("| "):
             break
         rows.append([c.strip() for c in CELL_SEP.split(l)[1:-1]])
@@ -103,8 +109,10 @@ def test_claims_compare_xf_for_the_papers_code_and_its_stated_constraints(report
     stated, code = xf
     assert "|r| <= 0.25 m" in stated["claim"] and "|x_i| <= 5 for all 16 states" in code["claim"]
     assert "|u_i| <= 0.1 N" in code["claim"]
-    counts = [tuple(map(int, re.fullmatch(r"(\d+) at k\* = (\d+), (\d+) after redundancy removal", c["result"]).groups()))
-              for c in xf]
+    counts = [
+        tuple(map(int, re.fullmatch(r"(\d+) at k\* = (\d+), (\d+) after redundancy removal", c["result"]).groups()))
+        for c in xf
+    ]
     assert counts[0] == (286, 12, 148) and stated["verdict"] == "differs"
     n_before, k_star, n_after = counts[1]
     assert n_before == 320 and n_before == 2 * (4 + 16) * (k_star + 1) and 0 < n_after < n_before
@@ -166,7 +174,7 @@ def test_fig14_labels_z_and_plots_the_error_in_mm(changed):
 
 
 def test_unknown_report_section_lists_the_available_ones(tmp_path):
-    with pytest.raises(ValueError, match="unknown report section.*available: stability, horizons"):
+    with pytest.raises(ValueError, match=r"unknown report section.*available: stability, horizons"):
         build_report(tmp_path, sections=["horizon"])
 
 
@@ -187,8 +195,13 @@ def test_end_marker_helper(tmp_path):
 
 
 def test_describe_checks_labels_what_the_sign_means():
-    good = {"invariance": 1.7e-16, "constraints": 2.4e-16, "lyapunov": -1e-11, "lyapunov_relative": -1.3e-14,
-            "n_points": 400}
+    good = {
+        "invariance": 1.7e-16,
+        "constraints": 2.4e-16,
+        "lyapunov": -1e-11,
+        "lyapunov_relative": -1.3e-14,
+        "n_points": 400,
+    }
     text = "\n".join(describe_checks(good))
     assert "<= 0 holds" in text and "round-off" in text and "worst violation" in text
     assert text.count("holds  ") == 3 and "FAILS" not in text  # positive round-off still holds
@@ -200,6 +213,7 @@ def test_describe_checks_labels_what_the_sign_means():
 def test_readme_figures_are_the_report_outputs():
     """The README shows the files `quadpend report --out docs/report` writes (and they are committed)."""
     from helpers import REPO
+
     readme = (REPO / "README.md").read_text()
     figs = re.findall(r"\]\((docs/report/fig\d\d\.png)\)", readme)
     assert len(figs) >= 6 and "quadpend report --out docs/report" in readme

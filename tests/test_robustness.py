@@ -22,12 +22,19 @@ pytestmark = pytest.mark.xdist_group("robustness")
 
 
 # ---- the Wilson score interval ------------------------------------------------------------------
-@pytest.mark.parametrize("k, n, lo, hi", [
-    # 0/n: [0, z^2 / (n + z^2)] in closed form; 10/20: 0.5 -+ z sqrt(1/80 + z^2/1600) / (1 + z^2/20)
-    # (published tables give 0/20: [0, 0.161], 10/20: [0.299, 0.701]; scipy's binomtest agrees to 1e-5)
-    (0, 20, 0.0, 0.161125), (20, 20, 0.838875, 1.0), (10, 20, 0.299298, 0.700702),
-    (19, 20, 0.763869, 0.991119), (1, 3, 0.061492, 0.792340), (0, 1, 0.0, 0.793451),
-])
+@pytest.mark.parametrize(
+    "k, n, lo, hi",
+    [
+        # 0/n: [0, z^2 / (n + z^2)] in closed form; 10/20: 0.5 -+ z sqrt(1/80 + z^2/1600) / (1 + z^2/20)
+        # (published tables give 0/20: [0, 0.161], 10/20: [0.299, 0.701]; scipy's binomtest agrees to 1e-5)
+        (0, 20, 0.0, 0.161125),
+        (20, 20, 0.838875, 1.0),
+        (10, 20, 0.299298, 0.700702),
+        (19, 20, 0.763869, 0.991119),
+        (1, 3, 0.061492, 0.792340),
+        (0, 1, 0.0, 0.793451),
+    ],
+)
 def test_wilson_known_values(k, n, lo, hi):
     got = rb.wilson_interval(k, n)
     assert got == pytest.approx((lo, hi), abs=1e-6)
@@ -51,19 +58,33 @@ def test_wilson_edge_cases():
 
 
 # ---- spec errors --------------------------------------------------------------------------------
-BASE = {"timing": {"duration_s": 2.0}, "x0": {"r": 0.01, "x": 0.1},
-        "constraints": {"r": 0.25, "beta": 0.5}, "sensors": {"noise_std": 0.0002}}
+BASE = {
+    "timing": {"duration_s": 2.0},
+    "x0": {"r": 0.01, "x": 0.1},
+    "constraints": {"r": 0.25, "beta": 0.5},
+    "sensors": {"noise_std": 0.0002},
+}
 
 
 def _spec(tmp_path, **change):
-    spec = {"name": "small", "description": "test", "base": BASE,
-            "controllers": {"lqr": {"controller": {"type": "lqr"}},
-                            "sat": {"controller": {"type": "saturated_lqr", "saturation": "scale"}}},
-            "seeds": 2, "quick_seeds": 1, "x0_jitter": {"r": 0.002},
-            "axes": {"latency": {"path": "timing.latency_steps", "levels": {"0": None, "1": 1}, "nominal": "0"},
-                     # r = 0.15 m: outside the LQR's basin on the paper's +-0.1 N band, it falls every time
-                     "start": {"levels": {"small": {"x0.r": 0.01}, "outside": {"x0.r": 0.15}}, "nominal": "small"}},
-            **change}
+    spec = {
+        "name": "small",
+        "description": "test",
+        "base": BASE,
+        "controllers": {
+            "lqr": {"controller": {"type": "lqr"}},
+            "sat": {"controller": {"type": "saturated_lqr", "saturation": "scale"}},
+        },
+        "seeds": 2,
+        "quick_seeds": 1,
+        "x0_jitter": {"r": 0.002},
+        "axes": {
+            "latency": {"path": "timing.latency_steps", "levels": {"0": None, "1": 1}, "nominal": "0"},
+            # r = 0.15 m: outside the LQR's basin on the paper's +-0.1 N band, it falls every time
+            "start": {"levels": {"small": {"x0.r": 0.01}, "outside": {"x0.r": 0.15}}, "nominal": "small"},
+        },
+        **change,
+    }
     return write_yaml(tmp_path, spec, "spec.yaml")
 
 
@@ -71,13 +92,20 @@ def _line_of(path, needle):
     return next(i for i, line in enumerate(path.read_text().splitlines(), 1) if needle in line)
 
 
-@pytest.mark.parametrize("change, field, needle", [
-    ({"seedz": 3}, "seedz", "seedz"),
-    ({"axes": {"lat": {"path": "timing.latency_steps", "levels": [0, 1], "nominl": "0"}}}, "axes.lat.nominl", "nominl"),
-    ({"controllers": {"lqr": {"controler": {"type": "lqr"}}}}, "controllers.lqr.controler", "controler"),
-    ({"success": {"settle_time.x": {"max": 1}}}, "success", "success:"),  # the message names the metric
-    ({"x0_jitter": {"rr": 0.1}}, "x0_jitter", "x0_jitter"),
-])
+@pytest.mark.parametrize(
+    "change, field, needle",
+    [
+        ({"seedz": 3}, "seedz", "seedz"),
+        (
+            {"axes": {"lat": {"path": "timing.latency_steps", "levels": [0, 1], "nominl": "0"}}},
+            "axes.lat.nominl",
+            "nominl",
+        ),
+        ({"controllers": {"lqr": {"controler": {"type": "lqr"}}}}, "controllers.lqr.controler", "controler"),
+        ({"success": {"settle_time.x": {"max": 1}}}, "success", "success:"),  # the message names the metric
+        ({"x0_jitter": {"rr": 0.1}}, "x0_jitter", "x0_jitter"),
+    ],
+)
 def test_bad_spec_names_file_line_and_field(tmp_path, change, field, needle):
     p = _spec(tmp_path, **change)
     with pytest.raises(ScenarioError) as e:
@@ -98,9 +126,15 @@ def test_a_bad_level_names_its_line_and_the_scenario_field(tmp_path):
 
 def test_cli_exit_2_with_one_line(tmp_path):
     p = _spec(tmp_path, seedz=3)
-    r = subprocess.run([sys.executable, "-m", "quadpend", "robustness", str(p), "--out", str(tmp_path / "o"),
-                        "--workers", "0"], check=False, capture_output=True, text=True, timeout=120, cwd=REPO,
-                       env=dict(os.environ, PYTHONWARNINGS="ignore"))
+    r = subprocess.run(
+        [sys.executable, "-m", "quadpend", "robustness", str(p), "--out", str(tmp_path / "o"), "--workers", "0"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+    )
     assert r.returncode == 2 and "seedz" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
@@ -122,8 +156,11 @@ def test_plan_shares_nominal_runs_and_pairs_the_jitter(tmp_path):
 # ---- a scorecard, serially and on a real 2-worker LocalCluster ----------------------------------
 def _parse_details(md: str) -> list[list[str]]:
     body = md.split("## Details", 1)[1]
-    return [[c.strip() for c in line.strip("|").split("|")] for line in body.splitlines()
-            if line.startswith("|") and not line.startswith("|---") and "controller" not in line]
+    return [
+        [c.strip() for c in line.strip("|").split("|")]
+        for line in body.splitlines()
+        if line.startswith("|") and not line.startswith("|---") and "controller" not in line
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +176,9 @@ def test_scorecard_shows_a_failing_and_a_passing_level(serial):
     import pyarrow.parquet as pq
 
     _, _, folder = serial
-    card = {(r["controller"], r["axis"], r["level"]): r for r in pq.read_table(folder / "scorecard.parquet").to_pylist()}
+    card = {
+        (r["controller"], r["axis"], r["level"]): r for r in pq.read_table(folder / "scorecard.parquet").to_pylist()
+    }
     assert len(card) == 8
     for c in ("lqr", "sat"):
         ok, bad = card[(c, "start", "small")], card[(c, "start", "outside")]
@@ -175,10 +214,12 @@ def test_parquet_equals_the_markdown_numbers(serial):
             assert got == pytest.approx(100 * want, abs=0.5)
         s_med, settled = re.fullmatch(r"(\S+) \((\d+)\)", settle).groups()
         assert int(settled) == r["settled"]
-        for got, want, tol in ((num(s_med), r["settling_time_s_median"], 0.005),
-                               (num(peaks.split(" / ")[0]), r["peak_pendulum_angle_deg_median"], 0.05),
-                               (num(peaks.split(" / ")[1]), r["peak_pendulum_angle_deg_max"], 0.05),
-                               (num(rms), r["rms_tracking_error_m_median"], 5e-5)):
+        for got, want, tol in (
+            (num(s_med), r["settling_time_s_median"], 0.005),
+            (num(peaks.split(" / ")[0]), r["peak_pendulum_angle_deg_median"], 0.05),
+            (num(peaks.split(" / ")[1]), r["peak_pendulum_angle_deg_max"], 0.05),
+            (num(rms), r["rms_tracking_error_m_median"], 5e-5),
+        ):
             assert (got is None) == (want is None) and (got is None or abs(got - want) <= tol)
 
 
@@ -188,8 +229,13 @@ def test_png_is_a_real_png(serial):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and 10_000 < len(data) < 2_000_000
     width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     assert 500 <= width <= 4000 and 200 <= height <= 3000
-    assert sorted(p.name for p in folder.iterdir()) == [".quadpend.lock", "results.parquet", "scorecard.md",
-                                                         "scorecard.parquet", "scorecard.png"]
+    assert sorted(p.name for p in folder.iterdir()) == [
+        ".quadpend.lock",
+        "results.parquet",
+        "scorecard.md",
+        "scorecard.parquet",
+        "scorecard.png",
+    ]
 
 
 def test_resume_skips_finished_runs(serial, capsys):
@@ -210,10 +256,26 @@ def test_local_cluster_gives_the_serial_scorecard(serial):
     import pyarrow.parquet as pq
 
     tmp, spec, folder = serial
-    r = subprocess.run([sys.executable, "-m", "quadpend", "robustness", str(spec), "--out", str(tmp / "dask"),
-                        "--workers", "2", "--quiet"], check=False, capture_output=True, text=True, timeout=300,
-                       cwd=REPO,
-                       env=dict(os.environ, PYTHONWARNINGS="ignore"))
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "quadpend",
+            "robustness",
+            str(spec),
+            "--out",
+            str(tmp / "dask"),
+            "--workers",
+            "2",
+            "--quiet",
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=REPO,
+        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "local cluster, 2 workers" in r.stdout and "ERROR" not in r.stderr and "Traceback" not in r.stderr
     dask_card = pq.read_table(tmp / "dask" / "small" / "scorecard.parquet").to_pylist()
@@ -239,7 +301,11 @@ def test_paper_controllers_spec_compares_like_with_like():
         first.setdefault(run.axes["controller"], scn)
         assert scn["model"]["preset"] == "physical" and scn["timing"]["duration_s"] == 10.0
     assert {c: d["controller"]["type"] for c, d in first.items()} == {
-        "lqr": "lqr", "saturated_lqr": "saturated_lqr", "mpc": "mpc", "output_mpc": "output_mpc"}
+        "lqr": "lqr",
+        "saturated_lqr": "saturated_lqr",
+        "mpc": "mpc",
+        "output_mpc": "output_mpc",
+    }
     assert first["output_mpc"]["sensors"]["channels"] != "full_state"  # its estimator's own sensors
     assert len({math.fsum(d["x0"].values()) for d in first.values()}) == 1  # same start (seed 0)
 
@@ -249,30 +315,37 @@ def test_paper_controllers_quick_run(tmp_path):
     """The shipped spec's first 3 seeds (~250 runs, a few minutes on 2 cores): every nominal cell succeeds."""
     assert rb.main("paper_controllers", str(tmp_path), workers=2, quick=True, quiet=True) == 0
     import pyarrow.parquet as pq
+
     card = pq.read_table(tmp_path / "paper_controllers" / "scorecard_quick.parquet").to_pylist()
     assert all(r["success_rate"] == 1.0 for r in card if r["nominal"]) and not any(r["errors"] for r in card)
 
 
 # ---- an independent audit's findings ------------------------------------------------------------
-@pytest.mark.parametrize("change, field", [
-    ({"axes": {"p": {"levels": {"typo": {"model.preset": "paperr"}}}}}, "axes.p.levels.typo"),   # found by build
-    ({"axes": {"s": {"levels": {"stuck": {"faults": [{"type": "rotor_stuck", "rotor": 1, "thrust_N": 500}]}}}}},
-     "axes.s.levels.stuck"),
-    ({"axes": {"d": {"path": "timing.duration_s", "levels": [1e9]}}}, "axes.d.levels.0"),
-    ({"axes": {"s": {"path": "seed", "levels": [1, 2]}}}, "axes.s"),
-    ({"seeds": 10**12}, "seeds"),
-    ({"seeds": True}, "seeds"),
-    ({"x0_jitter": {"r": 1e300}}, "x0_jitter.r"),
-    ({"success": {"status": "okk"}}, "success"),
-    ({"axes": {"e": {"levels": {"none": {}}}}}, "axes.e"),
-    ({"base": "/etc/passwd"}, "base"),
-])
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"axes": {"p": {"levels": {"typo": {"model.preset": "paperr"}}}}}, "axes.p.levels.typo"),  # found by build
+        (
+            {"axes": {"s": {"levels": {"stuck": {"faults": [{"type": "rotor_stuck", "rotor": 1, "thrust_N": 500}]}}}}},
+            "axes.s.levels.stuck",
+        ),
+        ({"axes": {"d": {"path": "timing.duration_s", "levels": [1e9]}}}, "axes.d.levels.0"),
+        ({"axes": {"s": {"path": "seed", "levels": [1, 2]}}}, "axes.s"),
+        ({"seeds": 10**12}, "seeds"),
+        ({"seeds": True}, "seeds"),
+        ({"x0_jitter": {"r": 1e300}}, "x0_jitter.r"),
+        ({"success": {"status": "okk"}}, "success"),
+        ({"axes": {"e": {"levels": {"none": {}}}}}, "axes.e"),
+        ({"base": "/etc/passwd"}, "base"),
+    ],
+)
 def test_what_quadpend_run_refuses_a_spec_refuses_at_load(tmp_path, change, field):
     p = _spec(tmp_path, **change)
     with pytest.raises(ScenarioError) as e:
         rb.load_spec(p)
-    assert e.value.field == field or e.value.field.startswith(field + ".") or e.value.field.startswith(field + "["), \
+    assert e.value.field == field or e.value.field.startswith(field + ".") or e.value.field.startswith(field + "["), (
         str(e.value)
+    )
     assert e.value.line is not None, str(e.value)
 
 
@@ -285,6 +358,7 @@ def test_success_always_requires_the_run_to_stay_up(tmp_path):
 
 def test_workers_below_zero_exit_2(tmp_path, capsys):
     from quadpend.apps import cli
+
     with pytest.raises(SystemExit) as e:
         cli.main(["robustness", str(_spec(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "-1"])
     assert e.value.code == 2 and "number of local workers" in capsys.readouterr().err
@@ -295,9 +369,13 @@ def test_ctrl_c_inside_a_run_stops_and_the_run_runs_again_next_time(tmp_path):
     saved as a result, and the next call runs it (and only what is missing)."""
     import signal
 
-    p = _spec(tmp_path, base={**BASE, "timing": {"duration_s": 400.0}}, seeds=1,
-              axes={"latency": {"path": "timing.latency_steps", "levels": {"0": None}}},
-              controllers={"lqr": {"controller": {"type": "lqr"}}, "sat": {"controller": {"type": "saturated_lqr"}}})
+    p = _spec(
+        tmp_path,
+        base={**BASE, "timing": {"duration_s": 400.0}},
+        seeds=1,
+        axes={"latency": {"path": "timing.latency_steps", "levels": {"0": None}}},
+        controllers={"lqr": {"controller": {"type": "lqr"}}, "sat": {"controller": {"type": "saturated_lqr"}}},
+    )
     out = tmp_path / "o"
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:

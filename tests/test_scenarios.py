@@ -47,22 +47,32 @@ def test_list_shows_every_shipped_scenario():
 BASE = {"x0": {"r": 0.01}, "timing": {"duration_s": 1.0}}
 
 
-@pytest.mark.parametrize("change, field, words", [
-    ({"controler": {"type": "lqr"}}, "controler", "Extra inputs are not permitted"),
-    ({"controller": {"type": "lqr", "kdd": 1}}, "controller.kdd", "Extra inputs"),
-    ({"controller": {"type": "lqr", "Q": "big"}}, "controller.Q", ""),
-    ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0}}, "timing.ctrl_dt_s", "greater than 0"),
-    ({"timing": {"duration_s": -1.0}}, "timing.duration_s", "greater than 0"),
-    ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0033}}, "timing.ctrl_dt_s", "multiple of the physics step"),
-    ({"controller": {"type": "mpcc"}}, "controller", "available: adaptive_mpc, lqr, mpc, output_mpc, saturated_lqr"),
-    ({"x0": {"rr": 0.1}}, "x0", "unknown state 'rr'"),
-    ({"model": {"preset": "lab"}}, "model.preset", "available: paper, physical"),
-    ({"model": {"preset": "paper", "overrides": {"vehicle_mass_kg": -1}}}, "model.overrides", "vehicle_mass_kg"),
-    ({"disturbances": [{"type": "wind", "force_N": {"x": "strong"}, "windows": [[1, 2]]}]},
-     "disturbances[0].force_N.x", "valid number"),
-    ({"expect": {"settle_time.x": {"max": 1}}}, "expect", "unknown metric"),
-    ({"sensors": {"channels": ["x", "y"]}}, "controller", "needs every state measured"),
-])
+@pytest.mark.parametrize(
+    "change, field, words",
+    [
+        ({"controler": {"type": "lqr"}}, "controler", "Extra inputs are not permitted"),
+        ({"controller": {"type": "lqr", "kdd": 1}}, "controller.kdd", "Extra inputs"),
+        ({"controller": {"type": "lqr", "Q": "big"}}, "controller.Q", ""),
+        ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0}}, "timing.ctrl_dt_s", "greater than 0"),
+        ({"timing": {"duration_s": -1.0}}, "timing.duration_s", "greater than 0"),
+        ({"timing": {"duration_s": 1.0, "ctrl_dt_s": 0.0033}}, "timing.ctrl_dt_s", "multiple of the physics step"),
+        (
+            {"controller": {"type": "mpcc"}},
+            "controller",
+            "available: adaptive_mpc, lqr, mpc, output_mpc, saturated_lqr",
+        ),
+        ({"x0": {"rr": 0.1}}, "x0", "unknown state 'rr'"),
+        ({"model": {"preset": "lab"}}, "model.preset", "available: paper, physical"),
+        ({"model": {"preset": "paper", "overrides": {"vehicle_mass_kg": -1}}}, "model.overrides", "vehicle_mass_kg"),
+        (
+            {"disturbances": [{"type": "wind", "force_N": {"x": "strong"}, "windows": [[1, 2]]}]},
+            "disturbances[0].force_N.x",
+            "valid number",
+        ),
+        ({"expect": {"settle_time.x": {"max": 1}}}, "expect", "unknown metric"),
+        ({"sensors": {"channels": ["x", "y"]}}, "controller", "needs every state measured"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, change, field, words):
     # in process; test_yaml_errors_name_the_line and test_missing_file_and_broken_yaml run the subprocess
     path = write_yaml(tmp_path, {**BASE, **change})
@@ -102,6 +112,7 @@ def test_a_duration_that_is_not_a_whole_number_of_control_periods_is_an_error(tm
     """1.05 s at 10 Hz used to run 1.0 s silently (an audit): now a one-line error naming the field, its
     line and the two durations that would work."""
     from quadpend.sim.scenario import ScenarioError
+
     p = write_yaml(tmp_path, "name: d\ntiming:\n  duration_s: 1.05\n")
     with pytest.raises(ScenarioError) as e:
         build(load_scenario(p), str(p))

@@ -14,37 +14,104 @@ from quadpend.pipeline import ScenarioError, build
 from quadpend.sim.scenario import scenario_from_dict
 
 BASE = {
-    "name": "fuzz", "seed": 0, "model": {"preset": "paper", "overrides": {"pendulum_mass_kg": 0.01},
-                                         "plant_scale": {"vehicle_mass_kg": 1.1},
-                                         "plant_overrides": {"pivot_offset_m": 0.02, "rotor_thrust_gain": [1, 1, 0.9, 1]}},
+    "name": "fuzz",
+    "seed": 0,
+    "model": {
+        "preset": "paper",
+        "overrides": {"pendulum_mass_kg": 0.01},
+        "plant_scale": {"vehicle_mass_kg": 1.1},
+        "plant_overrides": {"pivot_offset_m": 0.02, "rotor_thrust_gain": [1, 1, 0.9, 1]},
+    },
     "timing": {"duration_s": 2.0, "ctrl_dt_s": 0.1, "latency_steps": 0},
-    "x0": {"r": 0.01, "x": 0.2}, "controller": {"type": "lqr", "Q": 10.0, "R": 0.1},
-    "actuators": {"band_N": 0.1}, "constraints": {"r": 0.25},
+    "x0": {"r": 0.01, "x": 0.2},
+    "controller": {"type": "lqr", "Q": 10.0, "R": 0.1},
+    "actuators": {"band_N": 0.1},
+    "constraints": {"r": 0.25},
     "sensors": {"channels": "full_state", "noise_std": 0.0, "dropout_prob": 0.0},
     "disturbances": [{"type": "wind", "force_N": {"x": 0.1}, "windows": [[0.5, 1.0]]}],
-    "faults": [{"type": "rotor_loss", "rotor": 1, "effectiveness": 0.9, "at_s": 0.5},
-               {"type": "sensor_bias", "bias": {"x": 0.01}, "at_s": 0.2, "until_s": 1.0},
-               {"type": "latency_step", "latency_steps": 1, "at_s": 1.0}],
+    "faults": [
+        {"type": "rotor_loss", "rotor": 1, "effectiveness": 0.9, "at_s": 0.5},
+        {"type": "sensor_bias", "bias": {"x": 0.01}, "at_s": 0.2, "until_s": 1.0},
+        {"type": "latency_step", "latency_steps": 1, "at_s": 1.0},
+    ],
     "references": {"setpoints": [{"at_s": 1.0, "x": 0.5}]},
-    "recording": {"rate_hz": 50.0}, "termination": {"max_pendulum_angle_deg": 50.0},
+    "recording": {"rate_hz": 50.0},
+    "termination": {"max_pendulum_angle_deg": 50.0},
     "metrics": {"settling_fraction": 0.02, "settling_floor": 1e-4},
 }
-PATHS = [("name",), ("seed",), ("model", "preset"), ("model", "overrides", "pendulum_mass_kg"),
-         ("model", "overrides", "pendulum_length_m"), ("model", "overrides", "motor_tau_s"),
-         ("model", "overrides", "timestep_s"), ("timing", "duration_s"), ("timing", "ctrl_dt_s"),
-         ("timing", "physics_dt_s"), ("timing", "latency_steps"), ("x0", "r"), ("x0", "x"), ("x0", "alpha"),
-         ("controller", "Q"), ("controller", "R"), ("controller", "type"), ("controller", "max_yaw_error_rad"),
-         ("actuators", "band_N"), ("constraints", "r"), ("sensors", "channels"), ("sensors", "noise_std"),
-         ("sensors", "dropout_prob"), ("disturbances",), ("references", "setpoints"), ("recording", "rate_hz"),
-         ("termination", "max_pendulum_angle_deg"), ("metrics", "settling_fraction"), ("metrics", "settling_floor"),
-         ("model", "plant_scale", "vehicle_mass_kg"), ("model", "plant_scale", "arm_length_m"),
-         ("model", "plant_overrides", "pivot_offset_m"), ("model", "plant_overrides", "rotor_thrust_gain"),
-         ("faults",), ("faults", 0, "effectiveness"), ("faults", 0, "rotor"), ("faults", 0, "at_s"),
-         ("faults", 1, "bias"), ("faults", 1, "until_s"), ("faults", 2, "latency_steps")]
+PATHS = [
+    ("name",),
+    ("seed",),
+    ("model", "preset"),
+    ("model", "overrides", "pendulum_mass_kg"),
+    ("model", "overrides", "pendulum_length_m"),
+    ("model", "overrides", "motor_tau_s"),
+    ("model", "overrides", "timestep_s"),
+    ("timing", "duration_s"),
+    ("timing", "ctrl_dt_s"),
+    ("timing", "physics_dt_s"),
+    ("timing", "latency_steps"),
+    ("x0", "r"),
+    ("x0", "x"),
+    ("x0", "alpha"),
+    ("controller", "Q"),
+    ("controller", "R"),
+    ("controller", "type"),
+    ("controller", "max_yaw_error_rad"),
+    ("actuators", "band_N"),
+    ("constraints", "r"),
+    ("sensors", "channels"),
+    ("sensors", "noise_std"),
+    ("sensors", "dropout_prob"),
+    ("disturbances",),
+    ("references", "setpoints"),
+    ("recording", "rate_hz"),
+    ("termination", "max_pendulum_angle_deg"),
+    ("metrics", "settling_fraction"),
+    ("metrics", "settling_floor"),
+    ("model", "plant_scale", "vehicle_mass_kg"),
+    ("model", "plant_scale", "arm_length_m"),
+    ("model", "plant_overrides", "pivot_offset_m"),
+    ("model", "plant_overrides", "rotor_thrust_gain"),
+    ("faults",),
+    ("faults", 0, "effectiveness"),
+    ("faults", 0, "rotor"),
+    ("faults", 0, "at_s"),
+    ("faults", 1, "bias"),
+    ("faults", 1, "until_s"),
+    ("faults", 2, "latency_steps"),
+]
 HOSTILE = st.one_of(
-    st.sampled_from([math.nan, math.inf, -math.inf, 0, 0.0, -1, -1e-12, 1e-300, 1e300, 10**30, -10**30,
-                     True, False, None, "", "x", [], {}, [1, 2], {"a": 1}, "1e400", 1e6, 1e9]),
-    st.floats(allow_nan=True, allow_infinity=True), st.integers(), st.text(max_size=20),
+    st.sampled_from(
+        [
+            math.nan,
+            math.inf,
+            -math.inf,
+            0,
+            0.0,
+            -1,
+            -1e-12,
+            1e-300,
+            1e300,
+            10**30,
+            -(10**30),
+            True,
+            False,
+            None,
+            "",
+            "x",
+            [],
+            {},
+            [1, 2],
+            {"a": 1},
+            "1e400",
+            1e6,
+            1e9,
+        ]
+    ),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(),
+    st.text(max_size=20),
 )
 
 
@@ -81,8 +148,9 @@ def test_an_empty_scenario_file_exits_2(tmp_path, capsys):
         assert p.returncode == 2 and "empty scenario" in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
-@pytest.mark.parametrize("field, value", [("timing.duration_s", 1e9), ("timing.ctrl_dt_s", 1e-9),
-                                          ("recording.rate_hz", 1e-9)])
+@pytest.mark.parametrize(
+    "field, value", [("timing.duration_s", 1e9), ("timing.ctrl_dt_s", 1e-9), ("recording.rate_hz", 1e-9)]
+)
 def test_absurd_sizes_exit_2_at_once(tmp_path, field, value):
     sec, key = field.split(".")
     f = tmp_path / "big.yaml"
@@ -93,8 +161,21 @@ def test_absurd_sizes_exit_2_at_once(tmp_path, field, value):
     assert p.returncode == 2 and field in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
-MPC_PATHS = ["horizon", "horizon_s", "terminal_cost", "terminal_scale", "soft_weight", "solver", "formulation",
-             "softening", "terminal_constraint", "Q", "R", "model_motor_lag", "compensate_latency"]
+MPC_PATHS = [
+    "horizon",
+    "horizon_s",
+    "terminal_cost",
+    "terminal_scale",
+    "soft_weight",
+    "solver",
+    "formulation",
+    "softening",
+    "terminal_constraint",
+    "Q",
+    "R",
+    "model_motor_lag",
+    "compensate_latency",
+]
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])

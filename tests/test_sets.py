@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
+from helpers import cli, cli_in_process, write_yaml
+from quadpend.apps.analysis import Design, grid_disagreements, slice_xn
 from quadpend.controllers.design.gains import dlqr
 from quadpend.controllers.models.linear import LinearModel
 from quadpend.controllers.sets.admissible import SetError, aposteriori_checks, maximal_admissible_set, sample_set
-from helpers import cli, cli_in_process, write_yaml
-from quadpend.apps.analysis import Design, grid_disagreements, slice_xn
 from quadpend.core.layout import STATES
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run, score
@@ -83,7 +83,7 @@ def paper_design():
 
 def test_full_16_state_terminal_set(paper_design):
     """Paper regulation setting: measured k* = 12 and 286 -> 148 inequalities (paper: 320)."""
-    _, _, d, xf = paper_design
+    _, _, _d, xf = paper_design
     assert xf.k_star == 12
     assert (xf.n_before, xf.n_after) == (286, 148)
     assert xf.contains(np.zeros(16))
@@ -100,6 +100,7 @@ def test_checks_detect_a_wrong_set(double_integrator):
     """The checks can fail: a set that is too large is not invariant / admissible."""
     AK, C, b, xf = double_integrator
     from quadpend.controllers.sets.admissible import TerminalSet
+
     big = TerminalSet(xf.H, 1.5 * xf.h, 0, 0, 0)
     pts = sample_set(big, np.random.default_rng(0), 100, 100)
     K = C[:1]
@@ -109,13 +110,13 @@ def test_checks_detect_a_wrong_set(double_integrator):
 
 def test_unbounded_constraint_set_is_reported():
     A = np.diag([0.5, 0.9])
-    with pytest.raises(SetError, match="unbounded.*v"):
+    with pytest.raises(SetError, match=r"unbounded.*v"):
         maximal_admissible_set(A, np.array([[1.0, 0.0]]), np.array([1.0]), ["p", "v"])
 
 
 def test_terminal_set_is_cached(paper_design, tmp_path, monkeypatch):
     monkeypatch.setenv("QUADPEND_CACHE", str(tmp_path))
-    _, _, d, xf = paper_design
+    _, _, d, _xf = paper_design
     a = d.terminal_set()
     b = d.terminal_set()
     assert a.info["cached"] is False and b.info["cached"] is True
@@ -148,7 +149,7 @@ def test_exact_slice_vertices_and_edges(r_rdot):
 
 
 def test_grid_agrees_with_polygon(r_rdot):
-    d, xf, sl = r_rdot
+    _d, _xf, sl = r_rdot
     assert 0 < sl.feasible.mean() < 1
     assert grid_disagreements(sl) == 0
 
@@ -156,7 +157,9 @@ def test_grid_agrees_with_polygon(r_rdot):
 def test_terminal_constraint_in_the_loop(paper_design):
     scn, _, _, _ = paper_design
     for x0, inside in ((scn.x0, False), ({"r": 0.01, "x": 0.2}, True)):
-        s = scn.model_copy(update={"x0": x0, "controller": scn.controller.model_copy(update={"terminal_constraint": "xf"})})
+        s = scn.model_copy(
+            update={"x0": x0, "controller": scn.controller.model_copy(update={"terminal_constraint": "xf"})}
+        )
         setup = build(s)
         tr = run(setup)
         m = score(setup, tr)
@@ -168,17 +171,21 @@ def test_cli_analyze(tmp_path, capsys):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["k_star"] == 12 and out["x0_in_xf"] is False and out["checks"]["invariance"] <= 1e-9
-    r = cli_in_process(capsys, "analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", "6", "--exact",
-                       "--out", str(tmp_path))
+    r = cli_in_process(
+        capsys, "analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", "6", "--exact", "--out", str(tmp_path)
+    )
     assert r.returncode == 0, r.stderr
     for ext in ("npz", "png", "rrd"):
         assert (tmp_path / f"fig4_mpc_outside_xf.xn_r_rdot.{ext}").stat().st_size > 0
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--slice", "r,rdott"], "unknown state 'rdott'"),
-    (["--slice", "r"], "two state names"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--slice", "r,rdott"], "unknown state 'rdott'"),
+        (["--slice", "r"], "two state names"),
+    ],
+)
 def test_cli_analyze_bad_slice(capsys, args, words):
     r = cli_in_process(capsys, "analyze", "xn", str(FIG4), *args)
     assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
@@ -191,8 +198,22 @@ def test_cli_analyze_needs_constraints(tmp_path, capsys):
 
 
 def _basin(capsys, out, workers: str, grid: str = "4"):
-    r = cli_in_process(capsys, "analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", grid, "--exact", "--basin",
-                       "--workers", workers, "--out", str(out))
+    r = cli_in_process(
+        capsys,
+        "analyze",
+        "xn",
+        str(FIG4),
+        "--slice",
+        "r,rdot",
+        "--grid",
+        grid,
+        "--exact",
+        "--basin",
+        "--workers",
+        workers,
+        "--out",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     return np.load(out / "fig4_mpc_outside_xf.xn_r_rdot.npz")
 
@@ -213,11 +234,39 @@ def test_basin_runs_through_the_sweep_engine(tmp_path, capsys):
 @pytest.mark.slow
 def test_basin_on_dask_matches_the_serial_run(tmp_path):
     """The same basin on 2 dask workers (a real LocalCluster, the CLI in a subprocess) is the serial one."""
-    r = cli("analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", "4", "--exact", "--basin",
-            "--workers", "2", "--out", str(tmp_path / "dask"), timeout=600)
+    r = cli(
+        "analyze",
+        "xn",
+        str(FIG4),
+        "--slice",
+        "r,rdot",
+        "--grid",
+        "4",
+        "--exact",
+        "--basin",
+        "--workers",
+        "2",
+        "--out",
+        str(tmp_path / "dask"),
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
-    r2 = cli("analyze", "xn", str(FIG4), "--slice", "r,rdot", "--grid", "4", "--exact", "--basin",
-             "--workers", "0", "--out", str(tmp_path / "serial"), timeout=600)
+    r2 = cli(
+        "analyze",
+        "xn",
+        str(FIG4),
+        "--slice",
+        "r,rdot",
+        "--grid",
+        "4",
+        "--exact",
+        "--basin",
+        "--workers",
+        "0",
+        "--out",
+        str(tmp_path / "serial"),
+        timeout=600,
+    )
     assert r2.returncode == 0, r2.stderr
     a = np.load(tmp_path / "dask" / "fig4_mpc_outside_xf.xn_r_rdot.npz")
     b = np.load(tmp_path / "serial" / "fig4_mpc_outside_xf.xn_r_rdot.npz")

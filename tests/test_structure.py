@@ -5,7 +5,6 @@ import ast
 import importlib
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -15,14 +14,33 @@ from helpers import REPO
 #: the layers, bottom up; a module may import its own layer or any below (plant and controllers are
 #: peers that never import each other)
 LAYERS = {"core": 0, "plant": 1, "controllers": 1, "sim": 2, "quadpend": 3, "apps": 4}
-FOLDER = {"core": "core", "plant": "plant", "controllers": "controllers", "sim": "sim", "quadpend": "quadpend",
-          "apps": "apps"}
+FOLDER = {
+    "core": "core",
+    "plant": "plant",
+    "controllers": "controllers",
+    "sim": "sim",
+    "quadpend": "quadpend",
+    "apps": "apps",
+}
 
 
 #: floors inside controllers/, bottom up: a unit (a sub-package, or a top-level module) imports only
 #: units on lower floors, or its own; ``PEERS`` lists the allowed imports between units of one floor
-CONTROLLER_FLOORS = {"models": 0, "qp": 0, "sets": 1, "estimation": 1, "config": 1, "registry": 2, "design": 2,
-                     "feedback": 2, "lqr": 3, "mpc": 3, "output_mpc": 3, "adaptive_mpc": 3, "__init__": 0}
+CONTROLLER_FLOORS = {
+    "models": 0,
+    "qp": 0,
+    "sets": 1,
+    "estimation": 1,
+    "config": 1,
+    "registry": 2,
+    "design": 2,
+    "feedback": 2,
+    "lqr": 3,
+    "mpc": 3,
+    "output_mpc": 3,
+    "adaptive_mpc": 3,
+    "__init__": 0,
+}
 PEERS = {("output_mpc", "mpc")}  # the output MPC is the regulation MPC's QP behind an estimator
 
 
@@ -114,8 +132,10 @@ def test_controllers_are_grouped_and_their_imports_point_down():
             if them == me or (me, them) in PEERS:
                 continue
             if CONTROLLER_FLOORS[them] >= CONTROLLER_FLOORS[me]:
-                bad.append(f"{f.relative_to(REPO)}:{line} ({me}, floor {CONTROLLER_FLOORS[me]}) imports {mod} "
-                           f"({them}, floor {CONTROLLER_FLOORS[them]})")
+                bad.append(
+                    f"{f.relative_to(REPO)}:{line} ({me}, floor {CONTROLLER_FLOORS[me]}) imports {mod} "
+                    f"({them}, floor {CONTROLLER_FLOORS[them]})"
+                )
     assert not bad, "controllers/ imports pointing up or sideways:\n" + "\n".join(bad)
 
 
@@ -172,7 +192,9 @@ def test_the_cycle_check_finds_a_planted_lazy_cycle(tmp_path):
     assert _cycles({"x": {"y"}, "y": set()}) == []
 
 
-@pytest.mark.parametrize("layer, f", list(_modules()), ids=lambda v: str(v.relative_to(REPO)) if isinstance(v, Path) else v)
+@pytest.mark.parametrize(
+    "layer, f", list(_modules()), ids=lambda v: str(v.relative_to(REPO)) if isinstance(v, Path) else v
+)
 def test_every_module_imports_on_its_own(layer, f):
     """Each module imports in a fresh interpreter (no hidden cycle that only some import order hides)."""
     if f.name == "__main__.py":
@@ -195,6 +217,9 @@ def test_shipped_controllers_declare_their_diagnostics():
     """What the recorder files under states/, inputs/ or disturbance/ is declared, not guessed."""
     from quadpend.core.interface import Diagnostic
 
-    for mod, cls in (("quadpend.controllers.mpc", "RegulationMPC"), ("quadpend.controllers.adaptive_mpc", "AdaptiveCircleMPC")):
+    for mod, cls in (
+        ("quadpend.controllers.mpc", "RegulationMPC"),
+        ("quadpend.controllers.adaptive_mpc", "AdaptiveCircleMPC"),
+    ):
         decl = getattr(importlib.import_module(mod), cls).diagnostics
         assert decl and all(isinstance(d, Diagnostic) for d in decl.values())

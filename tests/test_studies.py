@@ -26,8 +26,15 @@ def _first_rows(tmp_path, name, n):
 
 def _check_fig11(rows, n):
     assert len(rows) == n and all(r["status"] == "ok" for r in rows)
-    ok = [all(r[f"wind_windows.{i}.recovery_time_s"] is not None and r[f"wind_windows.{i}.end_error_m"] < 0.01
-              and r[f"wind_windows.{i}.peak_error_m"] > 0.01 for i in (0, 1)) for r in rows]
+    ok = [
+        all(
+            r[f"wind_windows.{i}.recovery_time_s"] is not None
+            and r[f"wind_windows.{i}.end_error_m"] < 0.01
+            and r[f"wind_windows.{i}.peak_error_m"] > 0.01
+            for i in (0, 1)
+        )
+        for r in rows
+    ]
     assert sum(ok) >= 0.9 * n
     assert max(r["wind_windows.0.end_error_m"] for r in rows) < 0.015
     assert all(r["final_abs_error.x"] < 0.01 for r in rows)

@@ -16,11 +16,19 @@ VOLATILE = ("wall_time_s", "real_time_factor", "compute_ms", "deadline_misses", 
 
 
 def _spec(tmp_path, **extra):
-    spec = {"name": "small", "base": {"name": "b", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 2.0},
-                                      "constraints": {"r": 0.25, "beta": 0.5},
-                                      "sensors": {"noise_std": 0.0005}},
-            "grid": {"controller": [{"type": "lqr"}, {"type": "mpc", "horizon": 5}], "x0.r": [0.01, 0.03, 0.7]},
-            "repeat": 2, **extra}
+    spec = {
+        "name": "small",
+        "base": {
+            "name": "b",
+            "x0": {"r": 0.01, "x": 0.2},
+            "timing": {"duration_s": 2.0},
+            "constraints": {"r": 0.25, "beta": 0.5},
+            "sensors": {"noise_std": 0.0005},
+        },
+        "grid": {"controller": [{"type": "lqr"}, {"type": "mpc", "horizon": 5}], "x0.r": [0.01, 0.03, 0.7]},
+        "repeat": 2,
+        **extra,
+    }
     return write_yaml(tmp_path, spec, "sweep.yaml")
 
 
@@ -41,7 +49,7 @@ def cluster_and_serial(tmp_path_factory):
 
 
 def test_rows_match_serial_runs_exactly(cluster_and_serial):
-    tmp, spec, r, dask_rows, serial_rows = cluster_and_serial
+    _tmp, _spec, r, dask_rows, serial_rows = cluster_and_serial
     assert len(dask_rows) == len(serial_rows) == 2 * 3 * 2
     assert _stable(dask_rows) == _stable(serial_rows)
     axes = {(x["axis:controller"], x["axis:x0.r"], x["axis:repeat"]) for x in dask_rows}
@@ -72,20 +80,28 @@ def test_seeds_differ_across_repeats(cluster_and_serial):
     assert by_rep[0] != by_rep[1]
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"grid": {"controller.horzion": [3, 5]}}, "controller.horzion"),
-    ({"grid": {"controller.horizon": []}}, "is empty"),
-    ({"grid": {}, "zip": {"x0.r": [0.01, 0.02], "x0.x": [0.1]}}, "equal lengths"),
-    ({"grid": {"disturbances[0].force_N.x": [0.1]}}, "disturbances[0].force_N.x"),
-    # what only a build would refuse is refused before any run starts (an audit: these were error rows, exit 0)
-    ({"grid": {"timing.duration_s": [1.0, 2.05]}}, "sweep.yaml:{line}: grid.timing.duration_s: duration_s = 2.05 s"),
-    ({"grid": {"recording.rate_hz": [50, 1000]}}, "grid.recording.rate_hz: recording.rate_hz = 1000"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"grid": {"controller.horzion": [3, 5]}}, "controller.horzion"),
+        ({"grid": {"controller.horizon": []}}, "is empty"),
+        ({"grid": {}, "zip": {"x0.r": [0.01, 0.02], "x0.x": [0.1]}}, "equal lengths"),
+        ({"grid": {"disturbances[0].force_N.x": [0.1]}}, "disturbances[0].force_N.x"),
+        # what only a build would refuse is refused before any run starts (an audit: these were error rows, exit 0)
+        (
+            {"grid": {"timing.duration_s": [1.0, 2.05]}},
+            "sweep.yaml:{line}: grid.timing.duration_s: duration_s = 2.05 s",
+        ),
+        ({"grid": {"recording.rate_hz": [50, 1000]}}, "grid.recording.rate_hz: recording.rate_hz = 1000"),
+    ],
+)
 def test_bad_specs_exit_2(tmp_path, capsys, change, words):
     p = _spec(tmp_path, **change)
     r = cli_in_process(capsys, "sweep", str(p), "--out", str(tmp_path / "o"), "--workers", "0")
     assert r.returncode == 2, r.stdout + r.stderr
-    line = next((i for i, t in enumerate(p.read_text().splitlines(), 1) if t.strip().startswith("timing.duration_s:")), None)
+    line = next(
+        (i for i, t in enumerate(p.read_text().splitlines(), 1) if t.strip().startswith("timing.duration_s:")), None
+    )
     words = words.replace("{line}", str(line))  # the axis's own line in the spec
     assert words in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
@@ -104,8 +120,11 @@ def test_shipped_sweeps_expand(spec):
 
 
 def test_record_keeps_a_recording_per_run(tmp_path):
-    p = write_yaml(tmp_path, {"name": "rec", "base": {"timing": {"duration_s": 1.0}, "x0": {"r": 0.01}},
-                              "grid": {"x0.x": [0.1, 0.2]}}, "rec.yaml")
+    p = write_yaml(
+        tmp_path,
+        {"name": "rec", "base": {"timing": {"duration_s": 1.0}, "x0": {"r": 0.01}}, "grid": {"x0.x": [0.1, 0.2]}},
+        "rec.yaml",
+    )
     r = cli("sweep", str(p), "--out", str(tmp_path / "o"), "--workers", "0", "--record")
     assert r.returncode == 0, r.stderr
     rows = sweep.Results(tmp_path / "o" / "rec").rows
@@ -118,6 +137,7 @@ def test_a_sweep_name_that_is_a_path_is_refused(tmp_path, capsys, name):
     """A sweep file from a stranger cannot choose where its results go: ``name:`` is a folder name under
     ``--out`` (an audit wrote ``--out/../../escape/results.parquet``): exit 2 naming the line, nothing written."""
     from helpers import cli_in_process
+
     spec = tmp_path / "s.yaml"
     spec.write_text(f"name: '{name}'\nbase: lqr_hover\ngrid: {{x0.r: [0.01]}}\n")
     r = cli_in_process(capsys, "sweep", str(spec), "--workers", "0", "--out", str(tmp_path / "out"))

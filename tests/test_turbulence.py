@@ -3,6 +3,7 @@
 spectrum, independence from the physics step, determinism, the drag model's signs, a closed-loop run
 through the public API, and bad values as one-line errors naming the field."""
 
+import itertools
 import math
 import subprocess
 import sys
@@ -17,8 +18,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import cli_in_process, write_yaml
-from quadpend.plant.turbulence import (Dryden, DrydenTurbulence, discretise, dryden_psd, low_altitude_turbulence,
-                                       shaping_filters, stationary_covariance)
+from quadpend.plant.turbulence import (
+    Dryden,
+    DrydenTurbulence,
+    discretise,
+    dryden_psd,
+    low_altitude_turbulence,
+    shaping_filters,
+    stationary_covariance,
+)
 from quadpend.sim.scenario import ScenarioError, scenario_from_dict
 
 SEVERITIES = ("light", "moderate", "severe")
@@ -53,7 +61,9 @@ def test_low_altitude_intensities_and_scale_lengths_follow_the_handbook():
     np.testing.assert_allclose(L / FT, [L_u_ft, L_u_ft / 2, h_ft / 2], rtol=1e-12)  # 1797: L_v = L_u/2, L_w = h/2
     assert sigma[2] == pytest.approx(1.5433, abs=1e-4)  # 3 kt
     s = [low_altitude_turbulence(100.0, sev)[0] for sev in SEVERITIES]
-    np.testing.assert_allclose([s[1] / s[0], s[2] / s[0]], [np.full(3, 2.0), np.full(3, 3.0)], rtol=1e-12)  # 15/30/45 kt
+    np.testing.assert_allclose(
+        [s[1] / s[0], s[2] / s[0]], [np.full(3, 2.0), np.full(3, 3.0)], rtol=1e-12
+    )  # 15/30/45 kt
     # near 1000 ft the low-altitude model meets the isotropic one: sigma_u ~ sigma_w, L_u ~ 2 L_w ~ 1000 ft
     sigma, L = low_altitude_turbulence(304.8, "light")
     assert sigma[0] / sigma[2] == pytest.approx(1.0, abs=0.01) and L[0] / FT == pytest.approx(1000.0, rel=0.02)
@@ -64,15 +74,20 @@ def test_the_module_psd_is_the_handbook_psd_and_integrates_to_sigma2():
     om = np.logspace(-4, 4, 2001)
     np.testing.assert_allclose(dryden_psd(om, sigma, L, 7.0), handbook_psd(om, sigma, L, 7.0), rtol=1e-13)
     for c in range(3):
-        area = scipy.integrate.quad(lambda o, c=c: handbook_psd(np.array([o]), sigma, L, 7.0)[0, c], 0, np.inf,
-                                    limit=500)[0]
+        area = scipy.integrate.quad(
+            lambda o, c=c: handbook_psd(np.array([o]), sigma, L, 7.0)[0, c], 0, np.inf, limit=500
+        )[0]
         assert area == pytest.approx(sigma[c] ** 2, rel=1e-6)
 
 
 # ---- exact discretisation ----------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
-@given(altitude=st.floats(0.5, 304.8), airspeed=st.floats(0.5, 50.0), dt=st.floats(1e-4, 0.5),
-       severity=st.sampled_from(SEVERITIES))
+@given(
+    altitude=st.floats(0.5, 304.8),
+    airspeed=st.floats(0.5, 50.0),
+    dt=st.floats(1e-4, 0.5),
+    severity=st.sampled_from(SEVERITIES),
+)
 def test_the_discrete_process_is_stationary_with_variance_sigma2_for_any_step(altitude, airspeed, dt, severity):
     sigma, L = low_altitude_turbulence(altitude, severity)
     A, B, C = shaping_filters(sigma, L, airspeed)
@@ -89,7 +104,10 @@ def test_the_discrete_process_is_stationary_with_variance_sigma2_for_any_step(al
 def test_the_noise_covariance_equals_its_integral_by_quadrature(dt):
     sigma, L = low_altitude_turbulence(3.0, "light")
     A, B, _ = shaping_filters(sigma, L, 10.0)
-    f = lambda t: scipy.linalg.expm(A * t) @ B @ B.T @ scipy.linalg.expm(A * t).T
+
+    def f(t):
+        return scipy.linalg.expm(A * t) @ B @ B.T @ scipy.linalg.expm(A * t).T
+
     Q_ref = scipy.integrate.quad_vec(f, 0, dt, epsabs=1e-15, epsrel=1e-12, limit=400)[0]
     np.testing.assert_allclose(discretise(A, B, dt)[1], Q_ref, rtol=1e-9, atol=1e-12 * np.abs(Q_ref).max())
 
@@ -119,7 +137,7 @@ def test_the_sample_psd_matches_the_analytic_dryden_spectrum():
     df = f[1]
     edges = np.geomspace(4 * df, 5.0, 13)
     worst = 0.0
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in itertools.pairwise(edges):
         band = (f >= lo) & (f < hi)
         n = band.sum()
         sd = math.sqrt(1.06 / K) / math.sqrt(max(n / 2, 1))
@@ -149,7 +167,9 @@ def _sample_variance_sd(m: DrydenTurbulence, N: int) -> np.ndarray:
 def test_the_sample_variance_is_sigma2(altitude_m, severity):
     V, N = 10.0, 2**17
     sigma, L = low_altitude_turbulence(altitude_m, severity)
-    dt = 0.2 * min(L[0] / V, 2 * L[1] / V, 2 * L[2] / V)  # exact at any step: a coarse one covers ~1e4 correlation times
+    dt = 0.2 * min(
+        L[0] / V, 2 * L[1] / V, 2 * L[2] / V
+    )  # exact at any step: a coarse one covers ~1e4 correlation times
     m = model(severity, altitude_m, V, dt, seed=11 + SEVERITIES.index(severity))  # (one seed: the same stream, scaled)
     X = m.series(N)
     var = np.mean(X**2, axis=0)
@@ -245,8 +265,12 @@ def test_a_closed_loop_run_feels_the_drag_of_the_seeded_turbulence():
 
     d = yaml.safe_load(resolve_scenario("lqr_hover").read_text())
     d.pop("expect", None)
-    d.update(seed=0, model={"preset": "physical"}, timing={"duration_s": 60.0, "ctrl_dt_s": 0.1},
-             disturbances=[{"type": "dryden", "severity": "light"}])
+    d.update(
+        seed=0,
+        model={"preset": "physical"},
+        timing={"duration_s": 60.0, "ctrl_dt_s": 0.1},
+        disturbances=[{"type": "dryden", "severity": "light"}],
+    )
     res = quadpend.simulate(d)
     tr = res.trajectory
     assert res.status == "ok", tr.message
@@ -272,20 +296,23 @@ def test_a_closed_loop_run_feels_the_drag_of_the_seeded_turbulence():
 BASE = {"name": "t", "controller": {"type": "lqr", "Q": 10.0, "R": 0.1}}
 
 
-@pytest.mark.parametrize("entry, field, words", [
-    ({"severity": "extreme"}, "disturbances[0].severity", "light"),
-    ({"severity": "light", "altitude_m": 400.0}, "disturbances[0].altitude_m", "1000 ft"),
-    ({"severity": "light", "altitude_m": 0.0}, "disturbances[0].altitude_m", "low-altitude"),
-    ({"severity": "light", "airspeed_mps": -1.0}, "disturbances[0].airspeed_mps", "[0.5, 50]"),
-    ({"severity": "light", "airspeed_mps": 1e-9}, "disturbances[0].airspeed_mps", "[0.5, 50]"),
-    ({"severity": "light", "altitude_m": 1e-12}, "disturbances[0].altitude_m", "low-altitude"),
-    ({"severity": "light", "direction_deg": 1e300}, "disturbances[0].direction_deg", "[-360, 360]"),
-    ({"severity": "light", "cd_area_m2": 0.0}, "disturbances[0].cd_area_m2", "drag area"),
-    ({"severity": "light", "air_density_kgpm3": 50.0}, "disturbances[0].air_density_kgpm3", "air density"),
-    ({"severity": "light", "start_s": 2.0, "stop_s": 1.0}, "disturbances[0].stop_s", "after start_s"),
-    ({"severity": "light", "gust_kt": 3.0}, "disturbances[0].gust_kt", "Extra inputs"),
-    ({}, "disturbances[0].severity", "required"),
-])
+@pytest.mark.parametrize(
+    "entry, field, words",
+    [
+        ({"severity": "extreme"}, "disturbances[0].severity", "light"),
+        ({"severity": "light", "altitude_m": 400.0}, "disturbances[0].altitude_m", "1000 ft"),
+        ({"severity": "light", "altitude_m": 0.0}, "disturbances[0].altitude_m", "low-altitude"),
+        ({"severity": "light", "airspeed_mps": -1.0}, "disturbances[0].airspeed_mps", "[0.5, 50]"),
+        ({"severity": "light", "airspeed_mps": 1e-9}, "disturbances[0].airspeed_mps", "[0.5, 50]"),
+        ({"severity": "light", "altitude_m": 1e-12}, "disturbances[0].altitude_m", "low-altitude"),
+        ({"severity": "light", "direction_deg": 1e300}, "disturbances[0].direction_deg", "[-360, 360]"),
+        ({"severity": "light", "cd_area_m2": 0.0}, "disturbances[0].cd_area_m2", "drag area"),
+        ({"severity": "light", "air_density_kgpm3": 50.0}, "disturbances[0].air_density_kgpm3", "air density"),
+        ({"severity": "light", "start_s": 2.0, "stop_s": 1.0}, "disturbances[0].stop_s", "after start_s"),
+        ({"severity": "light", "gust_kt": 3.0}, "disturbances[0].gust_kt", "Extra inputs"),
+        ({}, "disturbances[0].severity", "required"),
+    ],
+)
 def test_bad_values_are_one_line_errors_naming_the_field(entry, field, words):
     with pytest.raises(ScenarioError) as e:
         scenario_from_dict({**BASE, "disturbances": [{"type": "dryden", **entry}]}, "t.yaml")
@@ -302,8 +329,10 @@ def test_the_cli_exits_2_naming_the_severity(tmp_path, capsys):
 
 @pytest.mark.parametrize("first", ["quadpend.plant.turbulence", "quadpend.plant.disturbances"])
 def test_the_registry_has_dryden_whichever_module_is_imported_first(first):
-    code = (f"import {first}; from quadpend.plant import disturbance_types as d; "
-            "print([t.__name__ for t in d.DISTURBANCE_TYPES])")
+    code = (
+        f"import {first}; from quadpend.plant import disturbance_types as d; "
+        "print([t.__name__ for t in d.DISTURBANCE_TYPES])"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0, out.stderr
     assert "Dryden" in out.stdout

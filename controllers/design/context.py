@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 
-from quadpend.controllers.models.actuation import CommandPipeline, with_motor_lag
 from quadpend.controllers.design.gains import dlqr
+from quadpend.controllers.models.actuation import CommandPipeline, with_motor_lag
 from quadpend.controllers.models.linear import LinearModel, discretize, hover_model
-from quadpend.core.layout import Layout, STATES
+from quadpend.core.layout import STATES, Layout
 from quadpend.core.params import QuadParams
 
 
@@ -60,8 +60,15 @@ class DesignContext:
     def pipeline(self, model: LinearModel, compensate: bool = True, n_plant: int = 16) -> CommandPipeline:
         """The controller's copy of its commands in flight on ``model`` (latency 0 when not
         ``compensate``: the loop then ignores the delay, as a design blind to it would)."""
-        return CommandPipeline(model.A, model.B, self.latency_steps if compensate else 0,
-                               self.u_lower_N, self.u_upper_N, n_plant, self.u_initial_N)
+        return CommandPipeline(
+            model.A,
+            model.B,
+            self.latency_steps if compensate else 0,
+            self.u_lower_N,
+            self.u_upper_N,
+            n_plant,
+            self.u_initial_N,
+        )
 
     def constrained_states(self) -> tuple[list[str], np.ndarray]:
         """Names and bounds (|x_i| <= b_i) of the scenario's constrained states."""

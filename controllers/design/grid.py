@@ -60,8 +60,11 @@ class DesignGrid:
     def nodes(self, R: float, Om: float) -> list[tuple[tuple[int, int], float]]:
         """The 1, 2 or 4 nodes ``(i, j)`` around (R m, Omega rad/s) with their bilinear weights
         (positive, summing to 1)."""
-        return [((i, j), wi * wj) for i, wi in _bracket(R, self.spacing_R_m)
-                for j, wj in _bracket(Om, self.spacing_omega_radps)]
+        return [
+            ((i, j), wi * wj)
+            for i, wi in _bracket(R, self.spacing_R_m)
+            for j, wj in _bracket(Om, self.spacing_omega_radps)
+        ]
 
     def point(self, node: tuple[int, int]) -> tuple[float, float]:
         """(R m, Omega rad/s) of a node."""

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from quadpend.core.interface import Measurement
+from quadpend.controllers.estimation.propagation import LinearPropagator
 from quadpend.controllers.models.disturbance import AugmentedModel
 from quadpend.controllers.models.frames import ALPHA, pair_indices, rotate_pairs, wrap_angle
-from quadpend.controllers.estimation.propagation import LinearPropagator
+from quadpend.core.interface import Measurement
 
 
 def kalman_gain(Aa: np.ndarray, Ca: np.ndarray, Qkf: np.ndarray, Rkf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -41,8 +41,9 @@ class KalmanEstimator:
     :attr:`psi` (rad); the yaw state itself stays absolute.
     """
 
-    def __init__(self, aug: AugmentedModel, Qkf: np.ndarray, Rkf: np.ndarray,
-                 propagator: LinearPropagator | None = None):
+    def __init__(
+        self, aug: AugmentedModel, Qkf: np.ndarray, Rkf: np.ndarray, propagator: LinearPropagator | None = None
+    ):
         aug.check()
         self.Aa, self.Ba, self.Ca = aug.Aa, aug.Ba, aug.Ca
         self.L, self.P = kalman_gain(self.Aa, self.Ca, Qkf, Rkf)

@@ -81,9 +81,11 @@ class NonlinearPropagator(LinearPropagator):
     def __init__(self, aug: AugmentedModel, params: QuadParams, dt_s: float, wind_force: bool):
         super().__init__(aug)
         if params.pivot_offset_m != 0.0:
-            raise ValueError("the nonlinear model puts the pendulum's pivot at the vehicle's centre of mass; "
-                             "with model.overrides.pivot_offset_m use prediction_model: linear (or offset only "
-                             "the truth plant: model.plant_overrides.pivot_offset_m)")
+            raise ValueError(
+                "the nonlinear model puts the pendulum's pivot at the vehicle's centre of mass; "
+                "with model.overrides.pivot_offset_m use prediction_model: linear (or offset only "
+                "the truth plant: model.plant_overrides.pivot_offset_m)"
+            )
         self.params, self.dt_s = params, float(dt_s)
         self.motor_lag = self.n > _NX
         self.wind_force = bool(wind_force) and self.nd == DISTURBANCES.size

@@ -34,8 +34,23 @@ class TargetSelector:
         H: (nt, n) tracked outputs (rows of C); Hd: (nt, nd) their disturbance offsets.
     """
 
-    def __init__(self, A, B, Bd, H, Hd, u_lower, u_upper, state_idx=(), x_lower=(), x_upper=(),
-                 Rs=None, Qs=None, solver: str = "daqp", miss_weight: float = 1e6):
+    def __init__(
+        self,
+        A,
+        B,
+        Bd,
+        H,
+        Hd,
+        u_lower,
+        u_upper,
+        state_idx=(),
+        x_lower=(),
+        x_upper=(),
+        Rs=None,
+        Qs=None,
+        solver: str = "daqp",
+        miss_weight: float = 1e6,
+    ):
         n, m = B.shape
         self.n, self.m = n, m
         self.Bd, self.H, self.Hd = Bd, H, Hd
@@ -58,14 +73,22 @@ class TargetSelector:
     def solve(self, d_hat: np.ndarray, y_ref: np.ndarray) -> Target:
         beq = self.Bd @ d_hat
         yt = y_ref - self.Hd @ d_hat
-        prob = qpsolvers.Problem(self.P, np.zeros(self.n + self.m), None, None,
-                                 np.vstack([self.Aeq_dyn, self.Aeq_out]), np.concatenate([beq, yt]), self.lb, self.ub)
+        prob = qpsolvers.Problem(
+            self.P,
+            np.zeros(self.n + self.m),
+            None,
+            None,
+            np.vstack([self.Aeq_dyn, self.Aeq_out]),
+            np.concatenate([beq, yt]),
+            self.lb,
+            self.ub,
+        )
         sol = qpsolvers.solve_problem(prob, solver=self.solver)
         if sol.found:
-            return Target(sol.x[:self.n], sol.x[self.n:], True)
+            return Target(sol.x[: self.n], sol.x[self.n :], True)
         q = -self.miss_weight * self._Aall.T @ np.concatenate([beq, yt])
         prob = qpsolvers.Problem(self._Pmiss, q, None, None, None, None, self.lb, self.ub)
         sol = qpsolvers.solve_problem(prob, solver=self.solver)
         if sol.found:
-            return Target(sol.x[:self.n], sol.x[self.n:], False)
+            return Target(sol.x[: self.n], sol.x[self.n :], False)
         return Target(np.zeros(self.n), np.zeros(self.m), False)  # nothing reachable: hover at the origin

@@ -26,7 +26,7 @@ MOTOR_STATES = ("f1", "f2", "f3", "f4")
 def with_motor_lag(model: LinearModel, tau_s: float) -> LinearModel:
     """The continuous model with the motor lag: state ``[x (n); f (m)]``, input the command ``u`` (m)::
 
-        x' = A x + B f,    f' = (u - f) / tau_s
+    x' = A x + B f,    f' = (u - f) / tau_s
     """
     if model.dt_s is not None:
         raise ValueError("with_motor_lag takes a continuous model")
@@ -56,8 +56,16 @@ class CommandPipeline:
     the input the plant applies over the coming period (what an estimator should be told next).
     """
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, latency_steps: int, u_lower, u_upper, n_plant: int = STATES.size,
-                 u_initial=None):
+    def __init__(
+        self,
+        A: np.ndarray,
+        B: np.ndarray,
+        latency_steps: int,
+        u_lower,
+        u_upper,
+        n_plant: int = STATES.size,
+        u_initial=None,
+    ):
         self.A, self.B = np.asarray(A, float), np.asarray(B, float)
         self.L = int(latency_steps)
         self.n, self.m = self.B.shape
@@ -75,8 +83,16 @@ class CommandPipeline:
         self._f = self.u_initial[:nf].copy() if nf else np.zeros(0)  # modelled motor thrusts now
 
     @classmethod
-    def queue_only(cls, dt_s: float, motor_tau_s: float, latency_steps: int, u_lower, u_upper,
-                   u_initial=None, n_plant: int = STATES.size) -> "CommandPipeline":
+    def queue_only(
+        cls,
+        dt_s: float,
+        motor_tau_s: float,
+        latency_steps: int,
+        u_lower,
+        u_upper,
+        u_initial=None,
+        n_plant: int = STATES.size,
+    ) -> CommandPipeline:
         """A pipeline that queues the commands and tracks the motor thrusts (exact ZOH of the lag,
         ``f+ = a f + (1 - a) u``, ``a = exp(-dt/tau)``; none when ``motor_tau_s`` is 0) for a caller
         that predicts the plant with its own, changing model (the adaptive MPC): its plant block is
@@ -108,7 +124,9 @@ class CommandPipeline:
     def push(self, u: np.ndarray) -> np.ndarray:
         """Queue the new command (clipped to the band, as the plant will); return the input the
         plant applies over the coming period, and advance the modelled motor thrusts by it."""
-        self._queue.append(np.minimum(np.maximum(np.asarray(u, float), self.u_lower), self.u_upper))  # (np.clip, cheaper)
+        self._queue.append(
+            np.minimum(np.maximum(np.asarray(u, float), self.u_lower), self.u_upper)
+        )  # (np.clip, cheaper)
         self.applied = self._queue.popleft()
         if self._f.size:
             np_ = self.n_plant

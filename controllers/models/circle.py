@@ -42,15 +42,16 @@ def pendulum_offset_exact(R: float, Omega: float, L: float, g: float) -> float:
     f = lambda p: Omega**2 * (R + p) + g * p / math.sqrt(L * L - p * p)  # noqa: E731
     lo = -min(R, L) * (1 - 1e-12)
     if f(lo) > 0:  # no root in (-min(R, L), 0): the pendulum would have to lean past horizontal
-        raise CircleError(f"no equilibrium: at R = {R:g} m, Omega = {Omega:g} rad/s the pendulum would lean "
-                          f"past horizontal")
+        raise CircleError(
+            f"no equilibrium: at R = {R:g} m, Omega = {Omega:g} rad/s the pendulum would lean past horizontal"
+        )
     return float(scipy.optimize.brentq(f, lo, 0.0, xtol=1e-15, rtol=1e-15))
 
 
 def pendulum_offset_one_step(R: float, Omega: float, L: float, g: float) -> float:
     """One fixed-point step from zeta0 = L (for comparison: -0.1089 m against the exact -0.1070 m at
     R = 2 m, Omega = 1 rad/s; the physics notes measured the paper's own code at -0.0970 m)."""
-    return -Omega**2 * R / (Omega**2 + g / L)
+    return -(Omega**2) * R / (Omega**2 + g / L)
 
 
 # ---- frame C <-> world -----------------------------------------------------------------------
@@ -101,7 +102,9 @@ def C_to_world(xc: np.ndarray, theta: float, Omega: float) -> np.ndarray:
     a, b, c = euler_from_matrix(R_WB)
     out[_I["alpha"]], out[_I["beta"]], out[_I["gamma"]] = a, b, c
     Ec = euler_rate_matrix(xc[_I["beta"]], xc[_I["gamma"]])
-    omega_B = Ec @ np.array([xc[_I["gammadot"]], xc[_I["betadot"]], xc[_I["alphadot"]]]) + R_CB.T @ np.array([0.0, 0.0, Omega])
+    omega_B = Ec @ np.array([xc[_I["gammadot"]], xc[_I["betadot"]], xc[_I["alphadot"]]]) + R_CB.T @ np.array(
+        [0.0, 0.0, Omega]
+    )
     gd, bd, ad = np.linalg.solve(euler_rate_matrix(b, c), omega_B)
     out[_I["alphadot"]], out[_I["betadot"]], out[_I["gammadot"]] = ad, bd, gd
     return out
@@ -124,9 +127,19 @@ def derivative_C(params: QuadParams, xc: np.ndarray, thrust_N: np.ndarray, Omega
 # tests/test_adaptive.py checks them against the scalar versions.
 _VEL = STATES.indices(["xdot", "ydot", "zdot"])
 _RATES = STATES.indices(["gammadot", "betadot", "alphadot"])  # the order of euler_rate_matrix's argument
-_KIN = [(STATES.index(p), STATES.index(v)) for p, v in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"),
-                                                       ("s", "sdot"), ("y", "ydot"), ("gamma", "gammadot"),
-                                                       ("z", "zdot"), ("alpha", "alphadot"))]
+_KIN = [
+    (STATES.index(p), STATES.index(v))
+    for p, v in (
+        ("r", "rdot"),
+        ("x", "xdot"),
+        ("beta", "betadot"),
+        ("s", "sdot"),
+        ("y", "ydot"),
+        ("gamma", "gammadot"),
+        ("z", "zdot"),
+        ("alpha", "alphadot"),
+    )
+]
 
 
 def _rotate_z(c, s, v0, v1) -> tuple[np.ndarray, np.ndarray]:
@@ -140,10 +153,9 @@ def _attitude(alpha, beta, gamma, c, s) -> tuple[np.ndarray, np.ndarray, np.ndar
     rotation about z leaves unchanged)."""
     ca, sa, cb, sb, cg, sg = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
     r00, r10 = _rotate_z(c, s, ca * cb, sa * cb)
-    row2 = np.empty(alpha.shape + (3,))
+    row2 = np.empty((*alpha.shape, 3))
     row2[:, 0], row2[:, 1], row2[:, 2] = -sb, cb * sg, cb * cg
-    return (np.arctan2(r10, r00), -np.arcsin(np.clip(row2[:, 0], -1.0, 1.0)),
-            np.arctan2(row2[:, 1], row2[:, 2]), row2)
+    return (np.arctan2(r10, r00), -np.arcsin(np.clip(row2[:, 0], -1.0, 1.0)), np.arctan2(row2[:, 1], row2[:, 2]), row2)
 
 
 def _body_rates(beta, gamma, rates) -> np.ndarray:
@@ -176,7 +188,12 @@ def world_to_C_batch(X: np.ndarray, theta, Omega: float) -> np.ndarray:
     # the pendulum offset (r, -s, 0) and its rate, rotated the same way
     r, ms = _rotate_z(c, s, X[:, _I["r"]], -X[:, _I["s"]])
     rd, msd = _rotate_z(c, s, X[:, _I["rdot"]], -X[:, _I["sdot"]])
-    out[:, _I["r"]], out[:, _I["s"]], out[:, _I["rdot"]], out[:, _I["sdot"]] = r, -ms, rd + Omega * ms, -(msd - Omega * r)
+    out[:, _I["r"]], out[:, _I["s"]], out[:, _I["rdot"]], out[:, _I["sdot"]] = (
+        r,
+        -ms,
+        rd + Omega * ms,
+        -(msd - Omega * r),
+    )
     a, b, g, row2 = _attitude(X[:, _I["alpha"]], X[:, _I["beta"]], X[:, _I["gamma"]], c, s)
     out[:, _I["alpha"]], out[:, _I["beta"]], out[:, _I["gamma"]] = a, b, g
     omega_B = _body_rates(X[:, _I["beta"]], X[:, _I["gamma"]], X[:, _RATES])
@@ -184,8 +201,27 @@ def world_to_C_batch(X: np.ndarray, theta, Omega: float) -> np.ndarray:
     return out
 
 
-_W2C = tuple(_I[n] for n in ("x", "y", "z", "xdot", "ydot", "zdot", "r", "s", "rdot", "sdot", "alpha", "beta",
-                             "gamma", "alphadot", "betadot", "gammadot"))
+_W2C = tuple(
+    _I[n]
+    for n in (
+        "x",
+        "y",
+        "z",
+        "xdot",
+        "ydot",
+        "zdot",
+        "r",
+        "s",
+        "rdot",
+        "sdot",
+        "alpha",
+        "beta",
+        "gamma",
+        "alphadot",
+        "betadot",
+        "gammadot",
+    )
+)
 _W2C_IDX = np.array(_W2C)
 
 
@@ -208,8 +244,24 @@ def world_to_C_point(x: np.ndarray, theta: float, Omega: float) -> np.ndarray:
     cb2, sb2, cg2, sg2 = math.cos(b2), math.sin(b2), math.cos(g2), math.sin(g2)
     ad2 = (sg2 * w1 + cg2 * w2) / cb2
     out = np.empty(STATES.size)
-    out[_W2C_IDX] = (u, v, pz, du + Omega * v, dv - Omega * u, vz, rc, -msc, rdc + Omega * msc,
-                       -(msdc - Omega * rc), a2, b2, g2, ad2, cg2 * w1 - sg2 * w2, w0 + sb2 * ad2)
+    out[_W2C_IDX] = (
+        u,
+        v,
+        pz,
+        du + Omega * v,
+        dv - Omega * u,
+        vz,
+        rc,
+        -msc,
+        rdc + Omega * msc,
+        -(msdc - Omega * rc),
+        a2,
+        b2,
+        g2,
+        ad2,
+        cg2 * w1 - sg2 * w2,
+        w0 + sb2 * ad2,
+    )
     return out
 
 
@@ -219,7 +271,9 @@ def C_to_world_batch(XC: np.ndarray, theta, Omega: float) -> np.ndarray:
     out = np.empty_like(XC)
     u, v = XC[:, _I["x"]], XC[:, _I["y"]]
     out[:, _I["x"]], out[:, _I["y"]] = _rotate_z(c, s, u, v)
-    out[:, _I["xdot"]], out[:, _I["ydot"]] = _rotate_z(c, s, XC[:, _I["xdot"]] - Omega * v, XC[:, _I["ydot"]] + Omega * u)
+    out[:, _I["xdot"]], out[:, _I["ydot"]] = _rotate_z(
+        c, s, XC[:, _I["xdot"]] - Omega * v, XC[:, _I["ydot"]] + Omega * u
+    )
     out[:, _I["z"]], out[:, _I["zdot"]] = XC[:, _I["z"]], XC[:, _I["zdot"]]
     r, ms = XC[:, _I["r"]], -XC[:, _I["s"]]
     dw0, dw1 = _rotate_z(c, s, r, ms)
@@ -249,7 +303,11 @@ def world_derivative_batch(params: QuadParams, X: np.ndarray, thrust_N: np.ndarr
     t1, t2, t3, t4 = thrust_N.T
     total = t1 + t2 + t3 + t4
     F_W = np.empty((len(X), 3))  # the third column of R_WB times the total thrust
-    F_W[:, 0], F_W[:, 1], F_W[:, 2] = (ca * sb * cg + sa * sg) * total, (sa * sb * cg - ca * sg) * total, cb * cg * total
+    F_W[:, 0], F_W[:, 1], F_W[:, 2] = (
+        (ca * sb * cg + sa * sg) * total,
+        (sa * sb * cg - ca * sg) * total,
+        cb * cg * total,
+    )
     Iw = I * w
     # (tau_B - omega x I omega) / I
     dw = np.empty_like(w)
@@ -287,8 +345,9 @@ def world_derivative_batch(params: QuadParams, X: np.ndarray, thrust_N: np.ndarr
     return xd
 
 
-def derivative_C_batch(params: QuadParams, XC: np.ndarray, thrust_N: np.ndarray, Omega: float,
-                       h: float = 1e-5) -> np.ndarray:
+def derivative_C_batch(
+    params: QuadParams, XC: np.ndarray, thrust_N: np.ndarray, Omega: float, h: float = 1e-5
+) -> np.ndarray:
     """:func:`derivative_C` of (k, 16) C-frame states under (k, 4) absolute rotor thrusts (N)."""
     XW = C_to_world_batch(XC, 0.0, Omega)
     F = world_derivative_batch(params, XW, thrust_N)
@@ -318,8 +377,14 @@ class Nominal:
         return float(self.x[_I["r"]])
 
 
-def nominal(params: QuadParams, R: float, Omega: float, altitude_m: float = 0.0,
-            max_pendulum_angle_deg: float = 50.0, method: str = "newton") -> Nominal:
+def nominal(
+    params: QuadParams,
+    R: float,
+    Omega: float,
+    altitude_m: float = 0.0,
+    max_pendulum_angle_deg: float = 50.0,
+    method: str = "newton",
+) -> Nominal:
     """The exact equilibrium of the circle (R, Omega); raises :class:`CircleError` when none exists
     within the pendulum angle limit or the thrust limits.
 
@@ -331,8 +396,9 @@ def nominal(params: QuadParams, R: float, Omega: float, altitude_m: float = 0.0,
     return _nominal(params, R, Omega, altitude_m, max_pendulum_angle_deg, method)[0]
 
 
-def _nominal(params: QuadParams, R: float, Omega: float, altitude_m: float, max_pendulum_angle_deg: float,
-             method: str) -> tuple[Nominal, tuple[np.ndarray, np.ndarray] | None]:
+def _nominal(
+    params: QuadParams, R: float, Omega: float, altitude_m: float, max_pendulum_angle_deg: float, method: str
+) -> tuple[Nominal, tuple[np.ndarray, np.ndarray] | None]:
     """:func:`nominal`, and (A, B) at it when Newton's method found it (else None)."""
     g, L = params.g_mps2, params.pendulum_length_m
     if R < 0:
@@ -340,9 +406,11 @@ def _nominal(params: QuadParams, R: float, Omega: float, altitude_m: float, max_
     p0 = pendulum_offset_exact(R, Omega, L, g)
     angle = math.degrees(math.asin(min(1.0, abs(p0) / L)))
     if angle > max_pendulum_angle_deg:
-        raise CircleError(f"no equilibrium within the pendulum limit: at R = {R} m, Omega = {Omega} rad/s the "
-                          f"pendulum would lean {angle:.0f} deg (> {max_pendulum_angle_deg:g})")
-    mu0 = math.atan(-Omega**2 * R / g)
+        raise CircleError(
+            f"no equilibrium within the pendulum limit: at R = {R} m, Omega = {Omega} rad/s the "
+            f"pendulum would lean {angle:.0f} deg (> {max_pendulum_angle_deg:g})"
+        )
+    mu0 = math.atan(-(Omega**2) * R / g)
     a0 = math.hypot(g, Omega**2 * R)
     x = np.zeros(STATES.size)
     x[_I["x"]], x[_I["z"]], x[_I["r"]], x[_I["beta"]] = R, altitude_m, p0, mu0
@@ -353,8 +421,8 @@ def _nominal(params: QuadParams, R: float, Omega: float, altitude_m: float, max_
 
     def unpack(z):
         xc = x.copy()
-        xc[free] = z[:len(free)]
-        return xc, z[len(free):]
+        xc[free] = z[: len(free)]
+        return xc, z[len(free) :]
 
     def res(z):
         xc, th = unpack(z)
@@ -375,9 +443,11 @@ def _nominal(params: QuadParams, R: float, Omega: float, altitude_m: float, max_
         if not sol.success and r > 1e-8:
             raise CircleError(f"no equilibrium found for R = {R} m, Omega = {Omega} rad/s ({sol.message})")
     if np.any(th < params.thrust_min_N) or np.any(th > params.thrust_max_N):
-        raise CircleError(f"the circle R = {R} m, Omega = {Omega} rad/s needs rotor thrusts "
-                          f"{np.round(th, 4).tolist()} N, outside the limits [{params.thrust_min_N:.4g}, "
-                          f"{params.thrust_max_N:.4g}] N")
+        raise CircleError(
+            f"the circle R = {R} m, Omega = {Omega} rad/s needs rotor thrusts "
+            f"{np.round(th, 4).tolist()} N, outside the limits [{params.thrust_min_N:.4g}, "
+            f"{params.thrust_max_N:.4g}] N"
+        )
     return Nominal(R, Omega, xc, th, p0, mu0, a0, r), (tuple(AB) if AB else None)
 
 
@@ -386,19 +456,27 @@ def _difference_points(x: np.ndarray, u: np.ndarray, eps: float) -> tuple[np.nda
     n, m = x.size, u.size
     X, U = np.tile(x, (2 * (n + m), 1)), np.tile(u, (2 * (n + m), 1))
     X[:n] += eps * np.eye(n)
-    X[n:2 * n] -= eps * np.eye(n)
-    U[2 * n:2 * n + m] += eps * np.eye(m)
-    U[2 * n + m:] -= eps * np.eye(m)
+    X[n : 2 * n] -= eps * np.eye(n)
+    U[2 * n : 2 * n + m] += eps * np.eye(m)
+    U[2 * n + m :] -= eps * np.eye(m)
     return X, U
 
 
 def _jacobians_from(F: np.ndarray, n: int, m: int, eps: float) -> tuple[np.ndarray, np.ndarray]:
     """(A (p, n), B (p, m)) from the values ``F`` (2(n+m), p) at the points of :func:`_difference_points`."""
-    return (F[:n] - F[n:2 * n]).T / (2 * eps), (F[2 * n:2 * n + m] - F[2 * n + m:]).T / (2 * eps)
+    return (F[:n] - F[n : 2 * n]).T / (2 * eps), (F[2 * n : 2 * n + m] - F[2 * n + m :]).T / (2 * eps)
 
 
-def _newton_equilibrium(params: QuadParams, x: np.ndarray, free: list[int], acc: list[int], z0: np.ndarray,
-                        Omega: float, eps: float = 1e-4, max_iter: int = 12):
+def _newton_equilibrium(
+    params: QuadParams,
+    x: np.ndarray,
+    free: list[int],
+    acc: list[int],
+    z0: np.ndarray,
+    Omega: float,
+    eps: float = 1e-4,
+    max_iter: int = 12,
+):
     """(z, max |derivative_C|, A, B) at the root of the accelerations ``acc`` over the unknowns ``z`` =
     (the states ``free``, the 4 thrusts), by Newton's method; None when it does not converge.
 
@@ -430,7 +508,9 @@ def _newton_equilibrium(params: QuadParams, x: np.ndarray, free: list[int], acc:
     return None
 
 
-def linearize_C(params: QuadParams, nom: Nominal, eps: float = 1e-4, batched: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def linearize_C(
+    params: QuadParams, nom: Nominal, eps: float = 1e-4, batched: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Continuous (A (16,16), B (16,4)) of the C-frame deviation dynamics about the nominal,
     inputs = rotor thrust deviations (N): central differences of :func:`derivative_C` with step
     ``eps`` in every state and thrust. ``batched``: all 40 points in one :func:`derivative_C_batch`
@@ -442,8 +522,9 @@ def linearize_C(params: QuadParams, nom: Nominal, eps: float = 1e-4, batched: bo
     return _jacobians_from(derivative_C_batch(params, X, U, nom.Omega), STATES.size, INPUTS.size, eps)
 
 
-def nominal_and_linearization(params: QuadParams, R: float, Omega: float, altitude_m: float = 0.0,
-                              max_pendulum_angle_deg: float = 50.0) -> tuple[Nominal, np.ndarray, np.ndarray]:
+def nominal_and_linearization(
+    params: QuadParams, R: float, Omega: float, altitude_m: float = 0.0, max_pendulum_angle_deg: float = 50.0
+) -> tuple[Nominal, np.ndarray, np.ndarray]:
     """(:func:`nominal` by ``method="newton"``, then A, B of :func:`linearize_C` about it) in ~3-4
     batched evaluations: the last Newton iteration already holds the linearisation's points."""
     nom, AB = _nominal(params, R, Omega, altitude_m, max_pendulum_angle_deg, "newton")

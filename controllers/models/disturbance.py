@@ -45,7 +45,9 @@ def disturbance_output(channels: tuple[str, ...], kind: str) -> np.ndarray:
     if kind == "position_offset":
         for d, name in (("d_x", "x"), ("d_y", "y")):
             if name not in channels:
-                raise ModelCheckError(f"the position_offset disturbance model needs {name!r} among the measured channels")
+                raise ModelCheckError(
+                    f"the position_offset disturbance model needs {name!r} among the measured channels"
+                )
             Cd[channels.index(name), DISTURBANCES.index(d)] = 1.0
     return Cd
 
@@ -111,15 +113,17 @@ class AugmentedModel:
         if r < n:
             raise ModelCheckError(
                 f"(A, C) is not observable with channels {', '.join(self.channels)}: rank {r} < {n}; "
-                "measure the positions x, y, z, the yaw alpha and the pendulum r, s")
+                "measure the positions x, y, z, the yaw alpha and the pendulum r, s"
+            )
         M = np.block([[np.eye(n) - self.A, -self.Bd], [self.C, self.Cd]])
         r = int(np.linalg.matrix_rank(M))
         if r < n + nd:
             # name what the outputs cannot see: the largest entries of a null vector of M
             v = scipy.linalg.null_space(M)[:, 0]
-            names = list(STATES.names) + list(MOTOR_STATES[:n - STATES.size]) + list(DISTURBANCES.names[:nd])
+            names = list(STATES.names) + list(MOTOR_STATES[: n - STATES.size]) + list(DISTURBANCES.names[:nd])
             big = [names[i] for i in np.argsort(-np.abs(v)) if abs(v[i]) > 0.05 * np.abs(v).max()][:4]
             raise ModelCheckError(
                 f"the disturbance is not observable with channels {', '.join(self.channels)}: "
                 f"rank [[I - A, -B_d], [C, C_d]] = {r} < n + n_d = {n + nd}; a steady state moving "
-                f"{', '.join(big)} produces no output (measure one of them)")
+                f"{', '.join(big)} produces no output (measure one of them)"
+            )

@@ -19,16 +19,19 @@ The wind-force disturbance ``(d_x, d_y)`` is a world vector like ``(x, y)``.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from quadpend.core.layout import STATES
-from quadpend.core.rotations import wrap_angle  # noqa: F401  (re-exported: the controllers' yaw wrap)
+from quadpend.core.rotations import wrap_angle
 
 #: (first, second, sign): the pair turns by Rz(sign * -psi) into the yaw frame.
 VECTOR_PAIRS: tuple[tuple[str, str, int], ...] = (
-    ("x", "y", 1), ("xdot", "ydot", 1), ("r", "s", -1), ("rdot", "sdot", -1),
+    ("x", "y", 1),
+    ("xdot", "ydot", 1),
+    ("r", "s", -1),
+    ("rdot", "sdot", -1),
 )
 ALPHA = STATES.index("alpha")
 
@@ -41,8 +44,10 @@ def pair_indices(names: Sequence[str], pairs=VECTOR_PAIRS) -> list[tuple[int, in
     for a, b, sign in pairs:
         if (a in names) != (b in names):
             have, miss = (a, b) if a in names else (b, a)
-            raise ValueError(f"{have!r} without {miss!r}: the controllers work in the yaw-aligned frame, "
-                             f"so planar quantities are measured in pairs ({a}, {b})")
+            raise ValueError(
+                f"{have!r} without {miss!r}: the controllers work in the yaw-aligned frame, "
+                f"so planar quantities are measured in pairs ({a}, {b})"
+            )
         if a in names:
             out.append((names.index(a), names.index(b), sign))
     return out

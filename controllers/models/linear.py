@@ -56,15 +56,9 @@ def _planar_block(M: float, m: float, L: float, d: float, I: float, g: float) ->
     """(3, 3) accelerations (x'', beta'', r'') per unit of (r m, beta rad, torque N*m) for one
     vertical plane: the four equations of the module docstring solved for (x'', beta'', r'', F)."""
     # unknowns: x'', beta'', r'', F
-    lhs = np.array([[m, m * d, m, -1.0],
-                    [L, L * d, L, 0.0],
-                    [M, 0.0, 0.0, 1.0],
-                    [0.0, I, 0.0, d]])
+    lhs = np.array([[m, m * d, m, -1.0], [L, L * d, L, 0.0], [M, 0.0, 0.0, 1.0], [0.0, I, 0.0, d]])
     # columns: r, beta, torque
-    rhs = np.array([[0.0, 0.0, 0.0],
-                    [g, 0.0, 0.0],
-                    [0.0, (M + m) * g, 0.0],
-                    [0.0, d * m * g, 1.0]])
+    rhs = np.array([[0.0, 0.0, 0.0], [g, 0.0, 0.0], [0.0, (M + m) * g, 0.0], [0.0, d * m * g, 1.0]])
     return np.linalg.solve(lhs, rhs)[:3]
 
 
@@ -80,8 +74,16 @@ def hover_model(params: QuadParams, coupling: bool = True) -> LinearModel:
     k = 1.0 + mu
     A = np.zeros((STATES.size, STATES.size))
     B = np.zeros((STATES.size, INPUTS.size))
-    for pos, vel in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
-                     ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot")):
+    for pos, vel in (
+        ("r", "rdot"),
+        ("x", "xdot"),
+        ("beta", "betadot"),
+        ("s", "sdot"),
+        ("y", "ydot"),
+        ("gamma", "gammadot"),
+        ("z", "zdot"),
+        ("alpha", "alphadot"),
+    ):
         A[S(pos), S(vel)] = 1.0
     A[S("rdot"), S("r")] = k * g / L
     A[S("rdot"), S("beta")] = -k * g
@@ -108,8 +110,10 @@ def _offset_hover_model(params: QuadParams) -> LinearModel:
     M, m = params.vehicle_mass_kg, params.pendulum_mass_kg
     Ixx, Iyy, _ = params.vehicle_inertia_kgm2
     # plane x-z: (x, beta, r), torque l (u2 - u1); plane y-z in (-y, gamma, s), torque l (u4 - u3)
-    for (pos, ang, pend, I, (neg, posu), sign) in (("x", "beta", "r", Iyy, ("u1", "u2"), 1.0),
-                                                   ("y", "gamma", "s", Ixx, ("u3", "u4"), -1.0)):
+    for pos, ang, pend, I, (neg, posu), sign in (
+        ("x", "beta", "r", Iyy, ("u1", "u2"), 1.0),
+        ("y", "gamma", "s", Ixx, ("u3", "u4"), -1.0),
+    ):
         acc = _planar_block(M, m, L, d, I, g)  # rows x'', ang'', pend''; columns pend, ang, torque
         rows = (S(pos + "dot"), S(ang + "dot"), S(pend + "dot"))
         signs = (sign, 1.0, 1.0)  # y'' = -(the plane's first acceleration)

@@ -24,8 +24,9 @@ from quadpend.core.rotations import euler_rate_matrix, matrix_from_euler
 _I = {n: STATES.index(n) for n in STATES.names}
 
 
-def pendulum_accelerations(r: float, dy: float, rdot: float, dydot: float, a_base_W: np.ndarray,
-                           L: float, g: float) -> tuple[float, float]:
+def pendulum_accelerations(
+    r: float, dy: float, rdot: float, dydot: float, a_base_W: np.ndarray, L: float, g: float
+) -> tuple[float, float]:
     """Hehn & D'Andrea eqs. 13-14: (r'', dy'') in m/s^2 of the pendulum's centre of mass relative to
     the pivot, along world x and y, for a pivot accelerating at ``a_base_W`` (m/s^2, world frame).
 
@@ -50,8 +51,13 @@ def body_torque(params: QuadParams, thrust_N: np.ndarray) -> np.ndarray:
     return np.array([l * (t4 - t3), l * (t2 - t1), kap * (-t1 - t2 + t3 + t4)])
 
 
-def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
-               force_W: np.ndarray | None = None, torque_W: np.ndarray | None = None) -> np.ndarray:
+def derivative(
+    params: QuadParams,
+    x: np.ndarray,
+    thrust_N: np.ndarray,
+    force_W: np.ndarray | None = None,
+    torque_W: np.ndarray | None = None,
+) -> np.ndarray:
     """Time derivative of the 16-state.
 
     Args:
@@ -81,11 +87,13 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
     # Euler accelerations: d/dt (E^-1 omega) = E^-1 (omega_dot - E_dot rates)
     cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
     gd, bd = rates[0], rates[1]
-    dE = np.array([
-        [0.0, 0.0, -cb * bd],
-        [0.0, -sg * gd, cg * cb * gd - sg * sb * bd],
-        [0.0, -cg * gd, -sg * cb * gd - cg * sb * bd],
-    ])
+    dE = np.array(
+        [
+            [0.0, 0.0, -cb * bd],
+            [0.0, -sg * gd, cg * cb * gd - sg * sb * bd],
+            [0.0, -cg * gd, -sg * cb * gd - cg * sb * bd],
+        ]
+    )
     rates_dot = np.linalg.solve(E, omega_dot_B - dE @ rates)
 
     # Pendulum: rod tension lam (per unit mass and length) from the rod constraint, then the base
@@ -101,8 +109,16 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
     rdd, dydd = pendulum_accelerations(r, dy, rd, dyd, a_W, L, g)
 
     xd = np.empty(STATES.size)
-    for pos, vel in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
-                     ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot")):
+    for pos, vel in (
+        ("r", "rdot"),
+        ("x", "xdot"),
+        ("beta", "betadot"),
+        ("s", "sdot"),
+        ("y", "ydot"),
+        ("gamma", "gammadot"),
+        ("z", "zdot"),
+        ("alpha", "alphadot"),
+    ):
         xd[_I[pos]] = x[_I[vel]]
     xd[_I["rdot"]], xd[_I["sdot"]] = rdd, -dydd
     xd[_I["xdot"]], xd[_I["ydot"]], xd[_I["zdot"]] = a_W
@@ -110,8 +126,19 @@ def derivative(params: QuadParams, x: np.ndarray, thrust_N: np.ndarray,
     return xd
 
 
-_KIN = [(_I[p], _I[v]) for p, v in (("r", "rdot"), ("x", "xdot"), ("beta", "betadot"), ("s", "sdot"),
-                                     ("y", "ydot"), ("gamma", "gammadot"), ("z", "zdot"), ("alpha", "alphadot"))]
+_KIN = [
+    (_I[p], _I[v])
+    for p, v in (
+        ("r", "rdot"),
+        ("x", "xdot"),
+        ("beta", "betadot"),
+        ("s", "sdot"),
+        ("y", "ydot"),
+        ("gamma", "gammadot"),
+        ("z", "zdot"),
+        ("alpha", "alphadot"),
+    )
+]
 _UNPACK = tuple(_I[n] for n in ("alpha", "beta", "gamma", "gammadot", "betadot", "alphadot", "r", "s", "rdot", "sdot"))
 _ACC = tuple(_I[n] for n in ("rdot", "sdot", "xdot", "ydot", "zdot", "gammadot", "betadot", "alphadot"))
 
@@ -142,8 +169,9 @@ def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) 
     w0, w1, w2 = gd - sb * ad, cg * bd + sg * cb * ad, -sg * bd + cg * cb * ad
     d0 = (l * (t4 - t3) - (w1 * Izz * w2 - w2 * Iyy * w1)) / Ixx + cb * bd * ad
     d1 = (l * (t2 - t1) - (w2 * Ixx * w0 - w0 * Izz * w2)) / Iyy - (-sg * gd * bd + (cg * cb * gd - sg * sb * bd) * ad)
-    d2 = (kap * (-t1 - t2 + t3 + t4) - (w0 * Iyy * w1 - w1 * Ixx * w0)) / Izz \
-        - (-cg * gd * bd + (-sg * cb * gd - cg * sb * bd) * ad)
+    d2 = (kap * (-t1 - t2 + t3 + t4) - (w0 * Iyy * w1 - w1 * Ixx * w0)) / Izz - (
+        -cg * gd * bd + (-sg * cb * gd - cg * sb * bd) * ad
+    )
     add = (sg * d1 + cg * d2) / cb  # E^-1 in closed form (det E = cos beta)
     gdd, bdd = d0 + sb * add, cg * d1 - sg * d2
     # the rod tension, the base acceleration, Hehn's 2x2 system by Cramer's rule
@@ -171,8 +199,14 @@ def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) 
 MAX_SUBSTEP_S = 0.01
 
 
-def advance(params: QuadParams, x: np.ndarray, f_N: np.ndarray | None, u_N: np.ndarray, dt_s: float,
-            force_W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+def advance(
+    params: QuadParams,
+    x: np.ndarray,
+    f_N: np.ndarray | None,
+    u_N: np.ndarray,
+    dt_s: float,
+    force_W: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """The world state after holding one command for ``dt_s``: RK4 on :func:`derivative_point` in
     substeps of at most :data:`MAX_SUBSTEP_S`.
 
@@ -215,7 +249,8 @@ def advance(params: QuadParams, x: np.ndarray, f_N: np.ndarray | None, u_N: np.n
     return x, u + lag0 * math.exp(-dt_s / tau)
 
 
-def linearize(params: QuadParams, x0: np.ndarray, thrust0_N: np.ndarray, eps: float = 1e-6,
-              force_W: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def linearize(
+    params: QuadParams, x0: np.ndarray, thrust0_N: np.ndarray, eps: float = 1e-6, force_W: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Central finite-difference Jacobians (A (16,16), B (16,4)) of :func:`derivative` at (x0, thrust0)."""
     return jacobians(lambda x, u: derivative(params, x, u, force_W), x0, thrust0_N, eps, eps)

@@ -44,8 +44,10 @@ def require(module: str, backend: str, package: str | None = None):
         return importlib.import_module(module)
     except ImportError as e:
         pkg = package or module
-        raise ImportError(f"QP backend {backend!r} needs the package {pkg!r}, which is not installed: "
-                          f"pip install -e '.[{EXTRA}]' (or pip install {pkg})") from e
+        raise ImportError(
+            f"QP backend {backend!r} needs the package {pkg!r}, which is not installed: "
+            f"pip install -e '.[{EXTRA}]' (or pip install {pkg})"
+        ) from e
 
 
 class CondensedBackend:
@@ -55,8 +57,9 @@ class CondensedBackend:
 
     name = ""
 
-    def __init__(self, G: np.ndarray, lb: np.ndarray, row_src: np.ndarray, options: dict | None = None,
-                 warm_start: bool = True):
+    def __init__(
+        self, G: np.ndarray, lb: np.ndarray, row_src: np.ndarray, options: dict | None = None, warm_start: bool = True
+    ):
         self.G = np.ascontiguousarray(G, dtype=float)
         self.lb = np.asarray(lb, float)
         self.row_src = np.asarray(row_src, int)
@@ -164,8 +167,17 @@ class PiqpBackend(CondensedBackend):
         for k, v in {"eps_abs": 1e-9, "eps_rel": 1e-9, **self.options}.items():
             setattr(self._s.settings, k, v)
         x_l = np.where(np.isfinite(self.lb), self.lb, -np.inf)
-        self._s.setup(np.asfortranarray(np.eye(self.nz)), np.zeros(self.nz), None, None,
-                      np.asfortranarray(self.G), None, np.zeros(self.p), x_l, None)
+        self._s.setup(
+            np.asfortranarray(np.eye(self.nz)),
+            np.zeros(self.nz),
+            None,
+            None,
+            np.asfortranarray(self.G),
+            None,
+            np.zeros(self.p),
+            x_l,
+            None,
+        )
 
     def reset(self) -> None:
         """A fresh workspace (PIQP starts each solve from its previous iterate)."""
@@ -198,13 +210,28 @@ class ProxqpBackend(CondensedBackend):
         self._s = self._px.dense.QP(nz, 0, p, True)
         # infeasibility thresholds far below their 1e-4 defaults: with those, ProxQP called 4 of 10
         # of the (always feasible) softened QPs of the hard starts "primal infeasible"
-        for k, v in {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_primal_inf": 1e-14, "eps_dual_inf": 1e-14,
-                     "verbose": False, **self.options}.items():
+        for k, v in {
+            "eps_abs": 1e-9,
+            "eps_rel": 0.0,
+            "eps_primal_inf": 1e-14,
+            "eps_dual_inf": 1e-14,
+            "verbose": False,
+            **self.options,
+        }.items():
             setattr(self._s.settings, k, v)
         self._s.settings.initial_guess = self._px.InitialGuess.NO_INITIAL_GUESS
         l_box = np.where(np.isfinite(self.lb), self.lb, -self._INF)
-        self._s.init(np.eye(nz), np.zeros(nz), None, None, self.G, np.full(p, -self._INF), np.zeros(p), l_box,
-                     np.full(nz, self._INF))
+        self._s.init(
+            np.eye(nz),
+            np.zeros(nz),
+            None,
+            None,
+            self.G,
+            np.full(p, -self._INF),
+            np.zeros(p),
+            l_box,
+            np.full(nz, self._INF),
+        )
 
     def solve(self, q, h):
         try:
@@ -226,8 +253,12 @@ CONDENSED_BACKENDS: dict[str, type[CondensedBackend]] = {
 }
 #: Backends with their own problem class (not the condensed data): name -> (module, package).
 OWN_BACKENDS: dict[str, tuple[str, str]] = {"tinympc": ("tinympc", "tinympc")}
-_PACKAGES = {"daqp": ("daqp", "daqp"), "piqp_native": ("piqp", "piqp"), "proxqp_native": ("proxsuite", "proxsuite"),
-             **OWN_BACKENDS}
+_PACKAGES = {
+    "daqp": ("daqp", "daqp"),
+    "piqp_native": ("piqp", "piqp"),
+    "proxqp_native": ("proxsuite", "proxsuite"),
+    **OWN_BACKENDS,
+}
 QPSOLVERS_PREFIX = "qpsolvers:"
 #: qpsolvers backends the project knows (an uninstalled one is an ImportError naming the extra)
 _QPSOLVERS_PEERS = {"daqp", "osqp", "quadprog", "piqp", "proxqp", "clarabel", "highs"}
@@ -236,15 +267,20 @@ _QPSOLVERS_PEERS = {"daqp", "osqp", "quadprog", "piqp", "proxqp", "clarabel", "h
 def qpsolvers_name(solver: str) -> str:
     """The qpsolvers backend behind ``solver`` (``qpsolvers:daqp`` -> ``daqp``, ``piqp_native`` -> ``piqp``)."""
     if solver.startswith(QPSOLVERS_PREFIX):
-        return solver[len(QPSOLVERS_PREFIX):]
+        return solver[len(QPSOLVERS_PREFIX) :]
     return solver.removesuffix("_native")
 
 
 def known_solvers() -> list[str]:
     import qpsolvers
 
-    return sorted(set(CONDENSED_BACKENDS) | set(OWN_BACKENDS) | {"osqp"} | set(qpsolvers.available_solvers)
-                  | {QPSOLVERS_PREFIX + s for s in qpsolvers.available_solvers})
+    return sorted(
+        set(CONDENSED_BACKENDS)
+        | set(OWN_BACKENDS)
+        | {"osqp"}
+        | set(qpsolvers.available_solvers)
+        | {QPSOLVERS_PREFIX + s for s in qpsolvers.available_solvers}
+    )
 
 
 def check_solver(solver: str) -> str:

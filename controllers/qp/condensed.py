@@ -34,20 +34,30 @@ from dataclasses import dataclass
 # OSQP() that qpsolvers creates, unless this variable names the algebra. A user's own choice wins.
 os.environ.setdefault("OSQP_ALGEBRA_BACKEND", "builtin")
 
-import numpy as np  # noqa: E402
-import qpsolvers  # noqa: E402
-import scipy.sparse as sp  # noqa: E402
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
 
-from quadpend.controllers.qp.backends import (  # noqa: E402
-    CONDENSED_BACKENDS, check_solver, condensed_row_src, qpsolvers_name)
+from quadpend.controllers.qp.backends import (
+    CONDENSED_BACKENDS,
+    check_solver,
+    condensed_row_src,
+    qpsolvers_name,
+)
 
 #: Default options per backend (accuracy matters: the first input must match a reference to 1e-5).
 SOLVER_OPTIONS: dict[str, dict] = {
     "daqp": {},  # DAQP's defaults (primal_tol 1e-6 on the whitened rows): first input within 1e-6 N of the reference
     # OSQP: tight tolerances instead of polishing (its polish step prints to stdout on every call);
     # measured first-input error vs the reference: 3e-7. Warm start off (see solvers.md).
-    "osqp": {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": False, "max_iter": 20000, "warm_starting": False,
-             "rho": 1.0},  # rho = 1 (default 0.1): ~1.5x fewer ADMM iterations on constrained QPs
+    "osqp": {
+        "eps_abs": 1e-7,
+        "eps_rel": 1e-7,
+        "polishing": False,
+        "max_iter": 20000,
+        "warm_starting": False,
+        "rho": 1.0,
+    },  # rho = 1 (default 0.1): ~1.5x fewer ADMM iterations on constrained QPs
     "quadprog": {},
     "proxqp": {"eps_abs": 1e-9},
     "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
@@ -104,8 +114,9 @@ def solve_safely(prob: qpsolvers.Problem, solver: str, options: dict) -> np.ndar
 def fallback_solution(K: np.ndarray, x0: np.ndarray, u_lower, u_upper, N: int, n_slack: int, dt: float) -> QPSolution:
     """The saturated LQR input ``clip(-K x0)``, flagged ``ok=False``."""
     u0 = np.clip(-K @ x0, u_lower, u_upper)
-    return QPSolution(u0, np.tile(u0, (N, 1)), np.full(n_slack, np.nan), False, dt, backend="saturated_lqr",
-                      fell_back=True)
+    return QPSolution(
+        u0, np.tile(u0, (N, 1)), np.full(n_slack, np.nan), False, dt, backend="saturated_lqr", fell_back=True
+    )
 
 
 def solver_settings(solver: str, solver_options: dict | None = None) -> tuple[dict, bool]:
@@ -143,9 +154,27 @@ class PredictionQP:
         solver: a qpsolvers backend name.
     """
 
-    def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
-                 terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "daqp",
-                 solver_options: dict | None = None, soft: bool = True):
+    def __init__(
+        self,
+        A,
+        B,
+        Q,
+        R,
+        P,
+        N: int,
+        K,
+        u_lower,
+        u_upper,
+        state_idx=(),
+        x_lower=None,
+        x_upper=None,
+        terminal=None,
+        soft_weight: float = 1e6,
+        soft_quadratic: float = 1.0,
+        solver: str = "daqp",
+        solver_options: dict | None = None,
+        soft: bool = True,
+    ):
         n, m = _init_common(self, B, N, K, solver, solver_options)
         AK = A - B @ self.K
         # prediction x_k = T_k x0 + Z_k V, k = 0..N
@@ -155,13 +184,13 @@ class PredictionQP:
         Ak = [np.eye(n)]
         for k in range(1, N + 1):
             Ak.append(AK @ Ak[-1])
-            T[k * n:(k + 1) * n] = Ak[k]
+            T[k * n : (k + 1) * n] = Ak[k]
         for k in range(1, N + 1):
             for j in range(k):
-                Z[k * n:(k + 1) * n, j * m:(j + 1) * m] = Ak[k - 1 - j] @ B
+                Z[k * n : (k + 1) * n, j * m : (j + 1) * m] = Ak[k - 1 - j] @ B
         Kbar = np.kron(np.eye(N), self.K)
-        Mv = np.eye(N * m) - Kbar @ Z[:N * n]  # U = Mv V + Mx x0
-        Mx = -Kbar @ T[:N * n]
+        Mv = np.eye(N * m) - Kbar @ Z[: N * n]  # U = Mv V + Mx x0
+        Mx = -Kbar @ T[: N * n]
         Qbar = sp.block_diag([Q] * N + [P]).toarray()
         Rbar = np.kron(np.eye(N), R)
         Hv = Z.T @ Qbar @ Z + Mv.T @ Rbar @ Mv
@@ -176,8 +205,8 @@ class PredictionQP:
         nz = N * m + nc + nt
         self.nv, self.nc, self.nt = N * m, nc, nt
         H = np.zeros((nz, nz))
-        H[:N * m, :N * m] = 2 * (Hv + Hv.T) / 2
-        H[N * m:, N * m:] = soft_quadratic * np.eye(nc + nt)
+        H[: N * m, : N * m] = 2 * (Hv + Hv.T) / 2
+        H[N * m :, N * m :] = soft_quadratic * np.eye(nc + nt)
         self.H = H
         F = np.vstack([2 * Fv, np.zeros((nc + nt, n))])  # q = F x0 + q_const
         q_const = np.concatenate([np.zeros(N * m), np.full(nc + nt, float(soft_weight))])
@@ -198,7 +227,7 @@ class PredictionQP:
         self._hf = None
         if terminal is not None:
             Hf, hf = (np.asarray(a, float) for a in terminal)
-            ZN, TN = Z[N * n:], T[N * n:]
+            ZN, TN = Z[N * n :], T[N * n :]
             cols = [Hf @ ZN, np.zeros((Hf.shape[0], nc))] + ([-np.ones((Hf.shape[0], 1))] if soft else [])
             rows_G.append(np.hstack(cols))
             rows_W.append(-Hf @ TN)
@@ -210,7 +239,7 @@ class PredictionQP:
         # Whitening: with H = L L' (L block diagonal: chol(Hv), sqrt(sigma) I) and z = L^-T w, the QP
         # becomes min 1/2 |w|^2 + (L^-1 q)' w  s.t.  (G L^-T) w <= h,  w_slack >= 0. The identity
         # Hessian spares the solver its per-call factorisation and constraint transform (DAQP: 4x).
-        Lv = np.linalg.cholesky(H[:N * m, :N * m])
+        Lv = np.linalg.cholesky(H[: N * m, : N * m])
         Linv_v = np.linalg.solve(Lv, np.eye(N * m))
         s_inv = 1.0 / np.sqrt(soft_quadratic)
         self._LinvT = sp.block_diag([Linv_v.T, s_inv * np.eye(nc + nt)]).toarray() if nc + nt else Linv_v.T
@@ -271,11 +300,11 @@ class PredictionQP:
 
     def inputs(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """(N, m) input sequence for decision vector ``z``."""
-        return (self._Mv @ z[:self.nv] + self._Mx @ x0).reshape(self.N, self.m)
+        return (self._Mv @ z[: self.nv] + self._Mx @ x0).reshape(self.N, self.m)
 
     def states(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """(N+1, n) predicted states."""
-        return (self._T @ x0 + self._Z @ z[:self.nv]).reshape(self.N + 1, self.n)
+        return (self._T @ x0 + self._Z @ z[: self.nv]).reshape(self.N + 1, self.n)
 
     interior_shortcut = True
 
@@ -294,7 +323,7 @@ class PredictionQP:
         w = None
         if interior_shortcut:
             w_try = -q
-            w_try[self.nv:] = 0.0
+            w_try[self.nv :] = 0.0
             if np.all(self._Gw @ w_try <= h + 1e-12):
                 w = w_try
         interior = w is not None
@@ -317,7 +346,7 @@ class PredictionQP:
             return fallback_solution(self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt, dt)
         z = self._LinvT @ w
         U = self.inputs(z, x0)
-        return QPSolution(U[0], U, z[self.nv:], True, dt, z, interior, "interior" if interior else self.solver)
+        return QPSolution(U[0], U, z[self.nv :], True, dt, z, interior, "interior" if interior else self.solver)
 
     def residuals(self, z: np.ndarray, x0: np.ndarray) -> float:
         """Largest violation of ``G z <= h`` and ``z >= lb`` (0 when feasible)."""

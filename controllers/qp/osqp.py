@@ -45,10 +45,21 @@ from scipy.linalg.lapack import dposv as _dposv
 #: ``check_termination`` (0) changed the constrained median by < 15 % and the fallback share by
 #: < 1.5 points. ``adaptive_rho_interval`` must stay > 0: 0 makes osqp >= 1.0 time the interval
 #: (non-deterministic).
-OSQP_SETTINGS: dict = {"eps_abs": 1e-12, "eps_rel": 1e-12, "rho": 1000.0, "sigma": 1e-3, "alpha": 1.6,
-                       "adaptive_rho": True, "adaptive_rho_interval": 50, "adaptive_rho_tolerance": 5.0,
-                       "scaling": 10, "check_termination": 25, "polishing": False, "warm_starting": True,
-                       "verbose": False}
+OSQP_SETTINGS: dict = {
+    "eps_abs": 1e-12,
+    "eps_rel": 1e-12,
+    "rho": 1000.0,
+    "sigma": 1e-3,
+    "alpha": 1.6,
+    "adaptive_rho": True,
+    "adaptive_rho_interval": 50,
+    "adaptive_rho_tolerance": 5.0,
+    "scaling": 10,
+    "check_termination": 25,
+    "polishing": False,
+    "warm_starting": True,
+    "verbose": False,
+}
 #: Cumulative iteration counts at which the iterate is polished (then every 100 up to the budget). A
 #: polish costs ~2 iterations (35-60 us); the first at 5 iterations catches the warm-started steps.
 CHECKPOINTS = (5, 15, 30, 50, 75, 100, 125, 150, 200, 250, 300, 400, 500, 600)
@@ -85,7 +96,7 @@ def _subdiagonal(blocks: np.ndarray) -> sp.csr_matrix:
     N, r, c = blocks.shape
     M = np.zeros((N * r, N * c))
     for k in range(1, N):
-        M[k * r:(k + 1) * r, (k - 1) * c:k * c] = blocks[k]
+        M[k * r : (k + 1) * r, (k - 1) * c : k * c] = blocks[k]
     return sp.csr_matrix(M)
 
 
@@ -117,9 +128,24 @@ class OsqpMPC:
     "hard first", which the controller calls only when the hard one fails).
     """
 
-    def __init__(self, A, B, Q, R, P, N: int, state_idx, terminal, soft: bool, soft_weight: float,
-                 soft_quadratic: float, cond, options: dict | None = None, warm_start: bool = True,
-                 riccati: tuple[np.ndarray, np.ndarray] | None = None):
+    def __init__(
+        self,
+        A,
+        B,
+        Q,
+        R,
+        P,
+        N: int,
+        state_idx,
+        terminal,
+        soft: bool,
+        soft_weight: float,
+        soft_quadratic: float,
+        cond,
+        options: dict | None = None,
+        warm_start: bool = True,
+        riccati: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
         A, B = np.asarray(A, float), np.asarray(B, float)
         n, m = B.shape
         self.n, self.m, self.N, self.cond, self.soft = n, m, N, cond, soft
@@ -147,6 +173,7 @@ class OsqpMPC:
         Eq_x = sp.identity(nx) - _subdiagonal(AK)
         Uw = sp.block_diag(list(Minv))
         Ux = -_subdiagonal(K)
+
         def zs(r):
             return sp.csr_matrix((r, ns))
 
@@ -163,8 +190,10 @@ class OsqpMPC:
             r = np.arange(N * nc)
             if soft:
                 Es = sp.hstack([sp.kron(np.ones((N, 1)), sp.identity(nc)), sp.csr_matrix((N * nc, ns - nc))])
-                blocks += [sp.hstack([sp.csr_matrix((N * nc, nw)), Sx, -Es]),
-                           sp.hstack([sp.csr_matrix((N * nc, nw)), -Sx, -Es])]
+                blocks += [
+                    sp.hstack([sp.csr_matrix((N * nc, nw)), Sx, -Es]),
+                    sp.hstack([sp.csr_matrix((N * nc, nw)), -Sx, -Es]),
+                ]
                 up += [off_xu + r, off_xl + r]
                 lo += [np.full(N * nc, -1), np.full(N * nc, -1)]
             else:
@@ -189,8 +218,12 @@ class OsqpMPC:
         self.C = _csc(sp.vstack(blocks, format="csc"))
         self._up, self._lo = np.concatenate(up)[nx:], np.concatenate(lo)[nx:]  # per inequality row
         self._has_up, self._has_lo = self._up >= 0, self._lo >= 0
-        self.P = sp.block_diag([sp.identity(nw), sp.csc_matrix((nx, nx)), float(soft_quadratic) * sp.identity(ns)]
-                               if ns else [sp.identity(nw), sp.csc_matrix((nx, nx))], format="csc")
+        self.P = sp.block_diag(
+            [sp.identity(nw), sp.csc_matrix((nx, nx)), float(soft_quadratic) * sp.identity(ns)]
+            if ns
+            else [sp.identity(nw), sp.csc_matrix((nx, nx))],
+            format="csc",
+        )
         self.q = np.concatenate([np.zeros(nw + nx), np.full(ns, min(float(soft_weight), SURROGATE_WEIGHT))])
         self._AK0, self._K0 = AK[0], K[0]
         # ---- the polish: cond's whitened rows, plus -w_slack <= 0 for the slack bounds -----------
@@ -215,7 +248,7 @@ class OsqpMPC:
                 stage_blocks.append((off, N * nc, nc))
                 off += N * nc
         for o, size, per in stage_blocks:
-            src[o:o + size - per] = np.arange(o + per, o + size)
+            src[o : o + size - per] = np.arange(o + per, o + size)
         src[off:] = np.arange(off, rows)  # terminal and slack rows: kept
         self._ysrc, self._ykeep = np.maximum(src, 0), (src >= 0).astype(float)
         self._osqp = None
@@ -253,8 +286,8 @@ class OsqpMPC:
         l, u = self._l0.copy(), self._u0.copy()
         l[:n] = u[:n] = self._AK0 @ x0
         k0 = self._K0 @ x0
-        l[nx:nx + m] += k0
-        u[nx:nx + m] += k0
+        l[nx : nx + m] += k0
+        u[nx : nx + m] += k0
         return l, u
 
     def _shift_matrix(self, A, B) -> sp.csr_matrix:
@@ -266,8 +299,8 @@ class OsqpMPC:
         K, M, Lt = self._K, self._M, self._Lt
         cols = np.eye(nw + nx + n)  # unit inputs, mapped column by column
         w = cols[:nw].reshape(N, m, -1)
-        X = cols[nw:nw + nx].reshape(N, n, -1)
-        x0 = cols[nw + nx:]
+        X = cols[nw : nw + nx].reshape(N, n, -1)
+        x0 = cols[nw + nx :]
         Xf = np.concatenate([x0[None], X], axis=0)  # x_0..x_N
         U = np.einsum("kij,kjc->kic", M, w) - np.einsum("kij,kjc->kic", K, Xf[:N])
         U2 = np.concatenate([U[1:], -np.einsum("ij,jc->ic", K[-1], X[-1])[None]], axis=0)
@@ -315,15 +348,15 @@ class OsqpMPC:
         if self.warm and self._prev is not None:
             y, lam, x0p = self._prev
             ys = np.empty(self.nvar)
-            ys[:self.nw + self.nx] = self._shift @ np.concatenate([y[:self.nw + self.nx], x0p])
-            ys[self.nw + self.nx:] = y[self.nw + self.nx:]
+            ys[: self.nw + self.nx] = self._shift @ np.concatenate([y[: self.nw + self.nx], x0p])
+            ys[self.nw + self.nx :] = y[self.nw + self.nx :]
             lam_s = lam[self._ysrc] * self._ykeep
             # flush values that would become subnormal in ADMM (solvers.md: ~40x slower iterations)
             ys[np.abs(ys) < _TINY] = 0.0
             lam_s[np.abs(lam_s) < _TINY] = 0.0
             return ys, lam_s
         y = np.zeros(self.nvar)
-        y[self.nw:self.nw + self.nx] = self._Xunc @ x0
+        y[self.nw : self.nw + self.nx] = self._Xunc @ x0
         lam = np.zeros(self.C.shape[0])
         return y, lam
 
@@ -341,7 +374,9 @@ class OsqpMPC:
         :meth:`_polish_data` (computed here when not given)."""
         ne = self.nx
         z, y = Cy[ne:], lam[ne:]
-        rows = np.concatenate([self._up[((u[ne:] - z) < y) & self._has_up], self._lo[((z - l[ne:]) < -y) & self._has_lo]])
+        rows = np.concatenate(
+            [self._up[((u[ne:] - z) < y) & self._has_up], self._lo[((z - l[ne:]) < -y) & self._has_lo]]
+        )
         q, h = data if data is not None else self._polish_data(x0)
         G = self._Gext
         if rows.size:
@@ -356,8 +391,9 @@ class OsqpMPC:
         tol = CERT_TOL * max(1.0, float(np.max(np.abs(h))))
         if not r.max() <= tol:  # (also catches NaN)
             return None
-        if mu is not None and not (np.max(np.abs(r[rows])) <= tol
-                                   and mu.min() >= -CERT_TOL * max(1.0, float(np.max(np.abs(mu))))):
+        if mu is not None and not (
+            np.max(np.abs(r[rows])) <= tol and mu.min() >= -CERT_TOL * max(1.0, float(np.max(np.abs(mu))))
+        ):
             return None
         return w
 

@@ -12,7 +12,8 @@ import time
 import numpy as np
 import qpsolvers
 import scipy.sparse as sp
-from quadpend.controllers.qp.osqp import OSQP_SETTINGS, OsqpMPC, riccati_gains, sparse_without_roundoff
+
+from quadpend.controllers.qp.backends import qpsolvers_name
 from quadpend.controllers.qp.condensed import (
     SPARSE_SOLVERS,
     PredictionQP,
@@ -21,8 +22,7 @@ from quadpend.controllers.qp.condensed import (
     fallback_solution,
     solve_safely,
 )
-from quadpend.controllers.qp.backends import qpsolvers_name
-
+from quadpend.controllers.qp.osqp import OSQP_SETTINGS, OsqpMPC, riccati_gains, sparse_without_roundoff
 
 _sparse = sparse_without_roundoff
 
@@ -73,14 +73,37 @@ class SparseQP:
 
     interior_shortcut = True
 
-    def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
-                 terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "osqp",
-                 solver_options: dict | None = None, soft: bool = True, fallback: str | None = "auto",
-                 warm_start: bool | None = None):
+    def __init__(
+        self,
+        A,
+        B,
+        Q,
+        R,
+        P,
+        N: int,
+        K,
+        u_lower,
+        u_upper,
+        state_idx=(),
+        x_lower=None,
+        x_upper=None,
+        terminal=None,
+        soft_weight: float = 1e6,
+        soft_quadratic: float = 1.0,
+        solver: str = "osqp",
+        solver_options: dict | None = None,
+        soft: bool = True,
+        fallback: str | None = "auto",
+        warm_start: bool | None = None,
+    ):
         n, m = _init_common(self, B, N, K, solver, solver_options)
         if solver == "osqp":
-            self.options = {**OSQP_SETTINGS, **SPARSE_OSQP_OPTIONS,
-                            **(SPARSE_OSQP_SOFT_OPTIONS if soft else {}), **(solver_options or {})}
+            self.options = {
+                **OSQP_SETTINGS,
+                **SPARSE_OSQP_OPTIONS,
+                **(SPARSE_OSQP_SOFT_OPTIONS if soft else {}),
+                **(solver_options or {}),
+            }
         self.warm_start = (not soft) if warm_start is None else bool(warm_start)
         self.A, self.B = np.asarray(A, float), np.asarray(B, float)
         self.Q, self.R, self.P = (np.asarray(M, float) for M in (Q, R, P))
@@ -91,13 +114,17 @@ class SparseQP:
         nt = 1 if (terminal is not None and soft) else 0
         self.nu, self.nxv, self.nc, self.nt, self.n_con, self.soft = N * m, N * n, nc, nt, n_con, soft
         Qs, Rs, Ps, As, Bs = (_sparse(M) for M in (Q, R, P, A, B))
-        blocks = [2 * Rs] * N + [2 * Qs] * (N - 1) + [2 * Ps] + ([soft_quadratic * sp.identity(nc + nt)] if nc + nt else [])
+        blocks = (
+            [2 * Rs] * N + [2 * Qs] * (N - 1) + [2 * Ps] + ([soft_quadratic * sp.identity(nc + nt)] if nc + nt else [])
+        )
         self.H = sp.block_diag(blocks, format="csc")  # (osqp: only its shape; OsqpMPC builds its own)
         self._q = np.concatenate([np.zeros(N * m + N * n), np.full(nc + nt, float(soft_weight))])
         # equality: x_1 - B u_0 = A x0 ; x_{k+1} - A x_k - B u_k = 0
         eye_N = sp.identity(N, format="csc")
-        Aeq = sp.hstack([sp.kron(eye_N, -Bs), sp.identity(N * n) - sp.kron(sp.eye(N, k=-1), As),
-                         sp.csc_matrix((N * n, nc + nt))], format="csc")
+        Aeq = sp.hstack(
+            [sp.kron(eye_N, -Bs), sp.identity(N * n) - sp.kron(sp.eye(N, k=-1), As), sp.csc_matrix((N * n, nc + nt))],
+            format="csc",
+        )
         self.Aeq = _sparse(Aeq)  # kron(I, B) comes back as dense BSR blocks: drop their stored zeros
         # inequalities: soft state bounds (two rows per bound, relaxed by the state's slack), terminal polytope
         rows_G = []
@@ -130,22 +157,70 @@ class SparseQP:
         self._Mu, self._Mx = np.vstack(Mu), np.vstack(Mx)  # (N m, n), (N n, n)
         # The condensed problem for a failed solve: built now, so that no control step pays for it.
         if fallback == "auto":
-            fallback = "daqp" if qpsolvers_name(solver) in SPARSE_SOLVERS and "daqp" in qpsolvers.available_solvers else None
+            fallback = (
+                "daqp" if qpsolvers_name(solver) in SPARSE_SOLVERS and "daqp" in qpsolvers.available_solvers else None
+            )
         self.fallback_qp = None
         if fallback is not None:
-            self.fallback_qp = PredictionQP(A, B, Q, R, P, N, K, u_lower, u_upper, state_idx, x_lower, x_upper,
-                                            terminal=terminal, soft_weight=soft_weight,
-                                            soft_quadratic=soft_quadratic, solver=fallback, soft=soft)
+            self.fallback_qp = PredictionQP(
+                A,
+                B,
+                Q,
+                R,
+                P,
+                N,
+                K,
+                u_lower,
+                u_upper,
+                state_idx,
+                x_lower,
+                x_upper,
+                terminal=terminal,
+                soft_weight=soft_weight,
+                soft_quadratic=soft_quadratic,
+                solver=fallback,
+                soft=soft,
+            )
         self._osqp = None
         self.set_bounds(u_lower, u_upper, x_lower, x_upper)
         if solver == "osqp":
             # the condensed data the polish runs on: the fallback's, or the same problem built for it
-            cond = self.fallback_qp or PredictionQP(A, B, Q, R, P, N, K, u_lower, u_upper, state_idx, x_lower,
-                                                    x_upper, terminal=terminal, soft_weight=soft_weight,
-                                                    soft_quadratic=soft_quadratic, solver="daqp", soft=soft)
-            self._osqp = OsqpMPC(self.A, self.B, self.Q, self.R, self.P, N, self.state_idx, terminal, soft,
-                                 self.soft_weight, self.soft_quadratic, cond, self.options,
-                                 warm_start=self.warm_start, riccati=riccati)
+            cond = self.fallback_qp or PredictionQP(
+                A,
+                B,
+                Q,
+                R,
+                P,
+                N,
+                K,
+                u_lower,
+                u_upper,
+                state_idx,
+                x_lower,
+                x_upper,
+                terminal=terminal,
+                soft_weight=soft_weight,
+                soft_quadratic=soft_quadratic,
+                solver="daqp",
+                soft=soft,
+            )
+            self._osqp = OsqpMPC(
+                self.A,
+                self.B,
+                self.Q,
+                self.R,
+                self.P,
+                N,
+                self.state_idx,
+                terminal,
+                soft,
+                self.soft_weight,
+                self.soft_quadratic,
+                cond,
+                self.options,
+                warm_start=self.warm_start,
+                riccati=riccati,
+            )
 
     @property
     def last_info(self):
@@ -166,8 +241,8 @@ class SparseQP:
         self.u_lower, self.u_upper = np.asarray(u_lower, float), np.asarray(u_upper, float)
         ny = self.H.shape[0]
         lb, ub = np.full(ny, -np.inf), np.full(ny, np.inf)
-        lb[:N * m], ub[:N * m] = np.tile(self.u_lower, N), np.tile(self.u_upper, N)
-        lb[N * m + N * n:] = 0.0
+        lb[: N * m], ub[: N * m] = np.tile(self.u_lower, N), np.tile(self.u_upper, N)
+        lb[N * m + N * n :] = 0.0
         h = []
         self.x_lower = self.x_upper = None
         if self.n_con:
@@ -198,12 +273,12 @@ class SparseQP:
             return None
         cond = self._osqp.cond
         z = cond._LinvT @ w
-        return np.concatenate([cond.inputs(z, x0).ravel(), cond.states(z, x0)[1:].ravel(), z[cond.nv:]])
+        return np.concatenate([cond.inputs(z, x0).ravel(), cond.states(z, x0)[1:].ravel(), z[cond.nv :]])
 
     # ---- per-call --------------------------------------------------------------------------------
     def problem(self, x0: np.ndarray) -> qpsolvers.Problem:
         beq = np.zeros(self.N * self.n)
-        beq[:self.n] = self.A @ x0
+        beq[: self.n] = self.A @ x0
         return qpsolvers.Problem(self.H, self._q, self.G, self._h, self.Aeq, beq, self.lb, self.ub)
 
     def unconstrained(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,7 +286,7 @@ class SparseQP:
         return (self._Mu @ x0).reshape(self.N, self.m), (self._Mx @ x0).reshape(self.N, self.n)
 
     def _feasible(self, U: np.ndarray, X: np.ndarray, tol: float = 1e-12) -> bool:
-        if np.any(U > self.u_upper + tol) or np.any(U < self.u_lower - tol):
+        if np.any(self.u_upper + tol < U) or np.any(self.u_lower - tol > U):
             return False
         if self.n_con:
             Xc = X[:, self.state_idx]
@@ -233,27 +308,34 @@ class SparseQP:
                 if self._osqp is not None:
                     self._osqp.forget()  # the next constrained step starts from the unconstrained optimum
                 y = np.concatenate([U.ravel(), X.ravel(), np.zeros(self.nc + self.nt)])
-                return QPSolution(U[0], U, y[self.nu + self.nxv:], True, time.perf_counter() - t0, y, True,
-                                  "interior")
+                return QPSolution(U[0], U, y[self.nu + self.nxv :], True, time.perf_counter() - t0, y, True, "interior")
         if self._osqp is not None:
             y = self._solve_osqp(x0)
         else:
             y = solve_safely(self.problem(x0), qpsolvers_name(self.solver), self.options)
         if y is not None:
-            U = y[:self.nu].reshape(self.N, self.m)
-            return QPSolution(U[0], U, y[self.nu + self.nxv:], True, time.perf_counter() - t0, y,
-                              backend=self.solver)
+            U = y[: self.nu].reshape(self.N, self.m)
+            return QPSolution(U[0], U, y[self.nu + self.nxv :], True, time.perf_counter() - t0, y, backend=self.solver)
         if self.fallback_qp is not None:
             self.fallback_qp.reset()  # cold: its last solve was not necessarily the last step's
             sol = self.fallback_qp.solve(x0, interior_shortcut=False)
             if sol.ok:
                 # y = [U; X; slacks] of the condensed solution (same decision, same layout)
                 Xp = self.fallback_qp.states(sol.z, x0)[1:]
-                y = np.concatenate([sol.U.ravel(), Xp.ravel(), sol.z[self.fallback_qp.nv:]])
-                return QPSolution(sol.u0, sol.U, sol.slack, True, time.perf_counter() - t0, y,
-                                  backend=self.fallback_qp.solver, fell_back=True)
-        return fallback_solution(self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt,
-                                 time.perf_counter() - t0)
+                y = np.concatenate([sol.U.ravel(), Xp.ravel(), sol.z[self.fallback_qp.nv :]])
+                return QPSolution(
+                    sol.u0,
+                    sol.U,
+                    sol.slack,
+                    True,
+                    time.perf_counter() - t0,
+                    y,
+                    backend=self.fallback_qp.solver,
+                    fell_back=True,
+                )
+        return fallback_solution(
+            self.K, x0, self.u_lower, self.u_upper, self.N, self.nc + self.nt, time.perf_counter() - t0
+        )
 
     def states(self, y: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        return np.vstack([x0, y[self.nu:self.nu + self.nxv].reshape(self.N, self.n)])
+        return np.vstack([x0, y[self.nu : self.nu + self.nxv].reshape(self.N, self.n)])

@@ -19,8 +19,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from quadpend.controllers.qp.condensed import QPSolution, fallback_solution
+
 from quadpend.controllers.qp.backends import require
+from quadpend.controllers.qp.condensed import QPSolution, fallback_solution
 
 #: TinyMPC's settings here (its defaults: tolerances 1e-3, 1000 iterations). Measured on 10 states of
 #: the 200-state set: with rho 1, 10 or 100 and tolerances 1e-7 to 1e-3 it converged on 1 of 10
@@ -37,9 +38,28 @@ class TinyMPCQP:
 
     interior_shortcut = True
 
-    def __init__(self, A, B, Q, R, P, N: int, K, u_lower, u_upper, state_idx=(), x_lower=None, x_upper=None,
-                 terminal=None, soft_weight: float = 1e6, soft_quadratic: float = 1.0, solver: str = "tinympc",
-                 solver_options: dict | None = None, soft: bool = True, rho: float = TINYMPC_RHO):
+    def __init__(
+        self,
+        A,
+        B,
+        Q,
+        R,
+        P,
+        N: int,
+        K,
+        u_lower,
+        u_upper,
+        state_idx=(),
+        x_lower=None,
+        x_upper=None,
+        terminal=None,
+        soft_weight: float = 1e6,
+        soft_quadratic: float = 1.0,
+        solver: str = "tinympc",
+        solver_options: dict | None = None,
+        soft: bool = True,
+        rho: float = TINYMPC_RHO,
+    ):
         tinympc = require("tinympc", "tinympc")
         if terminal is not None:
             raise ValueError("tinympc: a terminal set is not in TinyMPC's API")
@@ -56,10 +76,22 @@ class TinyMPCQP:
         if self.state_idx.size:
             x_min[self.state_idx], x_max[self.state_idx] = x_lower, x_upper
         self._x_min, self._x_max = x_min, x_max
+
         def make():
             mpc = tinympc.TinyMPC()
-            mpc.setup(self.A, self.B, Q, R, N + 1, rho=rho, x_min=x_min, x_max=x_max, u_min=self.u_lower,
-                      u_max=self.u_upper, **{**TINYMPC_OPTIONS, **(solver_options or {})})
+            mpc.setup(
+                self.A,
+                self.B,
+                Q,
+                R,
+                N + 1,
+                rho=rho,
+                x_min=x_min,
+                x_max=x_max,
+                u_min=self.u_lower,
+                u_max=self.u_upper,
+                **{**TINYMPC_OPTIONS, **(solver_options or {})},
+            )
             return mpc
 
         self._make = make

@@ -48,8 +48,13 @@ class TerminalSet:
         return bool(np.all(self.H @ x <= self.h + tol))
 
     def summary(self) -> dict:
-        return {"k_star": self.k_star, "n_inequalities_before": self.n_before,
-                "n_inequalities_after": self.n_after, "seconds": self.seconds, **self.info}
+        return {
+            "k_star": self.k_star,
+            "n_inequalities_before": self.n_before,
+            "n_inequalities_after": self.n_after,
+            "seconds": self.seconds,
+            **self.info,
+        }
 
 
 def _lp_max(c: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray | None]:
@@ -66,13 +71,19 @@ def _observable(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     """Orthonormal basis of the unobservable subspace of (A, C) (empty if observable)."""
     from quadpend.controllers.models.linear import observability_matrix
 
-    u, s, vt = np.linalg.svd(observability_matrix(A, C))
+    _u, s, vt = np.linalg.svd(observability_matrix(A, C))
     rank = int(np.sum(s > s.max() * 1e-10))
     return vt[rank:].T
 
 
-def maximal_admissible_set(A_K: np.ndarray, C: np.ndarray, b: np.ndarray, names: list[str] | None = None,
-                           max_k: int = 400, remove_redundant: bool = True) -> TerminalSet:
+def maximal_admissible_set(
+    A_K: np.ndarray,
+    C: np.ndarray,
+    b: np.ndarray,
+    names: list[str] | None = None,
+    max_k: int = 400,
+    remove_redundant: bool = True,
+) -> TerminalSet:
     """Algorithm 1: ``O_inf = {x : |C A_K^t x| <= b for all t >= 0}`` for a stable ``A_K``.
 
     Args:
@@ -89,8 +100,10 @@ def maximal_admissible_set(A_K: np.ndarray, C: np.ndarray, b: np.ndarray, names:
     if null.size:
         v = null[:, 0]
         which = [names[i] if names else str(i) for i in np.argsort(-np.abs(v)) if abs(v[i]) > 0.1 * np.abs(v).max()][:4]
-        raise SetError(f"X_f is unbounded: the constraints never see the direction of {', '.join(which)}; "
-                       "constrain one of these states (or an input that depends on them)")
+        raise SetError(
+            f"X_f is unbounded: the constraints never see the direction of {', '.join(which)}; "
+            "constrain one of these states (or an input that depends on them)"
+        )
     # symmetric box constraints |C x| <= b: rows [C; -C]
     rows = [np.vstack([C, -C])]
     rhs = [np.concatenate([b, b])]
@@ -156,8 +169,15 @@ def cache_dir() -> Path:
     return cache_root() / "sets"
 
 
-def terminal_set_for(A_K: np.ndarray, K: np.ndarray, u_max: np.ndarray, state_idx, state_bounds,
-                     names: list[str] | None = None, use_cache: bool = True) -> TerminalSet:
+def terminal_set_for(
+    A_K: np.ndarray,
+    K: np.ndarray,
+    u_max: np.ndarray,
+    state_idx,
+    state_bounds,
+    names: list[str] | None = None,
+    use_cache: bool = True,
+) -> TerminalSet:
     """X_f of the LQR loop for |u| <= u_max (u = -K x) and |x_i| <= bound on the given states, cached."""
     E = np.eye(A_K.shape[0])[list(state_idx)]
     C = np.vstack([K, E])
@@ -242,10 +262,17 @@ def cached_terminal_set(folder: Path, key: str, compute, n_states: int | None = 
         return xf
     xf = compute()
     xf.info.update(cached=False, key=key)
-    doc = {"format": CACHE_FORMAT, "key": key, "k_star": int(xf.k_star),
-           "n_inequalities_before": int(xf.n_before), "n_inequalities_after": int(xf.n_after),
-           "seconds": float(xf.seconds), "digest": _digest(xf.H, xf.h),
-           "H": np.asarray(xf.H, float).tolist(), "h": np.asarray(xf.h, float).tolist()}
+    doc = {
+        "format": CACHE_FORMAT,
+        "key": key,
+        "k_star": int(xf.k_star),
+        "n_inequalities_before": int(xf.n_before),
+        "n_inequalities_after": int(xf.n_after),
+        "seconds": float(xf.seconds),
+        "digest": _digest(xf.H, xf.h),
+        "H": np.asarray(xf.H, float).tolist(),
+        "h": np.asarray(xf.h, float).tolist(),
+    }
     try:
         fsio.out_folder(folder, what="X_f cache folder")
         fsio.write_text(entry, json.dumps(doc))
@@ -262,7 +289,9 @@ def sample_set(xf: TerminalSet, rng: np.random.Generator, n_interior: int = 200,
     n = H.shape[1]
     # Chebyshev centre (0 for these symmetric sets, but compute it)
     nrm = np.linalg.norm(H, axis=1)
-    res = linprog(np.r_[np.zeros(n), -1.0], A_ub=np.c_[H, nrm], b_ub=h, bounds=[(None, None)] * n + [(0, None)], method="highs")
+    res = linprog(
+        np.r_[np.zeros(n), -1.0], A_ub=np.c_[H, nrm], b_ub=h, bounds=[(None, None)] * n + [(0, None)], method="highs"
+    )
     c = res.x[:n]
     pts = []
     x = c.copy()
@@ -283,8 +312,17 @@ def sample_set(xf: TerminalSet, rng: np.random.Generator, n_interior: int = 200,
     return np.array(pts)
 
 
-def aposteriori_checks(xf: TerminalSet, A_K: np.ndarray, K: np.ndarray, P: np.ndarray, Q: np.ndarray,
-                       R: np.ndarray, C: np.ndarray, b: np.ndarray, points: np.ndarray) -> dict:
+def aposteriori_checks(
+    xf: TerminalSet,
+    A_K: np.ndarray,
+    K: np.ndarray,
+    P: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    C: np.ndarray,
+    b: np.ndarray,
+    points: np.ndarray,
+) -> dict:
     """Worst margins over ``points`` (negative or zero = the property holds):
 
     * ``invariance``: max_i (H A_K x - h)_i (A_K x stays in X_f);
@@ -302,5 +340,10 @@ def aposteriori_checks(xf: TerminalSet, A_K: np.ndarray, K: np.ndarray, P: np.nd
     ell = np.einsum("in,ij,jn->n", X, Q, X) + np.einsum("in,ij,jn->n", U, R, U)
     lyap = Vp - V + ell
     scale = np.maximum(ell, 1e-300)
-    return {"invariance": float(inv), "constraints": float(con), "lyapunov": float(np.max(lyap)),
-            "lyapunov_relative": float(np.max(lyap / scale)), "n_points": int(points.shape[0])}
+    return {
+        "invariance": float(inv),
+        "constraints": float(con),
+        "lyapunov": float(np.max(lyap)),
+        "lyapunov_relative": float(np.max(lyap / scale)),
+        "n_points": int(points.shape[0]),
+    }

@@ -30,7 +30,7 @@ class FeasibleSet:
     qp: PredictionQP | None = None
 
     @classmethod
-    def from_qp(cls, qp: PredictionQP, state_idx, bounds) -> "FeasibleSet":
+    def from_qp(cls, qp: PredictionQP, state_idx, bounds) -> FeasibleSet:
         if qp.soft:
             raise ValueError("X_N needs the hard-constrained problem (PredictionQP(..., soft=False))")
         n = qp.n
@@ -48,8 +48,9 @@ class FeasibleSet:
         """Is the MPC problem feasible from ``x0`` (an LP feasibility test, HiGHS)?"""
         if np.any(self.Ex @ x0 > self.ex + 1e-12):
             return False
-        res = linprog(np.zeros(self.G.shape[1]), A_ub=self.G, b_ub=self.h0 + self.W @ x0,
-                      bounds=(None, None), method="highs")
+        res = linprog(
+            np.zeros(self.G.shape[1]), A_ub=self.G, b_ub=self.h0 + self.W @ x0, bounds=(None, None), method="highs"
+        )
         return res.status == 0
 
     def slice_polygon(self, x_base: np.ndarray, i: int, j: int, n_dir: int = 64) -> np.ndarray:
@@ -58,8 +59,7 @@ class FeasibleSet:
         nv = self.G.shape[1]
         Wij = self.W[:, [i, j]]
         # variables (a, b, V): G V - W_ij (a, b) <= h0 + W x_base
-        A_ub = np.vstack([np.hstack([-Wij, self.G]),
-                          np.hstack([self.Ex[:, [i, j]], np.zeros((self.Ex.shape[0], nv))])])
+        A_ub = np.vstack([np.hstack([-Wij, self.G]), np.hstack([self.Ex[:, [i, j]], np.zeros((self.Ex.shape[0], nv))])])
         b_ub = np.concatenate([self.h0 + self.W @ x_base, self.ex - self.Ex @ x_base])
         pts = []
         for th in np.linspace(0, 2 * np.pi, n_dir, endpoint=False):
