@@ -435,6 +435,14 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_schema(args) -> int:
+    """Print the JSON Schema of a kind of file (scenario, sweep, robustness)."""
+    from quadpend.apps.schema import render
+
+    sys.stdout.write(render(args.kind))
+    return 0
+
+
 def _check_writable(out: str | Path, files: list[str] = (), what: str = "--out") -> Path:
     """``out`` is (or can be made) a writable folder that is no link, and none of ``files`` in it is a
     folder: checked before anything runs, so bad output is bad input, not a lost run. Created only
@@ -540,6 +548,9 @@ def parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="coarse X_N grid, serial: a few minutes on 2 cores")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_report)
+    sc = sub.add_parser("schema", help="print the JSON Schema of scenario, sweep or robustness files (for editors)")
+    sc.add_argument("kind", choices=["scenario", "sweep", "robustness"])
+    sc.set_defaults(func=cmd_schema)
     an = sub.add_parser("analyze", help="stability analysis: terminal set X_f, region of attraction X_N")
     asub = an.add_subparsers(dest="what", required=True)
     xf = asub.add_parser("xf", help="X_f (Algorithm 1), its a-posteriori checks, and whether x0 is inside")

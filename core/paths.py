@@ -43,6 +43,11 @@ def robustness_dir() -> Path:
     return _root() / "robustness"
 
 
+def schemas_dir() -> Path:
+    """Folder holding the JSON Schemas of the YAML files (``quadpend schema``)."""
+    return _root() / "schemas"
+
+
 def model_xml() -> Path:
     """Path of the truth-plant MJCF, ``assets/quadpend.xml``."""
     return assets_dir() / "quadpend.xml"

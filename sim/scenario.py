@@ -12,7 +12,15 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import Field, NonNegativeInt, PositiveFloat, ValidationError, field_validator, model_validator
+from pydantic import (
+    Field,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from quadpend.controllers import registry
 from quadpend.controllers.config import ControllerConfig
@@ -158,7 +166,9 @@ class Sensors(_Strict):
     (standard deviation per channel, SI units), constant bias and per-sample dropout probability."""
 
     channels: Literal["full_state"] | list[str] = "full_state"
-    noise_std: float | dict[str, float] = 0.0
+    noise_std: NonNegativeFloat | dict[str, NonNegativeFloat] = Field(
+        0.0, description="white noise, standard deviation per sample (SI units): one for all, or by channel"
+    )
     bias: dict[str, float] = Field(default_factory=dict)
     dropout_prob: float = Field(0.0, ge=0.0, lt=1.0)
 
