@@ -398,10 +398,7 @@ class Results:
 
                 rows = pq.read_table(p).to_pylist()
             else:
-                import csv
-
-                with p.open(newline="", encoding="utf-8") as f:
-                    rows = [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
+                rows = self._rows_of_csv(p)
         except Exception as e:  # noqa: BLE001 - a damaged table is bad input: say so in one line
             raise SweepError(
                 f"cannot read the results table {p} ({type(e).__name__}: "
@@ -415,6 +412,13 @@ class Results:
                     " (16 hex digits, as quadpend writes); move the table away to start afresh"
                 )
         return rows
+
+    @staticmethod
+    def _rows_of_csv(p: Path) -> list[dict]:
+        import csv
+
+        with p.open(newline="", encoding="utf-8") as f:
+            return [{k: _parse(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
     def done_ids(self, retry_errors: bool = False) -> set[str]:
         """Runs already in the table; with ``retry_errors``, not those with status ``error`` (a run
@@ -464,6 +468,26 @@ class Results:
                     w.writeheader()
                     for r in self.rows:
                         w.writerow({c: "" if r.get(c) is None else r.get(c) for c in cols})
+
+
+def load_results(path: str | Path):
+    """A sweep's or a robustness scorecard's results table as a pandas DataFrame: ``path`` is the
+    table (``results.parquet`` or ``results.csv``) or the folder holding it (``OUT/<name>/``). One
+    row per run: ``run_id``, ``axis:<path>`` columns with the run's axis values, then its metrics as
+    dotted columns (``settling_time_s.x``, ``status``, ...). Needs pandas (``pip install pandas``)."""
+    p = Path(path)
+    if p.is_dir():
+        found = [p / n for n in ("results.parquet", "results.csv") if (p / n).is_file()]
+        if not found:
+            raise FileNotFoundError(f"{p}: no results.parquet or results.csv (is it a sweep's folder?)")
+        p = found[0]
+    try:
+        import pandas as pd
+    except ImportError:
+        raise ImportError("load_results needs pandas: pip install pandas") from None
+    if p.suffix == ".parquet":
+        return pd.read_parquet(p)
+    return pd.DataFrame(Results._rows_of_csv(p))
 
 
 def _type(vals):

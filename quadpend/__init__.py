@@ -7,6 +7,9 @@ The public API (imported lazily, so ``import quadpend.core.layout`` stays light)
     @quadpend.register(name, config=MyConfig)   # a controller of your own, usable from YAML
     quadpend.ControllerConfig, Command, Measurement, ReferenceSample, Diagnostic, DesignContext
     quadpend.STATES, quadpend.INPUTS            # the named state and input layouts
+    quadpend.make_controller(config, scenario)  # a controller object from a config, designed for a scenario
+    quadpend.mix(collective_N, torque_B_Nm, params) -> (4,) rotor thrusts (unmix: back)
+    quadpend.load_results(path) -> pandas.DataFrame   # a sweep's or scorecard's results table
 """
 
 from __future__ import annotations
@@ -32,6 +35,10 @@ _API = {
     "STATES": "quadpend.core.layout",
     "INPUTS": "quadpend.core.layout",
     "Trajectory": "quadpend.sim.trajectory",
+    "mix": "quadpend.controllers.models.mixer",
+    "unmix": "quadpend.controllers.models.mixer",
+    "make_controller": "quadpend.pipeline",
+    "load_results": "quadpend.apps.sweep",
 }
 __all__ = sorted(_API)  # noqa: PLE0605 - the names are the keys of _API, resolved lazily by __getattr__
 

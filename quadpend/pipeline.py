@@ -92,6 +92,26 @@ def load_scenario(
     return _load(scenario, seed, overrides, source)[0]
 
 
+def make_controller(config: Any, scenario: str | Path | Mapping | Scenario = "lqr_hover"):
+    """A controller object (``reset``/``step``) built from ``config`` -- a :class:`ControllerConfig`,
+    a ``{type: ..., ...}`` mapping, a type name or a registered class -- and designed for
+    ``scenario`` (its parameters, control period, thrust band, sensors and latency), exactly as a run
+    of that scenario with that controller would build it. Raises :class:`ScenarioError` naming
+    ``controller`` for a config that does not validate or build."""
+    scn, src = _load(scenario, None, None, None)
+    cfg = _as_config(config)
+    if cfg is None:
+        raise TypeError(
+            f"make_controller takes a config, a {{type: ...}} mapping, a type name or a registered "
+            f"class, got {type(config).__name__}"
+        )
+    try:
+        scn = scn.model_copy(update={"controller": registry.validate(cfg)})
+    except (ValueError, registry.UnknownControllerError) as e:
+        raise ScenarioError(src, "controller", str(e)) from None
+    return build(scn, src).controller
+
+
 def _as_config(controller) -> ControllerConfig | dict | None:
     """A controller given as a config, a ``{type: ...}`` mapping, a type name or a registered class,
     as the config that replaces the scenario's (None: an object, a factory, or nothing)."""

@@ -3,9 +3,9 @@
 For each controller (lqr, saturated_lqr, mpc on a regulation case; output_mpc on
 fig11_output_mpc_realistic_noise, 3 seeds) over presets {paper, physical} x control rates
 {10, 50, 100 Hz} x latency {0..3 steps} x motor lag {0, 15, 30 ms}: does it balance? Writes the
-tables to docs/envelope.md (and prints them) and the data to apps/envelope.json (read by quadpend.apps.envelope).
+tables to docs/explanation/envelope.md (and prints them) and the data to apps/envelope.json (read by quadpend.apps.envelope).
 
-    python scripts/measure_envelope.py [--out docs/envelope.md] [--json apps/envelope.json] [--workers N]
+    python scripts/measure_envelope.py [--out docs/explanation/envelope.md] [--json apps/envelope.json] [--workers N]
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
         f"load average {load} at the start; {len(details)} MuJoCo runs). Regenerate with:",
         "",
         "```bash",
-        f"{COMMAND} --out docs/envelope.md",
+        f"{COMMAND} --out docs/explanation/envelope.md",
         "```",
         "",
         "Each cell is the largest command latency (whole control periods, and in ms) such that every "
@@ -182,7 +182,11 @@ def _markdown(results, details, wall_s: float, workers: int, load: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "docs/envelope.md"), help="markdown tables (default docs/envelope.md)")
+    ap.add_argument(
+        "--out",
+        default=str(ROOT / "docs/explanation/envelope.md"),
+        help="markdown tables (default docs/explanation/envelope.md)",
+    )
     ap.add_argument(
         "--json", default=str(E.JSON_PATH), help="the data quadpend.apps.envelope reads (default apps/envelope.json)"
     )

@@ -64,6 +64,72 @@ KNOWN_METRICS = (
     "events",
 )
 
+#: What each top-level entry of ``<name>.metrics.json`` is: (unit, description) -- the reference page
+#: of the docs is generated from this (a test checks that every metric a run writes is here).
+METRIC_DOCS: dict[str, tuple[str, str]] = {
+    "status": (
+        "",
+        "how the run ended: ok, fell (the pendulum beyond termination.max_pendulum_angle_deg, checked at "
+        "every physics step), diverged (a non-finite state, a termination.max_abs bound, or MuJoCo's bad "
+        "accelerations/velocities/positions), error (the controller or a model raised: no result) or "
+        "interrupted (Ctrl-C)",
+    ),
+    "message": ("", "one line saying why the run ended, with the time (empty when ok)"),
+    "sim_time_s": ("s", "simulated time covered (a run that ends early ends at the physics step past the limit)"),
+    "settling_time_s": (
+        "s",
+        "per referenced state: time until its error stays within the settling band "
+        "(metrics.settling_fraction of the initial deviation, or of the peak for a state that "
+        "starts at 0, never below metrics.settling_floor); null if never settled",
+    ),
+    "overshoot_pct": (
+        "%",
+        "per state that starts off its reference: the largest excursion past zero, opposite to the "
+        "start, as a percentage of the initial deviation",
+    ),
+    "steps": (
+        "",
+        "one block per setpoint step: at_s, states, settling_time_s and overshoot_pct measured from the "
+        "step, on the step's size",
+    ),
+    "peak_pendulum_angle_deg": ("deg", "largest pendulum tilt from the vertical over the run"),
+    "max_constraint_violation": ("SI", "largest violation of the scenario's constraints: over any constrained state"),
+    "constraint_violation": ("SI", "per constrained state: max(0, max |x_i| - bound)"),
+    "saturated_fraction": ("", "fraction of control steps with a rotor on the thrust band (or the rotors' own limits)"),
+    "rms_tracking_error_m": ("m", "RMS over the control instants of the 3-D position error |p - p_ref| (x, y, z)"),
+    "final_abs_error": (
+        "SI",
+        "per referenced state: |x - x_ref| at the end (on a circle: the last control instant); "
+        "yaw wrapped to (-pi, pi]",
+    ),
+    "max_abs_error": ("SI", "per referenced state: the largest |x - x_ref| at the control instants and the end"),
+    "max_abs_input_N": ("N", "largest applied thrust deviation of any rotor"),
+    "input_total_variation_N": ("N", "sum over rotors and control steps of |u_k+1 - u_k|, applied deviations"),
+    "compute_ms": ("ms", "the controller's compute time per step: median, p95, max (wall time: not deterministic)"),
+    "deadline_misses": ("", "control steps whose compute time exceeded the control period"),
+    "wall_time_s": ("s", "wall time of the closed loop (not deterministic)"),
+    "real_time_factor": ("", "simulated time / wall time (not deterministic)"),
+    "controller": (
+        "",
+        "per scalar diagnostic the controller reports (e.g. solve_ms, slack_active, qp_failed): sum, "
+        "max, rms, median over the steps where it was finite, and finite_steps",
+    ),
+    "wind_windows": (
+        "",
+        "per constant-wind window: t0_s, t1_s, peak_error_m, end_error_m, recovery_time_s (until the "
+        "xy error stays below 1 cm), d_hat_reach_s / d_hat_settling_s (until the disturbance estimate "
+        "first comes / stays within 10 % of the force)",
+    ),
+    "x0_in_xf": ("", "whether the initial state lies in the terminal set X_f (MPC with state constraints)"),
+    "circle": (
+        "m",
+        "on a circle: rms/max/final of the radial error (distance from the centre minus R(t)), the "
+        "altitude error and the pendulum's lean error in the rotating frame (its offset minus the "
+        "nominal lean p0(R, Omega)), and samples (control instants scored)",
+    ),
+    "events": ("", "what happened when: fault onsets and ends, latency changes (t_s, kind, text, the fault's fields)"),
+}
+
 #: Position error (max of |x - x_ref|, |y - y_ref|) below which a wind window counts as rejected, m.
 WIND_RECOVERY_TOL_M = 0.01
 #: A disturbance estimate has settled when it stays within this fraction of the true force step.

@@ -2,7 +2,7 @@
 links planted in ``--out``, two writers on one output, size bombs, crafted cache entries, plug-ins
 from the standard library, a silent viewer, and bad values. Each case is exit 2 with one line (or,
 for a planted link at a file's name, the link replaced and its target untouched), and nothing is
-written outside ``--out``. The table in docs/edges.md lists each class, its rule and its test here."""
+written outside ``--out``. The docs' limits page lists each class, its rule and its test here."""
 
 from __future__ import annotations
 
@@ -704,9 +704,9 @@ def test_a_recording_rate_must_divide_the_physics_rate(hz, ok):
 
 
 # ---- the table in the docs ---------------------------------------------------------------------------
-def test_the_edges_table_is_current_and_names_real_tests():
+def test_the_limits_page_names_real_tests():
     mod = _script("edges_table")
-    assert mod.main(["--check"]) == 0, "docs/edges.md is stale: run python scripts/edges_table.py"
+    assert mod.render().count("\n| ") >= 20  # (the page the docs build from it)
     here = Path(__file__).read_text()
     for _, _, tests in mod.rows():
         for t in (x.strip() for x in tests.split(",")):

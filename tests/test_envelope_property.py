@@ -1,4 +1,4 @@
-"""The documented operating envelope (docs/envelope.md, data in apps/envelope.json, from
+"""The documented operating envelope (docs/explanation/envelope.md, data in apps/envelope.json, from
 ``python scripts/measure_envelope.py``) holds beyond the cases it was measured on: any heading, other
 small offsets, any compatible recording rate, other noise seeds. Inside the envelope a run balances;
 outside it the case is only recorded (``hypothesis`` event), never asserted to fall.

@@ -20,7 +20,8 @@ def test_the_shipped_schema_is_what_the_cli_prints(kind, capsys):
     p = cli_in_process(capsys, "schema", kind)
     assert p.returncode == 0 and p.stdout == render(kind)
     assert (REPO / "schemas" / f"{kind}.schema.json").read_text() == p.stdout, (
-        "schemas/ is stale: python -m quadpend.apps.schema --write")
+        "schemas/ is stale: python -m quadpend.apps.schema --write"
+    )
     jsonschema.Draft202012Validator.check_schema(json.loads(p.stdout))
 
 
@@ -36,18 +37,21 @@ def test_every_shipped_file_validates_and_a_misspelt_key_does_not(kind):
         assert list(v.iter_errors(misspelt)), f
 
 
-@pytest.mark.parametrize("doc, valid", [
-    ({"timing": {"duraton_s": 3}}, False),
-    ({"controller": {"type": "lqr", "horizn": 3}}, False),
-    ({"controller": {"type": "mpc", "horizon": 3}}, True),
-    ({"controller": {"type": "nosuch"}}, False),
-    ({"controller": {"type": "mylab.ctrl:MyController", "gain": 2}}, True),
-    ({"x0": {"xx": 0.1}}, False),
-    ({"x0": {"x": 0.1, "r": 0.01}}, True),
-    ({"sensors": {"noise_std": -1.0}}, False),
-    ({"disturbances": [{"type": "wind", "force_N": {"x": 0.1}, "windows": [[1, 2]]}]}, True),
-    ({"disturbances": [{"type": "wnd"}]}, False),
-])
+@pytest.mark.parametrize(
+    "doc, valid",
+    [
+        ({"timing": {"duraton_s": 3}}, False),
+        ({"controller": {"type": "lqr", "horizn": 3}}, False),
+        ({"controller": {"type": "mpc", "horizon": 3}}, True),
+        ({"controller": {"type": "nosuch"}}, False),
+        ({"controller": {"type": "mylab.ctrl:MyController", "gain": 2}}, True),
+        ({"x0": {"xx": 0.1}}, False),
+        ({"x0": {"x": 0.1, "r": 0.01}}, True),
+        ({"sensors": {"noise_std": -1.0}}, False),
+        ({"disturbances": [{"type": "wind", "force_N": {"x": 0.1}, "windows": [[1, 2]]}]}, True),
+        ({"disturbances": [{"type": "wnd"}]}, False),
+    ],
+)
 def test_the_schema_agrees_with_the_loader(doc, valid):
     """Where JSON Schema can say it, the schema accepts what the loader accepts and refuses what it refuses."""
     from quadpend.sim.scenario import ScenarioError, scenario_from_dict
