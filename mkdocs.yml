@@ -30,6 +30,9 @@ markdown_extensions:
       permalink: true
   - pymdownx.superfences
   - pymdownx.details
+  - pymdownx.snippets:          # --8<-- "examples/x.py" includes a file of the repository
+      base_path: ["."]
+      check_paths: true
 not_in_nav: |
   /report/report.md
   /edges.md
