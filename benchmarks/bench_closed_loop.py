@@ -58,6 +58,7 @@ def replay(setup, thrust_N: np.ndarray) -> None:
     plant, spc = setup.plant, setup.steps_per_ctrl
     plant.reset(setup.x0)
     m, d = plant.model, plant.data
+    assert thrust_N.shape == (setup.n_ctrl, 4), "replay takes one thrust row per control period"
     for u in thrust_N:
         plant.set_thrust(u)
         mujoco.mj_step(m, d, nstep=spc)
@@ -85,7 +86,7 @@ def main() -> None:
     lqr, mpc = build(scenario_from_dict(LQR)), build(scenario_from_dict(MPC))
     lqr100 = build(scenario_from_dict(LQR_100HZ))
     sim_s = LQR["timing"]["duration_s"]
-    thrust = run(lqr).thrust_N  # what the LQR episode's rotors are driven to (no rotor fault: the command)
+    thrust = run(lqr).thrust_cmd_N  # what the LQR episode's rotors are driven to, per period
     periods = {
         "LQR, run only": lqr.n_ctrl,
         "LQR, run + metrics": lqr.n_ctrl,

@@ -16,3 +16,19 @@ def machine() -> str:
         pass
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, load average {load:.1f}"
+
+
+def save(name: str, columns: list[str], rows: list[list], command: str, notes: dict | None = None) -> str:
+    """Write a benchmark's table to ``docs/data/bench_<name>.json`` (what the docs' benchmark page
+    renders: ``{{ table: bench_<name> }}``), with the machine and the date; returns the path."""
+    import datetime
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "data" / f"bench_{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"columns": columns, "rows": rows, "machine": machine(),
+           "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+           "command": command, **({"notes": notes} if notes else {})}
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    return str(path)

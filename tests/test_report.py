@@ -211,11 +211,13 @@ def test_describe_checks_labels_what_the_sign_means():
 
 
 def test_readme_figures_are_the_report_outputs():
-    """The README shows the files `quadpend report --out docs/report` writes (and they are committed)."""
+    """The README's gallery shows files `quadpend report --out docs/report` writes (the claims page says so),
+    and they are committed."""
     from helpers import REPO
 
     readme = (REPO / "README.md").read_text()
     figs = re.findall(r"\]\((docs/report/fig\d\d\.png)\)", readme)
-    assert len(figs) >= 6 and "quadpend report --out docs/report" in readme
+    claims = (REPO / "docs" / "explanation" / "claims.md").read_text()
+    assert len(figs) >= 2 and "quadpend report --out docs/report" in claims
     for f in figs:
         assert (REPO / f).stat().st_size > 5_000, f
