@@ -27,8 +27,13 @@ def save(name: str, columns: list[str], rows: list[list], command: str, notes: d
 
     path = Path(__file__).resolve().parents[1] / "docs" / "data" / f"bench_{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"columns": columns, "rows": rows, "machine": machine(),
-           "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-           "command": command, **({"notes": notes} if notes else {})}
+    doc = {
+        "columns": columns,
+        "rows": rows,
+        "machine": machine(),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": command,
+        **({"notes": notes} if notes else {}),
+    }
     path.write_text(json.dumps(doc, indent=1) + "\n")
     return str(path)

@@ -39,6 +39,7 @@ from importlib import metadata
 from typing import Any
 
 from quadpend.controllers.config import ControllerConfig
+from quadpend.core.suggest import did_you_mean
 
 ENTRY_POINT_GROUP = "quadpend.controllers"
 #: the modules of the shipped controllers, imported on the first lookup (they register themselves)
@@ -230,9 +231,16 @@ def _import_ref(ref: str) -> Entry:
         obj = getattr(obj, part, None)
     entry = REGISTRY.get(ref) or (entry_of(obj) if obj is not None else None)
     if entry is None:
+        # what the module does register (by the attribute a reference would name), for a misspelt class
+        here = sorted(n for n, v in vars(module).items() if not n.startswith("_") and entry_of(v) is not None)
+        hint = (
+            f"; registered there: {', '.join(here)}{did_you_mean(attr, here)}"
+            if here
+            else "; it registers no controller"
+        )
         raise UnknownControllerError(
-            f"controller {ref!r}: {'no such name' if obj is None else 'not registered'} "
-            f"in {mod_name} (decorate it with @quadpend.register(config=...))"
+            f"controller {ref!r}: {'no such name' if obj is None else 'not registered'} in {mod_name}{hint} "
+            "(decorate a controller with @quadpend.register(config=...))"
         )
     return entry
 
@@ -272,7 +280,7 @@ def get(name: str) -> Entry:
     if name in _entry_point_errors:
         raise UnknownControllerError(f"controller {name!r}: {_entry_point_errors[name]}")
     raise UnknownControllerError(
-        f"unknown controller {name!r}; available: {', '.join(available())} "
+        f"unknown controller {name!r}{did_you_mean(name, available())}; available: {', '.join(available())} "
         "(or package.module:Class of a registered controller)"
     )
 

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadpend.core.suggest import did_you_mean
+
 STATE_NAMES: tuple[str, ...] = (
     "r",
     "rdot",
@@ -98,7 +100,9 @@ class Layout:
         try:
             return self._index[name]  # type: ignore[attr-defined]
         except KeyError:
-            raise UnknownNameError(f"unknown {self.kind} {name!r}; known: {', '.join(self.names)}") from None
+            raise UnknownNameError(
+                f"unknown {self.kind} {name!r}{did_you_mean(name, self.names)}; known: {', '.join(self.names)}"
+            ) from None
 
     def indices(self, names: Iterable[str]) -> list[int]:
         return [self.index(n) for n in names]
@@ -108,7 +112,9 @@ class Layout:
         otherwise a ``ValueError`` listing the known names (what a schema validator raises)."""
         for n in names:
             if n not in self:
-                raise ValueError(f"unknown {self.kind} {n!r}; known: {', '.join(self.names)}")
+                raise ValueError(
+                    f"unknown {self.kind} {n!r}{did_you_mean(n, self.names)}; known: {', '.join(self.names)}"
+                )
         return names
 
     def vector(self, values: Mapping[str, float] | None = None, fill: float = 0.0) -> np.ndarray:

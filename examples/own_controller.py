@@ -1,5 +1,8 @@
 # mylab/ctrl.py -- anywhere on your PYTHONPATH, or in an installed package
-import numpy as np, scipy.linalg, quadpend
+import numpy as np
+import scipy.linalg
+
+import quadpend
 
 
 class UserLQRConfig(quadpend.ControllerConfig):  # strict: a misspelt YAML key is an error
@@ -25,4 +28,3 @@ class UserLQR:
         x = meas.y[self.idx]  # measured channels -> the 16 states, by name
         u = -self.K @ (x - ref.x_ref)  # rotor-thrust deviations from hover, N
         return quadpend.Command(u, {"effort_N": float(np.abs(u).sum())}, x_hat=x)
-

@@ -59,7 +59,12 @@ def resolve_named(arg: str | Path, folder: Path, what: str) -> Path:
         shipped = folder / f"{arg}.yaml"
         if shipped.exists():
             return shipped
-    raise ScenarioError(str(arg), "", f"not a .yaml file and no shipped {what}")
+    from quadpend.core.suggest import did_you_mean
+
+    names = (
+        [f.relative_to(folder).with_suffix("").as_posix() for f in folder.rglob("*.yaml")] if folder.is_dir() else []
+    )
+    raise ScenarioError(str(arg), "", f"not a .yaml file and no shipped {what}{did_you_mean(str(arg), names)}")
 
 
 def resolve_scenario(arg: str | Path) -> Path:

@@ -7,6 +7,7 @@ are not permitted``. See the README's "Scenario schema" for every section.
 from __future__ import annotations
 
 import math
+import typing
 from pathlib import Path
 from typing import Any, Literal
 
@@ -30,6 +31,7 @@ from quadpend.core.layout import STATES
 from quadpend.core.schedule import Schedule
 from quadpend.core.schema import Strict as _Strict
 from quadpend.core.schema import Vec3  # noqa: F401  (part of the schema: forces by axis)
+from quadpend.core.suggest import did_you_mean
 from quadpend.plant.disturbance_types import DisturbanceSpec
 from quadpend.plant.faults import FaultSpec
 from quadpend.plant.references import Reference
@@ -536,8 +538,47 @@ def validate_mapping(model, data: Any, source: str, text: str | None = None, wha
         node = data.get(path[0]) if path and isinstance(data, dict) else None
         if len(path) == 1 and isinstance(node, dict) and "type" in node and msg.startswith("unknown controller"):
             path += ("type",)  # the type is what is wrong, on its own line
+        if err["type"] == "extra_forbidden" and path and isinstance(path[-1], str):
+            msg += did_you_mean(path[-1], _keys_at(model, data, path[:-1]))
         line = line_of(path, text)
         raise ScenarioError(source, _fmt(path), msg, line) from None
+
+
+def _keys_at(model, data: Any, path: tuple) -> list[str]:
+    """The field names of the model that validates ``data`` at ``path`` (for a misspelt key's "did you
+    mean"): through nested models, lists, mappings, tagged unions (by the item's ``type``) and the
+    controller (by its registered config)."""
+    from pydantic import BaseModel
+
+    def models(a) -> list[type]:
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            return [a]
+        return [m for x in typing.get_args(a) for m in models(x)]
+
+    node, current = data, [model]
+    for part in path:
+        nxt: list = []
+        for m in current:
+            if isinstance(part, str) and isinstance(m, type) and issubclass(m, BaseModel) and part in m.model_fields:
+                if m is Scenario and part == "controller":
+                    try:
+                        nxt = [registry.get(node[part]["type"]).config]
+                    except (KeyError, TypeError, registry.UnknownControllerError):
+                        nxt = []
+                else:
+                    nxt += models(m.model_fields[part].annotation)
+        if isinstance(part, int):  # a list item: the models the list holds (the same candidates)
+            nxt = current
+        node = node[part] if isinstance(node, (dict, list)) else None
+        if isinstance(node, dict) and "type" in node and len(nxt) > 1:  # a tagged union: its member
+            tagged = [
+                m
+                for m in nxt
+                if "type" in m.model_fields and node["type"] in typing.get_args(m.model_fields["type"].annotation)
+            ]
+            nxt = tagged or nxt
+        current = nxt
+    return sorted({f for m in current for f in m.model_fields})
 
 
 def scenario_from_dict(data: Any, source: str = "<scenario>", text: str | None = None) -> Scenario:
