@@ -1,4 +1,6 @@
 # mylab/ctrl.py -- anywhere on your PYTHONPATH, or in an installed package
+from typing import ClassVar
+
 import numpy as np
 import scipy.linalg
 
@@ -12,7 +14,7 @@ class UserLQRConfig(quadpend.ControllerConfig):  # strict: a misspelt YAML key i
 
 @quadpend.register("user_lqr", config=UserLQRConfig)
 class UserLQR:
-    diagnostics = {"effort_N": quadpend.Diagnostic("N", description="sum of |thrust deviations|")}
+    diagnostics: ClassVar = {"effort_N": quadpend.Diagnostic("N", description="sum of |thrust deviations|")}
 
     def __init__(self, config: UserLQRConfig, context: quadpend.DesignContext):
         m = context.discrete_model()  # the hover model, ZOH at the scenario's control period

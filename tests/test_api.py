@@ -34,5 +34,5 @@ def test_load_results_reads_a_sweep_as_a_dataframe(tmp_path, capsys):
     df = quadpend.load_results(tmp_path / "o" / "tiny")
     assert len(df) == 2 and set(df["axis:x0.x"]) == {0.05, 0.1} and set(df["status"]) == {"ok"}
     assert df.equals(quadpend.load_results(tmp_path / "o" / "tiny" / "results.parquet"))
-    with pytest.raises(FileNotFoundError, match="no results.parquet"):
+    with pytest.raises(FileNotFoundError, match=r"no results\.parquet"):
         quadpend.load_results(tmp_path)
