@@ -398,6 +398,9 @@ def cmd_sweep(args) -> int:
     axes = list(list(spec.grid) + list(spec.zip))
     print(sweep.summary(rows, axes))
     print(f"results: {results.path} ({len(rows)} rows)")
+    if code == 130:
+        print(f"quadpend: interrupted: {len(rows)} of {len(runs)} runs finished and are kept in {results.path}; "
+              "the same command resumes", file=sys.stderr)
     errors = sum(r.get("status") == "error" for r in rows)
     if errors and not code:  # runs that produced no result (exit 1, as quadpend run); the rest are kept
         print(

@@ -69,3 +69,17 @@ def test_monte_carlo_regulation(tmp_path):
 def test_monte_carlo_regulation_first_10_runs(tmp_path):
     """The first 10 of the `monte_carlo` sweep's random starts: >= 90 % balance, median settling < 3 s."""
     _check_monte_carlo(_first_rows(tmp_path, "monte_carlo", 10), 10)
+
+
+@pytest.mark.slow
+def test_the_studies_the_docs_quote_are_what_the_sweeps_give_now():
+    """docs/data/studies.json (rendered into the claims page) is regenerated and compared: the runs are
+    seeded, so any difference is a change in behaviour (or stale data: python scripts/studies.py)."""
+    import subprocess
+    import sys
+
+    from helpers import REPO
+
+    p = subprocess.run([sys.executable, str(REPO / "scripts" / "studies.py"), "--check"], capture_output=True,
+                       text=True, timeout=1800)
+    assert p.returncode == 0, p.stdout + p.stderr
