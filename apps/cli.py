@@ -399,8 +399,11 @@ def cmd_sweep(args) -> int:
     print(sweep.summary(rows, axes))
     print(f"results: {results.path} ({len(rows)} rows)")
     if code == 130:
-        print(f"quadpend: interrupted: {len(rows)} of {len(runs)} runs finished and are kept in {results.path}; "
-              "the same command resumes", file=sys.stderr)
+        print(
+            f"quadpend: interrupted: {len(rows)} of {len(runs)} runs finished and are kept in {results.path}; "
+            "the same command resumes",
+            file=sys.stderr,
+        )
     errors = sum(r.get("status") == "error" for r in rows)
     if errors and not code:  # runs that produced no result (exit 1, as quadpend run); the rest are kept
         print(

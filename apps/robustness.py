@@ -117,8 +117,10 @@ class Axis(Strict):
     """
 
     description: str = ""
+    """one line for the scorecard"""
     path: str | None = Field(None, description="dotted scenario path the levels set")
     levels: list[Any] | dict[str, Any]
+    """the levels: values at path, or {label: {dotted.path: value}}"""
     nominal: str | None = Field(None, description="label of the unperturbed level (marked in the tables)")
 
     @model_validator(mode="after")
@@ -159,10 +161,13 @@ class ControllerEntry(Strict):
     default all of it), then a ``controller`` section, then dotted ``set`` overrides."""
 
     description: str = ""
+    """one line for the scorecard"""
     scenario: str | dict | None = Field(None, description="a shipped name, a path or a mapping")
     take: list[str] | None = Field(None, description="top-level sections of `scenario` to use")
     controller: dict[str, Any] | None = None
+    """the controller config (type and fields)"""
     set: dict[str, Any] = Field(default_factory=dict)
+    """dotted overrides applied to the base for this controller"""
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -179,10 +184,14 @@ class ControllerEntry(Strict):
 
 class RobustnessSpec(Strict):
     name: FolderName = ""
+    """the folder under --out; default: the file's name"""
     description: str = ""
+    """one line"""
     base: str | dict
+    """the scenario every run starts from"""
     set: dict[str, Any] = Field(default_factory=dict, description="dotted overrides on the base")
     controllers: dict[str, ControllerEntry]
+    """label -> a controller entry (its config, scenario sections, overrides)"""
     seeds: (
         Annotated[int, Field(strict=True, ge=1, le=MAX_SEEDS)]
         | list[Annotated[int, Field(strict=True, ge=0, le=MAX_SEED)]]
@@ -191,8 +200,11 @@ class RobustnessSpec(Strict):
         default_factory=dict, description="x0 += U(-a, a) per seed (a <= 10, SI units)"
     )
     jitter_seed: NonNegativeInt = 0
+    """seed of the x0 jitter draws"""
     axes: dict[str, Axis]
+    """label -> a perturbation axis (one axis at a time)"""
     success: dict[str, ExpectValue] = Field(default_factory=lambda: {"status": "ok"})
+    """what counts as a success: expect-style bounds on each run's metrics"""
     settling_state: str = Field("x", description="the state whose settling time the scorecard reports")
     quick_seeds: PositiveInt = Field(3, description="seeds under --quick (the first ones)")
     batch_size: PositiveInt | None = Field(None, description="runs per dask task (default: automatic)")

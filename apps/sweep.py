@@ -53,9 +53,11 @@ from quadpend.sim.setup import check_timing
 
 
 class RandomAxis(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
     uniform: tuple[float, float] | None = None
+    """[low, high]: uniform samples"""
     normal: tuple[float, float] | None = None
+    """[mean, std]: normal samples"""
 
     @model_validator(mode="after")
     def _one(self):
@@ -74,10 +76,13 @@ class RandomAxis(BaseModel):
 
 
 class RandomSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
     n: Annotated[int, Field(strict=True, ge=1)]
+    """number of samples"""
     seed: Annotated[int, Field(strict=True, ge=0, le=2**32 - 1)] = 0
+    """seed of the samples (0 .. 2**32 - 1)"""
     axes: dict[str, RandomAxis]
+    """dotted path -> its distribution"""
     vary_seed: bool = Field(False, description="each sample also gets its own scenario seed (sensor noise, gusts)")
 
 
@@ -104,14 +109,21 @@ MAX_SWEEP_RUNS = 20_000
 
 
 class SweepSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
     name: FolderName = ""
+    """the folder under --out for its results; default: the file's name"""
     description: str = ""
+    """one line"""
     base: str | dict
+    """the scenario every run starts from: a shipped name, a path (relative to the spec) or a scenario"""
     grid: dict[str, list[Any]] = Field(default_factory=dict)
+    """dotted path -> values: the Cartesian product"""
     zip: dict[str, list[Any]] = Field(default_factory=dict)
+    """dotted path -> values, advanced together (equal lengths), crossed with the grid"""
     random: RandomSpec | None = None
+    """seeded random samples, crossed with the grid"""
     repeat: Annotated[int, Field(strict=True, ge=1)] = 1
+    """Monte Carlo: each combination repeated with seed = base seed + 0..K-1"""
     batch_size: PositiveInt | None = Field(None, description="runs per dask task (default: automatic)")
 
     @field_validator("grid")

@@ -681,7 +681,9 @@ class AdaptiveMPCConfig(PredictiveDesign):
 
     type: Literal["adaptive_mpc"] = "adaptive_mpc"
     Q: StateWeight = 15.0
+    """state weight: a number (times the identity) or {state: weight, scale: rest}"""
     R: InputWeight = 0.8
+    """input weight: a number (times the identity) or {u1..u4: weight, scale: rest}"""
     terminal_cost: Literal["dare"] | PositiveFloat = Field(
         "dare",
         description="'dare': per (R, Omega) design the DARE of its (A, B, Q, R), the LQR cost-to-go, so "

@@ -51,7 +51,7 @@ class ControllerConfig(BaseModel):
     """Base of every controller config. ``type`` names the controller: a registered name
     (``lqr``), ``package.module:Class``, or the name of a ``quadpend.controllers`` entry point."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, use_attribute_docstrings=True)
     type: str = Field("", description="the controller (filled in from the registry when empty)")
 
 
@@ -59,7 +59,9 @@ class HoverDesign(ControllerConfig):
     """Fields of the shipped designs on the hover model (LQR, MPC, output MPC, adaptive MPC)."""
 
     Q: StateWeight = 10.0
+    """state weight: a number (times the identity) or {state: weight, scale: rest}"""
     R: InputWeight = 0.1
+    """input weight: a number (times the identity) or {u1..u4: weight, scale: rest}"""
     model_coupling: bool = Field(True, description="design on the hover model with pendulum-mass coupling")
     model_motor_lag: StrictBool | None = Field(
         None,

@@ -62,6 +62,7 @@ class SaturatedLQRConfig(HoverDesign):
 
     type: Literal["saturated_lqr"] = "saturated_lqr"
     saturation: Literal["clip", "scale"] = "clip"
+    """clip each rotor to the band, or scale the whole command into it (keeps its direction)"""
 
 
 @register("lqr", config=LQRConfig)

@@ -143,6 +143,7 @@ class OutputMPCConfig(PredictiveDesign):
 
     type: Literal["output_mpc"] = "output_mpc"
     R: Weight = 1.0
+    """input weight: a number (times the identity) or {u1..u4: weight, scale: rest}"""
     tracked: list[str] = Field(
         default_factory=lambda: ["x", "y", "z", "alpha"],
         description="outputs the target selector puts on the reference",
@@ -155,6 +156,7 @@ class OutputMPCConfig(PredictiveDesign):
     kalman_Q: AugmentedWeight = Field(1.0, description="process noise covariance (diagonal) over states and d_x, d_y")
     kalman_R: Weight = Field(1.0, description="measurement noise covariance (diagonal) by channel")
     soft_weight: PositiveFloat = 1e6
+    """weight of the exact L1 penalty that softens the state constraints"""
     prediction_model: Literal["nonlinear", "linear"] | None = Field(
         None,
         description="the model the Kalman filter predicts with, and the estimate is predicted through the "

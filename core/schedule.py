@@ -12,11 +12,15 @@ from pydantic import BaseModel, ConfigDict, model_validator
 class Ramp(BaseModel):
     """Linear from ``start`` at ``t0_s`` to ``end`` at ``t1_s``, constant outside."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
     start: float
+    """the value before t0_s"""
     end: float
+    """the value after t1_s"""
     t0_s: float = 0.0
+    """the ramp's start, s"""
     t1_s: float
+    """the ramp's end, s"""
 
     @model_validator(mode="after")
     def _order(self):
@@ -26,15 +30,17 @@ class Ramp(BaseModel):
 
 
 class RampSchedule(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
     ramp: Ramp
+    """a linear ramp from start to end between t0_s and t1_s"""
 
 
 class StepsSchedule(BaseModel):
     """Piecewise constant: ``steps: [[t_s, value], ...]``; before the first time, the first value."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
     steps: list[tuple[float, float]]
+    """(time s, value) pairs: each value holds from its time on"""
 
     @model_validator(mode="after")
     def _sorted(self):

@@ -180,8 +180,11 @@ class Wind(DisturbanceConfig):
 
     type: Literal["wind"]
     force_N: Vec3 = Vec3()
+    """the force, N, world frame"""
     torque_Nm: Vec3 = Vec3()
+    """the torque, N*m, world frame"""
     windows: list[tuple[float, float]]
+    """[t0, t1) time windows, s, during which it acts"""
 
     @field_validator("windows")
     @classmethod
@@ -203,9 +206,13 @@ class Step(DisturbanceConfig):
 
     type: Literal["step"]
     at_s: float
+    """the step's onset, s"""
     until_s: float | None = None
+    """its end, s (null: to the end of the run)"""
     force_N: Vec3 = Vec3()
+    """the force, N, world frame"""
     torque_Nm: Vec3 = Vec3()
+    """the torque, N*m, world frame"""
 
     def build(self, rng: np.random.Generator) -> StepDisturbance:
         return StepDisturbance(self.force_N.array(), self.torque_Nm.array(), self.at_s, self.until_s)
@@ -218,10 +225,15 @@ class Gust(DisturbanceConfig):
     type: Literal["gust"]
     random: ClassVar[bool] = True
     std_N: Vec3
+    """stationary standard deviation per axis, N"""
     tau_s: PositiveFloat = 0.5
+    """correlation time, s"""
     mean_N: Vec3 = Vec3()
+    """mean force per axis, N"""
     start_s: float = 0.0
+    """the gusts' start, s"""
     stop_s: float | None = None
+    """their end, s (null: to the end of the run)"""
 
     def build(self, rng: np.random.Generator) -> Gusts:
         return Gusts(self.std_N.array(), self.tau_s, self.mean_N.array(), self.start_s, self.stop_s, rng)

@@ -55,7 +55,9 @@ class FaultConfig(Strict):
 
     type: str
     at_s: NonNegativeFloat = 0.0
+    """the fault's onset, s"""
     until_s: float | None = None
+    """its end, s (null: to the end of the run)"""
     stage: ClassVar[str] = ""
 
     @model_validator(mode="after")
@@ -93,6 +95,7 @@ class ActuatorFault(FaultConfig):
     stage: ClassVar[str] = "actuator"
     order: ClassVar[int] = 0
     rotor: Rotor
+    """the rotor, 1..4 (1, 2 on the +x and -x arm; 3, 4 on the -y and +y arm)"""
 
     @field_validator("rotor", mode="before")
     @classmethod
@@ -157,6 +160,7 @@ class ThrustBias(ActuatorFault):
     type: Literal["thrust_bias"]
     order: ClassVar[int] = 1
     bias_N: float
+    """newtons added to what the rotor makes"""
 
     def check(self, ctx: FaultContext) -> None:
         span = ctx.thrust_range_N[1] - ctx.thrust_range_N[0]
@@ -201,6 +205,7 @@ class SensorBias(SensorFault):
 
     type: Literal["sensor_bias"]
     bias: dict[str, float] = Field(min_length=1)
+    """added to channels, by name (SI units)"""
 
     def names(self) -> list[str]:
         return list(self.bias)
@@ -219,6 +224,7 @@ class SensorFreeze(SensorFault):
 
     type: Literal["sensor_freeze"]
     channels: list[str] = Field(min_length=1)
+    """the channels that hold their value at the onset"""
 
     @field_validator("channels", mode="before")
     @classmethod
@@ -244,6 +250,7 @@ class DropoutBurst(SensorFault):
 
     type: Literal["dropout_burst"]
     channels: Literal["all"] | list[str] = "all"
+    """the channels that drop out (all when empty)"""
 
     @field_validator("channels", mode="before")
     @classmethod
@@ -272,6 +279,7 @@ class LatencyStep(FaultConfig):
     type: Literal["latency_step"]
     stage: ClassVar[str] = "timing"
     latency_steps: NonNegativeInt = Field(strict=True)
+    """the latency in control periods while it lasts"""
 
     def describe(self) -> str:
         return f"latency {self.latency_steps} control periods"

@@ -118,7 +118,9 @@ class ModelSection(_Strict):
 
 class Timing(_Strict):
     duration_s: PositiveFloat = 10.0
+    """length of the run, s (a whole number of control periods)"""
     ctrl_dt_s: PositiveFloat = 0.1
+    """control period, s (a whole number of physics steps)"""
     physics_dt_s: PositiveFloat | None = Field(None, description="override the MJCF timestep")
     latency_steps: NonNegativeInt = Field(0, strict=True, description="controller latency in whole control periods")
 
@@ -137,8 +139,11 @@ class Actuators(_Strict):
     physical limits. ``band_N: b`` is shorthand for lower = -b, upper = +b."""
 
     band_N: PositiveFloat | None = None
+    """a symmetric band: lower = -band_N, upper = +band_N, N per rotor about hover"""
     lower_N: float | None = None
+    """the lowest thrust deviation the runner applies, N per rotor (negative)"""
     upper_N: float | None = None
+    """the highest thrust deviation the runner applies, N per rotor (positive)"""
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -168,11 +173,14 @@ class Sensors(_Strict):
     (standard deviation per channel, SI units), constant bias and per-sample dropout probability."""
 
     channels: Literal["full_state"] | list[str] = "full_state"
+    """the measured channels: full_state, or a list of 16-state names and omega_x/y/z (body rates, rad/s)"""
     noise_std: NonNegativeFloat | dict[str, NonNegativeFloat] = Field(
         0.0, description="white noise, standard deviation per sample (SI units): one for all, or by channel"
     )
     bias: dict[str, float] = Field(default_factory=dict)
+    """a constant added to a channel, by name (SI units)"""
     dropout_prob: float = Field(0.0, ge=0.0, lt=1.0)
+    """probability that a sample drops out (the controller sees the last valid value, valid = false)"""
 
     def channel_names(self) -> tuple[str, ...]:
         return STATES.names if self.channels == "full_state" else tuple(self.channels)
@@ -210,19 +218,28 @@ class Setpoint(_Strict):
     """From ``at_s`` on, hold these position/yaw targets (others keep their previous value)."""
 
     at_s: float = Field(ge=0.0)
+    """the time the setpoint takes effect, s"""
     x: float | None = None
+    """position target x, m (world frame)"""
     y: float | None = None
+    """position target y, m"""
     z: float | None = None
+    """altitude target, m"""
     alpha: float | None = None
+    """heading target, rad"""
 
 
 class Circle(_Strict):
     """Circular reference: radius R(t) m, angular rate Omega(t) rad/s, altitude z(t) m."""
 
     radius_m: Schedule
+    """radius R(t), m: a number, or a ramp/steps schedule"""
     omega_radps: Schedule
+    """angular rate Omega(t), rad/s: a number or a schedule"""
     altitude_m: Schedule = 0.0
+    """altitude z(t), m: a number or a schedule"""
     start_s: float = 0.0
+    """the time the vehicle starts to fly the circle, s"""
     start_on_circle: bool = Field(
         False, description="start on the nominal circle at t = 0; x0 then gives offsets in the rotating frame C"
     )
@@ -239,7 +256,9 @@ class Circle(_Strict):
 
 class References(_Strict):
     setpoints: list[Setpoint] = Field(default_factory=list)
+    """position and heading setpoints, each from its at_s on"""
     circle: Circle | None = None
+    """a circular reference (flown by the adaptive MPC)"""
 
     def build(self, duration_s: float) -> Reference:
         """The reference of this section over a run of ``duration_s``."""
@@ -252,6 +271,7 @@ class References(_Strict):
 
 class Recording(_Strict):
     enabled: bool = True
+    """write a .rrd recording when the run is saved"""
     rate_hz: PositiveFloat = Field(50.0, description="rate of the recorded true state and 3D scene")
 
 
@@ -260,9 +280,11 @@ class Termination(_Strict):
     when a named state leaves its bound."""
 
     max_pendulum_angle_deg: float = Field(50.0, gt=0.0, le=180.0)
+    """the run ends as fell when the pendulum tilts beyond this from the vertical, deg (checked at every physics step)"""
     max_abs: dict[str, float] = Field(
         default_factory=lambda: {"x": 100.0, "y": 100.0, "z": 100.0, "beta": 1.4, "gamma": 1.4}
     )
+    """the run ends as diverged when a named state leaves |x_i| <= bound (SI units), checked at every control instant"""
 
     @field_validator("max_abs")
     @classmethod
@@ -275,12 +297,16 @@ class MetricsSection(_Strict):
     state's units. Widen the floor above the noise level for runs with sensor noise."""
 
     settling_fraction: float = Field(0.02, gt=0.0, lt=1.0)
+    """the settling band as a fraction of the initial deviation (or step size)"""
     settling_floor: float = Field(1e-4, gt=0.0)
+    """the smallest settling band, in the state's unit (raise it above the noise level)"""
 
 
 class Bound(_Strict):
     min: float | None = None
+    """the metric must be at least this (null: no lower bound)"""
     max: float | None = None
+    """the metric must be at most this (null: no upper bound)"""
 
 
 ExpectValue = Bound | str | bool
@@ -288,7 +314,9 @@ ExpectValue = Bound | str | bool
 
 class Scenario(_Strict):
     name: str = ""
+    """the run's name (file names of its outputs); default: the file's name"""
     description: str = ""
+    """one line for `quadpend list`"""
     seed: int = Field(
         0,
         strict=True,
@@ -297,15 +325,19 @@ class Scenario(_Strict):
         description="one numpy Generator; sensors and each disturbance get child streams (0 .. 2**63 - 1)",
     )
     model: ModelSection = ModelSection()
+    """parameters and model mismatch"""
     timing: Timing = Timing()
+    """run length, control period, physics step, latency"""
     x0: dict[str, float] = Field(default_factory=dict, description="initial 16-state by name")
     controller: Any = Field(
         default_factory=lambda: registry.validate({"type": "lqr"}),
         description="a registered controller type and its config fields",
     )
     actuators: Actuators = Actuators()
+    """the thrust band the runner clips commands to"""
     constraints: dict[str, float] = Field(default_factory=dict, description="|x_i| <= bound, by state name")
     sensors: Sensors = Sensors()
+    """what the controller measures, with noise, bias and dropout"""
     disturbances: list[DisturbanceSpec] = Field(
         default_factory=list,
         max_length=MAX_COMPONENTS,
@@ -317,10 +349,15 @@ class Scenario(_Strict):
         description=f"rotor, sensor and timing faults from a time on (at most {MAX_COMPONENTS})",
     )
     references: References = References()
+    """setpoints and the circle"""
     recording: Recording = Recording()
+    """what the .rrd holds"""
     termination: Termination = Termination()
+    """when a run ends early"""
     metrics: MetricsSection = MetricsSection()
+    """how settling is scored"""
     expect: dict[str, ExpectValue] = Field(default_factory=dict)
+    """bounds on metrics by dotted path (settling_time_s.x: {max: 6}; status: ok): quadpend run --check exits 1 when one fails"""
 
     @field_validator("name")
     @classmethod

@@ -51,9 +51,17 @@ def test_the_four_numbers_that_drifted_come_from_the_data():
 
 def test_reference_pages_are_generated_and_cover_every_field():
     pages = docgen.reference_pages()
-    assert {"reference/cli.md", "reference/scenario.md", "reference/controllers.md", "reference/metrics.md",
-            "reference/recording.md", "reference/limits.md", "reference/sweep.md", "reference/robustness.md",
-            "reference/disturbances-faults.md"} <= set(pages)
+    assert {
+        "reference/cli.md",
+        "reference/scenario.md",
+        "reference/controllers.md",
+        "reference/metrics.md",
+        "reference/recording.md",
+        "reference/limits.md",
+        "reference/sweep.md",
+        "reference/robustness.md",
+        "reference/disturbances-faults.md",
+    } <= set(pages)
     from quadpend.apps.cli import parser
 
     for name in parser()._subparsers._group_actions[0].choices:  # every command has its section
@@ -88,30 +96,45 @@ def _models():
     def _types(a):
         return [a, *[x for y in typing.get_args(a) for x in _types(y)]]
 
-    for m in (Scenario, SweepSpec, RobustnessSpec, *DISTURBANCE_TYPES, *FAULT_TYPES,
-              *(e.config for e in registry.REGISTRY.values())):
+    for m in (
+        Scenario,
+        SweepSpec,
+        RobustnessSpec,
+        *DISTURBANCE_TYPES,
+        *FAULT_TYPES,
+        *(e.config for e in registry.REGISTRY.values()),
+    ):
         walk(m)
     return seen
 
 
 def test_every_field_of_every_file_has_a_description():
-    missing = [f"{m.__name__}.{n}" for m in _models() for n, f in m.model_fields.items()
-               if not (f.description or "").strip() and n != "type"]
+    missing = [
+        f"{m.__name__}.{n}"
+        for m in _models()
+        for n, f in m.model_fields.items()
+        if not (f.description or "").strip() and n != "type"
+    ]
     assert not missing, f"{len(missing)} fields without a description: {missing}"
 
 
 def test_the_readme_is_short_and_holds_the_two_commands():
     text = (REPO / "README.md").read_text()
     assert len(text.splitlines()) <= 250
-    assert 'python -m pip install -e . && quadpend run' in text
+    assert "python -m pip install -e . && quadpend run" in text
     assert 'python -m pip install -e ".[test]" && python -m pytest' in text
 
 
 @pytest.mark.skipif(importlib.util.find_spec("mkdocs") is None, reason="needs the [docs] extra")
 def test_the_site_builds_strict_offline(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
-                       cwd=REPO, capture_output=True, text=True, timeout=300,
-                       env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"})
+    p = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"},
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     assert (tmp_path / "site" / "reference" / "scenario" / "index.html").exists()
     api = (tmp_path / "site" / "reference" / "python-api" / "index.html").read_text()

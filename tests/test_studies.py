@@ -80,6 +80,7 @@ def test_the_studies_the_docs_quote_are_what_the_sweeps_give_now():
 
     from helpers import REPO
 
-    p = subprocess.run([sys.executable, str(REPO / "scripts" / "studies.py"), "--check"], capture_output=True,
-                       text=True, timeout=1800)
+    p = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "studies.py"), "--check"], capture_output=True, text=True, timeout=1800
+    )
     assert p.returncode == 0, p.stdout + p.stderr
