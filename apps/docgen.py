@@ -252,10 +252,10 @@ def _table(m, heading: str) -> list[str]:
     )
     for name, f in m.model_fields.items():
         desc = " ".join((f.description or "").split()).replace("|", "\\|")
-        lines.append(
-            f"| `{name}` | {_type_name(f.annotation).replace('|', ' or ')} | {_default(f)} | "
-            f"{_constraints(f)} | {desc} |"
+        kind = (
+            "a controller config: [controllers](controllers.md)" if name == "controller" else _type_name(f.annotation)
         )
+        lines.append(f"| `{name}` | {kind.replace('|', ' or ')} | {_default(f)} | {_constraints(f)} | {desc} |")
     return [*lines, ""]
 
 
