@@ -514,7 +514,8 @@ def _figs_circle(rep: Report, say) -> None:
         pos = a.trajectory.qpos[:, :3]
         L = a.setup.params.pendulum_length_m
         X = a.trajectory.x_true
-        tip = pos + 2 * np.column_stack([X[:, 0], -X[:, 6], np.sqrt(np.maximum(L**2 - X[:, 0] ** 2 - X[:, 6] ** 2, 0))])
+        r, s_ = X[:, STATES.index("r")], X[:, STATES.index("s")]  # s is along -y
+        tip = pos + 2 * np.column_stack([r, -s_, np.sqrt(np.maximum(L**2 - r**2 - s_**2, 0))])
         ax.plot(*ref.T, "b-", lw=1, label="desired")
         ax.plot(*pos.T, color="0.3", lw=0.8, label="vehicle")
         ax.plot(*tip.T, color="m", lw=0.8, label="pendulum tip")
@@ -523,6 +524,11 @@ def _figs_circle(rep: Report, say) -> None:
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
         ax.set_box_aspect(None, zoom=0.85)  # keeps the z label inside the panel
+        from matplotlib.ticker import MaxNLocator
+
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):  # 5 ticks a side: the labels no longer overlap
+            axis.set_major_locator(MaxNLocator(5))
+        ax.tick_params(labelsize=8)
         ax.legend(loc="upper left")
         info = a.trajectory.info
         err = {

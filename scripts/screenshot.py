@@ -139,6 +139,14 @@ def screenshot(
     return png
 
 
+def _viewer_env() -> dict[str, str]:
+    """The viewer's environment: its log at errors only, so that the notices it shows as toasts over the
+    top-right panel ("Software rasterizer detected", "Headless viewer running") are not in the shot."""
+    import os
+
+    return {**os.environ, "RUST_LOG": os.environ.get("QUADPEND_VIEWER_LOG", "error")}
+
+
 def _shot(rrd: Path, out: Path, size: tuple[int, int], timeout_s: float) -> Path:
     """One headless screenshot of ``rrd`` to ``out``.
 
@@ -163,7 +171,14 @@ def _shot(rrd: Path, out: Path, size: tuple[int, int], timeout_s: float) -> Path
     try:
         with open(rrd, "rb") as stdin:
             p = subprocess.run(
-                cmd, stdin=stdin, capture_output=True, text=True, timeout=timeout_s, check=False, start_new_session=True
+                cmd,
+                stdin=stdin,
+                capture_output=True,
+                text=True,
+                timeout=timeout_s,
+                check=False,
+                start_new_session=True,
+                env=_viewer_env(),
             )
     except subprocess.TimeoutExpired:
         raise CannotRender(f"the viewer wrote no screenshot within {timeout_s:g} s; {INSTALL_HINT}") from None

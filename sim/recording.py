@@ -7,23 +7,27 @@ Entity tree::
       vehicle                  Transform3D per record sample; hub, arms, rotors below it (static)
       pendulum                 Transform3D of the pivot per record sample; rod, centre of mass, tip below it
       trails/vehicle, trails/tip, reference   whole-run paths (static line strips)
-    states/<name>/true         every named state at the record rate
-    states/<name>/est          the controller's estimate (when it reports one), control rate
-    states/<name>/ref          the reference of x, y, z, alpha, control rate
+    states/<name>/true         every named state at the record rate (the heading unwrapped)
+    states/<name>/est          the controller's estimate, control rate, as markers (only the states where it
+                               differs from the true state: a pass-through estimator adds nothing)
+    states/<name>/ref          the reference of x, y, z, alpha (not alpha on a circle), control rate; the
+                               heading is drawn unwrapped (a turn across +-pi is one line)
     states/<name>/<label>      a declared ``state`` diagnostic (e.g. ``target``), control rate
     meas/<channel>             measurements, control rate
-    inputs/command, inputs/applied, inputs/bounds   rotor-thrust deviations, N (command; after latency and
-                               the band, control rate)
+    inputs/applied, inputs/bounds   rotor-thrust deviations after latency and the band, and the band, N
+    inputs/command             the controller's commands, N (only where they differ from what was applied)
     inputs/made                the deviation each rotor makes (after motor lag and faults: MuJoCo's
-                               actuator force), record rate, N
+                               actuator force), record rate, N (only where it differs from the applied)
     disturbance/force, disturbance/torque           world frame, N and N*m
     controller/compute_ms, controller/<diagnostic>  per control step
     meta/scenario, meta/metrics, events             text (static), event log (fault onsets, QP notes, end)
 
-Default layout (:func:`blueprint`): one unit per plot; a state's true, estimated, reference (and
-target) series share its colour and are told apart by width and shade, legend ``x true``, ``x est``,
-``x ref``; panels only for what the run has (a disturbance panel only with a disturbance, one
-controller panel per diagnostic unit); the 3D camera frames the vehicle and tip trails.
+Default layout (:func:`blueprint`): one unit per plot (x and y apart from the altitude, so legends
+fit); a state's true, estimated, reference (and target) series share its colour and are told apart
+by width, shade and markers (the estimate), legend ``x true``, ``x est``, ``x ref``; a disturbance
+estimate in the colours of the force components it estimates; panels only for what the run has (a
+disturbance panel only with a disturbance, one controller panel per diagnostic unit); time axes a
+little beyond the run; the 3D camera frames the vehicle and tip trails, which are labelled.
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ DEFAULT_LIVE_URL = "rerun+http://127.0.0.1:9876/proxy"
 #: (panel title, unit, states): one unit per plot; x's metres never share an axis with beta's radians,
 #: and r, s (centimetres of pendulum offset) never share one with x (metres of travel).
 STATE_PANELS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
-    ("position", "m", ("x", "y", "z")),
+    ("position", "m", ("x", "y")),
+    ("altitude", "m", ("z",)),  # apart from x and y: the legends stay short enough to read
     ("pendulum offset", "m", ("r", "s")),
     ("tilt", "rad", ("beta", "gamma")),
     ("yaw", "rad", ("alpha",)),  # apart from the tilt: on a circle it winds through +-pi
@@ -71,6 +76,8 @@ REFERENCED = ("x", "y", "z", "alpha")
 
 
 def _state_color(name: str) -> tuple[int, int, int]:
+    if name in ("z", "zdot"):
+        return PALETTE[2]  # (z keeps the colour it has beside x and y in the velocity panel)
     for _, _, names in STATE_PANELS:
         if name in names:
             return PALETTE[names.index(name)]
@@ -150,6 +157,8 @@ class Layout:
     frame: tuple[np.ndarray, float] | None = None
     #: y range of a panel (by title) that fits what it plots; a panel not named here auto-fits (live)
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: the run's length, s: the time axes show a little more, so their last label is not cut off
+    duration_s: float | None = None
 
     @classmethod
     def of(cls, tr: Trajectory, geometry: Mapping[str, float] | None = None) -> Layout:
@@ -179,6 +188,8 @@ class Layout:
             parts = [x_true[:, idx], tr.x_hat[:, idx]]
             if tr.tc_s.size:
                 parts.append(tr.x_ref[:, idx])
+            if names == ("alpha",):  # as plotted: unwrapped
+                parts = [_display("alpha", np.ravel(p)) for p in parts]
             parts += [
                 arr[:, idx]
                 for key, arr in tr.info.items()
@@ -190,7 +201,15 @@ class Layout:
         ranges["thrust deviation"] = _fit_range(
             np.concatenate([[lo, hi], np.ravel(tr.u_applied_N), np.clip(np.ravel(tr.u_cmd_N), 3 * lo, 3 * hi)])
         )
-        return cls(bool(np.isfinite(tr.x_hat).any()), tuple(sorted(set(derived))), dist, units, frame, ranges)
+        return cls(
+            bool(estimated_states(tr)),
+            tuple(sorted(set(derived))),
+            dist,
+            units,
+            frame,
+            ranges,
+            float(tr.duration_s) if tr.t_s.size else None,
+        )
 
 
 def _fit_range(values: np.ndarray) -> tuple[float, float]:
@@ -239,6 +258,15 @@ def blueprint(layout: Layout | None = None):
     kinds = ["true", "ref"] + (["est"] if lay.estimate else []) + list(lay.derived)
     legend = rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop)  # the transient is on the left
 
+    axis_x = None
+    if lay.duration_s:  # a little beyond the run: the last tick's label is not cut at the panel's edge
+        axis_x = rrb.TimeAxis(
+            view_range=rrb.TimeRange(
+                start=rrb.TimeRangeBoundary.absolute(seconds=-0.02 * lay.duration_s),
+                end=rrb.TimeRangeBoundary.absolute(seconds=1.05 * lay.duration_s),
+            )
+        )
+
     def ts(name: str, contents: list[str], key: str = ""):
         fit = lay.ranges.get(key)
         return rrb.TimeSeriesView(
@@ -247,6 +275,7 @@ def blueprint(layout: Layout | None = None):
             contents=contents,
             plot_legend=legend,
             axis_y=rrb.ScalarAxis(range=fit) if fit else None,
+            axis_x=axis_x,
         )
 
     def states(title: str, unit: str, names: tuple[str, ...]):
@@ -256,8 +285,8 @@ def blueprint(layout: Layout | None = None):
             title,
         )  # only what is logged
 
-    main = [states(*p) for p in STATE_PANELS[:3]]
-    rates = rrb.Tabs(*[states(*p) for p in STATE_PANELS[3:]])
+    main = [states(*p) for p in STATE_PANELS[:4]]
+    rates = rrb.Tabs(*[states(*p) for p in STATE_PANELS[4:]])
     side = [ts("thrust deviation (N)", ["+ /inputs/**"], "thrust deviation"), rates]
     lower = []
     if lay.disturbance:
@@ -305,6 +334,13 @@ def _style(rec, rr, path: str, names: list[str], colors, widths, step: bool = Fa
     )
 
 
+@functools.lru_cache(maxsize=256)
+def _series_points(name: str, color: tuple[int, ...]):
+    import rerun as rr
+
+    return rr.SeriesPoints(names=[name], colors=[list(color)], markers=["circle"], marker_sizes=[2.0])
+
+
 @functools.lru_cache(maxsize=1024)
 def _series_lines(names: tuple[str, ...], colors, widths, step: bool):
     """A series' static style (built once per process: its Arrow conversion costs as much as sending
@@ -319,10 +355,72 @@ def _series_lines(names: tuple[str, ...], colors, widths, step: bool):
     )
 
 
+#: an estimate this close to the true state at every control instant adds nothing to the plot (a
+#: pass-through estimator on exact measurements): it is not recorded
+SAME_AS_TRUE = 1e-9
+
+
+def estimated_states(tr: Trajectory) -> list[str]:
+    """The states whose estimate the recording keeps: those the controller reports (finite) and that
+    differ from the true state at some control instant by more than :data:`SAME_AS_TRUE`."""
+    if not tr.tc_s.size or not np.isfinite(tr.x_hat).any():
+        return []
+    x = tr.x_true[tr.ctrl_index()]
+    out = []
+    for i, name in enumerate(STATES.names):
+        est = tr.x_hat[:, i]
+        if np.isfinite(est).any() and not np.nanmax(np.abs(est - x[:, i])) <= SAME_AS_TRUE:
+            out.append(name)
+    return out
+
+
+def referenced_states(scenario_yaml: str = "") -> tuple[str, ...]:
+    """The states whose reference the recording shows: x, y, z and the heading; on a circle not the
+    heading (the reference does not define it there, as the metrics do not score it)."""
+    try:
+        import yaml
+
+        circle = ((yaml.safe_load(scenario_yaml) or {}).get("references") or {}).get("circle")
+    except Exception:  # noqa: BLE001 - a text that is not a scenario (a test's "bench"): no circle
+        circle = None
+    return tuple(n for n in REFERENCED if not (circle and n == "alpha"))
+
+
+def command_differs(tr: Trajectory) -> bool:
+    """Whether the commands differ from what was applied (latency, the band, the rotors' limits): only
+    then is ``inputs/command`` recorded beside ``inputs/applied``."""
+    return bool(tr.tc_s.size) and not np.array_equal(tr.u_cmd_N, tr.u_applied_N)
+
+
+def thrust_made_differs(tr: Trajectory) -> bool:
+    """Whether what the rotors made differs from the applied command (motor lag, rotor faults, a
+    rotor's own limits): only then is ``inputs/made`` recorded beside ``inputs/applied``."""
+    if tr.thrust_N.shape[0] != tr.t_s.shape[0] or not np.isfinite(tr.hover_thrust_N) or not tr.tc_s.size:
+        return False
+    applied = np.repeat(tr.u_applied_N, max(1, tr.thrust_N.shape[0] // max(1, tr.tc_s.size)), axis=0)
+    n = min(applied.shape[0], tr.thrust_N.shape[0] - 1)
+    return bool(np.abs(tr.thrust_N[:n] - tr.hover_thrust_N - applied[:n]).max() > 1e-9) if n else False
+
+
+def _display(name: str, y: np.ndarray) -> np.ndarray:
+    """A series as plotted: the heading unwrapped (a turn across +-pi, or a circle's winding, is one
+    continuous line, not a sawtooth); the trajectory and the metrics keep the wrapped angle."""
+    if name != "alpha":
+        return y
+    y = np.asarray(y, float)
+    ok = np.isfinite(y)
+    out = y.copy()
+    if ok.sum() > 1:
+        out[ok] = np.unwrap(y[ok])
+    return out
+
+
 def _state_series(rec, rr, kind: str, name: str, t: np.ndarray, y: np.ndarray, style: bool = True) -> None:
     width, shade = SERIES_STYLE.get(kind, DERIVED_STYLE)
     path = f"states/{name}/{kind}"  # by state first: the legend keeps true/est/ref of a state together
-    if style:
+    if style and kind == "est":  # markers at the control instants: seen on top of the true line
+        rec.log(path, _series_points(f"{name} est", tuple(_shade(_state_color(name), shade))), static=True)
+    elif style:
         # the reference and targets are held over a control period (drawn as steps); states are not
         _style(
             rec,
@@ -393,7 +491,9 @@ def _diagnostic(rec, rr, tc: np.ndarray, key: str, arr: np.ndarray, decl: Diagno
             step=True,
         )
     elif where.startswith("disturbance/"):
-        _scalars(rec, rr, where, tc, arr, names or [key])
+        # an estimate of the force's components: their colours, lighter, so d_y is not taken for Fz
+        n = arr.shape[1] if arr.ndim == 2 else 1
+        _scalars(rec, rr, where, tc, arr, names or [key], [_shade(c, 0.45) for c in PALETTE[:n]], [1.2] * n)
     else:
         _scalars(rec, rr, where, tc, arr, names if arr.ndim == 2 else [f"{key} ({decl.unit})" if decl.unit else key])
 
@@ -434,8 +534,16 @@ def log_scene(rec, geometry: Mapping[str, float]) -> None:
 
 
 def _trails(rec, rr, pos: np.ndarray, tip: np.ndarray) -> None:
-    rec.log("world/trails/vehicle", rr.LineStrips3D([pos], radii=0.004, colors=[[90, 90, 255]]), static=True)
-    rec.log("world/trails/tip", rr.LineStrips3D([tip], radii=0.004, colors=[[255, 80, 200]]), static=True)
+    rec.log(
+        "world/trails/vehicle",
+        rr.LineStrips3D([pos], radii=0.004, colors=[[90, 90, 255]], labels=["vehicle"], show_labels=True),
+        static=True,
+    )
+    rec.log(
+        "world/trails/tip",
+        rr.LineStrips3D([tip], radii=0.004, colors=[[255, 80, 200]], labels=["pendulum tip"], show_labels=True),
+        static=True,
+    )
 
 
 EVENT_LEVEL = {"fault": "WARN"}
@@ -469,30 +577,34 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
     _trails(rec, rr, pos, tip)
     if tr.tc_s.size:
         ref_pos = tr.x_ref[:, STATES.indices(["x", "y", "z"])]
-        rec.log("world/reference", rr.LineStrips3D([ref_pos], radii=0.003, colors=[[60, 200, 90]]), static=True)
+        rec.log(
+            "world/reference",
+            rr.LineStrips3D([ref_pos], radii=0.003, colors=[[60, 200, 90]], labels=["reference"], show_labels=True),
+            static=True,
+        )
 
     for i, name in enumerate(STATES.names):
-        _state_series(rec, rr, "true", name, t, x_true[:, i])
+        _state_series(rec, rr, "true", name, t, _display(name, x_true[:, i]))
     tc = tr.tc_s
     if tc.size:
-        for name in REFERENCED:
-            _state_series(rec, rr, "ref", name, tc, tr.x_ref[:, STATES.index(name)])
-        if np.isfinite(tr.x_hat).any():
-            for i, name in enumerate(STATES.names):
-                _state_series(rec, rr, "est", name, tc, tr.x_hat[:, i])
+        for name in referenced_states(scenario_yaml):
+            _state_series(rec, rr, "ref", name, tc, _display(name, tr.x_ref[:, STATES.index(name)]))
+        for name in estimated_states(tr):
+            _state_series(rec, rr, "est", name, tc, _display(name, tr.x_hat[:, STATES.index(name)]))
         for j, ch in enumerate(tr.meas_names):
             _columns(rec, rr, f"meas/{ch}", tc, tr.y[:, j])
-        _scalars(
-            rec,
-            rr,
-            "inputs/command",
-            tc,
-            tr.u_cmd_N,
-            [f"{n} cmd" for n in INPUTS.names],
-            list(INPUT_COLORS),
-            [2.0] * INPUTS.size,
-            step=True,
-        )
+        if command_differs(tr):
+            _scalars(
+                rec,
+                rr,
+                "inputs/command",
+                tc,
+                tr.u_cmd_N,
+                [f"{n} cmd" for n in INPUTS.names],
+                list(INPUT_COLORS),
+                [2.0] * INPUTS.size,
+                step=True,
+            )
         _scalars(
             rec,
             rr,
@@ -504,7 +616,7 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
             [1.2] * INPUTS.size,
             step=True,
         )
-        if tr.thrust_N.shape[0] == tr.t_s.shape[0] and np.isfinite(tr.hover_thrust_N):
+        if thrust_made_differs(tr):
             _scalars(
                 rec,
                 rr,
@@ -739,6 +851,8 @@ class LiveStream:
         check_listener(url)
         self.url, self.geometry, self.setup, self.realtime, self.flush_s = url, dict(geometry), setup, realtime, flush_s
         self.rec = _stream(name, scenario_yaml)
+        self._referenced = referenced_states(scenario_yaml)
+        self._alpha_last: dict[str, float] = {}  # the last plotted heading per series, to unwrap chunk by chunk
         _connect(self.rec, url, blueprint(layout))
         log_scene(self.rec, geometry)
         self._rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -794,10 +908,21 @@ class LiveStream:
         _trails(rec, rr, np.concatenate(self._trail), np.concatenate(self._tip))
         first = self.sent == 0
         for i, name in enumerate(STATES.names):
-            _state_series(rec, rr, "true", name, t, x[:, i], style=first)
-        for name in REFERENCED:
-            _state_series(rec, rr, "ref", name, t, ref[:, STATES.index(name)], style=first)
+            _state_series(rec, rr, "true", name, t, self._continuing("true", name, x[:, i]), style=first)
+        for name in self._referenced:
+            y = ref[:, STATES.index(name)]
+            _state_series(rec, rr, "ref", name, t, self._continuing("ref", name, y), style=first)
         self.sent += len(rows)
+
+    def _continuing(self, kind: str, name: str, y: np.ndarray) -> np.ndarray:
+        """A chunk of a series as plotted, the heading unwrapped continuing from the last chunk (as the
+        whole run's recording unwraps it, so the two draw the same line)."""
+        if name != "alpha" or not y.size:
+            return y
+        last = self._alpha_last.get(kind)
+        y = _display(name, y if last is None else np.concatenate([[last], y]))[0 if last is None else 1 :]
+        self._alpha_last[kind] = float(y[-1])
+        return y
 
     def finish(self, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any], timeout_s: float = 3.0) -> str:
         """Send the whole run and its layout, then close, waiting at most ``timeout_s`` for the viewer.

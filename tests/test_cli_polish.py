@@ -137,7 +137,7 @@ def test_streams_while_simulated_and_the_physics_is_the_same(listener, tmp_path)
         time.sleep(0.2)
     rows = _rows_or_none(got, "/states/x/true")
     assert rows >= 101  # 2 s at the 50 Hz record rate, plus t = 0 (and the 20 control-rate samples streamed live)
-    assert _rows_or_none(got, "/inputs/command") == 20
+    assert _rows_or_none(got, "/inputs/applied") == 20
 
 
 def _rows_or_none(path: Path, entity: str) -> int:

@@ -66,7 +66,6 @@ def test_recording_has_scene_and_every_state(recorded):
         "/world/trails/vehicle",
         "/world/trails/tip",
         "/world/reference",
-        "/inputs/command",
         "/inputs/applied",
         "/inputs/bounds",
         "/disturbance/force",
@@ -82,7 +81,53 @@ def test_recording_has_scene_and_every_state(recorded):
         assert rows[f"/states/{name}/true"] == T, name
         assert rows[f"/meas/{name}"] == K
     assert rows["/world/vehicle"] == T and rows["/world/pendulum"] == T
-    assert rows["/inputs/command"] == K
+    assert rows["/inputs/applied"] == K
+    assert "/inputs/command" not in paths and "/inputs/made" not in paths  # no clipping, latency or lag here
+    assert rows["/states/x/est"] == K  # the noisy measurement differs from the true state
+
+
+@pytest.mark.parametrize(
+    "changes, command, made, estimate",
+    [
+        ({}, False, False, False),  # exact full state, no clipping
+        ({"x0": {"r": 0.04}, "actuators": {"band_N": 0.1}}, True, False, False),  # clipped to the band
+        ({"timing": {"duration_s": 2.0, "latency_steps": 1}}, True, False, False),  # a command in flight
+        ({"model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}}}, False, True, False),  # lag
+        ({"sensors": {"noise_std": 0.001}}, False, False, True),  # a noisy estimate
+    ],
+)
+def test_series_that_would_repeat_another_are_left_out(tmp_path, changes, command, made, estimate):
+    """inputs/command only where it differs from inputs/applied, inputs/made only where the rotors make
+    something else (motor lag), states/*/est only where the estimate is not the true state."""
+    import quadpend
+
+    d = {"name": "dup", "x0": {"r": 0.01, "x": 0.2}, "timing": {"duration_s": 2.0}, **changes}
+    res = quadpend.simulate(d)
+    paths = set(RrdReader(str(res.save(tmp_path).rrd_path)).store().schema().entity_paths())
+    assert ("/inputs/command" in paths) == command and ("/inputs/made" in paths) == made
+    assert ("/states/x/est" in paths) == estimate and "/inputs/applied" in paths
+
+
+def test_the_heading_is_drawn_unwrapped_and_a_circle_has_no_heading_reference(tmp_path):
+    """A turn across +-pi is one continuous line in the recording (the trajectory keeps the wrapped angle)."""
+    import quadpend
+
+    res = quadpend.simulate(
+        {
+            "name": "turn",
+            "x0": {"alpha": 3.0},
+            "timing": {"duration_s": 4.0},
+            "model": {"preset": "physical"},
+            "references": {"setpoints": [{"at_s": 0.0, "alpha": -3.0}]},
+        }
+    )
+    assert res.ok and res.state("alpha").min() < -3.0  # it crossed pi the short way
+    store = RrdReader(str(res.save(tmp_path).rrd_path)).store()
+    vals = _series(store, "/states/alpha/true")
+    assert vals.max() > 3.2 and np.abs(np.diff(vals)).max() < 0.5  # unwrapped: above pi, no 2 pi jump
+    circle = quadpend.simulate("paper/fig14_adaptive_circle", overrides={"timing.duration_s": 2.0})
+    paths = set(RrdReader(str(circle.save(tmp_path).rrd_path)).store().schema().entity_paths())
+    assert "/states/alpha/true" in paths and "/states/alpha/ref" not in paths and "/states/x/ref" in paths
 
 
 def test_recorded_values_are_the_run(recorded):
