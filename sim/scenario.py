@@ -491,6 +491,27 @@ def _line_map(text: str) -> dict[tuple, int]:
     return lines
 
 
+def _rank(err: dict, data: Any) -> int:
+    """Which of pydantic's errors to report (lowest first): an unknown key outside any union (it
+    explains a "Field required" beside it: a typo), then what a validator of the matching member said
+    (a bad ramp inside ``float | ramp | steps``, not the other members' "extra key"), then a missing
+    field, then the rest (type errors of the members that do not match)."""
+    loc = tuple(err["loc"])
+    in_union = len(_clean_loc(loc, data, keep_missing=True)) < len(loc)
+    kind = err["type"]
+    if kind == "extra_forbidden" and not in_union:
+        return 0
+    if (
+        kind not in ("extra_forbidden", "missing")
+        and not kind.endswith(("_type", "_parsing"))
+        and kind != "union_tag_invalid"
+    ):
+        return 1
+    if kind == "missing" and not in_union:
+        return 2
+    return 3
+
+
 def _clean_loc(loc: tuple, data: Any, keep_missing: bool = True) -> tuple:
     """Keep the parts of a pydantic error location that exist in the data (dropping union and tag
     labels such as ``wind`` or ``function-after[...]``); a last part that is missing is the field
@@ -568,8 +589,7 @@ def validate_mapping(model, data: Any, source: str, text: str | None = None, wha
         return model.model_validate(data)
     except ValidationError as e:
         errs = e.errors()
-        # an unknown key explains a "Field required" beside it (a typo): report it first
-        err = next((x for x in errs if x["type"] == "extra_forbidden"), errs[0])
+        err = min(errs, key=lambda x: _rank(x, data))
         path = _clean_loc(tuple(err["loc"]), data, err["type"] in ("missing", "extra_forbidden"))
         msg = err["msg"].removeprefix("Value error, ")
         node = data.get(path[0]) if path and isinstance(data, dict) else None
