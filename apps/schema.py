@@ -26,13 +26,17 @@ SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
 
 def _controller_schema() -> dict[str, Any]:
-    """``controller:`` as one of the registered controllers' configs, each tagged by its ``type``, or
-    a plug-in named ``package.module:Class`` (its fields are checked by its own config when loaded)."""
+    """``controller:`` as one of the shipped controllers' configs, each tagged by its ``type``, or
+    a plug-in named ``package.module:Class`` (its fields are checked by its own config when loaded).
+    Only the shipped ones: what a process registered besides (a user's ``@quadpend.register``) does
+    not change the schema."""
     from quadpend.controllers import registry
 
     registry.get("lqr")  # (the shipped controllers register themselves on the first lookup)
     variants = []
     for name, entry in sorted(registry.REGISTRY.items()):
+        if not getattr(entry.factory, "__module__", "").startswith("quadpend."):
+            continue
         s = copy.deepcopy(entry.config.model_json_schema(ref_template="#/$defs/{model}"))
         defs = s.pop("$defs", {})
         s["properties"]["type"] = {"const": name, "description": f"the registered controller {name!r}"}

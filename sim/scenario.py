@@ -497,7 +497,7 @@ def _rank(err: dict, data: Any) -> int:
     (a bad ramp inside ``float | ramp | steps``, not the other members' "extra key"), then a missing
     field, then the rest (type errors of the members that do not match)."""
     loc = tuple(err["loc"])
-    in_union = len(_clean_loc(loc, data, keep_missing=True)) < len(loc)
+    in_union = _untagged_member(loc, data)
     kind = err["type"]
     if kind == "extra_forbidden" and not in_union:
         return 0
@@ -510,6 +510,25 @@ def _rank(err: dict, data: Any) -> int:
     if kind == "missing" and not in_union:
         return 2
     return 3
+
+
+def _untagged_member(loc: tuple, data: Any) -> bool:
+    """Whether an error's location passes through a member of an untagged union (a label that is not
+    in the data); the member a ``type:`` key selects (a tagged union's label is that type) is the one
+    the data meant, not "a member"."""
+    node = data
+    for i, part in enumerate(loc):
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        elif i == len(loc) - 1:
+            return False  # the field itself (missing, or an unknown key)
+        elif isinstance(node, dict) and node.get("type") == part:
+            continue  # the tagged member the data names
+        else:
+            return True
+    return False
 
 
 def _clean_loc(loc: tuple, data: Any, keep_missing: bool = True) -> tuple:

@@ -59,7 +59,8 @@ BASE = {"x0": {"r": 0.01}, "timing": {"duration_s": 1.0}}
         (
             {"controller": {"type": "mpcc"}},
             "controller",
-            "available: adaptive_mpc, lqr, mpc, output_mpc, saturated_lqr",
+            # plug-ins other tests registered in this process may sit between the built-ins
+            ("available: adaptive_mpc, lqr, mpc", " output_mpc", " saturated_lqr"),
         ),
         ({"x0": {"rr": 0.1}}, "x0", "unknown state 'rr'"),
         ({"model": {"preset": "lab"}}, "model.preset", "available: paper, physical"),
@@ -80,7 +81,8 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, change, field, words)
     assert r.returncode == 2, r.stdout + r.stderr
     err = r.stderr.strip()
     assert "Traceback" not in r.stderr and len(err.splitlines()) == 1, err
-    assert str(path) in err and field in err and words in err, err
+    words = (words,) if isinstance(words, str) else words
+    assert str(path) in err and field in err and all(w in err for w in words), err
 
 
 def test_yaml_errors_name_the_line(tmp_path):

@@ -322,7 +322,7 @@ def _apply(doc: dict, change: dict) -> dict:
 
 
 @pytest.mark.parametrize(
-    "change, field, good", CUSTOM, ids=[c[1] + ":" + str(list(c[0].values())[0])[:30] for c in CUSTOM]
+    "change, field, good", CUSTOM, ids=[c[1] + ":" + str(next(iter(c[0].values())))[:30] for c in CUSTOM]
 )
 def test_a_custom_validator_refuses_naming_its_field_and_a_neighbour_passes(change, field, good):
     with pytest.raises(ScenarioError) as e:
