@@ -518,9 +518,8 @@ def _untagged_member(loc: tuple, data: Any) -> bool:
     the data meant, not "a member"."""
     node = data
     for i, part in enumerate(loc):
-        if isinstance(node, dict) and part in node:
-            node = node[part]
-        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+        in_dict = isinstance(node, dict) and part in node
+        if in_dict or (isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node)):
             node = node[part]
         elif i == len(loc) - 1:
             return False  # the field itself (missing, or an unknown key)
