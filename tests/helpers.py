@@ -3,11 +3,13 @@ entry point in process)."""
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
@@ -128,3 +130,18 @@ PAPER_BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "y
 PAPER_X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
 SPREAD = _spread()  # per-state spread of the accuracy states (the constraint box, and comparable for the rest)
 U_TOL = 1e-5  # first-input agreement required of every backend
+
+
+def world_to_yaw_by_hand(x_W: dict[str, float], psi: float) -> dict[str, float]:
+    """The 16-state's planar quantities in the frame turned by ``psi`` about world z, written out:
+    a world vector v becomes Rz(-psi) v. Position and velocity are world vectors; the pendulum's
+    world offset is (r, -s) (``s`` is measured along -y), so (r, -s) is the vector that turns."""
+    c, s = math.cos(psi), math.sin(psi)
+    rz_minus = np.array([[c, s], [-s, c]])  # Rz(-psi)
+    out = dict(x_W)
+    for a, b in (("x", "y"), ("xdot", "ydot")):
+        out[a], out[b] = rz_minus @ np.array([x_W[a], x_W[b]])
+    for a, b in (("r", "s"), ("rdot", "sdot")):
+        wx, wy = rz_minus @ np.array([x_W[a], -x_W[b]])  # the world vector (r, -s), turned
+        out[a], out[b] = wx, -wy  # and read back as (r, s)
+    return out

@@ -15,7 +15,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadpend.controllers.models.frames import rotate_pairs, wrap_angle
+from helpers import world_to_yaw_by_hand
+from quadpend.controllers.models.frames import wrap_angle
 from quadpend.core.layout import STATES
 from quadpend.core.params import make_params
 from quadpend.core.paths import scenarios_dir
@@ -53,7 +54,7 @@ def _paper(name: str, **sections) -> dict:
 def _rotated_case(controller: dict, heading: float) -> dict:
     """A run at ``heading``: the yaw-0 case turned about world z by ``heading`` (initial state,
     setpoint and wind)."""
-    x0 = rotate_pairs(STATES.vector(X0), -heading)  # yaw frame -> world: turn by +heading
+    x0 = STATES.vector(world_to_yaw_by_hand(STATES.as_dict(STATES.vector(X0)), -heading))  # turned by +heading
     x0[ALPHA] += heading
     c, s = math.cos(heading), math.sin(heading)
     d = {
@@ -95,7 +96,7 @@ def test_a_run_at_any_heading_is_the_yaw0_run_rotated(controller, heading):
         _CACHE[key] = tr0.x_true
     tr, m = _go(_rotated_case(controller, heading))
     assert m["status"] == "ok", m["message"]
-    back = np.array([rotate_pairs(x, heading) for x in tr.x_true])  # world -> frame of the heading
+    back = np.array([STATES.vector(world_to_yaw_by_hand(STATES.as_dict(x), heading)) for x in tr.x_true])
     back[:, ALPHA] = [wrap_angle(a - heading) for a in back[:, ALPHA]]
     assert np.abs(back - _CACHE[key]).max() < 1e-6
 
