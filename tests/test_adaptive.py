@@ -22,6 +22,10 @@ from quadpend.pipeline import build, run
 from quadpend.plant.linearize import MujocoDerivative
 from quadpend.sim.scenario import ScenarioError, scenario_from_dict
 
+#: how a closed loop that lost balance ends: the pendulum fell, or a state left its termination bound
+#: (an ``error`` -- a bug, a non-finite command -- is not a loss of balance)
+LOST = ("fell", "diverged")
+
 
 @pytest.mark.parametrize("preset", ["paper", "physical"])
 @pytest.mark.parametrize("R, Om", [(2.0, 1.0), (1.0, 1.5), (0.5, 0.3), (3.0, 0.8)])
@@ -292,7 +296,7 @@ def test_motor_lag_model_has_20_states_relative_to_the_nominal_thrusts():
     tr = run(build(_circle_scn(1.0, 3.0, dt=0.02, overrides=lag, x0={"r": 0.02})))
     assert tr.status == "ok", tr.message
     tr = run(build(_circle_scn(1.0, 3.0, dt=0.02, overrides=lag, x0={"r": 0.02}, ctrl={"model_motor_lag": False})))
-    assert tr.status != "ok"
+    assert tr.status in LOST, (tr.status, tr.message)
 
 
 @pytest.mark.parametrize("dt, latency", [(0.1, 1), (0.02, 2)])
@@ -301,7 +305,8 @@ def test_latency_is_predicted_through_the_commands_in_flight(dt, latency):
     tr = run(build(_circle_scn(**kw)))
     assert tr.status == "ok", tr.message
     assert np.abs(tr.info["radial_error_m"][-5:]).max() < 0.02
-    assert run(build(_circle_scn(**kw, ctrl={"compensate_latency": False}))).status != "ok"
+    blind = run(build(_circle_scn(**kw, ctrl={"compensate_latency": False})))
+    assert blind.status in LOST, (blind.status, blind.message)
 
 
 def test_nonlinear_latency_predictor_holds_10_hz_with_latency_at_high_rate():

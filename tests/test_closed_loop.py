@@ -94,7 +94,9 @@ def test_command_is_clipped_and_both_are_logged():
     assert np.all(np.abs(tr.u_applied_N) <= 0.1 + 1e-12)
     np.testing.assert_allclose(tr.u_applied_N, np.clip(tr.u_cmd_N, -0.1, 0.1))
     np.testing.assert_allclose(tr.thrust_cmd_N, setup.params.hover_thrust_N + tr.u_applied_N)
-    assert m["saturated_fraction"] > 0
+    # the fraction of control steps with a rotor on the band, counted here from the applied inputs
+    on_band = (np.abs(tr.u_applied_N) >= 0.1 - 1e-9).any(axis=1)
+    assert 0 < on_band.mean() < 1 and m["saturated_fraction"] == pytest.approx(on_band.mean(), abs=1e-12)
 
 
 def test_zero_order_hold_over_substeps():

@@ -80,7 +80,10 @@ def test_the_shipped_lqr_as_a_policy_reproduces_quadpend_run(tmp_path):
     cli_m = json.loads((tmp_path / "cli" / "lqr_hover.metrics.json").read_text())
     env_m = json.loads((tmp_path / "env" / "lqr_hover.metrics.json").read_text())
     assert json.dumps(_stable(cli_m)) == json.dumps(_stable(env_m))  # every deterministic field, same source
-    assert (tmp_path / "env" / "lqr_hover.rrd").stat().st_size > 0
+    from rerun.chunk import RrdReader  # the env's recording holds the run, read back with rerun's own API
+
+    paths = set(RrdReader(str(tmp_path / "env" / "lqr_hover.rrd")).store().schema().entity_paths())
+    assert {"/states/x/true", "/states/r/true", "/inputs/applied"} <= paths, sorted(paths)
 
 
 def test_a_random_policy_falls_and_is_terminated_with_a_penalty():

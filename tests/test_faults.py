@@ -54,16 +54,25 @@ def test_rotor_loss_scales_the_rotor_from_the_first_physics_step_at_or_after_ons
     act = plant.model.actuator("thrust_2").id
     onset_step = int(np.ceil(at_s / plant.dt_s - 1e-9))
     ep = step_until(setup, max(0.0, at_s - 0.02))
-    n = round(plant.time_s / plant.dt_s)
-    # step physics by physics step through the onset (one control period at a time)
-    seen = []
+    # step through the onset (three control periods), then read what each rotor made per physics step
     for _ in range(3):
         cmd = setup.controller.step(*ep.observe())
         ep.apply(np.asarray(cmd.u_N, float))
-        seen.append(round(plant.time_s / plant.dt_s))
+    tr = ep.trajectory()
+    n_end = round(plant.time_s / plant.dt_s)
+    assert onset_step < n_end  # the onset lies inside what was stepped
+    spc = ep.spc  # physics steps per control period
+    made = tr.thrust_N[:n_end]  # (n, 4) N over physics step n -> n + 1
+    asked = tr.hover_thrust_N + np.repeat(tr.u_applied_N, spc, axis=0)[:n_end]  # no motor lag here
+    ratio = made / asked
+    steps = np.arange(n_end)
+    i2 = INPUTS.index("u2")
+    # rotor 2 makes 60 % from the first physics step at or after the onset, 100 % before it, exactly
+    assert np.allclose(ratio[steps >= onset_step, i2], 0.6, rtol=0, atol=1e-12)
+    assert np.allclose(ratio[steps < onset_step, i2], 1.0, rtol=0, atol=1e-12)
+    assert np.allclose(np.delete(ratio, i2, axis=1), 1.0, rtol=0, atol=1e-12)
     gear = plant.model.actuator_gear[act]
     assert gear[2] == pytest.approx(0.6) and gear[5] == pytest.approx(0.6 * -plant.params.yaw_coefficient_m)
-    assert onset_step >= n  # the onset lies inside what was stepped
     # the other rotors untouched; the shared compiled model untouched (the plant works on a copy)
     from quadpend.plant.model import compile_model
 

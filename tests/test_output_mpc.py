@@ -247,7 +247,7 @@ def test_unreachable_target_is_flagged_and_the_loop_goes_on():
     setup = build(scn)
     tr = run(setup)
     m = score(setup, tr)
-    assert m["status"] in ("ok", "fell") and tr.status != "error"
+    assert m["status"] == "ok", m["message"]  # the loop goes on to the end (an infeasible target is not a crash)
     assert m["controller"]["ots_infeasible"]["sum"] > 0
 
 
