@@ -225,7 +225,8 @@ class Episode:
 
     def _simulate(self, k: int, u: np.ndarray) -> bool:
         """Control period ``k`` with command ``u``: latency queue, band, rotor limits and faults, then
-        its physics steps. True when the run ended at a MuJoCo warning inside it."""
+        its physics steps. True when the run ended inside it (at a MuJoCo warning, or a disturbance or
+        fault whose next change is not after the current step: it would loop there for ever)."""
         spc = self.spc
         faults = self.setup.faults
         if faults.timing:  # a latency step: the queue grows (repeating the last command) or drops the oldest
@@ -276,6 +277,17 @@ class Episode:
                 plant.set_thrust_gain(gain)
                 fault_change = faults.next_change(n)
                 gain_now = plant.thrust_gain
+            if (disturbed and change <= n) or fault_change <= n:  # a next change not after this step
+                self._F, self._Tq, self._change = F, Tq, change  # would never advance: end the run here
+                self.k = k + 1
+                self._cut(n)
+                who = "a disturbance" if disturbed and change <= n else "a fault"
+                nxt = change if disturbed and change <= n else fault_change
+                self.end(
+                    "error",
+                    f"{who} gave its next change at physics step {nxt}, not after step {n} (t = {self._t(n)} s)",
+                )
+                return True
             stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
             if disturbed:
                 force[n:stop], torque[n:stop] = F, Tq

@@ -43,3 +43,13 @@ def design(paper):
     kw = dict(state_idx=STATES.indices(PAPER_BOUNDS), x_lower=-b, x_upper=b)
     args = (dm.A, dm.B, Q, R, g.P, 20, g.K, -0.1 * np.ones(4), 0.1 * np.ones(4))
     return dm, g, args, kw
+
+
+#: a slow study's own limit (pytest-timeout; the default tests take the ini's ``timeout``)
+SLOW_TIMEOUT_S = 3600
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
+            item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))

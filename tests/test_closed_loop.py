@@ -741,3 +741,38 @@ def test_a_bound_crossed_in_the_last_control_period_ends_the_run():
         obs, _, terminated, truncated, info = env.step_newtons(policy(obs, info).u_N)
         done = terminated or truncated
     assert terminated and not truncated and info["status"] == "diverged"
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("stuck_at_s, window", [(0.0, [0.0, 0.6]), (0.5, [0.2, 0.5]), (1.234, [0.2, 1.234])])
+def test_a_disturbance_that_never_moves_on_ends_the_run_as_an_error(stuck_at_s, window):
+    """A planted bug (a disturbance whose next change is the current step) once made the runner loop
+    for ever; the runner's guard ends such a run with status error at that step, its data kept. (The
+    wind's segment is asked at each window edge: the bug bites at the first edge from ``stuck_at_s``.)"""
+    from quadpend.plant.disturbances import WindWindows
+
+    stuck: list[int] = []  # the physics step it sticks at (set once the plant's step is known)
+
+    class Stuck(WindWindows):  # the real wind, with its next change broken from ``stuck_at_s`` on
+        def segment(self, n, v_W=None):
+            F, T, nxt = super().segment(n, v_W)
+            return (F, T, n) if n >= stuck[0] else (F, T, nxt)
+
+    setup = build(
+        scenario_from_dict(
+            {
+                "timing": {"duration_s": 2.0},
+                "x0": {"r": 0.01},
+                "disturbances": [{"type": "wind", "force_N": {"x": 0.01}, "windows": [window]}],
+                "recording": {"enabled": False},
+            }
+        )
+    )
+    dt = setup.plant.dt_s
+    stuck.append(round(stuck_at_s / dt))
+    wind = setup.disturbances.parts[0]
+    setup.disturbances.parts[0] = Stuck(wind.force_W, wind.torque_W, wind.windows)
+    setup.disturbances.parts[0].bind(setup.plant.dt_s)
+    tr = run(setup)
+    assert tr.status == "error" and "a disturbance gave its next change" in tr.message, tr.message
+    assert stuck[0] * dt - 1e-9 <= tr.t_s[-1] <= stuck[0] * dt + 0.1  # it ended in the period it stuck in

@@ -223,3 +223,9 @@ def test_shipped_controllers_declare_their_diagnostics():
     ):
         decl = getattr(importlib.import_module(mod), cls).diagnostics
         assert decl and all(isinstance(d, Diagnostic) for d in decl.values())
+
+
+def test_every_test_has_a_timeout(request):
+    """pytest-timeout is active with a default, so a hang fails its test instead of the suite."""
+    assert request.config.pluginmanager.hasplugin("timeout"), "pytest-timeout is in the [test] extra"
+    assert float(request.config.getini("timeout")) > 0
