@@ -26,11 +26,28 @@ def _stable(m: dict) -> dict:
     return out
 
 
-def test_env_checker_passes():
+#: the one warning Gymnasium's checker may give a quadpend env, and why it is right: an observation
+#: is what the sensors read (positions, angles and rates with noise), which has no finite bound
+EXPECTED_CHECKER_WARNINGS = (
+    "A Box observation space maximum value is infinity",
+    "A Box observation space minimum value is -infinity",
+)
+QUADPEND_IDS = sorted(i for i in gym.registry if i.startswith("quadpend/"))
+
+
+@pytest.mark.parametrize("env_id", QUADPEND_IDS)
+def test_env_checker_passes_on_every_registered_task_without_an_unexpected_warning(env_id):
+    import warnings
+
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("quadpend/Balance-v0").unwrapped
-    check_env(env, skip_render_check=True)
+    assert len(QUADPEND_IDS) >= 2
+    env = gym.make(env_id).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    unexpected = [str(w.message) for w in caught if not any(e in str(w.message) for e in EXPECTED_CHECKER_WARNINGS)]
+    assert not unexpected, unexpected
 
 
 def test_same_seed_same_episode_bit_for_bit():
