@@ -26,7 +26,7 @@ SCENARIO = {
     "name": "byo",
     "timing": {"duration_s": 6.0},
     "x0": {"r": 0.01, "x": 0.2},
-    "controller": {"type": "mylab.ctrl:UserLQR", "q": 10.0, "r": 0.1},
+    "controller": {"type": "mylab.ctrl:IntegralLQR", "q": 10.0, "r": 0.1, "integral_weight": 0.0},
 }
 
 
@@ -42,7 +42,7 @@ def plugin(tmp_path_factory):
     info = root / "mylab-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: mylab\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text("[quadpend.controllers]\nuser_lqr = mylab.ctrl:UserLQR\n")
+    (info / "entry_points.txt").write_text("[quadpend.controllers]\nintegral_lqr = mylab.ctrl:IntegralLQR\n")
     # another installed distribution whose entry points are broken: they must not hide the good one
     broken = root / "broken-0.1.dist-info"
     broken.mkdir()
@@ -67,7 +67,7 @@ def test_python_api_runs_a_module_class_controller(on_path):
     res = quadpend.simulate(SCENARIO)
     assert res.status == "ok", res.trajectory.message
     assert abs(res.metrics["final_abs_error"]["x"]) < 5e-3 and res.metrics["settling_time_s"]["x"] < 6.0
-    assert res.scenario.controller.type == "mylab.ctrl:UserLQR"
+    assert res.scenario.controller.type == "mylab.ctrl:IntegralLQR"
     # the declared diagnostic reaches the trajectory with its declaration; the estimate is recorded
     assert res.trajectory.diagnostics["effort_N"].unit == "N"
     assert np.all(res.trajectory.info["effort_N"] >= 0)
@@ -85,24 +85,26 @@ def test_the_same_design_matches_the_shipped_lqr(on_path):
 
 
 def test_python_api_takes_an_object_a_config_or_a_factory(on_path):
-    from mylab.ctrl import UserLQR, UserLQRConfig
+    from mylab.ctrl import IntegralLQR, IntegralLQRConfig
 
     import quadpend
 
     base = {k: v for k, v in SCENARIO.items() if k != "controller"}
-    by_cfg = quadpend.simulate(base, controller=UserLQRConfig(r=0.1))
-    by_factory = quadpend.simulate(base, controller=lambda ctx: UserLQR(UserLQRConfig(r=0.1), ctx))
+    by_cfg = quadpend.simulate(base, controller=IntegralLQRConfig(r=0.1, integral_weight=0.0))
+    by_factory = quadpend.simulate(
+        base, controller=lambda ctx: IntegralLQR(IntegralLQRConfig(r=0.1, integral_weight=0.0), ctx)
+    )
     assert by_cfg.status == by_factory.status == "ok"
     assert np.array_equal(by_cfg.trajectory.x_true, by_factory.trajectory.x_true)
     # a config replaces the scenario's controller (so a saved run says what ran); an object or a
     # factory cannot be written into YAML, so the metrics name it instead
-    assert by_cfg.scenario.controller.type == "user_lqr" and "controller_override" not in by_cfg.metrics
+    assert by_cfg.scenario.controller.type == "integral_lqr" and "controller_override" not in by_cfg.metrics
     assert by_factory.scenario.controller.type == "lqr"
-    assert by_factory.metrics["controller_override"] == "mylab.ctrl.UserLQR"
+    assert by_factory.metrics["controller_override"] == "mylab.ctrl.IntegralLQR"
 
 
 def test_cli_runs_it_by_module_path_and_by_entry_point(on_path, tmp_path):
-    for name, ctype in (("by_module", "mylab.ctrl:UserLQR"), ("by_entry_point", "user_lqr")):
+    for name, ctype in (("by_module", "mylab.ctrl:IntegralLQR"), ("by_entry_point", "integral_lqr")):
         scn = write_yaml(
             tmp_path,
             {**SCENARIO, "name": name, "controller": {**SCENARIO["controller"], "type": ctype}},
@@ -119,7 +121,7 @@ def test_sweep_workers_import_it(on_path, tmp_path):
         tmp_path,
         {
             "name": "byo_sweep",
-            "base": {**SCENARIO, "controller": {"type": "user_lqr"}},
+            "base": {**SCENARIO, "controller": {"type": "integral_lqr", "integral_weight": 0.0}},
             "grid": {"controller.r": [0.1, 1.0]},
         },
         "sweep.yaml",
