@@ -3,6 +3,7 @@ the data the tools write (``quadpend.apps.docgen``)."""
 
 from __future__ import annotations
 
+from mkdocs.plugins import event_priority
 from mkdocs.structure.files import File
 
 from quadpend.apps import docgen
@@ -10,8 +11,10 @@ from quadpend.apps import docgen
 _DATA: dict = {}
 
 
+@event_priority(100)  # before mkdocstrings' on_config, which drops search paths that do not exist yet
 def on_config(config):
-    # mkdocstrings reads the package from this link tree (mkdocs.yml: paths); see docgen.link_tree
+    # mkdocstrings reads the package from this link tree (mkdocs.yml: paths); see docgen.link_tree.
+    # Built first: on a fresh clone the first build would otherwise not find quadpend.sim & co.
     docgen.link_tree(docgen.REPO / "build" / "docs-src")
     return config
 
