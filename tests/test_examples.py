@@ -350,3 +350,12 @@ def test_a_typo_in_a_yaml_block_is_caught(page_yaml):
     errors = validate_yaml({"a": [scenario], "b": [spec], "c": [scorecard]})
     assert len(errors) == 3, errors
     assert "ctrl_dt" in errors[0] and "x0.rr" in errors[1] and "efectiveness" in errors[2]
+
+
+def test_the_readmes_links_into_the_repository_resolve():
+    """A README link to a page the site only generates (docs/reference/cli.md) is broken on a forge."""
+    text = (REPO / "README.md").read_text()
+    links = [t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in t]
+    assert len(links) >= 15 and any(link.startswith("docs/tutorials/") for link in links)
+    missing = [link for link in links if link and not (REPO / link).exists()]
+    assert not missing, missing
