@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from helpers import REPO
+from helpers import REPO, cli_in_process
 
 EXAMPLES = REPO / "examples"
 PAGES = sorted([*(REPO / "docs" / "tutorials").glob("*.md"), *(REPO / "docs" / "how-to").glob("*.md")])
@@ -246,7 +246,7 @@ def test_the_pages_have_commands_to_check():
     assert any(c.startswith("quadpend robustness") for c in lines)
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: f"{p.parent.name}/{p.name}")
+@pytest.mark.parametrize("page", [*PAGES, REPO / "README.md"], ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_every_command_line_in_the_page_parses(page):
     bad = [why for c in command_lines(page.read_text()) if (why := check_command(c))]
     assert not bad, "\n".join(bad)
@@ -359,3 +359,55 @@ def test_the_readmes_links_into_the_repository_resolve():
     assert len(links) >= 15 and any(link.startswith("docs/tutorials/") for link in links)
     missing = [link for link in links if link and not (REPO / link).exists()]
     assert not missing, missing
+
+
+#: The error lines the pages quote, and the edit of a YAML block of the same page that makes them:
+#: (page, block name, old text, new text). The quoted line must be what ``quadpend run`` prints (up
+#: to a trailing "..." where the page shortens it).
+QUOTED_ERRORS = [
+    ("tutorials/first-scenario.md", "my_first", "ctrl_dt_s: 0.1", "ctrl_dt: 0.1"),
+    ("tutorials/first-scenario.md", "my_first", "type: lqr,", "type: lqrr,"),
+    ("tutorials/first-scenario.md", "my_first", "x0: {r: 0.01, x: 0.2}", "x0: {r: 0.01, xx: 0.2}"),
+    ("tutorials/first-scenario.md", "my_first", "R: 0.1}", "R: 0.1, horizon: 5}"),
+    ("how-to/wind-faults-turbulence.md", "faulty", "rotor: 1, effectiveness: 0.95", "rotor: 5, effectiveness: 0.95"),
+    ("how-to/wind-faults-turbulence.md", "faulty", "effectiveness: 0.95", "effectiveness: 1.5"),
+    (
+        "how-to/latency-motor-lag.md",
+        "delayed",
+        "duration_s: 10.0, ctrl_dt_s: 0.1",
+        "duration_s: 10.01, ctrl_dt_s: 0.02",
+    ),
+    (
+        "how-to/circular-flight.md",
+        "my_circle",
+        "preset: physical}|radius_m: 1.0|{ramp: {start: 1.0, end: 2.5, t0_s: 2.0, t1_s: 15.0}}",
+        "preset: paper}|radius_m: 2.0|3.0",
+    ),
+    ("how-to/expect-gates-ci.md", "gate_hover", "peak_pendulum_angle_deg:", "peak_pendulum_angel_deg:"),
+]
+
+
+def test_the_quoted_error_lines_are_what_quadpend_prints(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    quoted = {}
+    for page in {q[0] for q in QUOTED_ERRORS}:
+        text = (REPO / "docs" / page).read_text()
+        quoted[page] = [ln for _i, lang, body in _FENCE.findall(text) if lang == "text" for ln in body.splitlines()]
+        quoted[page] += re.findall(r"`(quadpend: error: [^`]+)`", _FENCE.sub("", text))
+    seen = []
+    for page, name, old, new in QUOTED_ERRORS:
+        block = next(b for b in yaml_blocks((REPO / "docs" / page).read_text()) if yaml.safe_load(b)["name"] == name)
+        for a, b in zip(old.split("|"), new.split("|")):
+            assert block.count(a) == 1, (page, name, a)
+            block = block.replace(a, b)
+        (tmp_path / f"{name}.yaml").write_text(block)
+        p = cli_in_process(capsys, "run", f"{name}.yaml", "--no-record", "--out", str(tmp_path / "out"))
+        got = p.stderr.strip()
+        assert p.returncode == 2 and len(got.splitlines()) == 1, (page, old, p.stderr)
+        line = next(
+            (q for q in quoted[page] if got == q.strip() or (q.endswith("...") and got.startswith(q.strip()[:-3]))),
+            None,
+        )
+        assert line is not None, f"{page} does not quote what quadpend prints for {new!r}:\n{got}"
+        seen.append(line)
+    assert len(set(seen)) == len(QUOTED_ERRORS)
