@@ -411,3 +411,15 @@ def test_the_quoted_error_lines_are_what_quadpend_prints(tmp_path, monkeypatch, 
         assert line is not None, f"{page} does not quote what quadpend prints for {new!r}:\n{got}"
         seen.append(line)
     assert len(set(seen)) == len(QUOTED_ERRORS)
+
+
+def test_the_first_runs_output_is_what_quadpend_run_prints(tmp_path, monkeypatch, capsys):
+    text = (REPO / "docs" / "tutorials" / "first-run.md").read_text()
+    block = next(body for _i, lang, body in _FENCE.findall(text) if lang == "text").splitlines()
+    monkeypatch.chdir(tmp_path)
+    p = cli_in_process(capsys, "run")
+    assert p.returncode == 0, p.stderr
+    out = p.stdout.splitlines()
+    assert out[:2] == block[:2]  # the files line and the table's header, as the page shows them
+    assert out[2].split()[:2] == block[2].split()[:2] == ["lqr_hover", "ok"]
+    assert (tmp_path / "runs" / "lqr_hover.rrd").exists() and (tmp_path / "runs" / "lqr_hover.metrics.json").exists()
