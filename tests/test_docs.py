@@ -127,6 +127,11 @@ def test_the_readme_is_short_and_holds_the_two_commands():
 
 @pytest.mark.skipif(importlib.util.find_spec("mkdocs") is None, reason="needs the [docs] extra")
 def test_the_site_builds_strict_offline(tmp_path):
+    import shutil
+
+    # as on a fresh clone: the API pages' link tree (docs/hooks.py builds it) not there yet -- the first
+    # build once failed there, mkdocstrings having dropped the missing search path before the hook ran
+    shutil.rmtree(REPO / "build" / "docs-src", ignore_errors=True)
     p = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
         cwd=REPO,
