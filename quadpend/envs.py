@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import os
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -199,19 +199,38 @@ class QuadpendEnv(gym.Env):
     def step_newtons(self, u_N: np.ndarray, _info: dict | None = None, _x_hat: np.ndarray | None = None):
         """:meth:`step` with the command given as rotor-thrust deviations (4,) in N (not scaled; the
         runner clips them to the band as for any controller)."""
+        self._check_running()
+        u = np.asarray(u_N, dtype=float)
+        if u.shape != (INPUTS.size,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"command must be {INPUTS.size} finite thrust deviations in N, got {u_N!r}")
+        period = self._begin(u, _info, _x_hat)
+        if period is not None:
+            self.episode.step_period(period)
+        obs, reward, terminated, truncated, x = self._end()
+        if self.render_mode == "rerun":
+            self.render()
+        return obs, reward, terminated, truncated, self._info(x)
+
+    # ---- one step in two halves: the vector env steps the physics between them for every env at once
+    def _check_running(self) -> None:
         if self._over:
             raise RuntimeError(
                 "no episode has started: call reset() first"
                 if self._episodes == 0
                 else "the episode is over (terminated or truncated): call reset()"
             )
-        u = np.asarray(u_N, dtype=float)
-        if u.shape != (INPUTS.size,) or not np.all(np.isfinite(u)):
-            raise ValueError(f"command must be {INPUTS.size} finite thrust deviations in N, got {u_N!r}")
+
+    def _begin(self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None):
+        """The command half of a step: ``u`` (4,) N, checked by the caller; returns the control period
+        whose physics is to be stepped (None: the episode has ended, none is)."""
         ep = self.episode
-        k = ep.k
-        if ep.status == "ok":
-            ep.apply(u, _info, _x_hat)
+        self._k = ep.k
+        return ep.begin(u, info, x_hat) if ep.status == "ok" else None
+
+    def _end(self) -> tuple[np.ndarray, float, bool, bool, np.ndarray]:
+        """The outcome half of a step, once its physics has been stepped: (observation, reward,
+        terminated, truncated, the true state (16,) it ended at)."""
+        ep, k = self.episode, self._k
         obs = None
         if ep.status == "ok" and not ep.done:
             got = ep.observe()
@@ -228,9 +247,7 @@ class QuadpendEnv(gym.Env):
         terminated = ep.status != "ok"
         truncated = ep.status == "ok" and ep.k >= ep.K
         self._over = terminated or truncated
-        if self.render_mode == "rerun":
-            self.render()
-        return self._observation(obs), reward, terminated, truncated, self._info(x)
+        return self._observation(obs), reward, terminated, truncated, x
 
     def _info(self, x_true: np.ndarray | None = None) -> dict:
         ep = self.episode
@@ -407,6 +424,196 @@ def controller_policy(controller) -> Callable[[np.ndarray, dict], Command]:
     return policy
 
 
+class QuadpendVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` :class:`QuadpendEnv` of one scenario stepped together: one :meth:`step` advances
+    every env's physics in one ``mujoco.rollout`` call (:class:`~quadpend.sim.batch.BatchPhysics`,
+    ``nthread`` worker threads), each env's command, latency, disturbances, sensors and reward on
+    its own :class:`~quadpend.sim.runner.Episode` as a single env steps them. Env ``i`` is bit for bit
+    the single env reset with the same seed and given the same actions (tested).
+
+    Spaces and signals: those of :class:`QuadpendEnv`, batched: ``observations`` (num_envs, n_obs),
+    ``actions`` (num_envs, 4) in [-1, 1], ``rewards`` (num_envs,) float64, ``terminations`` and
+    ``truncations`` (num_envs,) bool. ``infos`` holds Gymnasium's vector layout, one array per key with
+    a boolean mask ``_key``: ``x_true`` (num_envs, 16), ``x_ref`` (num_envs, 16), ``t_s`` (num_envs,),
+    ``u_applied_N`` (num_envs, 4), ``valid`` (num_envs, n_channels), ``status`` and ``message``
+    (object arrays of str), and ``reference_extras`` (a dict of (num_envs,) arrays: the circle's
+    radius, rate and phase, when there is a circle). The channel names are :attr:`channels`.
+
+    Autoreset: **next-step**, Gymnasium's default (``gymnasium.vector.AutoresetMode.NEXT_STEP``, as
+    ``SyncVectorEnv`` and ``AsyncVectorEnv``): the step on which env ``i`` terminates or truncates
+    returns its last observation; on the next :meth:`step` env ``i`` ignores its action and is
+    reset (unseeded: its generator continues), returning the reset observation and info with
+    reward 0 and terminated = truncated = False. ``reset(options={"reset_mask": mask})`` resets only
+    the masked envs.
+
+    Args:
+        num_envs: how many envs (at least 1).
+        scenario, randomize, reward_weights, overrides, observe_reference: as :class:`QuadpendEnv`,
+            the same for every env (each env draws its own start and noise from its own seed).
+        nthread: the rollout's worker threads (default: one per core this process may use).
+    """
+
+    metadata: ClassVar[dict] = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: Any = "lqr_hover",
+        *,
+        randomize: Mapping[str, tuple[float, float]] | None = None,
+        reward_weights: Mapping[str, Any] | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        observe_reference: bool = False,
+        nthread: int | None = None,
+    ):
+        from quadpend.sim.batch import BatchPhysics
+
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        kw = dict(
+            randomize=randomize, reward_weights=reward_weights, overrides=overrides, observe_reference=observe_reference
+        )
+        self.envs = [QuadpendEnv(scenario, **kw) for _ in range(self.num_envs)]
+        env0 = self.envs[0]
+        self.scenario, self.channels = env0.scenario, env0.channels
+        self.single_observation_space = env0.observation_space
+        self.single_action_space = env0.action_space
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+        self.metadata = {**self.metadata, "render_fps": env0.metadata["render_fps"]}
+        self.render_mode = None
+        self.hover_action = np.stack([e.hover_action for e in self.envs])  # (num_envs, 4)
+        self._lo = np.stack([e.lo for e in self.envs])
+        self._hi = np.stack([e.hi for e in self.envs])
+        self._extras = tuple(env0.setup.reference.at(0.0).extras)
+        self._physics = BatchPhysics(nthread)
+        self._obs = np.zeros((self.num_envs, *self.single_observation_space.shape))
+        self._autoreset = np.zeros(self.num_envs, bool)
+        self._started = False
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
+        """Reset every env (or those of ``options["reset_mask"]``): ``seed`` None (each env its own
+        draw), an int (env ``i`` gets ``seed + i``, as Gymnasium's vector envs) or one per env."""
+        N = self.num_envs
+        if seed is None:
+            seeds: list = [None] * N
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(N)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != N:
+                raise ValueError(f"reset(seed=[...]) needs one seed per env ({N}), got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise ValueError(f"reset(options=...): only reset_mask, got {sorted(options)}")
+        if mask is None:
+            mask = np.ones(N, bool)
+        elif not isinstance(mask, np.ndarray) or mask.shape != (N,) or mask.dtype != np.bool_ or not mask.any():
+            raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({N},) with a True")
+        elif not self._started and not mask.all():
+            raise RuntimeError("the first reset() resets every env (no reset_mask)")
+        infos = self._new_infos(mask)
+        for i in np.flatnonzero(mask).tolist():
+            obs, _ = self.envs[i].reset(seed=seeds[i])
+            self._obs[i] = obs
+            self._put_info(infos, i, self.envs[i].episode.state())
+        self._autoreset[mask] = False
+        self._started = True
+        return self._obs.copy(), infos
+
+    def step(self, actions):
+        """One control period of every env (see the class docstring for autoreset)."""
+        if not self._started:
+            raise RuntimeError("no episode has started: call reset() first")
+        N = self.num_envs
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (N, INPUTS.size):
+            raise ValueError(f"actions have shape {a.shape}, expected ({N}, {INPUTS.size})")
+        if not np.isfinite(a).all():
+            raise ValueError(f"actions are not finite: env(s) {np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()}")
+        u = self._lo + (np.clip(a, -1.0, 1.0) + 1.0) / 2.0 * (self._hi - self._lo)  # as QuadpendEnv.step, per row
+        resets = self._autoreset.tolist()
+        periods = []
+        for i, env in enumerate(self.envs):
+            if not resets[i]:
+                env._check_running()
+                period = env._begin(u[i])
+                if period is not None:
+                    periods.append((env.episode, period))
+        errors = self._physics.step(periods)
+        raised = next((e for e in errors if e is not None), None)
+        if raised is not None:  # a bug inside a period (a disturbance, a fault model): as a single env raises it
+            raise raised
+        rewards = np.zeros(N)
+        term, trunc = np.zeros(N, bool), np.zeros(N, bool)
+        infos = self._new_infos(None)
+        obs_buf = self._obs
+        for i, env in enumerate(self.envs):
+            if resets[i]:
+                obs, _ = env.reset()
+                x = env.episode.state()
+            else:
+                obs, rewards[i], term[i], trunc[i], x = env._end()
+            obs_buf[i] = obs
+            self._put_info(infos, i, x)
+        np.logical_or(term, trunc, out=self._autoreset)
+        return obs_buf.copy(), rewards, term, trunc, infos
+
+    def _new_infos(self, mask: np.ndarray | None) -> dict:
+        N, nch = self.num_envs, len(self.channels)
+        m = np.ones(N, bool) if mask is None else mask.copy()
+        infos: dict[str, Any] = {
+            "x_true": np.zeros((N, STATES.size)),
+            "x_ref": np.zeros((N, STATES.size)),
+            "t_s": np.zeros(N),
+            "u_applied_N": np.zeros((N, INPUTS.size)),
+            "valid": np.zeros((N, nch), bool),
+            "status": np.full(N, None, dtype=object),
+            "message": np.full(N, None, dtype=object),
+        }
+        for key in list(infos):
+            infos[f"_{key}"] = m.copy()
+        infos["reference_extras"] = {k: np.zeros(N) for k in self._extras}
+        infos["reference_extras"].update({f"_{k}": m.copy() for k in self._extras})
+        infos["_reference_extras"] = m.copy()
+        return infos
+
+    def _put_info(self, infos: dict, i: int, x: np.ndarray) -> None:
+        """Env ``i``'s info (what :meth:`QuadpendEnv._info` holds) into the vector infos."""
+        env = self.envs[i]
+        ep = env.episode
+        k = max(ep.k - 1, 0)
+        infos["x_true"][i] = x
+        infos["x_ref"][i] = env._ref.x_ref
+        infos["t_s"][i] = ep.t_end_s if ep.status != "ok" else ep.k * env.scenario.timing.ctrl_dt_s
+        infos["u_applied_N"][i] = ep.u_app[k]
+        infos["valid"][i] = ep.valid[min(ep.k, ep.K - 1)]
+        infos["status"][i], infos["message"][i] = ep.status, ep.message
+        if self._extras:
+            ex = infos["reference_extras"]
+            for key, v in env._ref.extras.items():
+                ex[key][i] = v
+
+    def close_extras(self, **kwargs) -> None:
+        for env in self.envs:
+            env.close()
+        self._physics.close()
+
+
+def make_vec(task: Any = "quadpend/Balance-v0", num_envs: int = 8, **kwargs) -> QuadpendVectorEnv:
+    """A :class:`QuadpendVectorEnv` of ``num_envs`` envs: ``task`` is a registered id
+    (``quadpend/Balance-v0``: its keyword arguments, updated by ``kwargs``) or a scenario (a shipped
+    name, a YAML path, a mapping or a Scenario; ``kwargs`` as :class:`QuadpendVectorEnv`).
+    ``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point")`` gives the same."""
+    if isinstance(task, str) and task in gym.registry and task.startswith("quadpend/"):
+        spec = gym.registry[task]
+        kw = {**spec.kwargs, **kwargs}
+        return QuadpendVectorEnv(num_envs, **kw)
+    return QuadpendVectorEnv(num_envs, task, **kwargs)
+
+
 # the registered tasks pay 1 per step survived, so balancing beats an early fall for a learner
 _TASK_REWARD = {"Q": 1.0, "R": 0.1, "alive": 1.0}
 for _id, _kw in (
@@ -414,6 +621,11 @@ for _id, _kw in (
     ("quadpend/Track-v0", {"scenario": "paper/fig11_output_mpc", "reward_weights": _TASK_REWARD}),
 ):
     if _id not in gym.registry:
-        gym.register(_id, entry_point="quadpend.envs:QuadpendEnv", kwargs=_kw)
+        gym.register(
+            _id,
+            entry_point="quadpend.envs:QuadpendEnv",
+            vector_entry_point="quadpend.envs:QuadpendVectorEnv",
+            kwargs=_kw,
+        )
 
-__all__ = ["Command", "QuadpendEnv", "controller_policy", "evaluate"]
+__all__ = ["Command", "QuadpendEnv", "QuadpendVectorEnv", "controller_policy", "evaluate", "make_vec"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Generator
 
 import mujoco
 import numpy as np
@@ -28,6 +29,26 @@ WARNING_TEXT = {
 #: the shortest run of physics steps with constant inputs that one ``mujoco.rollout`` call takes (shorter
 #: runs, e.g. under turbulence that changes every step, are stepped in a Python loop: cheaper there)
 ROLLOUT_MIN_STEPS = 4
+#: one control period of an :class:`Episode` (:meth:`Episode.begin`): a generator that yields each run of
+#: physics steps ``(n, stop)`` to be stepped and is sent back None or the first step MuJoCo warned on
+Period = Generator[tuple[int, int], int | None, None]
+
+
+def signature(model: mujoco.MjModel) -> tuple[int, ...]:
+    """What episodes must share to be stepped in one rollout call: the sizes of MuJoCo's state, inputs
+    and sensors (their models may differ in values: mass, gains, a rotor fault's private copy)."""
+    full = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    inputs = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+    return (
+        mujoco.mj_stateSize(model, full),
+        mujoco.mj_stateSize(model, inputs),
+        model.nsensordata,
+        model.nq,
+        model.nv,
+        model.na,
+        model.nu,
+        model.nbody,
+    )
 
 
 class Episode:
@@ -61,6 +82,7 @@ class Episode:
         self._spec_in = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
         self._inputs = np.empty((1, self.spc, mujoco.mj_stateSize(plant.model, self._spec_in)))
         self._rollout = mj_rollout.Rollout(nthread=0)  # in this thread, no pool
+        self._signature = signature(plant.model)  # (what a BatchPhysics groups episodes by)
         self._warnings = plant.data.warning.number  # a live view of MuJoCo's warning counters
         # the MJCF's sensors per physics step: row n + 1 holds what MuJoCo computed when it stepped from
         # state n (its position stage), so the z component of the pendulum's axis there is the cosine of
@@ -175,19 +197,51 @@ class Episode:
         self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None, compute_s: float = float("nan")
     ) -> None:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
-        control period; ``info``/``x_hat``/``compute_s`` are recorded with it."""
-        k, spc = self.k, self.spc
+        control period; ``info``/``x_hat``/``compute_s`` are recorded with it. (:meth:`begin` and
+        :meth:`step_period`: a :class:`~quadpend.sim.batch.BatchPhysics` steps many episodes'
+        periods in one call instead.)"""
+        period = self.begin(u, info, x_hat, compute_s)
+        if period is not None:
+            self.step_period(period)
+
+    def begin(
+        self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None, compute_s: float = float("nan")
+    ) -> Period | None:
+        """The command half of :meth:`apply`: check and record ``u`` (4,) N; return the control period as a
+        :data:`Period` whose physics the caller steps (None: the run ended here, at a non-finite command)."""
+        k = self.k
         u = np.array(u, float)  # a copy: the latency queue must not follow a controller that reuses its buffer
         if not all(map(math.isfinite, u.ravel().tolist())):  # (plain floats: cheaper than numpy's here)
             self.end("error", f"controller returned a non-finite command at t = {self.t_s:.2f} s")
-            return
+            return None
         self.compute[k] = compute_s
         self.u_cmd[k] = u
         if x_hat is not None:
             self.x_hat[k] = x_hat
         self.infos.append(_snapshot(info))
+        return self._period(k, u)
+
+    def step_period(self, period: Period) -> None:
+        """Step a period's physics here, one run of steps at a time on this episode's own MjData
+        (:meth:`_advance`); an exception raised there ends the episode as the period's own would."""
         try:
-            ended = self._simulate(k, u)
+            seg = next(period)
+            while True:
+                try:
+                    bad = self._advance(*seg)
+                except BaseException as e:  # into the period: it ends the episode, then re-raises
+                    period.throw(e)
+                    raise
+                seg = period.send(bad)
+        except StopIteration:
+            pass
+
+    def _period(self, k: int, u: np.ndarray) -> Period:
+        """Control period ``k`` with command ``u``: yields each run of physics steps ``(n, stop)`` to be
+        stepped (with the inputs set in MuJoCo's data, ``full[n]`` its state) and is sent back None or the
+        first step MuJoCo warned on (:meth:`_advance`'s contract); then the checks at the period's end."""
+        try:
+            ended = yield from self._simulate(k, u)
         except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
             self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
             del self.infos[k:]
@@ -200,6 +254,7 @@ class Episode:
             raise
         if ended:
             return
+        spc = self.spc
         n0 = k * spc
         end = n0 + spc
         plant = self.setup.plant
@@ -223,9 +278,10 @@ class Episode:
         if self.bounds and self.status == "ok" and self.k >= self.K:  # the last period's: no instant follows
             self._beyond_bounds(self._last_state()[0])
 
-    def _simulate(self, k: int, u: np.ndarray) -> bool:
+    def _simulate(self, k: int, u: np.ndarray) -> Generator[tuple[int, int], int | None, bool]:
         """Control period ``k`` with command ``u``: latency queue, band, rotor limits and faults, then
-        its physics steps. True when the run ended at a MuJoCo warning inside it."""
+        its physics steps, yielded as runs ``(n, stop)`` (see :meth:`_period`). Returns True when the run
+        ended at a MuJoCo warning inside it."""
         spc = self.spc
         faults = self.setup.faults
         if faults.timing:  # a latency step: the queue grows (repeating the last command) or drops the oldest
@@ -281,7 +337,7 @@ class Episode:
                 force[n:stop], torque[n:stop] = F, Tq
             if faulty:
                 gains[n:stop] = gain_now
-            bad = self._advance(n, stop)
+            bad = yield n, stop  # stepped by the caller: _advance here, or a BatchPhysics with others
             if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
                 self._F, self._Tq, self._change = F, Tq, change
                 self.k = k + 1
