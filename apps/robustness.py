@@ -650,9 +650,11 @@ def main(
     retry_errors: bool = False,
     quick: bool = False,
     quiet: bool = False,
+    batched: bool = True,
 ) -> int:
     """``quadpend robustness SPEC``: run what is not yet in ``OUT/<name>/results.parquet`` and write
-    the scorecard there. Returns the exit code (0; 1 when runs ended with status error, which the
+    the scorecard there (``batched``: runs that share a model step their physics together, see
+    :func:`~quadpend.apps.sweep.execute`; the results are the same). Returns the exit code (0; 1 when runs ended with status error, which the
     scorecard leaves out; 130 when interrupted: the scorecard then covers what finished). Raises :class:`ScenarioError` for a bad spec and :class:`SweepError` for an
     unreachable scheduler (both one line: the CLI prints them and exits 2)."""
     plan = load_spec(resolve_spec(spec), quick=quick)
@@ -684,6 +686,7 @@ def main(
                 workers,
                 progress=bar.update,
                 retry_errors=retry_errors,
+                batched=batched,
             )
         except KeyboardInterrupt:
             code = 130

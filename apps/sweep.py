@@ -38,6 +38,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
 from quadpend.pipeline import resolve_scenario
+from quadpend.sim.batch import default_threads
 from quadpend.sim.overrides import apply_overrides, path_problem
 from quadpend.sim.scenario import (
     ScenarioError,
@@ -298,19 +299,47 @@ def _flatten(prefix: str, obj: Any, out: dict) -> None:
         out[prefix] = obj
 
 
-def run_batch(batch: list[dict], record_dir: str | None = None) -> list[dict]:
+def run_batch(
+    batch: list[dict], record_dir: str | None = None, nthread: int | None = 1, batched: bool = True
+) -> list[dict]:
     """Run several resolved scenarios (one dask task). A failing run is a row with status ``error``
     and its message; Ctrl-C raises :class:`BatchInterrupted` with the rows finished before it.
-    Workers reuse compiled models (cached per process)."""
-    from quadpend.pipeline import simulate
+    Workers reuse compiled models (cached per process).
+
+    ``batched``: the runs that share a model's sizes run together
+    (:func:`quadpend.pipeline.simulate_many`: controllers one by one, physics in one rollout call per
+    period with ``nthread`` worker threads), in groups of at most :data:`BATCH_GROUP` runs; each row is
+    the one the run alone gives. Else one run at a time."""
+    from quadpend.pipeline import simulate, simulate_many
 
     rows: list[dict] = []
     try:
-        for item in batch:
-            rows.append(_run_one(item, record_dir, simulate))
+        if not batched:
+            for item in batch:
+                rows.append(_run_one(item, record_dir, simulate))
+            return rows
+        for i in range(0, len(batch), BATCH_GROUP):
+            group = batch[i : i + BATCH_GROUP]
+            t0 = time.perf_counter()
+            scns: list[Any] = []
+            for item in group:
+                try:
+                    scns.append(scenario_from_dict(item["scenario"], f"run {item['run_id']}"))
+                except Exception as e:  # noqa: BLE001 - its row says why; the others run
+                    scns.append(e)
+            ok = [j for j, s in enumerate(scns) if not isinstance(s, Exception)]
+            results: list[Any] = list(scns)
+            for j, res in zip(ok, simulate_many([scns[j] for j in ok], nthread=nthread)):
+                results[j] = res
+            wall = (time.perf_counter() - t0) / len(group)
+            rows.extend(_row(item, res, record_dir, wall) for item, res in zip(group, results))
     except KeyboardInterrupt:
         raise BatchInterrupted(rows) from None
     return rows
+
+
+#: the most runs :func:`run_batch` steps together (a dask task holds at most default_batch_size's 25)
+BATCH_GROUP = 32
 
 
 class BatchInterrupted(KeyboardInterrupt):
@@ -324,6 +353,15 @@ class BatchInterrupted(KeyboardInterrupt):
 def _run_one(item: dict, record_dir: str | None, simulate) -> dict:
     """One run as a results row (status ``error`` with the message if it cannot execute)."""
     t0 = time.perf_counter()
+    try:
+        res = simulate(scenario_from_dict(item["scenario"], f"run {item['run_id']}"))
+    except Exception as e:  # noqa: BLE001 - one bad run must not abort the sweep
+        res = e
+    return _row(item, res, record_dir, time.perf_counter() - t0)
+
+
+def _row(item: dict, res, record_dir: str | None, wall_s: float) -> dict:
+    """A run's results row from its Result (or the exception that stopped it: status ``error``)."""
     row = {
         "run_id": item["run_id"],
         **{
@@ -332,7 +370,8 @@ def _run_one(item: dict, record_dir: str | None, simulate) -> dict:
         },
     }
     try:
-        res = simulate(scenario_from_dict(item["scenario"], f"run {item['run_id']}"))
+        if isinstance(res, Exception):
+            raise res
         if res.status == "interrupted":  # Ctrl-C inside the run: not a result, and not saved as one
             raise KeyboardInterrupt
         m = {k: v for k, v in res.metrics.items() if k not in ("scenario", "source", "seed", "expect")}
@@ -343,7 +382,7 @@ def _run_one(item: dict, record_dir: str | None, simulate) -> dict:
         row.update(flat)
     except Exception as e:  # noqa: BLE001 - one bad run must not abort the sweep
         row.update(status="error", message=f"{type(e).__name__}: {e}")
-    row["run_wall_s"] = time.perf_counter() - t0
+    row["run_wall_s"] = wall_s
     return row
 
 
@@ -510,10 +549,15 @@ def execute(
     record_dir: str | None = None,
     progress=None,
     retry_errors: bool = False,
+    batched: bool = True,
 ) -> int:
     """Run the runs not yet in ``results`` on dask (a local cluster unless ``scheduler`` is given;
     ``workers=0`` runs serially in this process). Rows are saved as each batch finishes, so an
-    interruption loses nothing finished. Returns the number of runs executed."""
+    interruption loses nothing finished. Returns the number of runs executed.
+
+    ``batched``: a batch's runs that share a model's sizes step their physics together
+    (:func:`run_batch`), with the cores shared out: all of them serially, one thread per local
+    worker, one on an existing cluster's workers."""
     import os
 
     done = results.done_ids(retry_errors)
@@ -525,7 +569,7 @@ def execute(
         bs = batch_size or default_batch_size(len(items), 1)
         for i in range(0, len(items), bs):
             try:
-                rows = run_batch(items[i : i + bs], record_dir)
+                rows = run_batch(items[i : i + bs], record_dir, default_threads(), batched)
             except BatchInterrupted as e:  # keep what the batch finished, then stop
                 results.add(e.rows)
                 raise KeyboardInterrupt from None
@@ -562,7 +606,8 @@ def execute(
     batches = [items[i : i + bs] for i in range(0, len(items), bs)]
     finished = False
     try:
-        futures = [client.submit(run_batch, b, record_dir, pure=False) for b in batches]
+        threads = max(1, (os.cpu_count() or 1) // n_workers) if cluster is not None else 1
+        futures = [client.submit(run_batch, b, record_dir, threads, batched, pure=False) for b in batches]
         for fut in as_completed(futures):
             try:
                 rows = fut.result()

@@ -28,6 +28,7 @@ Spaces and signals:
 
 from __future__ import annotations
 
+import math
 import os
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -237,12 +238,13 @@ class QuadpendEnv(gym.Env):
             if got is not None:
                 meas, self._ref = got
                 obs = meas.y.copy()
-        x = ep.state()  # (what MuJoCo holds, computed once per period)
+        vals = ep._last_state()[0]  # (what MuJoCo holds, computed once per period; plain floats)
+        x = np.array(vals)
         if obs is None:  # the episode ends here: the sensors' reading of the final state
             obs = self._final_measurement()
-        e = state_error(x, self._ref.x_ref) if np.all(np.isfinite(x)) else np.full(STATES.size, 1e3)
+        e = state_error(x, self._ref.x_ref) if all(map(math.isfinite, vals)) else np.full(STATES.size, 1e3)
         ua = ep.u_app[min(k, ep.K - 1)]
-        ua = np.zeros(INPUTS.size) if not np.all(np.isfinite(ua)) else ua
+        ua = np.zeros(INPUTS.size) if not all(map(math.isfinite, ua.tolist())) else ua
         reward = self.alive - float(e @ self.Q @ e + ua @ self.R @ ua) * self.scenario.timing.ctrl_dt_s
         terminated = ep.status != "ok"
         truncated = ep.status == "ok" and ep.k >= ep.K

@@ -14,7 +14,7 @@ Layer: above :mod:`quadpend.sim` (schema, setup, runner, score, recording); belo
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,7 @@ __all__ = [
     "score",
     "score_trajectory",
     "simulate",
+    "simulate_many",
 ]
 
 
@@ -334,3 +335,33 @@ def simulate(
     if record is not None:
         result.save(record)
     return result
+
+
+def simulate_many(
+    scenarios: Sequence[str | Path | Mapping | Scenario], *, nthread: int | None = None
+) -> list[Result | Exception]:
+    """:func:`simulate` of each scenario (each with its own ``controller:``), the runs that share a
+    model's sizes stepped together: their controllers one by one, their physics in one
+    ``mujoco.rollout`` call per period (:func:`quadpend.sim.batch.run_many`, ``nthread`` worker
+    threads). Each :class:`Result` is the one :func:`simulate` gives, bit for bit (its wall time is
+    the group's, shared); a scenario that cannot be loaded or built gives its exception in its place.
+    A KeyboardInterrupt is raised (the runs end as ``interrupted``)."""
+    from quadpend.sim.batch import groups, run_many
+
+    out: list[Result | Exception | None] = [None] * len(scenarios)
+    built: list[tuple[int, Scenario, str, Setup]] = []
+    for i, sc in enumerate(scenarios):
+        try:
+            scn, src = _load(sc, None, None, None)
+            built.append((i, scn, src, build(scn, src)))
+        except Exception as e:  # noqa: BLE001 - one bad scenario must not stop the others
+            out[i] = e
+    for g in groups([b[3] for b in built]):
+        members = [built[j] for j in g]
+        trs = run_many([b[3] for b in members], nthread)
+        for (i, scn, src, setup), tr in zip(members, trs):
+            try:
+                out[i] = Result(scn, src, setup, tr, metrics_document(scn, src, score(setup, tr)))
+            except Exception as e:  # noqa: BLE001 - as simulate would raise it, for this run only
+                out[i] = e
+    return out  # type: ignore[return-value]

@@ -153,9 +153,9 @@ class BatchPhysics:
             got = (
                 np.empty((N, nstate)),  # the initial states
                 np.empty((N, ninput)),  # each episode's inputs (held over the run)
-                np.empty((N, nstep, ninput)),
-                np.empty((N, nstep, nstate)),
-                np.empty((N, nstep, nsens)),
+                np.empty((N, nstep + 1, ninput)),  # (one step more: the probe, see _rollout_group)
+                np.empty((N, nstep + 1, nstate)),
+                np.empty((N, nstep + 1, nsens)),
             )
             if len(self._buffers) > 64:  # (lengths vary under disturbances: keep a bounded few)
                 self._buffers.clear()
@@ -164,7 +164,15 @@ class BatchPhysics:
 
     def _rollout_group(self, sig: tuple, nstep: int, items) -> list[int | None]:
         """One rollout call for runs of ``nstep`` steps of episodes sharing ``sig``; returns each run's
-        result as :meth:`Episode._advance` would."""
+        result as :meth:`Episode._advance` would.
+
+        The worker ``MjData`` that step the runs are shared, so their warning counters are not the
+        episodes'. The rollout stops at a warning and repeats the state it reached for the rest of its
+        steps, so it is asked for one step more than the run (the probe): a run whose probe row repeats
+        its last state met a warning in one of its own steps (time advances by the physics step at
+        every step otherwise); it is stepped again on the episode's own data
+        (:meth:`Episode._advance`, which finds the step and keeps MuJoCo's message as the serial runner
+        does). MuJoCo's warning messages are held back during the call for that reason."""
         N = len(items)
         state0, inputs0, inputs, state, sensors = self._arrays(sig, N, nstep)
         get_state = mujoco.mj_getState
@@ -178,53 +186,51 @@ class BatchPhysics:
         workers = self._workers.get(sig)
         if workers is None:
             workers = self._workers[sig] = [mujoco.MjData(models[0]) for _ in range(max(1, self.nthread))]
-        self._rollout.rollout(
-            models,
-            workers,
-            state0,
-            inputs,
-            control_spec=items[0][1]._spec_in,
-            skip_checks=True,
-            nstep=nstep,
-            state=state,
-            sensordata=sensors,
-        )
+        handler = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(_quiet)
+        try:
+            self._rollout.rollout(
+                models,
+                workers,
+                state0,
+                inputs,
+                control_spec=items[0][1]._spec_in,
+                skip_checks=True,
+                nstep=nstep + 1,
+                state=state,
+                sensordata=sensors,
+            )
+        finally:
+            mujoco.set_mju_user_warning(handler)
         self.calls += 1
-        # a rollout that meets a MuJoCo warning repeats the state it reached for the rest of the run; the
-        # last two rows have one time then (time always advances by the physics step otherwise)
-        repeated = (state[:, -1, 0] == state[:, -2, 0]).tolist()
-        finite = np.isfinite(state[:, -1]).all(axis=1).tolist()
-        return [self._finish(item, state[j], sensors[j], repeated[j], finite[j]) for j, item in enumerate(items)]
+        warned = (state[:, nstep, 0] == state[:, nstep - 1, 0]).tolist()  # the probe repeats the last state
+        finite = np.isfinite(state[:, nstep - 1]).all(axis=1).tolist()
+        return [
+            self._finish(item, state[j, :nstep], sensors[j, :nstep], warned[j] or not finite[j])
+            for j, item in enumerate(items)
+        ]
 
     @staticmethod
-    def _finish(item, rows: np.ndarray, sens: np.ndarray, repeated: bool, finite: bool) -> int | None:
-        """Keep a batched run's rows in its episode and put its own MjData where the serial runner's
-        would be; a run that met a MuJoCo warning (or whose last state is not finite) is stepped again
-        by :meth:`Episode._advance`, which finds the step as the serial runner does.
-
-        The worker ``MjData`` that stepped the run is shared, so its warning counters are not the
-        episode's. They are recovered exactly: a warning before the last step shows as a repeated
-        state; the last step's own checks (``mj_checkPos``, ``mj_checkVel``, then ``mj_forward`` and
-        ``mj_checkAcc``: all MuJoCo warns on for this model, which has no contacts, constraints or
-        islands) are run again on the episode's data from the state it started from. A finite last
-        state means finite accelerations at the last Runge-Kutta stage too (they enter the velocity
-        with weight 1/6), which is what the period's own check reads."""
+    def _finish(item, rows: np.ndarray, sens: np.ndarray, again: bool) -> int | None:
+        """Keep a batched run's rows in its episode and put its own MjData at the run's last state; a
+        run that met a MuJoCo warning, or whose last state is not finite, is stepped ``again`` by
+        :meth:`Episode._advance` on the episode's own data, as the serial runner steps it. (A finite
+        last state means finite accelerations at the last Runge-Kutta stage too: they enter the
+        velocity with weight 1/6. That is what the period's own check reads, from MuJoCo's data in the
+        serial runner; here it is known without it.)"""
         _i, ep, _p, (n, stop) = item
         ep.full[n + 1 : stop + 1] = rows
         ep._sensors[n + 1 : stop + 1] = sens
-        if repeated or not finite:
+        if again:
             return ep._advance(n, stop)
-        model, data, spec, warnings = ep.setup.plant.model, ep.setup.plant.data, ep._spec_full, ep._warnings
-        mujoco.mj_setState(model, data, rows[-2], spec)
-        warnings[:] = 0  # as a rollout on this data zeroes them
-        mujoco.mj_checkPos(model, data)
-        mujoco.mj_checkVel(model, data)
-        mujoco.mj_forward(model, data)
-        mujoco.mj_checkAcc(model, data)
-        if any(warnings.tolist()):
-            return ep._advance(n, stop)
-        mujoco.mj_setState(model, data, rows[-1], spec)
+        plant = ep.setup.plant
+        mujoco.mj_setState(plant.model, plant.data, rows[-1], ep._spec_full)
+        ep._acc_known_finite = True
         return None
+
+
+def _quiet(message: str) -> None:
+    """MuJoCo's warnings during a batched rollout: held back (a run that warns is stepped again, and warns, alone)."""
 
 
 # ---- closed loops in lockstep ------------------------------------------------------------------------

@@ -83,6 +83,7 @@ class Episode:
         self._inputs = np.empty((1, self.spc, mujoco.mj_stateSize(plant.model, self._spec_in)))
         self._rollout = mj_rollout.Rollout(nthread=0)  # in this thread, no pool
         self._signature = signature(plant.model)  # (what a BatchPhysics groups episodes by)
+        self._acc_known_finite = False  # the last run of steps' accelerations are known finite (see _period)
         self._warnings = plant.data.warning.number  # a live view of MuJoCo's warning counters
         # the MJCF's sensors per physics step: row n + 1 holds what MuJoCo computed when it stepped from
         # state n (its position stage), so the z component of the pendulum's axis there is the cosine of
@@ -260,7 +261,7 @@ class Episode:
         plant = self.setup.plant
         self.n_rec = (k + 1) * spc + 1
         self.k = k + 1
-        if not all(map(math.isfinite, plant.data.qacc.tolist())):
+        if not self._acc_known_finite and not all(map(math.isfinite, plant.data.qacc.tolist())):
             self.end("diverged", f"MuJoCo's accelerations are not finite at t = {self._t(end)} s")
         elif (
             self._sensors[n0 + 1 : end + 1, self._cos_tilt_col].min() < self.cos_fall  # states n0 .. end-1
@@ -399,6 +400,7 @@ class Episode:
         ``mj_step`` (bit-identical: both take the same ``mj_step`` calls from the same state). Returns
         None, or the first step MuJoCo warned on (bad accelerations, velocities or positions of the
         state it starts from): the run ends at that state; the rows after it are not kept."""
+        self._acc_known_finite = False  # (MuJoCo's data holds them: a BatchPhysics may know without it)
         model, data, full, spec = self.setup.plant.model, self.setup.plant.data, self.full, self._spec_full
         get_state, mj_step, warnings, sensors = mujoco.mj_getState, mujoco.mj_step, self._warnings, self._sensors
         if stop - n >= ROLLOUT_MIN_STEPS:
