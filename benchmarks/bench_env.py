@@ -11,7 +11,7 @@ uniform in [-1, 1] (they fall within a few steps: autoresets included), steps/s 
     native xN   ``quadpend.envs.make_vec`` (one ``mujoco.rollout`` call per step, ``nthread`` = the cores)
     crazyflow   crazyflow's ``ReachPosEnv`` batch of N worlds, 0.1 s / 2 ms (its default Euler), on the CPU,
                 from its own venv (``--crazyflow PYTHON``; never a project dependency; goal: native >= it)
-Overhead, N envs held at hover (no resets), at 10 Hz and 50 Hz:
+Overhead, N ``lqr_hover`` envs at rest upright, held at hover (no falls, no resets), at 10 Hz and 50 Hz:
     bare        the one rollout call a vector step makes, alone (N episodes' states, one period each)
     native      a whole vector step (goals: <= 1.2x bare at 10 Hz, <= 1.5x at 50 Hz)
 
@@ -206,7 +206,9 @@ def main() -> None:
     sync.reset(seed=0)
     native.reset(seed=0)
     cf = Crazyflow(a.crazyflow, N) if a.crazyflow else None
-    hover = {hz: E.make_vec(TASK, N, overrides={"timing.ctrl_dt_s": 1.0 / hz}) for hz in RATES_HZ}
+    # at rest upright (x0 = 0, no randomised start) the hover action holds: no falls, no resets
+    still = {"x0": {}, "timing.duration_s": 3600.0}
+    hover = {hz: E.make_vec(SCENARIO, N, overrides={**still, "timing.ctrl_dt_s": 1.0 / hz}) for hz in RATES_HZ}
     n_hover = {hz: max(10, int(a.steps * hz / 10.0)) for hz in RATES_HZ}
     # warm up
     runner_s(setup), env_s(env, policy), vector_s(venv2, vpols, K - 1)

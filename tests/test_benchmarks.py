@@ -8,6 +8,9 @@ import pytest
 
 from helpers import REPO
 
+#: shorter timed runs where a benchmark has them (the numbers are not checked here)
+EXTRA = {"bench_env.py": ["--steps", "10"]}
+
 
 @pytest.mark.parametrize(
     "script, rows",
@@ -23,13 +26,25 @@ from helpers import REPO
                 "MPC, run + metrics + .rrd",
             ],
         ),
-        ("bench_env.py", ["runner (baseline)", "env ", "vector x2 (per env)"]),
+        (
+            "bench_env.py",
+            [
+                "runner (baseline)",
+                "env ",
+                "vector x2 (per env)",
+                "sync x8 (baseline)",
+                "native x8 ",
+                "bare rollout x8 @ 10 Hz (baseline)",
+                "native x8 @ 10 Hz",
+                "native x8 @ 50 Hz",
+            ],
+        ),
         ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
     ],
 )
 def test_a_quick_benchmark_runs_and_prints_its_rows(script, rows):
     out = subprocess.run(
-        [sys.executable, str(REPO / "benchmarks" / script), "--repeats", "1"],
+        [sys.executable, str(REPO / "benchmarks" / script), "--repeats", "1", *EXTRA.get(script, [])],
         capture_output=True,
         text=True,
         timeout=300,
