@@ -16,7 +16,10 @@
    halving (second order: ~4). And the closed-loop effect on Fig 14: commands and checked metrics of
    whole episodes, interpolate / nearest against exact.
 
-    python benchmarks/bench_adaptive.py [--repeats 5] [--skip-reference] [--skip-error]
+    python benchmarks/bench_adaptive.py [--repeats 5] [--skip-reference] [--skip-error] [--save]
+
+``--save`` writes the episode table (with the design cost and the goal in its notes), the error table
+and the closed-loop table to ``docs/data/bench_adaptive*.json`` (the docs' benchmarks page).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import statistics
 import time
 
 import numpy as np
+from machine import command, load, machine, save, sig  # benchmarks/machine.py
 
 import quadpend
 from quadpend.controllers.adaptive_mpc import AdaptiveMPCConfig
@@ -121,8 +125,9 @@ def _ms(v) -> str:
 
 
 # ---- 2. the episode ----------------------------------------------------------------------------------
-def fig14_speed(repeats: int) -> dict:
-    """Interleaved medians (s) of simulate (default, nearest) and of the floors; prints the table."""
+def fig14_speed(repeats: int) -> tuple[list[list], dict]:
+    """Interleaved medians (s) of simulate (default, nearest) and of the floors: prints the table and
+    returns its rows and the numbers the docs quote."""
     floors = {v: fig14_setup(v) for v in ("floor", "floor_nearest")}
     quadpend.simulate(FIG14)  # imports and first-call costs out of the way
     T: dict[str, list[float]] = {
@@ -149,18 +154,34 @@ def fig14_speed(repeats: int) -> dict:
             T[k].append(time.perf_counter() - t)
     med = {k: statistics.median(v) for k, v in T.items()}
     base = med[keys[2]]
-    n_default = len(res["default"].setup.controller.cache)
-    n_nearest = len(res["nearest"].setup.controller.cache)
-    print(f"Fig 14 episode (40 s simulated), medians of {repeats}, interleaved, same run:")
+    sim_s = fig14_duration()
+    designs = (
+        len(res["default"].setup.controller.cache),
+        len(res["nearest"].setup.controller.cache),
+        len(floors["floor_nearest"].controller.cache),  # what the floor built beforehand (precompute)
+        len(floors["floor"].controller.cache),
+    )
+    rows = [[k, sig(med[k], 3), sig(sim_s / med[k], 3), sig(med[k] / base, 3), n] for k, n in zip(keys, designs)]
+    print(f"Fig 14 episode ({sim_s:g} s simulated), medians of {repeats}, interleaved, same run:")
     print("| case | wall | real time | vs floor (nearest, prebuilt) | designs |")
     print("|---|---|---|---|---|")
-    for k, n in zip(keys, (n_default, n_nearest, n_nearest, n_default)):
-        print(f"| {k} | {med[k]:.3f} s | {40 / med[k]:.0f}x | {med[k] / base:.2f}x | {n} |")
-    rt = 40 / med[keys[0]]
+    for k, w, rt_k, vs, n in rows:
+        print(f"| {k} | {w:.3f} s | {rt_k:.0f}x | {vs:.2f}x | {n} |")
+    rt = sim_s / med[keys[0]]
+    status = "met" if rt >= 100 else "missed"
     print(
-        f"goal: quadpend.simulate >= 100x real time without precompute: {rt:.0f}x -> {'met' if rt >= 100 else 'MISSED'} "
-        f"(before, the former default in the same run: {40 / med[keys[1]]:.0f}x)"
+        f"goal: quadpend.simulate >= 100x real time without precompute: {rt:.0f}x -> {status} "
+        f"(before, the former default in the same run: {sim_s / med[keys[1]]:.0f}x)"
     )
+    notes = {
+        "episode_s": sim_s,
+        "default_rtf": sig(rt, 3),
+        "nearest_rtf": sig(sim_s / med[keys[1]], 3),
+        "default_vs_nearest": sig(med[keys[1]] / med[keys[0]], 3),
+        "floor_rtf": sig(sim_s / base, 3),
+        "goal": "quadpend.simulate of Fig 14 at >= 100x real time without precompute",
+        "goal_status": status,
+    }
     # where the floor goes: the controller's own step time (the runner's compute_s) vs the rest
     for v, k in (("floor_nearest", keys[2]), ("floor", keys[3])):
         ctrl_s = float(np.sum(res[v].compute_s))
@@ -168,6 +189,9 @@ def fig14_speed(repeats: int) -> dict:
             f"  {k}: controller steps {ctrl_s * 1e3:.0f} ms ({ctrl_s / med[k]:.0%}; {ctrl_s / len(res[v].compute_s) * 1e3:.3f} ms "
             f"a step), runner + physics + trajectory {(med[k] - ctrl_s) * 1e3:.0f} ms"
         )
+        notes[f"{v}_controller_ms"] = sig(ctrl_s * 1e3, 3)
+        notes[f"{v}_controller_step_ms"] = sig(ctrl_s / len(res[v].compute_s) * 1e3, 3)
+        notes[f"{v}_rest_ms"] = sig((med[k] - ctrl_s) * 1e3, 3)
     m0, m1 = res["default"].metrics, res["nearest"].metrics
     print(
         f"  metrics, default vs nearest: peak angle {m0['peak_pendulum_angle_deg']:.4f} vs "
@@ -176,12 +200,19 @@ def fig14_speed(repeats: int) -> dict:
         f"vs {m1['controller']['altitude_error_m']['rms']:.6f} m; expect failures {m0['expect']['failures']} / "
         f"{m1['expect']['failures']}"
     )
-    return med
+    notes["expect_failures_default"] = len(m0["expect"]["failures"])
+    notes["expect_failures_nearest"] = len(m1["expect"]["failures"])
+    return rows, notes
 
 
-def reference_episode(skip: bool) -> None:
+def fig14_duration() -> float:
+    """Simulated seconds of the Fig 14 episode (its scenario's ``timing.duration_s``)."""
+    return float(shipped(FIG14)["timing"]["duration_s"])
+
+
+def reference_episode(skip: bool) -> dict:
     if skip:
-        return
+        return {}
     import quadpend.controllers.adaptive_mpc as am
 
     res = quadpend.simulate(FIG14, overrides={"controller.design_grid": "nearest"})
@@ -193,10 +224,17 @@ def reference_episode(skip: bool) -> None:
     finally:
         am.AdaptiveCircleMPC.design_path = "fast"
     du = np.abs(res.trajectory.u_cmd_N - ref_res.trajectory.u_cmd_N).max()
+    sim_s = fig14_duration()
     print(
-        f"  original construction (nearest): quadpend.simulate {t_ref:.2f} s = {40 / t_ref:.1f}x; largest command "
+        f"  original construction (nearest): quadpend.simulate {t_ref:.2f} s = {sim_s / t_ref:.1f}x; largest command "
         f"difference to the fast path over the episode {du:.1e} N (bound 1e-6 N)"
     )
+    return {
+        "reference_s": sig(t_ref, 3),
+        "reference_rtf": sig(sim_s / t_ref, 3),
+        "reference_command_difference_N": sig(float(du), 2),
+        "reference_bound_status": "met" if du <= 1e-6 else "missed",
+    }
 
 
 # ---- 3. the error bound ------------------------------------------------------------------------------
@@ -215,13 +253,17 @@ def same_state_errors(d: dict, candidates: list[dict]) -> list[tuple[float, floa
     return out
 
 
-def error_table() -> None:
+ERROR_COLUMNS = ["circle", "spacing", "max [N]", "rms [N]", "ratio of max per halving", "designs"]
+
+
+def error_table() -> list[list]:
     print(
         "\nInterpolation error: command difference against exact per-step designs on the same states "
         "(max / rms over the episode, N; designs built), ratio of max per halving:"
     )
     print("| circle | spacing | max | rms | ratio | designs |")
     print("|---|---|---|---|---|---|")
+    table = []
     for name, data, axis in ERROR_CASES:
         d = data()
         sp = SPACINGS if axis == "omega" else R_SPACINGS
@@ -241,12 +283,24 @@ def error_table() -> None:
                 if h is None
                 else f"{h:g} {unit}" + (" (default)" if default else "")
             )
-            ratio = f"{prev / mx:.1f}" if prev and h is not None and mx > 0 else ""
-            print(f"| {name} | {label} | {mx:.2e} | {rms:.2e} | {ratio} | {n} |")
+            ratio = prev / mx if prev and h is not None and mx > 0 else None
+            print(f"| {name} | {label} | {mx:.2e} | {rms:.2e} | {'' if ratio is None else f'{ratio:.1f}'} | {n} |")
+            table.append([name, label, sig(mx, 2), sig(rms, 2), sig(ratio, 2), n])
             prev = mx if h is not None else prev
+    return table
 
 
-def closed_loop_effect() -> None:
+CLOSED_LOOP_COLUMNS = [
+    "design_grid",
+    "commands vs exact: max [N]",
+    "commands vs exact: rms [N]",
+    "peak angle [deg]",
+    "radial RMS [m]",
+    "altitude RMS [mm]",
+]
+
+
+def closed_loop_effect() -> list[list]:
     """Whole episodes, each flying its own law: commands and checked metrics against exact designs."""
     res = {
         g: quadpend.simulate(FIG14, overrides={"controller.design_grid": g})
@@ -254,16 +308,29 @@ def closed_loop_effect() -> None:
     }
     ex = res["exact"]
     print("\nFig 14, whole episodes each flying its own law (closed loop):")
-    for g in ("interpolate", "nearest"):
+    print("| " + " | ".join(CLOSED_LOOP_COLUMNS) + " |")
+    print("|" + "---|" * len(CLOSED_LOOP_COLUMNS))
+    rows = []
+    for g in ("exact", "interpolate", "nearest"):
         du = np.abs(res[g].trajectory.u_cmd_N - ex.trajectory.u_cmd_N).max(axis=1)
-        m, me = res[g].metrics, ex.metrics
-        print(
-            f"  {g} vs exact: commands max {du.max():.2e} N, rms {np.sqrt(np.mean(du**2)):.2e} N; peak angle "
-            f"{m['peak_pendulum_angle_deg']:.4f} vs {me['peak_pendulum_angle_deg']:.4f} deg, radial RMS "
-            f"{m['controller']['radial_error_m']['rms']:.6f} vs {me['controller']['radial_error_m']['rms']:.6f} m, "
-            f"altitude RMS {m['controller']['altitude_error_m']['rms']:.6f} vs "
-            f"{me['controller']['altitude_error_m']['rms']:.6f} m"
+        m = res[g].metrics
+        rows.append(
+            [
+                g,
+                None if g == "exact" else sig(float(du.max()), 2),
+                None if g == "exact" else sig(float(np.sqrt(np.mean(du**2))), 2),
+                sig(m["peak_pendulum_angle_deg"], 5),
+                sig(m["controller"]["radial_error_m"]["rms"], 4),
+                sig(m["controller"]["altitude_error_m"]["rms"] * 1e3, 3),
+            ]
         )
+        print(
+            "| " + " | ".join("" if v is None else f"{v:.5g}" if isinstance(v, float) else v for v in rows[-1]) + " |"
+        )
+    return rows
+
+
+SPEED_COLUMNS = ["case", "wall [s]", "real-time factor [x]", "vs floor (nearest, prebuilt) [x]", "designs"]
 
 
 def main() -> None:
@@ -271,7 +338,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--skip-reference", action="store_true", help="skip the episode by the original construction")
     ap.add_argument("--skip-error", action="store_true", help="skip the error table (~1 min)")
+    ap.add_argument(
+        "--save",
+        action="store_true",
+        help="write the tables to docs/data/bench_adaptive.json (the episode), bench_adaptive_error.json and "
+        "bench_adaptive_closed_loop.json (not with --skip-error)",
+    )
     a = ap.parse_args()
+    load_start = load()
+    print(f"machine: {machine()}")
     print(
         f"default: design_grid {DEFAULT.design_grid}, nodes every {DEFAULT.grid_R_m:g} m x "
         f"{DEFAULT.grid_omega_radps:g} rad/s"
@@ -282,11 +357,30 @@ def main() -> None:
         f"One new (R, Omega) design, {len(fast) // 2} grid points of the Fig 14 schedule, two alternating blocks each:"
     )
     print(f"  fast path {_ms(fast)}; original construction {_ms(ref)}; ratio of medians {mr / mf:.1f}x")
-    fig14_speed(a.repeats)
-    reference_episode(a.skip_reference)
+    rows, notes = fig14_speed(a.repeats)
+    notes.update(reference_episode(a.skip_reference))
+    errors = effect = None
     if not a.skip_error:
-        error_table()
-        closed_loop_effect()
+        errors = error_table()
+        effect = closed_loop_effect()
+    if a.save:
+        notes = {
+            "repeats": a.repeats,
+            "load_start": load_start,
+            "design_points": len(fast) // 2,
+            "design_fast_ms": sig(mf, 3),
+            "design_fast_p95_ms": sig(float(np.percentile(fast, 95)) * 1e3, 3),
+            "design_reference_ms": sig(mr, 3),
+            "design_ratio": sig(mr / mf, 3),
+            "grid_R_m": DEFAULT.grid_R_m,
+            "grid_omega_radps": DEFAULT.grid_omega_radps,
+            **notes,
+            "load_end": load(),
+        }
+        save("adaptive", SPEED_COLUMNS, rows, command(), notes)
+        if errors is not None:
+            save("adaptive_error", ERROR_COLUMNS, errors, command())
+            save("adaptive_closed_loop", CLOSED_LOOP_COLUMNS, effect, command())
 
 
 if __name__ == "__main__":

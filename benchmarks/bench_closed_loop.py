@@ -12,7 +12,9 @@ CPU time does not). The last column is what the closed loop adds per control per
 Goals (issue 17): the LQR episode without recording within 1.1x of the physics alone; the MPC
 episode with recording at >= 400x real time.
 
-    python benchmarks/bench_closed_loop.py [--repeats 7]
+    python benchmarks/bench_closed_loop.py [--repeats 7] [--save]
+
+``--save`` writes the table to ``docs/data/bench_closed_loop.json`` (the docs' benchmarks page).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from machine import machine  # benchmarks/machine.py
+from machine import command, load, machine, save, sig  # benchmarks/machine.py
 
 from quadpend.pipeline import build, run
 from quadpend.sim.metrics import compute_metrics
@@ -44,6 +46,16 @@ CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
 
 
 LQR_100HZ = {**LQR, "name": "bench_100hz", "timing": {"duration_s": 20.0, "ctrl_dt_s": 0.01}}
+COLUMNS = [
+    "case",
+    "wall [ms]",
+    "CPU [ms]",
+    "real-time factor, wall [x]",
+    "vs physics only, CPU [x]",
+    "vs its physics replayed, CPU [x]",
+    "added per period, CPU [µs]",
+    "goal",
+]
 
 
 def physics_only(setup) -> None:
@@ -82,7 +94,9 @@ def timed(fn) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--save", action="store_true", help="write the table to docs/data/bench_closed_loop.json")
     a = ap.parse_args()
+    load_start = load()
     lqr, mpc = build(scenario_from_dict(LQR)), build(scenario_from_dict(MPC))
     lqr100 = build(scenario_from_dict(LQR_100HZ))
     sim_s = LQR["timing"]["duration_s"]
@@ -119,19 +133,62 @@ def main() -> None:
         "LQR, run only": ("<= 1.1x physics", lambda m: m["cpu"] / base["cpu"] <= 1.1),
         "MPC, run + metrics + .rrd": (">= 400x real time", lambda m: sim_s / m["wall"] >= 400),
     }
+    rows = []
+    for k, m in med.items():
+        goal = goals.get(k)
+        rows.append(
+            [
+                k,
+                sig(m["wall"] * 1e3),
+                sig(m["cpu"] * 1e3),
+                sig(sim_s / m["wall"], 3),
+                sig(m["cpu"] / base["cpu"], 3),
+                sig(m["cpu"] / same["cpu"], 3) if k.startswith("LQR,") else None,
+                sig((m["cpu"] - base["cpu"]) / periods[k] * 1e6, 3) if k in periods else None,
+                None if goal is None else f"{goal[0]}: {'met' if goal[1](m) else 'missed'}",
+            ]
+        )
     print(f"20 s episodes, {a.repeats} interleaved repeats, medians; machine: {machine()}")
     print(
         f"{'case':28s} {'wall [ms]':>10s} {'cpu [ms]':>9s} {'RTF wall':>9s} {'vs physics (cpu)':>17s} "
         f"{'vs replay':>10s} {'per period':>11s}  goal"
     )
-    for k, m in med.items():
-        goal = goals.get(k)
-        flag = "" if goal is None else f"{goal[0]}: {'met' if goal[1](m) else 'MISSED'}"
-        vs_replay = f"{m['cpu'] / same['cpu']:9.2f}x" if k.startswith("LQR,") else " " * 10
-        added = f"{(m['cpu'] - base['cpu']) / periods[k] * 1e6:8.0f} us" if k in periods else " " * 11
+    for k, wall, cpu, rtf, vs_base, vs_replay, added, goal in rows:
         print(
-            f"{k:28s} {m['wall'] * 1e3:10.1f} {m['cpu'] * 1e3:9.1f} {sim_s / m['wall']:8.0f}x "
-            f"{m['cpu'] / base['cpu']:16.2f}x {vs_replay} {added}  {flag}"
+            f"{k:28s} {wall:10.1f} {cpu:9.1f} {rtf:8.0f}x {vs_base:16.2f}x "
+            + (f"{vs_replay:9.2f}x " if vs_replay is not None else " " * 11)
+            + (f"{added:8.0f} us" if added is not None else " " * 11)
+            + f"  {goal or ''}"
+        )
+    if a.save:
+        by = {r[0]: r for r in rows}
+        lqr_row, mpc_row = by["LQR, run only"], by["MPC, run + metrics + .rrd"]
+        save(
+            "closed_loop",
+            COLUMNS,
+            rows,
+            command(),
+            {
+                "repeats": a.repeats,
+                "load_start": load_start,
+                "load_end": load(),
+                "physics_rtf": by["physics only (baseline)"][3],
+                "physics_wall_ms": by["physics only (baseline)"][1],
+                "replay_vs_physics": by["LQR's physics, replayed"][4],
+                "lqr_vs_physics": lqr_row[4],
+                "lqr_vs_replay": lqr_row[5],
+                "lqr_per_period_us": lqr_row[6],
+                "lqr_goal": "LQR episode without recording within 1.1x of the physics alone (CPU time)",
+                "lqr_goal_status": lqr_row[7].rsplit(": ", 1)[1],
+                "lqr_100hz_vs_physics": by["LQR at 100 Hz, run only"][4],
+                "mpc_rtf": mpc_row[3],
+                "mpc_vs_physics": mpc_row[4],
+                "mpc_goal": "20 s MPC episode with metrics and recording at >= 400x real time (wall time)",
+                "mpc_goal_status": mpc_row[7].rsplit(": ", 1)[1],
+                # what the 400x goal leaves for a 20 s episode, against what the physics alone takes
+                "mpc_goal_budget_ms": sim_s / 400 * 1e3,
+                "physics_over_mpc_budget": sig(by["physics only (baseline)"][1] / (sim_s / 400 * 1e3), 3),
+            },
         )
 
 

@@ -25,7 +25,10 @@ significant digits (times read off the step grid, ``settling_time_s`` and ``reco
 more than one step). This script does not change the default.
 
     python benchmarks/bench_physics_step.py [--scenarios lqr_hover paper/fig14_adaptive_circle ...]
-                                            [--quick] [--repeats 5] [--no-speed]
+                                            [--quick] [--repeats 5] [--no-speed] [--save]
+
+``--save`` writes the per-scenario table, the summary per (integrator, step) with the recommendation
+in its notes, and the speed table to ``docs/data/bench_physics_step_*.json`` (the docs' benchmarks page).
 """
 
 from __future__ import annotations
@@ -42,8 +45,10 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from machine import command, load, machine, save, sig  # benchmarks/machine.py
 
 from quadpend.core.layout import STATES
+from quadpend.core.params import make_params
 from quadpend.core.paths import scenarios_dir
 from quadpend.pipeline import build, run
 from quadpend.plant.model import motor_dyntype
@@ -196,7 +201,75 @@ def accuracy(names: list[str]) -> list[dict]:
     return rows
 
 
-def print_accuracy(rows: list[dict]) -> None:
+SCENARIO_COLUMNS = [
+    "scenario",
+    "random draws per step",
+    "integrator",
+    "step [ms]",
+    "end error, positions and angles [m, rad]",
+    "trajectory error [m, rad]",
+    "end error, rates [m/s, rad/s]",
+    "metrics changed at 6 decimals",
+    "at 3 significant digits",
+    "checked metrics",
+    "largest relative metric change",
+    "expect checks",
+    "note",
+]
+SUMMARY_COLUMNS = [
+    "integrator",
+    "step [ms]",
+    "worst end error [m, rad]",
+    "worst trajectory error [m, rad]",
+    "scenarios with a metric changed at 6 decimals",
+    "at 3 significant digits",
+    "deterministic scenarios",
+    "worst relative metric change",
+    "expect checks failed",
+    "other status",
+    "not runnable",
+]
+SPEED_COLUMNS = [
+    "integrator",
+    "step [ms]",
+    "physics alone, CPU [x real time]",
+    "LQR, no recording, CPU [x real time]",
+    "LQR / physics [x]",
+    "MPC + .rrd, wall [x real time]",
+]
+
+
+def scenario_rows(rows: list[dict]) -> list[list]:
+    """The per-scenario table as data (one row per scenario, integrator and step)."""
+    out = []
+    for r in rows:
+        head = [r["scenario"], "yes" if r["stochastic"] else "no", r["integrator"], sig(r["dt_s"] * 1e3)]
+        if "error" in r:
+            out.append([*head, *[None] * 8, f"n/a: {r['error']}"])
+            continue
+        note = [] if r["same_end"] else [f"status {r['status']} vs {r['status_ref']}"]
+        if r["changed_sig"]:
+            note.append("3 sig: " + ", ".join(r["changed_sig"][:3]))
+        out.append(
+            [
+                *head,
+                sig(r["pose_err"], 2),
+                sig(r["traj_err"], 2),
+                sig(r["rate_err"], 2),
+                len(r["changed"]),
+                len(r["changed_sig"]),
+                r["n_metrics"],
+                sig(r["metric_rel"], 2),
+                "ok" if r["expect_ok"] else "FAIL",
+                "; ".join(note) or None,
+            ]
+        )
+    return out
+
+
+def print_accuracy(rows: list[dict]) -> tuple[list[list], dict[str, float | None]]:
+    """Prints the per-scenario table and the summary; returns the summary rows and, per integrator,
+    the coarsest step that meets the criteria (s, None: none)."""
     print(
         f"\nError against RK4 at {REF_DT_S * 1e3:g} ms. end: largest |difference| of the final positions and "
         f"angles (m, rad); traj: the same over the whole run (at the coarse run's steps); rates: final rates "
@@ -225,7 +298,7 @@ def print_accuracy(rows: list[dict]) -> None:
         "scenarios with a metric changed at 6 decimals / at 3 significant digits; worst relative metric "
         "change; over all scenarios: failed expect checks, other status"
     )
-    best = {}
+    best, summary = {}, []
     for integ in INTEGRATORS:
         for dt in STEPS_S:
             sel = [r for r in rows if r["integrator"] == integ and r["dt_s"] == dt and "error" not in r]
@@ -245,6 +318,9 @@ def print_accuracy(rows: list[dict]) -> None:
                 f"{len(det)}  rel {rel:8.1e}  expect failed {n_fail}  other status {n_status}"
                 + (f"  (n/a: {n_na})" if n_na else "")
             )
+            summary.append(
+                [integ, sig(dt * 1e3), sig(end, 2), sig(traj, 2), n6, n3, len(det), sig(rel, 2), n_fail, n_status, n_na]
+            )
             if end < 1e-6 and n3 == 0 and n_status == 0 and n_na == 0 and n_fail == 0:
                 best[integ] = max(best.get(integ, 0.0), dt)
     for integ in INTEGRATORS:
@@ -253,6 +329,7 @@ def print_accuracy(rows: list[dict]) -> None:
             f"Coarsest {integ} step with end-state error < 1e-6 on every deterministic scenario, no metric changed at "
             f"3 significant digits, every expect check passing: " + ("none" if b is None else f"{b * 1e3:g} ms")
         )
+    return summary, {integ: best.get(integ) for integ in INTEGRATORS}
 
 
 def _physics_only(setup) -> float:
@@ -265,7 +342,7 @@ def _physics_only(setup) -> float:
     return time.thread_time() - t
 
 
-def speed_table(repeats: int) -> None:
+def speed_table(repeats: int) -> list[list]:
     mpc = {
         "name": "bench_mpc",
         "timing": {"duration_s": 20.0},
@@ -284,7 +361,7 @@ def speed_table(repeats: int) -> None:
         f"{'integrator':12s} {'dt':>6s} {'physics alone':>14s} {'LQR, no rec':>12s} {'LQR/physics':>12s} "
         f"{'MPC + .rrd':>11s}"
     )
-    geometry = {"arm_length_m": 0.17, "pendulum_length_m": 0.565}
+    table = []
     with tempfile.TemporaryDirectory() as tmp:
         for integ in INTEGRATORS:
             for dt in (0.001, 0.002, 0.005, 0.01):
@@ -292,7 +369,9 @@ def speed_table(repeats: int) -> None:
                 s_mpc = build(scenario_from_dict({**mpc, "timing": {**mpc["timing"], "physics_dt_s": dt}}))
                 use_integrator(s_lqr, integ)
                 use_integrator(s_mpc, integ)
-                run(s_lqr), run(s_mpc)  # warm up
+                run(s_lqr)  # warm up (first calls; the recording's start-up)
+                tr = run(s_mpc)
+                save_recording(Path(tmp) / "w.rrd", tr, "bench", compute_metrics(tr), s_mpc.geometry)
                 base, w_lqr, w_mpc = [], [], []
                 for _ in range(repeats):  # interleaved, so a busy machine shows up in all three
                     base.append(_physics_only(s_lqr))
@@ -301,10 +380,12 @@ def speed_table(repeats: int) -> None:
                     w_lqr.append(time.thread_time() - t)
                     t = time.perf_counter()  # wall time: the recording is written by rerun's own threads
                     tr = run(s_mpc)
-                    save_recording(Path(tmp) / "b.rrd", tr, "bench", compute_metrics(tr), geometry)
+                    save_recording(Path(tmp) / "b.rrd", tr, "bench", compute_metrics(tr), s_mpc.geometry)
                     w_mpc.append(time.perf_counter() - t)
                 b, l, mm = (statistics.median(v) for v in (base, w_lqr, w_mpc))
                 print(f"{integ:12s} {dt * 1e3:4g}ms {20 / b:13.0f}x {20 / l:11.0f}x {l / b:11.2f}x {20 / mm:10.0f}x")
+                table.append([integ, sig(dt * 1e3), sig(20 / b, 3), sig(20 / l, 3), sig(l / b, 3), sig(20 / mm, 3)])
+    return table
 
 
 def main() -> None:
@@ -315,15 +396,55 @@ def main() -> None:
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--json", help="also write the accuracy rows to this file")
+    ap.add_argument(
+        "--save",
+        action="store_true",
+        help="write the tables to docs/data/bench_physics_step_scenarios.json, _accuracy.json and _speed.json "
+        "(those that ran)",
+    )
     a = ap.parse_args()
+    load_start = load()
+    print(f"machine: {machine()}")
     names = a.scenarios or (QUICK if a.quick else shipped())
     if not a.no_accuracy:
+        t0 = time.perf_counter()
         rows = accuracy(names)
-        print_accuracy(rows)
+        summary, best = print_accuracy(rows)
         if a.json:
             Path(a.json).write_text(json.dumps(rows, indent=1, default=float))
+        if a.save:
+            default_dt = make_params("paper").timestep_s  # the shipped default physics step
+            rk4 = [r for r in summary if r[0] == "RK4"]
+            at_default = next((r for r in rk4 if math.isclose(r[1], default_dt * 1e3)), None)
+            notes = {
+                "scenarios": len({r["scenario"] for r in rows}),
+                "deterministic_scenarios": len({r["scenario"] for r in rows if not r["stochastic"]}),
+                "reference_step_ms": REF_DT_S * 1e3,
+                "default_step_ms": sig(default_dt * 1e3),
+                "minutes": sig((time.perf_counter() - t0) / 60, 2),
+                "load_start": load_start,
+                "load_end": load(),
+            }
+            for integ, b in best.items():
+                notes[f"coarsest_{integ}_ms"] = "none" if b is None else sig(b * 1e3)
+            if at_default is not None:
+                notes["default_worst_end_error"] = at_default[2]
+                notes["default_changed_3_sig"] = at_default[5]
+            b = best.get("RK4")
+            notes["default_is_coarsest_rk4"] = "yes" if b is not None and math.isclose(b, default_dt) else "no"
+            save("physics_step_scenarios", SCENARIO_COLUMNS, scenario_rows(rows), command(), notes)
+            save("physics_step_accuracy", SUMMARY_COLUMNS, summary, command(), notes)
     if not a.no_speed:
-        speed_table(a.repeats)
+        load_speed = load()
+        speed = speed_table(a.repeats)
+        if a.save:
+            save(
+                "physics_step_speed",
+                SPEED_COLUMNS,
+                speed,
+                command(),
+                {"repeats": a.repeats, "load_start": load_speed, "load_end": load()},
+            )
 
 
 if __name__ == "__main__":

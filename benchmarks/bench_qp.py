@@ -1,7 +1,7 @@
 """QP backends on hard starts: per-step solve time, accuracy and failures of every backend, in one
 table, same run.
 
-    pip install -e ".[bench]"; pip install --no-deps tinympc; python benchmarks/bench_qp.py [--repeats 3]
+    pip install -e ".[bench]"; pip install --no-deps tinympc; python benchmarks/bench_qp.py [--repeats 3] [--save]
 
 States: the paper's start and the 200 seeded states around it at 1-2x its size
 (``quadpend.controllers.qp.backends.start_states``), from which the input band is active for 4-12
@@ -12,14 +12,17 @@ the interior shortcut, the backend). "Constrained" steps are those where the unc
 violates a constraint (with the shortcut on, the steps where the backend is called). The first-input error is against quadprog
 (Goldfarb-Idnani) on the condensed problem at every visited state (first repeat). Times: medians
 over the repeats of each statistic; ratios against the baseline (``qpsolvers:daqp``, the former
-default path), measured in the same repeat.
+default path), measured in the same repeat on the same starts (the slow backends run the first
+``N_SLOW + 1``, and are compared with the baseline's steps from those starts).
 
 Every start is an episode: the backend is ``reset()`` before it (as the runner resets a controller),
 so warm starts never cross from one start to the next.
 
 Goals: default backend constrained steps median <= 0.1 ms, max <= 1 ms; OSQP every step <= 0.2 ms,
 constrained <= 0.5 ms, answered by OSQP itself (the share the DAQP fallback answered is printed);
-no failed solve; first input within 1e-5 N for every backend.
+no failed solve; first input within 1e-5 N for every backend. ``--save`` writes the two tables (times;
+accuracy, failures and iterations) to ``docs/data/bench_qp.json`` and ``bench_qp_accuracy.json`` (the
+docs' benchmarks page).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import time
 import warnings
 
 import numpy as np
-from machine import machine  # benchmarks/machine.py
+from machine import command, load, machine, save, sig  # benchmarks/machine.py
 
 from quadpend.controllers.design.gains import dlqr
 from quadpend.controllers.models.linear import discretize, hover_model
@@ -149,28 +152,92 @@ def closed_loop(make, shortcut: bool, X0: np.ndarray, dm, probe):
     )
 
 
+TIME_COLUMNS = [
+    "backend",
+    "starts",
+    "steps",
+    "constrained steps",
+    "all: median [ms]",
+    "all: p99 [ms]",
+    "all: max [ms]",
+    "constrained: median [ms]",
+    "constrained: p99 [ms]",
+    "constrained: max [ms]",
+    "vs baseline [x]",
+    "wall: median [ms]",
+    "wall: constrained median [ms]",
+    "wall: max [ms]",
+]
+ACCURACY_COLUMNS = [
+    "backend",
+    "first-input error [N]",
+    "failed [%]",
+    "fell back [%]",
+    "OSQP iterations, constrained: median",
+    "p90",
+    "max",
+    "repeats bit-identical",
+]
+DEFAULT = "daqp native (default)"
+OSQP = "osqp native (sparse, setup once; DAQP fallback)"
+
+
+def _goals(stats) -> dict[str, tuple[str, float | str, bool]]:
+    """The docstring's goals: name -> (goal, measured value, met)."""
+
+    def med(name, key):
+        return statistics.median(stats[name][key])
+
+    out = {}
+    if "c_median" in stats.get(DEFAULT, {}):
+        out["default_constrained_median"] = ("default, constrained median <= 0.1 ms", med(DEFAULT, "c_median"), 0.1)
+        out["default_constrained_max"] = ("default, constrained max <= 1 ms", med(DEFAULT, "c_max"), 1.0)
+    if "c_median" in stats.get(OSQP, {}):
+        out["osqp_all_median"] = ("OSQP, every step (median) <= 0.2 ms", med(OSQP, "median"), 0.2)
+        out["osqp_constrained_median"] = ("OSQP, constrained median <= 0.5 ms", med(OSQP, "c_median"), 0.5)
+    measured = {k: s for k, s in stats.items() if "error" not in s}
+    failed = [k for k, s in measured.items() if s["fail"][0] > 0]
+    off = [k for k, s in measured.items() if not s["err"][0] <= U_TOL]
+    out["no_failed_solve"] = ("no failed solve", ", ".join(failed) or "none failed", 0)
+    out["first_input"] = (f"first input within {U_TOL:g} N for every backend", ", ".join(off) or "all within", 0)
+    return {
+        k: (g, v, (v <= lim) if isinstance(v, float) else v in ("none failed", "all within"))
+        for k, (g, v, lim) in out.items()
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--only", nargs="*", help="case names containing any of these words")
+    ap.add_argument(
+        "--save", action="store_true", help="write the tables to docs/data/bench_qp.json and bench_qp_accuracy.json"
+    )
     a = ap.parse_args()
+    load_start = load()
     dm, args, kw = design()
     X0 = np.vstack([STATES.vector(PAPER_START), start_states(N_STATES)])
     ref = PredictionQP(*args, solver="quadprog", **kw)
     table = cases(args, kw)
     if a.only:
         table = {k: v for k, v in table.items() if k == BASELINE or any(w in k for w in a.only)}
+    table = {BASELINE: table[BASELINE], **table}  # the baseline first in every repeat (the ratios need it)
     stats: dict[str, dict[str, list]] = {k: {} for k in table}
     print(f"machine: {machine()}; python {platform.python_version()}")
     for rep in range(a.repeats):
+        base_ms = base_con = None
         for name, (make, shortcut, n_states) in table.items():
             try:
                 wall, ms, xs, us, con, ok, fb, its = closed_loop(make, shortcut, X0[: n_states + 1], dm, ref)
             except ImportError as e:
                 stats[name]["error"] = [str(e)]
                 continue
+            if name == BASELINE:
+                base_ms, base_con = ms, con
             s = stats[name]
             cms = ms[con]
+            # the baseline on the same starts (the slow backends run the first N_SLOW + 1 only)
+            b = base_ms[: ms.size][base_con[: ms.size]]
             for key, val in (
                 ("median", np.median(ms)),
                 ("p99", np.percentile(ms, 99)),
@@ -178,6 +245,7 @@ def main() -> None:
                 ("c_median", np.median(cms) if cms.size else np.nan),
                 ("c_p99", np.percentile(cms, 99) if cms.size else np.nan),
                 ("c_max", cms.max() if cms.size else np.nan),
+                ("ratio", np.median(cms) / np.median(b) if cms.size and b.size else np.nan),
                 ("wall_median", np.median(wall)),
                 ("wall_c_median", np.median(wall[con]) if con.any() else np.nan),
                 ("wall_max", wall.max()),
@@ -200,47 +268,98 @@ def main() -> None:
                 s["fail"] = [float(np.mean(~ok))]
                 s["fb"] = [float(np.mean(fb[con])) if con.any() else 0.0]
                 ci = its[con & np.isfinite(its)]
-                s["its"] = [f"{np.median(ci):.0f} / {np.percentile(ci, 90):.0f} / {ci.max():.0f}" if ci.size else "—"]
-                s["n"] = [f"{n_states + 1} x {STEPS} ({int(con.sum())} constrained)"]
+                s["its"] = [
+                    (float(np.median(ci)), float(np.percentile(ci, 90)), float(ci.max())) if ci.size else (None,) * 3
+                ]
+                s["n"] = [(n_states + 1, (n_states + 1) * STEPS, int(con.sum()))]
         print(f"repeat {rep + 1}/{a.repeats} done", flush=True)
-
-    for s in stats.values():  # constrained median / the baseline's, repeat by repeat
-        if "c_median" in s and "c_median" in stats[BASELINE]:
-            s["ratio"] = [c / b for c, b in zip(s["c_median"], stats[BASELINE]["c_median"])]
 
     def med(s, k):
         return statistics.median(s[k])
+
+    times, accuracy = [], []
+    for name, s in stats.items():
+        if "error" in s:
+            print(f"{name}: not installable: {s['error'][0]}")
+            continue
+        times.append(
+            [name, *s["n"][0]]
+            + [
+                sig(med(s, k), 3)
+                for k in (
+                    "median",
+                    "p99",
+                    "max",
+                    "c_median",
+                    "c_p99",
+                    "c_max",
+                    "ratio",
+                    "wall_median",
+                    "wall_c_median",
+                    "wall_max",
+                )
+            ]
+        )
+        accuracy.append(
+            [
+                name,
+                sig(s["err"][0], 2),
+                sig(100 * s["fail"][0], 3),
+                sig(100 * s["fb"][0], 3),
+                *s["its"][0],
+                ("yes" if s["same"][0] else "no") if "same" in s else None,
+            ]
+        )
+
+    def md(columns, rows, fmt):
+        print("| " + " | ".join(columns) + " |")
+        print("|" + "---|" * len(columns))
+        for r in rows:
+            print("| " + " | ".join("" if v is None else fmt(i, v) for i, v in enumerate(r)) + " |")
 
     print(
         f"\nMPC N = 20, closed loops of {STEPS} steps on the linear model from the paper's start + {N_STATES} "
         f"states at 1-2x it; per-step solve time [ms] in thread CPU time (the machine is shared: wall time "
         f"adds descheduling, its median and max are the last columns), medians of {a.repeats} repeats; "
-        f"ratio: constrained median / the baseline's ({BASELINE}), repeat by repeat"
+        f"vs baseline: constrained median / the baseline's ({BASELINE}) on the same starts, repeat by repeat"
     )
-    hdr = (
-        "| backend | steps | all: median | p99 | max | constrained: median | p99 | max | vs baseline | "
-        "first-input error [N] | failed | fell back | OSQP iterations, constrained: median / p90 / max | "
-        "repeats bit-identical | wall: median / constrained median / max |"
-    )
-    print(hdr)
-    print("|" + "---|" * 15)
-    for name, s in stats.items():
-        if "error" in s:
-            print(f"| {name} | not installable: {s['error'][0]} |" + " |" * 13)
-            continue
-        print(
-            f"| {name} | {s['n'][0]} | {med(s, 'median'):.3f} | {med(s, 'p99'):.3f} | {med(s, 'max'):.2f} | "
-            f"{med(s, 'c_median'):.3f} | {med(s, 'c_p99'):.3f} | {med(s, 'c_max'):.2f} | {med(s, 'ratio'):.2f}x | "
-            f"{s['err'][0]:.1e}{'' if s['err'][0] <= U_TOL else ' (> 1e-5)'} | {100 * s['fail'][0]:.1f} % | "
-            f"{100 * s['fb'][0]:.1f} % | {s['its'][0]} | {('yes' if s['same'][0] else 'no') if 'same' in s else '—'} | "
-            f"{med(s, 'wall_median'):.3f} / {med(s, 'wall_c_median'):.3f} / "
-            f"{med(s, 'wall_max'):.1f} |"
-        )
+    md(TIME_COLUMNS, times, lambda i, v: f"{v:.3g}" if isinstance(v, float) else str(v))
     print(
         "\nfailed: no backend answered (the saturated LQR was sent); fell back: share of the constrained steps "
         "the condensed DAQP answered after the OSQP backend gave up (no certified polish within its "
-        f"{SPARSE_OSQP_OPTIONS['max_iter']}-iteration budget); OSQP iterations: per constrained step, all chunks"
+        f"{SPARSE_OSQP_OPTIONS['max_iter']}-iteration budget); OSQP iterations: per constrained step, all chunks; "
+        "first-input error: against quadprog at every visited state (first repeat)"
     )
+    md(
+        ACCURACY_COLUMNS,
+        accuracy,
+        lambda i, v: (f"{v:.1e}" if i == 1 else f"{v:.3g}") if isinstance(v, float) else str(v),
+    )
+    goals = _goals(stats)
+    for g, v, ok in goals.values():
+        print(f"goal: {g}: {v if isinstance(v, str) else f'{v:.3g}'} -> {'met' if ok else 'missed'}")
+    if a.save:
+        notes = {
+            "repeats": a.repeats,
+            "load_start": load_start,
+            "load_end": load(),
+            "steps": STEPS,
+            "starts": N_STATES + 1,
+            "slow_starts": N_SLOW + 1,
+            "baseline": BASELINE,
+            "osqp_max_iter": SPARSE_OSQP_OPTIONS["max_iter"],
+        }
+        for k, (g, v, ok) in goals.items():
+            notes[f"{k}_goal"] = g
+            notes[f"{k}_value"] = v if isinstance(v, str) else sig(v, 3)
+            notes[f"{k}_status"] = "met" if ok else "missed"
+        notes["goals_met"] = sum(ok for _, _, ok in goals.values())
+        notes["goals"] = len(goals)
+        osqp = stats.get(OSQP, {})
+        if "fb" in osqp:
+            notes["osqp_fell_back_percent"] = sig(100 * osqp["fb"][0], 3)
+        save("qp", TIME_COLUMNS, times, command(), notes)
+        save("qp_accuracy", ACCURACY_COLUMNS, accuracy, command(), {"u_tol_N": U_TOL})
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """Sweep engine scaling (issue 8): the same 64-run sweep serially, on a 1-worker and on a 2-worker
 dask LocalCluster, in one run. Prints wall times, the 2-vs-1 speed-up (goal >= 1.6x on 2 cores) and
 the engine's per-run overhead against serial execution (cluster start-up reported separately).
+``--save`` writes the table to ``docs/data/bench_sweep.json`` (the docs' benchmarks page).
 
-    python benchmarks/bench_sweep.py [--runs 64] [--duration 10]
+    python benchmarks/bench_sweep.py [--runs 64] [--duration 10] [--save]
 """
 
 from __future__ import annotations
@@ -13,10 +14,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import command, load, machine, save, sig  # benchmarks/machine.py
+
 from quadpend.apps import sweep
 
+COLUMNS = ["engine", "runs per task", "wall [s]", "start-up [s]", "per run [ms]", "overhead per run [ms]"]
 
-def spec(n_runs: int, duration: float) -> sweep.SweepSpec:
+
+def spec(n_runs: int) -> sweep.SweepSpec:
     return sweep.SweepSpec(
         name="bench",
         base={},
@@ -33,14 +38,16 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=64)
     ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--save", action="store_true", help="write the table to docs/data/bench_sweep.json")
     a = ap.parse_args()
+    load_start = load()
     base = {
         "name": "bench",
         "timing": {"duration_s": a.duration},
         "controller": {"type": "mpc"},
         "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5},
     }
-    runs = sweep.expand(spec(a.runs, a.duration), base)
+    runs = sweep.expand(spec(a.runs), base)
     times = {}
     with tempfile.TemporaryDirectory() as d:
         sweep.run_batch([runs[0].model_dump()])  # warm up this process (imports, model compile)
@@ -68,16 +75,41 @@ def main() -> None:
             Client(addr).close()
             cluster.close()
     ser = times["serial (in process)"][0]
+    print(f"{a.runs} runs of a {a.duration:g} s regulation-MPC episode; machine: {machine()}")
     print(
-        f"{a.runs} runs of a {a.duration:g} s regulation-MPC episode (batched {sweep.default_batch_size(a.runs, 2)} per task)"
+        f"{'engine':24s} {'runs/task':>9s} {'wall [s]':>9s} {'start-up [s]':>13s} {'per run [ms]':>13s} "
+        f"{'overhead/run [ms]':>18s}"
     )
-    print(f"{'engine':24s} {'wall [s]':>9s} {'start-up [s]':>13s} {'per run [ms]':>13s} {'overhead/run [ms]':>18s}")
+    rows = []
     for k, (w, s) in times.items():
-        nw = 1 if "1 worker" in k or "serial" in k else 2
-        over = (w * nw - ser) / a.runs * 1e3 if "dask" in k else 0.0
-        print(f"{k:24s} {w:9.2f} {s:13.2f} {w / a.runs * 1e3:13.1f} {over:18.1f}")
+        nw = 2 if "2 workers" in k else 1
+        # the engine's cost per run against the serial loop: worker-seconds spent beyond the serial time
+        over = (w * nw - ser) / a.runs * 1e3 if "dask" in k else None
+        batch = sweep.default_batch_size(a.runs, nw)  # what execute() picks for this engine
+        rows.append([k, batch, sig(w, 3), sig(s, 3) if "dask" in k else None, sig(w / a.runs * 1e3, 3), sig(over, 2)])
+        print(
+            f"{k:24s} {batch:9d} {w:9.2f} {s:13.2f} {w / a.runs * 1e3:13.1f} "
+            + (f"{over:18.1f}" if over is not None else " " * 18)
+        )
     sp = times["dask, 1 worker"][0] / times["dask, 2 workers"][0]
-    print(f"speed-up 2 vs 1 workers: {sp:.2f}x (goal >= 1.6x: {'ok' if sp >= 1.6 else 'MISS'})")
+    status = "met" if sp >= 1.6 else "missed"
+    print(f"speed-up 2 vs 1 workers: {sp:.2f}x (goal >= 1.6x: {status})")
+    if a.save:
+        save(
+            "sweep",
+            COLUMNS,
+            rows,
+            command(),
+            {
+                "runs": a.runs,
+                "duration_s": a.duration,
+                "load_start": load_start,
+                "load_end": load(),
+                "speedup_2_vs_1": sig(sp, 3),
+                "speedup_goal": ">= 1.6x on 2 cores",
+                "speedup_goal_status": status,
+            },
+        )
 
 
 if __name__ == "__main__":

@@ -1,9 +1,18 @@
-"""The machine line every benchmark prints: CPU model, cores, OS and load (results are quoted with it)."""
+"""The machine line every benchmark prints (CPU model, cores, OS and load: results are quoted with it),
+and the data a benchmark's ``--save`` writes for the docs (``docs/data/bench_<name>.json``, rendered
+by the benchmarks page: no number there is typed by hand)."""
 
 from __future__ import annotations
 
+import math
 import os
 import platform
+import sys
+from pathlib import Path
+
+#: where ``save`` writes; ``QUADPEND_BENCH_DATA`` points it elsewhere (the tests write to a temporary
+#: folder, never over the committed data)
+DATA_DIR = Path(__file__).resolve().parents[1] / "docs" / "data"
 
 
 def machine() -> str:
@@ -14,21 +23,70 @@ def machine() -> str:
             cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, load average {load:.1f}"
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, load average {load():.1f}"
+
+
+def load() -> float:
+    """The 1-minute load average (NaN where the OS has none)."""
+    return round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else float("nan")
+
+
+def command() -> str:
+    """The command line that ran this benchmark, as the docs quote it (``python benchmarks/<script> ...``)."""
+    return " ".join(["python", f"benchmarks/{Path(sys.argv[0]).name}", *sys.argv[1:]])
+
+
+def sig(x, digits: int = 4):
+    """``x`` rounded to ``digits`` significant digits (a float; ints, None, text and non-finite values
+    pass through): what a table holds, the measurement's noise is larger than that."""
+    if hasattr(x, "item"):  # a numpy scalar
+        x = x.item()
+    if not isinstance(x, float) or x == 0 or not math.isfinite(x):
+        return x
+    return round(x, digits - 1 - math.floor(math.log10(abs(x))))
+
+
+def _plain(v):
+    """JSON-ready: numpy scalars to Python numbers, NaN and infinities to None (an empty cell)."""
+    if hasattr(v, "item") and not isinstance(v, (list, tuple, dict, str)):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
 def save(name: str, columns: list[str], rows: list[list], command: str, notes: dict | None = None) -> str:
     """Write a benchmark's table to ``docs/data/bench_<name>.json`` (what the docs' benchmark page
-    renders: ``{{ table: bench_<name> }}``), with the machine and the date; returns the path."""
+    renders: ``{{ table: bench_<name> }}``), with the machine and the date; returns the path.
+    ``notes``: the numbers the page's text quotes (ratios, goals met or missed, the load)."""
     import datetime
     import json
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "docs" / "data" / f"bench_{name}.json"
+    if any(len(r) != len(columns) for r in rows):
+        raise ValueError(f"bench_{name}: every row needs {len(columns)} cells, one per column")
+    out = Path(os.environ.get("QUADPEND_BENCH_DATA") or DATA_DIR)
+    path = out / f"bench_{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"columns": columns, "rows": rows, "machine": machine(),
-           "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-           "command": command, **({"notes": notes} if notes else {})}
-    path.write_text(json.dumps(doc, indent=1) + "\n")
+    doc = {
+        "columns": list(columns),
+        "rows": _plain(rows),
+        "machine": machine(),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": command,
+        **({"notes": _plain(notes)} if notes else {}),
+    }
+    parts = []  # one row a line: the diff of a re-run shows which rows moved
+    for k, v in doc.items():
+        if k == "rows":
+            body = ",\n".join("  " + json.dumps(r, ensure_ascii=False, allow_nan=False) for r in v)
+            parts.append(f' "rows": [\n{body}\n ]')
+        else:
+            text = json.dumps(v, ensure_ascii=False, allow_nan=False, indent=1 if k == "notes" else None)
+            parts.append(f" {json.dumps(k)}: " + text.replace("\n", "\n "))
+    path.write_text("{\n" + ",\n".join(parts) + "\n}\n")
+    print(f"saved {path}")
     return str(path)
