@@ -418,6 +418,8 @@ def main() -> None:
             at_default = next((r for r in rk4 if math.isclose(r[1], default_dt * 1e3)), None)
             notes = {
                 "scenarios": len({r["scenario"] for r in rows}),
+                "shipped_scenarios": len(shipped()),
+                "scope": "all shipped" if set(names) >= set(shipped()) else "quick set" if a.quick else "chosen",
                 "deterministic_scenarios": len({r["scenario"] for r in rows if not r["stochastic"]}),
                 "reference_step_ms": REF_DT_S * 1e3,
                 "default_step_ms": sig(default_dt * 1e3),

@@ -17,13 +17,18 @@ DATA_DIR = Path(__file__).resolve().parents[1] / "docs" / "data"
 
 def machine() -> str:
     """``"<CPU model>, <n> cores, <OS> <release>, load average <1-min>"``."""
+    return f"{system()}, load average {load():.1f}"
+
+
+def system() -> str:
+    """``"<CPU model>, <n> cores, <OS> <release>"``: the machine without its load."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
             cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, load average {load():.1f}"
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def load() -> float:
@@ -43,7 +48,8 @@ def sig(x, digits: int = 4):
         x = x.item()
     if not isinstance(x, float) or x == 0 or not math.isfinite(x):
         return x
-    return round(x, digits - 1 - math.floor(math.log10(abs(x))))
+    places = digits - 1 - math.floor(math.log10(abs(x)))
+    return round(x, places) if places > 0 else int(round(x, places))  # 11700, not 1.17e+04
 
 
 def _plain(v):
@@ -75,6 +81,7 @@ def save(name: str, columns: list[str], rows: list[list], command: str, notes: d
         "columns": list(columns),
         "rows": _plain(rows),
         "machine": machine(),
+        "system": system(),
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "command": command,
         **({"notes": _plain(notes)} if notes else {}),
