@@ -117,7 +117,10 @@ def render(markdown: str, tree: dict[str, Any] | None = None, where: str = "page
                 value = lookup(tree, path)
             except DocsDataError as e:
                 raise DocsDataError(f"{where}: {e}") from None
-            return table(value) if is_table else _format(value, spec)
+            try:
+                return table(value) if is_table else _format(value, spec)
+            except (TypeError, ValueError, KeyError) as e:
+                raise DocsDataError(f"{where}: {path}: {value!r} cannot be shown as {spec or 'a table'}: {e}") from None
 
         out.append(PLACEHOLDER.sub(sub, line))
     return "\n".join(out)

@@ -281,7 +281,7 @@ def error_table() -> list[list]:
             label = (
                 f"nearest ({q:g} {unit} quantum, before)"
                 if h is None
-                else f"{h:g} {unit}" + (" (default)" if default else "")
+                else f"interpolated, every {h:g} {unit}" + (" (default)" if default else "")
             )
             ratio = prev / mx if prev and h is not None and mx > 0 else None
             print(f"| {name} | {label} | {mx:.2e} | {rms:.2e} | {'' if ratio is None else f'{ratio:.1f}'} | {n} |")
