@@ -13,6 +13,7 @@ mid-run costs a warning, never the run.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import shutil
 import sys
@@ -172,6 +173,14 @@ def cmd_run(args) -> int:
         scns = [(load_scenario(p, seed=args.seed), str(p)) for p in paths]
     except ScenarioError as e:
         raise UsageError(str(e)) from None
+    seen: dict[str, str] = {}
+    for scn, src in scns:  # one --out holds one result per name: a second would replace the first
+        if scn.name in seen:
+            raise UsageError(
+                f"{src}: name {scn.name!r} is also the name of {seen[scn.name]}; their results would "
+                "overwrite each other in --out: give one another name, or run them into two folders"
+            )
+        seen[scn.name] = src
     files = [
         f"{scn.name}{ext}" for scn, _ in scns for ext in (".metrics.json", "" if args.no_record else ".rrd") if ext
     ]
@@ -282,9 +291,15 @@ def cmd_analyze_xn(args) -> int:
     import numpy as np
 
     from quadpend.apps import analysis
+    from quadpend.apps.sweep import MAX_SWEEP_RUNS
     from quadpend.controllers.sets.admissible import SetError
     from quadpend.core.layout import STATES
 
+    if args.basin and args.grid**2 > MAX_SWEEP_RUNS:  # the basin runs one closed loop per grid point
+        raise UsageError(
+            f"--grid {args.grid} --basin: {args.grid**2} closed-loop runs; at most {MAX_SWEEP_RUNS} "
+            f"(--grid {int(MAX_SWEEP_RUNS**0.5)} or less with --basin)"
+        )
     _, scn, setup = _analysis_setup(args.scenario)
     names = tuple(s.strip() for s in args.slice.split(","))
     if len(names) != 2:
@@ -630,11 +645,20 @@ def _cluster_arguments(p) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     from quadpend.core.fsio import OutputError
 
     args = parser().parse_args(argv)
+    # numerical warnings of numpy/scipy (an overflow in a design with Q = 1e300) are not the CLI's
+    # messages: what went wrong is said on one line (a ScenarioError), or the run's status says it
+    warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|scipy)(\.|$)")
     try:
-        return args.func(args)
+        if getattr(args, "out", None):  # normalised once (o/sub/.. is o): what is checked is what is written
+            args.out = str(_out_path(args.out))
+        code = args.func(args)
+        sys.stdout.flush()  # a full disk or a closed pipe shows here, not in the interpreter's exit
+        return code
     except UsageError as e:
         print(f"quadpend: error: {e}", file=sys.stderr)
         return 2
@@ -645,10 +669,33 @@ def main(argv: list[str] | None = None) -> int:
         print("quadpend: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `quadpend list | head`: the reader left; nothing to report
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _drop_stdout()
         return 0
+    except OSError as e:
+        if e.errno not in (errno.ENOSPC, errno.EIO, errno.EDQUOT):
+            raise
+        _drop_stdout()  # (what is still buffered would fail again at exit)
+        print(f"quadpend: error: cannot write the output: {e.strerror}", file=sys.stderr)
+        return 1
+
+
+def _drop_stdout() -> None:
+    """Point standard output at /dev/null (its reader left, or its device is full)."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except OSError:
+        pass
+
+
+def _out_path(out: str) -> Path:
+    from quadpend.core import fsio
+
+    try:
+        return fsio.check_path_text(out)
+    except fsio.OutputError as e:
+        raise UsageError(str(e)) from None
 
 
 if __name__ == "__main__":

@@ -598,6 +598,11 @@ def execute(
 
     done = results.done_ids(retry_errors)
     todo = [r for r in runs if r.run_id not in done]
+    if record_dir:  # what an earlier, killed run of this sweep left half-written
+        from quadpend.core import fsio
+
+        with fsio.locked(Path(record_dir)):
+            fsio.remove_stale_temporaries(Path(record_dir))
     if not todo:
         return 0
     items = [r.model_dump() for r in todo]
@@ -623,8 +628,10 @@ def execute(
         check_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout="5s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise SweepError(f"cannot reach the dask scheduler at {scheduler}: {e}") from None
+        except (OSError, TimeoutError, ValueError, TypeError) as e:  # (TypeError: TLS without its settings)
+            raise SweepError(
+                f"cannot reach the dask scheduler at {scheduler}: {' '.join(str(e).split())[:200]}"
+            ) from None
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     else:
         n_workers = workers or os.cpu_count() or 1
@@ -680,6 +687,14 @@ def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> Non
         raise SweepError(f"--scheduler {address!r}: not an address such as tcp://HOST:8786 ({e})") from None
     if u.scheme not in ("tcp", "tls") or not host or not port or u.path not in ("", "/"):
         raise SweepError(f"--scheduler {address!r}: not an address such as tcp://HOST:8786")
+    if u.scheme == "tls":
+        import dask.config
+
+        if not dask.config.get("distributed.comm.tls.ca-file", None):
+            raise SweepError(
+                f"--scheduler {address}: a TLS scheduler needs dask's TLS settings (distributed.comm.tls.ca-file "
+                "and the client's certificate and key in your dask configuration)"
+            )
     try:
         sock = socket.create_connection((host, port), timeout=timeout_s)
     except (OSError, ValueError) as e:  # (ValueError: an IDNA label too long)

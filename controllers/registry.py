@@ -193,6 +193,25 @@ def _in_current_folder_only(top: str) -> bool:
     return cwd not in declared
 
 
+#: what ``QUADPEND_IMPORT_CONTROLLERS`` may say (case and surrounding blanks aside)
+_OFF, _ON = ("0", "false", "no", "off"), ("1", "true", "yes", "on", "")
+
+
+def imports_allowed() -> bool:
+    """Whether ``package.module:Class`` names may import their module: ``QUADPEND_IMPORT_CONTROLLERS``
+    unset or 1/true/yes/on; 0/false/no/off turn it off; anything else is refused (an
+    :class:`UnknownControllerError`): a misspelt "off" must not leave imports on."""
+    raw = os.environ.get("QUADPEND_IMPORT_CONTROLLERS", "1")
+    v = raw.strip().lower()
+    if v in _OFF:
+        return False
+    if v in _ON:
+        return True
+    raise UnknownControllerError(
+        f"QUADPEND_IMPORT_CONTROLLERS={raw[:40]!r}: say 0/false/no/off (imports off) or 1/true/yes/on"
+    )
+
+
 def _import_ref(ref: str) -> Entry:
     """``package.module:Name`` -> the entry registered for that object (importing the module)."""
     mod_name, _, attr = ref.partition(":")
@@ -202,7 +221,7 @@ def _import_ref(ref: str) -> Entry:
     if top in sys.stdlib_module_names or _in_stdlib(top):
         raise UnknownControllerError(f"controller {ref!r}: standard-library modules are not controllers")
     if mod_name not in sys.modules:
-        if os.environ.get("QUADPEND_IMPORT_CONTROLLERS", "1") == "0":
+        if not imports_allowed():
             raise UnknownControllerError(
                 f"controller {ref!r}: importing controller modules is off "
                 "(QUADPEND_IMPORT_CONTROLLERS=0); use a registered or entry-point name"

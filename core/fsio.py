@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import stat
 import tempfile
 from collections.abc import Iterator
@@ -42,7 +43,9 @@ class OutputError(OSError):
 
 def check_path_text(path: str | os.PathLike, what: str = "--out") -> Path:
     """``path`` as a Path if the OS can hold it: no NUL, no lone surrogate, no name over 255 bytes and
-    at most 4096 bytes in all; else :class:`OutputError` naming ``what``."""
+    at most 4096 bytes in all; else :class:`OutputError` naming ``what``. The path is normalised
+    lexically (``o/sub/..`` is ``o``, ``o/./`` is ``o``), as a shell's ``cd`` reads it: what is then
+    checked for links is what is written to (a ``..`` after a link would otherwise escape the check)."""
     text = os.fspath(path)
     if isinstance(text, bytes):
         text = os.fsdecode(text)
@@ -62,7 +65,7 @@ def check_path_text(path: str | os.PathLike, what: str = "--out") -> Path:
                 f"{what}: the name {part[:40]!r}... is {len(part.encode())} bytes long; "
                 f"at most {MAX_NAME_BYTES} per folder or file name"
             )
-    return Path(text)
+    return Path(os.path.normpath(text))
 
 
 _UMASK: list[int] = []
@@ -120,6 +123,61 @@ def _check_destination(path: Path) -> None:
         raise OutputError(f"{path}: is a folder, where quadpend writes a file; move it away")
 
 
+def remove_file(path: Path) -> bool:
+    """Remove ``path`` if it is a file or a link (the link itself, never what it points to); a folder
+    or nothing there is left alone. Returns whether something was removed."""
+    try:
+        if path.is_symlink() or path.is_file():
+            os.unlink(path)
+            return True
+    except FileNotFoundError:
+        pass
+    return False
+
+
+def _owner_tag() -> str:
+    """``<host hash>-<pid>``: who writes a temporary file (so a later run can tell a killed writer's
+    leftovers from a live one's, also on a folder shared between machines)."""
+    import hashlib
+    import socket
+
+    return f"{hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]}-{os.getpid()}"
+
+
+_OWNER = _owner_tag()
+_STALE = re.compile(r"^\..+\.([0-9a-f]{8})-(\d+)\.[^.]+\.tmp(\.\w+)?$")
+
+
+def remove_stale_temporaries(folder: Path) -> int:
+    """Remove the temporary files (:class:`Staged`) in ``folder`` that a process of this machine
+    left when it was killed (its pid is gone); returns how many. A live writer's, another machine's
+    and anything else are left alone. Call it holding the folder's :func:`locked`."""
+    host = _OWNER.split("-")[0]
+    n = 0
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return 0
+    for e in entries:
+        m = _STALE.match(e.name)
+        if not m or m.group(1) != host or not e.is_file(follow_symlinks=False):
+            continue
+        pid = int(m.group(2))
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+            continue  # alive (or another user's process of that pid): not ours to remove
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(e.path)
+            n += 1
+    return n
+
+
 class Staged:
     """A temporary file beside ``path`` (``.tmp``: its path, created empty and owned by this process);
     :meth:`commit` moves it onto ``path`` (``os.replace``), :meth:`discard` removes it."""
@@ -127,7 +185,9 @@ class Staged:
     def __init__(self, path: str | os.PathLike, suffix: str = ""):
         self.path = Path(path)
         _check_destination(self.path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name[:100]}.", suffix=f".tmp{suffix}", dir=self.path.parent)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{self.path.name[:100]}.{_OWNER}.", suffix=f".tmp{suffix}", dir=self.path.parent
+        )
         try:  # mkstemp makes it private (0600); the file it becomes gets the usual mode (0666 less the umask)
             os.fchmod(fd, 0o666 & ~_umask())
         except (AttributeError, OSError):  # (no fchmod on Windows)

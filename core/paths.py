@@ -65,5 +65,14 @@ def cache_root() -> Path:
 
 def use_cache_for_matplotlib() -> None:
     """Point matplotlib's config and font cache at ``cache_root()/matplotlib`` (unless the user set
-    ``MPLCONFIGDIR``); call before matplotlib is imported."""
-    os.environ.setdefault("MPLCONFIGDIR", str(cache_root() / "matplotlib"))
+    ``MPLCONFIGDIR``); call before matplotlib is imported. Where that folder or the cache root is a
+    symbolic link (quadpend writes through none), a private temporary folder serves instead."""
+    if "MPLCONFIGDIR" in os.environ:
+        return
+    root = cache_root()
+    folder = root / "matplotlib"
+    if root.is_symlink() or folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix="quadpend-matplotlib-"))
+    os.environ["MPLCONFIGDIR"] = str(folder)

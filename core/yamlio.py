@@ -73,6 +73,12 @@ class StrictLoader(yaml.SafeLoader):
             raise yaml.composer.ComposerError(
                 None, None, f"a mapping of {len(node.value)} keys; at most {MAX_SEQUENCE_ITEMS}", node.start_mark
             )
+        for key_node, _ in node.value:  # `? [a, b]`: every key of these files is a name
+            if not isinstance(key_node, yaml.ScalarNode):
+                kind = "list" if isinstance(key_node, yaml.SequenceNode) else "mapping"
+                raise yaml.composer.ComposerError(
+                    None, None, f"a {kind} as a mapping key; keys are names", key_node.start_mark
+                )
         return node
 
     def compose_sequence_node(self, anchor):

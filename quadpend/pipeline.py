@@ -225,7 +225,8 @@ class Result:
         live: str | None = None,
     ) -> SavedRun:
         """Write ``<out>/<name>.rrd`` (the Rerun recording) and ``<out>/<name>.metrics.json``; ``name``
-        defaults to the scenario's name. ``live`` (a gRPC URL): also send the finished run to a viewer
+        defaults to the scenario's name. Without ``recording``, an earlier ``<name>.rrd`` there is
+        removed (the folder never pairs these metrics with another run's recording). ``live`` (a gRPC URL): also send the finished run to a viewer
         there (``simulate(live=...)`` streams it while it runs instead); raises
         :class:`~quadpend.sim.recording.LiveError` when nothing listens there."""
         from quadpend.core import fsio
@@ -247,6 +248,8 @@ class Result:
                 staged[-1].tmp.write_text(json.dumps(self.metrics, indent=2) + "\n", encoding="utf-8")
             with fsio.locked(out):  # a second process saving the same name: each pair stays one run's
                 paths = [s.commit() for s in staged]
+                if metrics_file and not recording:  # an earlier run's recording is not this run's
+                    fsio.remove_file(out / f"{stem}.rrd")
         except BaseException:
             for s in staged:
                 s.discard()

@@ -821,3 +821,201 @@ def test_a_link_planted_at_a_folders_lock_is_replaced_not_followed(tmp_path, cap
     p = cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", str(out))
     assert p.returncode == 0, p.stderr
     assert victim.read_text() == "precious\n" and not (out / ".quadpend.lock").is_symlink()
+
+
+# ---- found by the second independent audit (audit 26) ------------------------------------------------
+@pytest.mark.parametrize("form", ["{o}/sub/..", "{o}/./sub/..", "{o}/sub/../", "{o}/sub/../."])
+def test_a_dotdot_after_a_link_cannot_step_past_the_link_check(tmp_path, capsys, form):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (tmp_path / "o").symlink_to(outside)
+    out = form.format(o=tmp_path / "o")
+    (outside / "sub").mkdir()  # (so the path exists either way)
+    _exit2(cli_in_process(capsys, "run", str(write_yaml(tmp_path, SHORT)), "--out", out), "is a symbolic link")
+    assert sorted(p.name for p in outside.iterdir()) == ["sub"]
+
+
+def test_two_scenarios_of_one_name_in_one_run_are_refused_before_anything_runs(tmp_path, capsys):
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+    a = write_yaml(tmp_path / "a", {**SHORT, "name": "dup"})
+    b = write_yaml(tmp_path / "b", {**SHORT, "name": "dup", "seed": 3})
+    _exit2(cli_in_process(capsys, "run", str(a), str(b), "--out", str(tmp_path / "o")), "name 'dup'", str(a))
+    assert not (tmp_path / "o").exists()
+
+
+def test_no_record_removes_an_earlier_recording_of_that_name(tmp_path, capsys):
+    path, out = write_yaml(tmp_path, SHORT), tmp_path / "o"
+    assert cli_in_process(capsys, "run", str(path), "--out", str(out), "--seed", "1").returncode == 0
+    assert (out / "short.rrd").exists()
+    victim = _outside(tmp_path)
+    p = cli_in_process(capsys, "run", str(path), "--out", str(out), "--seed", "2", "--no-record")
+    assert p.returncode == 0, p.stderr
+    assert not (out / "short.rrd").exists()
+    assert json.loads((out / "short.metrics.json").read_text())["seed"] == 2
+    (out / "short.rrd").symlink_to(victim)  # a link there: the link goes, never what it points at
+    assert cli_in_process(capsys, "run", str(path), "--out", str(out), "--no-record").returncode == 0
+    assert not (out / "short.rrd").is_symlink() and victim.read_text() == "precious\n"
+
+
+def test_a_renamed_cache_entry_of_another_design_is_recomputed(tmp_path, monkeypatch, fig4_design):
+    """fig9's set (another R: k* = 13, 220 rows) copied to fig4's entry with its key rewritten is
+    well-formed and its digest holds, but its rows are not fig4's: recomputed, not served."""
+    from quadpend.apps.analysis import Design
+    from quadpend.pipeline import build, load_scenario
+
+    monkeypatch.setenv("QUADPEND_CACHE", str(tmp_path))
+    first = fig4_design.terminal_set()
+    entry4, doc4 = _entry(tmp_path)
+    entry4.unlink()
+    scn9 = load_scenario("paper/fig9_r10")
+    x9 = Design.from_context(scn9.controller, build(scn9, "fig9").context).terminal_set()
+    assert (x9.k_star, x9.n_after) != (first.k_star, first.n_after)
+    _, doc9 = _entry(tmp_path)
+    entry4.write_text(json.dumps({**doc9, "key": doc4["key"]}))
+    again = fig4_design.terminal_set()
+    assert again.info["cached"] is False and (again.k_star, again.n_after) == (first.k_star, first.n_after)
+    assert fig4_design.terminal_set().info["cached"] is True
+
+
+def test_the_cache_check_passes_the_true_set_and_refuses_a_truncated_one(fig4_design):
+    from quadpend.controllers.sets.admissible import TerminalSet, is_maximal_admissible_set
+
+    xf = fig4_design.terminal_set()
+    C, b = fig4_design.constraint_rows()
+    A_K = fig4_design.A_K
+    assert is_maximal_admissible_set(xf, A_K, C, b) == ""
+    fewer = TerminalSet(xf.H, xf.h, xf.k_star - 3, 0, len(xf.h), 0.0)  # claims fewer prediction steps
+    assert is_maximal_admissible_set(fewer, A_K, C, b)
+    looser = TerminalSet(xf.H, xf.h * 1.5, xf.k_star, 0, len(xf.h), 0.0)
+    assert is_maximal_admissible_set(looser, A_K, C, b)
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("name: ck\n? [a, b]\n: 1\n", ":2: invalid YAML: a list as a mapping key"),
+        ("name: ck\nx0:\n  ? {a: 1}\n  : 1\n", ":3: invalid YAML: a mapping as a mapping key"),
+    ],
+)
+def test_a_complex_mapping_key_is_a_one_line_error(tmp_path, capsys, text, words):
+    path = write_yaml(tmp_path, text)
+    _exit2(cli_in_process(capsys, "run", str(path), "--out", str(tmp_path / "o")), words)
+    (tmp_path / "sw").mkdir()
+    spec = write_yaml(tmp_path / "sw", "name: s\nbase: lqr_hover\n? [x]\n: 1\n")
+    _exit2(cli_in_process(capsys, "sweep", str(spec), "--out", str(tmp_path / "o")), "a list as a mapping key")
+
+
+def test_a_tls_scheduler_without_dask_tls_settings_is_a_one_line_error(tmp_path, capsys):
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen()
+    try:
+        spec = write_yaml(tmp_path, {"name": "s", "base": "lqr_hover", "grid": {"x0.x": [0.1, 0.2]}})
+        p = cli_in_process(
+            capsys,
+            "sweep",
+            str(spec),
+            "--out",
+            str(tmp_path / "o"),
+            "--scheduler",
+            f"tls://127.0.0.1:{srv.getsockname()[1]}",
+        )
+        _exit2(p, "TLS", "ca-file")
+    finally:
+        srv.close()
+
+
+def test_a_basin_grid_over_the_run_cap_is_refused_before_any_work(tmp_path, capsys):
+    t0 = time.perf_counter()
+    p = cli_in_process(
+        capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,rdot", "--grid", "142", "--basin",
+        "--out", str(tmp_path / "o"), "--workers", "0",
+    )  # fmt: skip
+    _exit2(p, "--grid 142 --basin", "20164", "--grid 141")
+    assert time.perf_counter() - t0 < 5 and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("args", [["schema", "scenario"], ["list"]])
+def test_stdout_on_a_full_device_is_a_one_line_error(args):
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full here")
+    with open("/dev/full", "w") as full:
+        p = subprocess.run(
+            [sys.executable, "-m", "quadpend", *args], stdout=full, stderr=subprocess.PIPE, text=True, timeout=120
+        )
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr[-1500:]
+    assert p.stderr.strip().splitlines() == ["quadpend: error: cannot write the output: No space left on device"]
+
+
+@pytest.mark.parametrize("value, allowed", [("0", False), ("false", False), (" Off ", False), ("no", False),
+                                            ("1", True), ("TRUE", True), ("yes", True)])  # fmt: skip
+def test_the_import_switch_reads_the_usual_words(monkeypatch, value, allowed):
+    from quadpend.controllers import registry
+
+    monkeypatch.setenv("QUADPEND_IMPORT_CONTROLLERS", value)
+    assert registry.imports_allowed() is allowed
+
+
+def test_an_unknown_import_switch_value_is_refused_and_nothing_is_imported(tmp_path, monkeypatch):
+    import quadpend
+
+    pkg = tmp_path / "sidefx"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(f"open({str(tmp_path / 'ran')!r}, 'w').close()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("QUADPEND_IMPORT_CONTROLLERS", "of")
+    with pytest.raises(quadpend.ScenarioError, match="QUADPEND_IMPORT_CONTROLLERS='of'"):
+        quadpend.simulate({**SHORT, "controller": {"type": "sidefx:C"}})
+    assert not (tmp_path / "ran").exists()
+
+
+def test_a_killed_writers_temporary_files_are_removed_on_resume_and_a_live_ones_kept(tmp_path):
+    from quadpend.core import fsio
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = fsio._OWNER.split("-")[0]
+    stale = tmp_path / f".abc.rrd.{host}-{dead.pid}.x1y2.tmp.rrd"
+    live = tmp_path / f".abd.rrd.{host}-{os.getpid()}.z9.tmp.rrd"
+    other = tmp_path / f".abe.rrd.0badc0de-{dead.pid}.q.tmp.rrd"  # another machine's: not ours to judge
+    mine = tmp_path / "abc.rrd"
+    for f in (stale, live, other, mine):
+        f.write_text("x")
+    assert fsio.remove_stale_temporaries(tmp_path) == 1
+    assert not stale.exists() and live.exists() and other.exists() and mine.exists()
+    with fsio.replacing(tmp_path / "new.txt") as tmp:  # a temporary file of this process carries its tag
+        assert f"{host}-{os.getpid()}" in tmp.name and fsio._STALE.match(tmp.name)
+        tmp.write_text("y")
+
+
+def test_a_cache_root_or_matplotlib_folder_that_is_a_link_is_not_written_through(tmp_path, fig4_design):
+    victim = _outside(tmp_path)
+    root = tmp_path / "cache"
+    root.mkdir()
+    (root / "matplotlib").symlink_to(victim.parent)
+    code = (
+        "from quadpend.core import paths; import os; paths.use_cache_for_matplotlib(); "
+        "print(os.environ['MPLCONFIGDIR'])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "MPLCONFIGDIR"} | {"QUADPEND_CACHE": str(root)}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 0 and str(root) not in p.stdout and "quadpend-matplotlib-" in p.stdout, p
+    linked = tmp_path / "linkroot"
+    linked.symlink_to(victim.parent)
+    env["QUADPEND_CACHE"] = str(linked)
+    code = (
+        "from quadpend.apps.analysis import Design; from quadpend.pipeline import build, load_scenario; "
+        "s = load_scenario('paper/fig4_mpc_outside_xf'); "
+        "x = Design.from_context(s.controller, build(s, 'f').context).terminal_set(); print('cache_error' in x.info)"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0 and p.stdout.strip() == "True", p.stderr[-1500:]
+    assert sorted(q.name for q in victim.parent.iterdir()) == ["victim.txt"]
+
+
+def test_a_numerical_warning_does_not_precede_the_one_line_error(tmp_path):
+    path = write_yaml(tmp_path, {**SHORT, "controller": {"type": "mpc", "Q": 1e300}})
+    p = cli("run", str(path), "--out", str(tmp_path / "o"))
+    assert p.returncode in (1, 2) and "Traceback" not in p.stderr, p.stderr
+    assert "RuntimeWarning" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

@@ -185,7 +185,45 @@ def terminal_set_for(
     compute = lambda: maximal_admissible_set(A_K, C, b, names)  # noqa: E731
     if not use_cache:
         return compute()
-    return cached_terminal_set(cache_dir(), cache_key(A_K, C, b), compute, n_states=A_K.shape[0])
+    verify = lambda xf: is_maximal_admissible_set(xf, A_K, C, b)  # noqa: E731
+    return cached_terminal_set(cache_dir(), cache_key(A_K, C, b), compute, n_states=A_K.shape[0], verify=verify)
+
+
+def is_maximal_admissible_set(xf: TerminalSet, A_K: np.ndarray, C: np.ndarray, b: np.ndarray, tol: float = 1e-7) -> str:
+    """Why ``xf`` (a set read back from the cache) is not O_inf of ``(A_K, C, b)``, or "" when it
+    passes, checked from the design (cheaply: a set computed for another design -- a renamed cache
+    entry -- or with fewer prediction steps fails):
+
+    1. every inequality of ``xf`` is one of Algorithm 1's rows ``+-C_j A_K^t x <= b_j`` (t <= k*),
+       normalised (no LP);
+    2. the constraints themselves (t = 0) hold on ``xf`` (one LP per constraint; by symmetry the + side);
+    3. Algorithm 1's termination test holds at t = k* + 1 (one LP per constraint).
+
+    Not checked: that no row of t = 1..k* was dropped (an entry crafted from this design's own rows);
+    that needs the LPs of a recomputation."""
+    H, h, k = np.asarray(xf.H, float), np.asarray(xf.h, float), int(xf.k_star)
+    if H.shape[1] != A_K.shape[0] or not 0 <= k <= 400:
+        return "the set does not fit the design"
+    blocks, CAk = [], C.copy()
+    for _ in range(k + 2):
+        blocks.append(CAk)
+        CAk = CAk @ A_K
+    genuine = np.vstack(blocks[: k + 1])
+    bg = np.tile(b, k + 1)
+    nrm = np.linalg.norm(genuine, axis=1)
+    G = np.vstack([genuine / nrm[:, None], -genuine / nrm[:, None]])
+    g = np.concatenate([bg / nrm, bg / nrm])
+    for Hi, hi in zip(H, h):
+        d = np.abs(G - Hi).max(axis=1) + np.abs(g - hi)
+        if d.min() > tol * max(1.0, abs(hi)):
+            return "an inequality that is not one of the design's"
+    try:
+        for row, bound in zip([*blocks[0], *blocks[k + 1]], [*b, *b]):
+            if _lp_max(row, H, h)[0] > bound * (1 + tol) + LP_TOL:
+                return "a constraint of the design does not hold on it"
+    except SetError as e:
+        return str(e)
+    return ""
 
 
 def cache_key(*arrays: np.ndarray, extra: dict | None = None) -> str:
@@ -249,16 +287,16 @@ def read_cache_entry(path: Path, key: str, n_states: int | None = None) -> Termi
     return TerminalSet(H, h, ints[0], ints[1], ints[2], float(seconds), {"cached": True, "key": key})
 
 
-def cached_terminal_set(folder: Path, key: str, compute, n_states: int | None = None) -> TerminalSet:
-    """The set of ``<folder>/xf-<key>.json`` if it is intact (:func:`read_cache_entry`), else
-    ``compute()`` it and keep it there (atomically, never through a link). A cache that cannot be
-    written (its folder is a file, a link, read-only) costs the caching, never the set:
-    ``info["cache_error"]`` says why."""
+def cached_terminal_set(folder: Path, key: str, compute, n_states: int | None = None, verify=None) -> TerminalSet:
+    """The set of ``<folder>/xf-<key>.json`` if it is intact (:func:`read_cache_entry`) and, given
+    ``verify`` (set -> why it is wrong, or ""), is the set the design defines; else ``compute()`` it
+    and keep it there (atomically, never through a link). A cache that cannot be written (its folder
+    is a file, a link, read-only) costs the caching, never the set: ``info["cache_error"]`` says why."""
     from quadpend.core import fsio
 
     entry = folder / f"xf-{key}.json"
     xf = read_cache_entry(entry, key, n_states)
-    if xf is not None:
+    if xf is not None and (verify is None or not verify(xf)):
         return xf
     xf = compute()
     xf.info.update(cached=False, key=key)
@@ -274,7 +312,7 @@ def cached_terminal_set(folder: Path, key: str, compute, n_states: int | None = 
         "h": np.asarray(xf.h, float).tolist(),
     }
     try:
-        fsio.out_folder(folder, what="X_f cache folder")
+        fsio.out_folder(folder.parent, folder.name, what="X_f cache folder")  # (neither may be a link)
         fsio.write_text(entry, json.dumps(doc))
     except OSError as e:
         xf.info["cache_error"] = str(e)
