@@ -93,8 +93,8 @@ MUTANTS = [
     Mutant(
         "noise_std_negative_allowed",
         "sim/scenario.py",
-        'raise ValueError("noise_std must be >= 0")',
-        "pass",
+        "noise_std: NonNegativeFloat | dict[str, NonNegativeFloat] = Field(",
+        "noise_std: float | dict[str, float] = Field(",
         "a removed validator: negative sensor noise accepted",
     ),
     Mutant(

@@ -198,10 +198,7 @@ class Sensors(_Strict):
         for n in named:
             if n not in names:
                 raise ValueError(f"noise/bias for {n!r}, which is not a measured channel")
-        stds = self.noise_std.values() if isinstance(self.noise_std, dict) else [self.noise_std]
-        if any(s < 0 for s in stds):
-            raise ValueError("noise_std must be >= 0")
-        return self
+        return self  # (noise_std >= 0: its type)
 
     def build(self, rng: np.random.Generator) -> SensorSuite:
         """The sensor suite of this section (``rng``: its own child stream of the scenario seed)."""

@@ -67,10 +67,21 @@ def run_paper(name: str, seed: int | None = None):
     return res.trajectory, res.metrics
 
 
-def synthetic(t_s, x_true, x_ref, ctrl_dt_s: float, L: float = 0.565, u_applied_N=None, band_N: float = 1.0, info=None):
+def synthetic(
+    t_s,
+    x_true,
+    x_ref,
+    ctrl_dt_s: float,
+    L: float = 0.565,
+    u_applied_N=None,
+    band_N: float = 1.0,
+    info=None,
+    u_cmd_N=None,
+):
     """A trajectory without a plant or controller (for metrics with hand-computed answers): record-rate
     ``x_true`` (T, 16) at ``t_s`` (T,), control-rate ``x_ref`` (K, 16), commands ``u_applied_N`` (K, 4)
-    (default 0) inside a symmetric band of ``band_N``, diagnostics ``info`` (name -> (K,) or (K, m))."""
+    (default 0) inside a symmetric band of ``band_N`` (``u_cmd_N``: the commands before clipping, default
+    the applied ones), diagnostics ``info`` (name -> (K,) or (K, m))."""
     import numpy as np
 
     from quadpend.sim.trajectory import Trajectory
@@ -96,7 +107,7 @@ def synthetic(t_s, x_true, x_ref, ctrl_dt_s: float, L: float = 0.565, u_applied_
         valid=np.zeros((K, 0), bool),
         x_ref=x_ref,
         x_hat=np.full((K, 16), np.nan),
-        u_cmd_N=u,
+        u_cmd_N=u if u_cmd_N is None else np.asarray(u_cmd_N, float),
         u_applied_N=u,
         thrust_cmd_N=u + 1.0,
         thrust_N=np.ones((T, 4)),

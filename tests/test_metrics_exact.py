@@ -121,7 +121,8 @@ def test_rms_tracking_error_covers_x_y_and_z():
 def test_input_total_variation_sums_every_input_and_step():
     u = np.array([[0.0, 0.0, 0.0, 0.0], [0.1, -0.2, 0.0, 0.05], [0.1, 0.2, -0.3, 0.05], [0.0, 0.2, -0.3, 0.0]])
     # |0.1|+|-0.2|+0+|0.05| + 0+|0.4|+|-0.3|+0 + |-0.1|+0+0+|-0.05| = 0.35 + 0.7 + 0.15
-    m = compute_metrics(_traj({"x": [0.0] * 4}, u_applied_N=u))
+    # commands of twice the size, clipped to u: the metrics are of what was applied
+    m = compute_metrics(_traj({"x": [0.0] * 4}, u_applied_N=u, u_cmd_N=2 * u))
     assert m["input_total_variation_N"] == pytest.approx(1.2, abs=1e-12)
     assert m["max_abs_input_N"] == pytest.approx(0.3, abs=1e-15)
 
