@@ -5,7 +5,7 @@ the contributing page shows.
 
     python scripts/mutation_probe.py            # every mutant (~1 min each on 2 cores)
     python scripts/mutation_probe.py --list     # the mutants, without running anything
-    python scripts/mutation_probe.py --only settling_one_sample_late
+    python scripts/mutation_probe.py --only settling_one_sample_late   # (updates its row in the file)
 
 Each mutant is a replacement of one exact piece of source (found exactly once, or the probe stops:
 a drifted mutant is a bug of the probe). The file is restored byte for byte after each run, also on
@@ -243,7 +243,11 @@ def main(argv: list[str] | None = None) -> int:
         )
     caught = sum(r["caught"] for r in rows)
     print(f"{caught} of {len(rows)} planted bugs caught ({100 * caught / len(rows):.0f} %)")
-    if not a.no_save and not a.only:
+    if not a.no_save and a.only and OUT.exists():  # re-probed mutants replace their rows
+        by_name = {r["name"]: r for r in json.loads(OUT.read_text())["mutants"]} | {r["name"]: r for r in rows}
+        rows = [by_name[m.name] for m in MUTANTS if m.name in by_name]
+        caught = sum(r["caught"] for r in rows)
+    if not a.no_save and (not a.only or OUT.exists()):
         OUT.parent.mkdir(parents=True, exist_ok=True)
         doc = {
             "caught": caught,
