@@ -562,6 +562,35 @@ def _parse_field(field: str) -> tuple:
     return tuple(out)
 
 
+def _field_at(text: str, mark) -> str:
+    """The deepest field whose value holds the YAML position ``mark`` (a value YAML cannot convert;
+    in a one-line ``{a: 1, b: 2}`` the one the mark is in, not the line's first), or ""."""
+    if mark is None:
+        return ""
+    try:
+        root = yamlio.compose(text)
+    except yaml.YAMLError:
+        return _field_on_line(text, mark.line + 1)
+    best: tuple = ()
+
+    def walk(node, path):
+        nonlocal best
+        if not (node.start_mark.index <= mark.index <= node.end_mark.index):
+            return
+        if len(path) > len(best):
+            best = path
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                walk(v, (*path, k.value))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                walk(v, (*path, i))
+
+    if root is not None:
+        walk(root, ())
+    return _fmt(best) if best else _field_on_line(text, mark.line + 1)
+
+
 def _field_on_line(text: str, line: int | None) -> str:
     """The deepest field that starts on ``line`` (for a value YAML cannot convert), or ""."""
     if line is None:
@@ -707,7 +736,7 @@ def read_yaml(path: str | Path) -> tuple[Any, str]:
         line = mark.line + 1 if mark else None
         raise ScenarioError(
             src,
-            _field_on_line(text, line) if isinstance(e, yaml.constructor.ConstructorError) else "",
+            _field_at(text, mark) if isinstance(e, yaml.constructor.ConstructorError) else "",
             f"invalid YAML: {getattr(e, 'problem', e)}",
             line,
         ) from None

@@ -1019,3 +1019,17 @@ def test_a_numerical_warning_does_not_precede_the_one_line_error(tmp_path):
     p = cli("run", str(path), "--out", str(tmp_path / "o"))
     assert p.returncode in (1, 2) and "Traceback" not in p.stderr, p.stderr
     assert "RuntimeWarning" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("{name: big, timing: {duration_s: 0.2}, seed: BIG}", "seed"),
+        ("name: big\nx0: {r: 0.01, x: BIG}", "x0.x"),
+        ("name: big\ntiming: {duration_s: 0.2}\nseed: BIG", "seed"),
+    ],
+)
+def test_a_huge_integer_in_a_one_line_mapping_names_its_own_field(tmp_path, capsys, text, field):
+    path = write_yaml(tmp_path, text.replace("BIG", "9" * 5000))
+    p = cli_in_process(capsys, "run", str(path), "--out", str(tmp_path / "o"))
+    _exit2(p, f": {field}: invalid YAML: an integer of 5000 characters")
