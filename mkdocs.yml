@@ -74,6 +74,7 @@ nav:
       - The paper's claims: explanation/claims.md
       - The operating envelope: explanation/envelope.md
       - Benchmarks: explanation/benchmarks.md
+      - The vector env and batched runs: explanation/vector-env.md
       - Security and limits: explanation/security.md
       - Architecture: explanation/architecture.md
   - Contributing: contributing.md

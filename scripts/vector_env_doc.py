@@ -1,10 +1,10 @@
-"""Write docs/vector_env.md: the vector env and batched runs, with every number read from the JSON
+"""Write docs/explanation/vector-env.md: the vector env and batched runs, with every number read from the JSON
 that the benchmarks write under docs/data/ (none typed by hand).
 
     python benchmarks/bench_env.py --crazyflow PY --out docs/data/bench_env.json   # the measurements
     python benchmarks/bench_scorecard.py --out docs/data/bench_scorecard.json
     python benchmarks/bench_ppo.py --out docs/data/bench_ppo.json
-    python scripts/vector_env_doc.py            # rewrites docs/vector_env.md
+    python scripts/vector_env_doc.py            # rewrites docs/explanation/vector-env.md
     python scripts/vector_env_doc.py --check    # exit 1 if the page is stale (a test runs this)
 """
 
@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-DOC = REPO / "docs" / "vector_env.md"
+DOC = REPO / "docs" / "explanation" / "vector-env.md"
 DATA = REPO / "docs" / "data"
 
 
@@ -258,7 +258,7 @@ def render() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if docs/vector_env.md is stale")
+    ap.add_argument("--check", action="store_true", help="exit 1 if docs/explanation/vector-env.md is stale")
     a = ap.parse_args(argv)
     text = render()
     if a.check:

@@ -210,8 +210,8 @@ def test_the_docs_page_is_current_and_its_numbers_come_from_the_benchmarks():
     spec = importlib.util.spec_from_file_location("vector_env_doc", REPO / "scripts" / "vector_env_doc.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    assert mod.main(["--check"]) == 0, "docs/vector_env.md is stale: run python scripts/vector_env_doc.py"
+    assert mod.main(["--check"]) == 0, "docs/explanation/vector-env.md is stale: run python scripts/vector_env_doc.py"
     data = json.loads((REPO / "docs" / "data" / "bench_env.json").read_text())
-    page = (REPO / "docs" / "vector_env.md").read_text()
+    page = (REPO / "docs" / "explanation" / "vector-env.md").read_text()
     native = next(r for r in data["rows"] if r["case"] == f"native x{data['envs']}")
     assert f"{native['steps_per_s']:.0f}" in page and data["machine"].split(", load")[0] in page
