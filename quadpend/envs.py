@@ -411,10 +411,26 @@ def evaluate(
     return res
 
 
-def controller_policy(controller) -> Callable[[np.ndarray, dict], Command]:
-    """A quadpend controller (``reset``/``step``) as a policy for :func:`evaluate`: its measurement is
-    the observation, its reference (with the circle's extras) comes from ``info``; it returns the
-    controller's :class:`Command`, so its diagnostics are recorded too."""
+def controller_policy(controller, scenario="lqr_hover") -> Callable[[np.ndarray, dict], Command]:
+    """A quadpend controller as a policy for :func:`evaluate`: its measurement is the observation,
+    its reference (with the circle's extras) comes from ``info``; it returns the controller's
+    :class:`Command`, so its diagnostics are recorded too.
+
+    ``controller``: an object with ``reset``/``step``, or what :func:`quadpend.make_controller` takes
+    (a config, a ``{type: ...}`` mapping, a type name, a registered class), then built for
+    ``scenario`` (give the one you evaluate on: the design uses its timing, band and sensors)."""
+    from collections.abc import Mapping
+
+    from quadpend.controllers.config import ControllerConfig
+
+    if isinstance(controller, (ControllerConfig, Mapping, str, type)):
+        from quadpend.pipeline import make_controller
+
+        controller = make_controller(controller, scenario)
+    elif not (callable(getattr(controller, "step", None)) and callable(getattr(controller, "reset", None))):
+        raise TypeError(
+            f"controller_policy takes a controller (reset/step) or a controller config, got {type(controller).__name__}"
+        )
 
     def policy(obs: np.ndarray, info: dict) -> Command:
         if info["t_s"] == 0.0:

@@ -376,3 +376,20 @@ def test_the_last_step_returns_the_state_and_time_the_episode_ended_at(case):
     assert info["t_s"] == pytest.approx(tr.t_s[-1], abs=1e-12) and 0 < tr.t_s[-1] % 0.1 < 0.1 - 1e-9
     np.testing.assert_allclose(info["x_true"], tr.x_true[-1], atol=1e-12)
     assert np.isfinite(obs).all() and np.isfinite(reward)
+
+
+@pytest.mark.parametrize("given", ["lqr", {"type": "lqr"}, "config"])
+def test_controller_policy_takes_a_config_and_reproduces_the_run(given):
+    import quadpend
+    from quadpend.controllers import registry
+
+    if given == "config":
+        given = registry.validate({"type": "lqr"})
+    res = E.evaluate(E.controller_policy(given, "lqr_hover"), "lqr_hover")
+    ref = quadpend.simulate("lqr_hover")
+    assert res.status == "ok" and np.array_equal(res.trajectory.x_true, ref.trajectory.x_true)
+
+
+def test_controller_policy_refuses_what_is_neither_a_controller_nor_a_config():
+    with pytest.raises(TypeError, match="controller_policy takes a controller"):
+        E.controller_policy(42)
