@@ -288,6 +288,7 @@ class QuadpendEnv(gym.Env):
                     ) from None
                 self._camera = mujoco.MjvCamera()
                 self._camera.distance, self._camera.elevation, self._camera.azimuth = 3.0, -20.0, 135.0
+                self._floor_z_m = float(plant.data.qpos[plant.map.q_pos_W][2]) - FLOOR_BELOW_START_M
             # aimed at the middle of the rod (rod and vehicle in view), following the vehicle
             g = self.setup.geometry
             self._camera.lookat[:] = plant.data.qpos[plant.map.q_pos_W] + [
@@ -296,6 +297,7 @@ class QuadpendEnv(gym.Env):
                 g["pivot_offset_m"] + 0.5 * g["rod_length_m"],
             ]
             self._renderer.update_scene(plant.data, self._camera)
+            _add_floor(self._renderer.scene, z_m=self._floor_z_m)
             return self._renderer.render()
         if self.render_mode == "rerun":
             import rerun as rr
@@ -409,6 +411,30 @@ def evaluate(
     if out is not None:
         res.save(out, recording=record)
     return res
+
+
+#: the rgb_array frame's floor, this far below the vehicle's start altitude, m (drawn only: the model
+#: has no floor, so nothing collides with it and the physics is unchanged)
+FLOOR_BELOW_START_M = 1.0
+
+
+def _add_floor(scene, z_m: float, half_size_m: float = 20.0) -> None:
+    """Draw a grey ground plane at world height ``z_m`` into a MuJoCo scene (a visual geom appended
+    after ``update_scene``: the rendered frame has a floor, the model and its physics none)."""
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom:
+        return
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(
+        g,
+        mujoco.mjtGeom.mjGEOM_PLANE,
+        np.array([half_size_m, half_size_m, 0.5]),
+        np.array([0.0, 0.0, z_m]),
+        np.eye(3).ravel(),
+        np.array([0.55, 0.58, 0.62, 1.0], dtype=np.float32),
+    )
+    scene.ngeom += 1
 
 
 def controller_policy(controller, scenario="lqr_hover") -> Callable[[np.ndarray, dict], Command]:

@@ -142,11 +142,15 @@ def test_vector_envs(vector):
 
 
 def test_rgb_array_render():
-    # the whole vehicle and rod in the frame: the lit rows (the black background is ~0) start and end inside it
+    # a floor under the vehicle (the frame's lower rows are lit, grey), and the vehicle in view: its red
+    # and blue rotors (saturated pixels) inside the frame, not at its edges
     code = (
         "import quadpend.envs as E, numpy as np; env = E.QuadpendEnv('lqr_hover', render_mode='rgb_array', width=160,"
-        " height=120); env.reset(seed=0); img = env.render(); rows = np.nonzero(img.max(axis=2) > 40)[0];"
-        " print(img.shape, int(img.std() > 1), int(rows.min() > 5 and rows.max() < 115 and np.ptp(rows) > 40))"
+        " height=120); env.reset(seed=0); img = env.render().astype(int); r, g, b = img[..., 0], img[..., 1], img[..., 2];"
+        " rotor = ((r > 150) & (g < 120) & (b < 120)) | ((b > 150) & (r < 120)); ys, xs = np.nonzero(rotor);"
+        " floor = img[-10:].mean(axis=(0, 1));"
+        " print(img.shape, int(ys.size > 4 and 5 < ys.min() and ys.max() < 115 and 5 < xs.min() and xs.max() < 155),"
+        " int(floor.min() > 60 and np.ptp(floor) < 40))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code],
