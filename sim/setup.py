@@ -258,6 +258,7 @@ def _build(scn: Scenario, source: str, controller) -> Setup:
         scn.timing.duration_s,
         scn.timing.latency_steps,
         u_initial,
+        scn.name,
     )
     try:
         controller = _controller(scn, ctx, controller)

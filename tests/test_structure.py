@@ -39,6 +39,7 @@ CONTROLLER_FLOORS = {
     "mpc": 3,
     "output_mpc": 3,
     "adaptive_mpc": 3,
+    "external": 3,
     "__init__": 0,
 }
 PEERS = {("output_mpc", "mpc")}  # the output MPC is the regulation MPC's QP behind an estimator

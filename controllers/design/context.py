@@ -40,6 +40,7 @@ class DesignContext:
     duration_s: float = 0.0  # the run's length (for designs precomputed over a schedule)
     latency_steps: int = 0
     u_initial_N: np.ndarray | None = None  # (4,) command held before t = 0 (hover deviation; None: 0)
+    scenario_name: str = ""  # the scenario's name (what an external controller is told in its handshake)
 
     def motor_lag(self, requested: bool | None) -> bool:
         """Whether to design on the motor-lag model: ``requested``, or by default whenever the plant
