@@ -367,6 +367,24 @@ def cmd_analyze_xn(args) -> int:
     return 0
 
 
+def cmd_analyze_gains(args) -> int:
+    """Write the LQR gain file of a scenario (``<out>/<name>.gains.txt``: what the C bridge client reads)."""
+    from quadpend.bridge import gains_text
+    from quadpend.core import fsio
+
+    _, scn, setup = _analysis_setup(args.scenario)
+    out = fsio.out_folder(_check_writable(args.out, [f"{scn.name}.gains.txt"]))
+    staged = fsio.Staged(out / f"{scn.name}.gains.txt")
+    try:
+        staged.tmp.write_text(gains_text(setup), encoding="utf-8")
+        path = staged.commit()
+    except BaseException:
+        staged.discard()
+        raise
+    print(f"{scn.name}: wrote {path} (u = -K e; read by examples/bridge_lqr.c)")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from quadpend.apps import sweep
     from quadpend.pipeline import resolve_sweep
@@ -591,6 +609,10 @@ def parser() -> argparse.ArgumentParser:
         "--workers", type=_non_negative, default=None, help="basin: local workers (default: one per core; 0: serial)"
     )
     xn.set_defaults(func=cmd_analyze_xn)
+    ga = asub.add_parser("gains", help="write the LQR gain file (K, design model, band) a bridge client reads")
+    ga.add_argument("scenario")
+    ga.add_argument("--out", default="runs", help="writes OUT/<scenario name>.gains.txt (default: runs/)")
+    ga.set_defaults(func=cmd_analyze_gains)
     return ap
 
 

@@ -15,7 +15,7 @@ at once) and every episode on it; the simulator connects, sends HELLO, and then 
 MEASUREMENT per control instant, each answered by a COMMAND. The protocol is
 :mod:`quadpend.core.wire` (spec: docs/explanation/bridge-protocol.md).
 
-:func:`write_gains` writes the LQR gain file the C client (examples/bridge_lqr.c) reads
+:func:`gains_text` is the LQR gain file the C client (examples/bridge_lqr.c) reads
 (``quadpend analyze gains SCENARIO --out DIR``).
 """
 
@@ -27,7 +27,6 @@ import socket
 import sys
 import threading
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
@@ -217,23 +216,6 @@ def gains_text(setup) -> str:
         f"B {nums(pipe.B)}",
     ]
     return "\n".join(lines) + "\n"
-
-
-def write_gains(scenario, out: str | Path) -> Path:
-    """Write ``<out>/<scenario name>.gains.txt`` (see :func:`gains_text`); returns its path."""
-    from quadpend.core import fsio
-    from quadpend.pipeline import build, load_scenario
-
-    scn = load_scenario(scenario)
-    setup = build(scn, str(scenario))
-    folder = fsio.out_folder(out)
-    staged = fsio.Staged(folder / f"{scn.name}.gains.txt")
-    try:
-        staged.tmp.write_text(gains_text(setup), encoding="utf-8")
-        return staged.commit()
-    except BaseException:
-        staged.discard()
-        raise
 
 
 # --------------------------------------------------------------------------------------------- CLI
