@@ -81,6 +81,7 @@ def test_the_benchmarks_page_renders_every_committed_table():
                 "MPC, run + metrics + .rrd",
             ],
         ),
+        ("bridge.py", ["C client (bridge_lqr.c)  ", "Python server (quadpend.bridge", "in-process LQR", "ratios: "]),
         (
             "bench_env.py",
             [
