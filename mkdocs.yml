@@ -76,5 +76,6 @@ nav:
       - Benchmarks: explanation/benchmarks.md
       - The vector env and batched runs: explanation/vector-env.md
       - Security and limits: explanation/security.md
+      - 'The lockstep bridge: protocol': explanation/bridge-protocol.md
       - Architecture: explanation/architecture.md
   - Contributing: contributing.md

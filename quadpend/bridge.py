@@ -21,6 +21,7 @@ MEASUREMENT per control instant, each answered by a COMMAND. The protocol is
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import socket
@@ -231,10 +232,15 @@ def _config(text: str):
     return text
 
 
-def main(argv: list[str] | None = None) -> int:
-    from quadpend.apps.cli import ArgumentParser
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2), as the quadpend CLI's."""
 
-    ap = ArgumentParser(prog="python -m quadpend.bridge", description="serve a quadpend controller over the bridge")
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} (see {self.prog} --help)\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _ArgumentParser(prog="python -m quadpend.bridge", description="serve a quadpend controller over the bridge")
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("serve", help="listen, and answer every simulator that connects with a controller")
     s.add_argument(

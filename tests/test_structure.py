@@ -115,7 +115,9 @@ def test_controllers_are_grouped_and_their_imports_point_down():
     """controllers/ holds sub-packages by concept (each with a docstring) and one module per
     controller at its top; across units, imports go to lower floors only."""
     top = sorted(p.stem for p in (REPO / "controllers").glob("*.py"))
-    assert top == sorted(["__init__", "adaptive_mpc", "config", "feedback", "lqr", "mpc", "output_mpc", "registry"])
+    assert top == sorted(
+        ["__init__", "adaptive_mpc", "config", "external", "feedback", "lqr", "mpc", "output_mpc", "registry"]
+    )
     packages = sorted(p.name for p in (REPO / "controllers").iterdir() if (p / "__init__.py").is_file())
     assert set(packages) | set(top) <= set(CONTROLLER_FLOORS) | {"__init__"}, packages
     for p in packages:
