@@ -57,6 +57,12 @@ class ExternalConfig(ControllerConfig):
         description="allow a host that is not loopback: the bridge has no authentication or encryption, "
         "so anyone who can reach that port drives the run and sees the scenario",
     )
+    realtime: StrictBool = Field(
+        False,
+        description="pace the loop at real time: each measurement is sent no earlier than its simulated time "
+        "after the episode began (wall clock), for a controller that runs on its own clock; still lockstep "
+        "(a slow controller slows the run, it never changes it)",
+    )
     send_model: StrictBool = Field(
         True, description="send the discrete design model A, B (16 states, 20 with the motor lag) in the handshake"
     )
@@ -150,6 +156,7 @@ class ExternalController:
             self._connect()
         self.episode += 1
         self.k = 0
+        self._t0 = time.monotonic()  # the wall time of the episode's t = 0 (realtime pacing)
         try:
             self._link.ch.send(wire.encode_reset(self.episode))
         except wire.ProtocolError as e:
@@ -163,6 +170,10 @@ class ExternalController:
         if ref.extras and not self._extra_names.issuperset(ref.extras):
             raise self._fail(f"the reference has extras {sorted(ref.extras)} the handshake did not name")
         extras = [ref.extras.get(n, math.nan) for n in h.extras]
+        if self.cfg.realtime:
+            wait = self._t0 + meas.t_s - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
         try:
             ch.send(wire.encode_measurement(self.episode, self.k, meas.t_s, meas.y, meas.valid, ref.x_ref, extras))
             _, payload = ch.recv(self._cmd_limit, "COMMAND")

@@ -7,6 +7,7 @@ silent (never answers), hangup (closes the connection), short (a COMMAND 8 bytes
 (a header announcing 2 GiB), wrong_version (a COMMAND of protocol version 2), nan (NaN thrusts),
 wrong_step (answers another step), error (an ERROR frame), garbage (random bytes). Modes ending in
 ``_welcome`` misbehave in place of the WELCOME instead; ``no_welcome`` accepts and never answers.
+``slow_lqr MS``: lqr_hover's LQR served by quadpend.bridge, sleeping MS milliseconds per step.
 """
 
 from __future__ import annotations
@@ -24,6 +25,23 @@ at = int(sys.argv[2]) if len(sys.argv) > 2 else 5
 srv = socket.create_server(("127.0.0.1", 0))
 print(f"listening on 127.0.0.1:{srv.getsockname()[1]}", flush=True)
 sock, _ = srv.accept()
+if mode == "slow_lqr":
+    import quadpend
+    from quadpend.bridge import serve_connection
+
+    class Slow:
+        def __init__(self):
+            self.inner = quadpend.make_controller("lqr", "lqr_hover")
+
+        def reset(self):
+            self.inner.reset()
+
+        def step(self, meas, ref):
+            time.sleep(at / 1000)
+            return self.inner.step(meas, ref)
+
+    serve_connection(wire.Channel(sock, 60.0, "simulator"), lambda hello: Slow())
+    sys.exit(0)
 ch = wire.Channel(sock, 60.0, "simulator")
 _, payload = ch.recv({wire.HELLO: wire.MAX_HELLO_BYTES}, "HELLO")
 hello = wire.decode_hello(payload)

@@ -369,6 +369,32 @@ def test_the_python_server_reports_a_controller_that_raises():
     assert "reported an error: the controller cannot be built" in res.trajectory.message
 
 
+# ------------------------------------------------------------------------------------ wall time
+
+
+@pytest.mark.timeout(120)
+def test_lockstep_is_independent_of_wall_time_and_realtime_paces_it():
+    """A controller that sleeps 30 ms per step gives the in-process run bit for bit (lockstep: the
+    physics waits); with realtime: true a 1 s episode takes at least 1 s of wall time and is still the
+    same run."""
+    over = {"timing.duration_s": 1.0}
+    ref = quadpend.simulate("lqr_hover", overrides=over).trajectory
+    runs = {}
+    for realtime in (False, True):
+        with Peer(sys.executable, str(REPO / "tests" / "bridge_peer.py"), "slow_lqr", "30") as peer:
+            cfg = dict(external(peer.address), realtime=realtime)
+            t0 = time.monotonic()
+            res = quadpend.simulate("lqr_hover", cfg, overrides=over)
+            runs[realtime] = (res.trajectory, time.monotonic() - t0)
+    for tr, wall in runs.values():
+        assert tr.status == "ok", tr.message
+        assert np.array_equal(tr.u_cmd_N, ref.u_cmd_N) and np.array_equal(tr.x_true, ref.x_true)
+        assert wall >= 10 * 0.030  # every one of the 10 steps waited for the sleeping controller
+        assert np.all(tr.compute_s >= 0.029)  # (the runner's compute time is the turnaround)
+    assert runs[True][1] >= 0.9 + 0.030  # paced: the last instant (t = 0.9 s) sent no earlier than 0.9 s
+    assert runs[False][1] < runs[True][1]
+
+
 # ------------------------------------------------------------------------------ input checking
 
 
