@@ -63,6 +63,12 @@ class ExternalConfig(ControllerConfig):
         "after the episode began (wall clock), for a controller that runs on its own clock; still lockstep "
         "(a slow controller slows the run, it never changes it)",
     )
+    measured_latency: StrictBool = Field(
+        False,
+        description="processor in the loop: each command takes effect after its measured turnaround (wall time "
+        "from sending the measurement to reading the command), rounded up to whole physics steps, at most one "
+        "control period (the previous command holds until then); the run then depends on wall time",
+    )
     send_model: StrictBool = Field(
         True, description="send the discrete design model A, B (16 states, 20 with the motor lag) in the handshake"
     )
@@ -175,8 +181,10 @@ class ExternalController:
             if wait > 0:
                 time.sleep(wait)
         try:
+            sent = time.perf_counter()
             ch.send(wire.encode_measurement(self.episode, self.k, meas.t_s, meas.y, meas.valid, ref.x_ref, extras))
             _, payload = ch.recv(self._cmd_limit, "COMMAND")
+            turnaround_s = time.perf_counter() - sent
             episode, k, u, x_hat, diag = wire.decode_command(payload, h, self.welcome)
         except wire.ProtocolError as e:
             raise self._fail(str(e)) from None
@@ -187,7 +195,9 @@ class ExternalController:
         if not wire.finite(u.tolist()):
             raise self._fail(f"{self.peer} sent a non-finite command u_N = {u.tolist()} at step {k}")
         self.k += 1
-        return Command(u, diag, x_hat)
+        if x_hat is not None and not np.isfinite(x_hat).any():  # all NaN: no estimate
+            x_hat = None
+        return Command(u, diag, x_hat, turnaround_s if self.cfg.measured_latency else 0.0)
 
 
 def hello_for(cfg: ExternalConfig, ctx: DesignContext) -> wire.Hello:

@@ -64,11 +64,15 @@ class Command:
         x_hat: (16,) the controller's estimate of the state, world frame, ``STATES`` order, or None
             (recorded as ``states/<name>/est``).
         info: per-step diagnostics: floats, or arrays of a fixed shape; see :class:`Diagnostic`.
+        delay_s: how long after the control instant the command takes effect, s, rounded up to whole
+            physics steps and at most one control period; the previous command holds until then (a
+            measured compute time: processor-in-the-loop). 0: at the instant, as every shipped controller.
     """
 
     u_N: np.ndarray
     info: dict = field(default_factory=dict)
     x_hat: np.ndarray | None = None
+    delay_s: float = 0.0
 
 
 @dataclass(frozen=True)

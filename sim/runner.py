@@ -121,6 +121,7 @@ class Episode:
         self.cos_fall = math.cos(math.radians(scn.termination.max_pendulum_angle_deg))
         self.bounds = [(STATES.index(n), b) for n, b in scn.termination.max_abs.items()]
         self._ctrl_dt_s = scn.timing.ctrl_dt_s
+        self.dt_s = plant.dt_s  # the physics step, s
         self.reset()
 
     def reset(self) -> None:
@@ -195,18 +196,30 @@ class Episode:
         return self._last[1:]
 
     def apply(
-        self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None, compute_s: float = float("nan")
+        self,
+        u: np.ndarray,
+        info: dict | None = None,
+        x_hat: np.ndarray | None = None,
+        compute_s: float = float("nan"),
+        delay_steps: int = 0,
     ) -> None:
         """Send command ``u`` (4,) N (deviation from hover) at the current instant and simulate one
-        control period; ``info``/``x_hat``/``compute_s`` are recorded with it. (:meth:`begin` and
-        :meth:`step_period`: a :class:`~quadpend.sim.batch.BatchPhysics` steps many episodes'
+        control period; ``info``/``x_hat``/``compute_s`` are recorded with it. ``delay_steps``: the
+        command reaches the latency queue's output that many physics steps into the period (at most
+        the period; the previous command is held until then: a measured compute time). (:meth:`begin`
+        and :meth:`step_period`: a :class:`~quadpend.sim.batch.BatchPhysics` steps many episodes'
         periods in one call instead.)"""
-        period = self.begin(u, info, x_hat, compute_s)
+        period = self.begin(u, info, x_hat, compute_s, delay_steps)
         if period is not None:
             self.step_period(period)
 
     def begin(
-        self, u: np.ndarray, info: dict | None = None, x_hat: np.ndarray | None = None, compute_s: float = float("nan")
+        self,
+        u: np.ndarray,
+        info: dict | None = None,
+        x_hat: np.ndarray | None = None,
+        compute_s: float = float("nan"),
+        delay_steps: int = 0,
     ) -> Period | None:
         """The command half of :meth:`apply`: check and record ``u`` (4,) N; return the control period as a
         :data:`Period` whose physics the caller steps (None: the run ended here, at a non-finite command)."""
@@ -220,7 +233,7 @@ class Episode:
         if x_hat is not None:
             self.x_hat[k] = x_hat
         self.infos.append(_snapshot(info))
-        return self._period(k, u)
+        return self._period(k, u, max(0, min(int(delay_steps), self.spc)))
 
     def step_period(self, period: Period) -> None:
         """Step a period's physics here, one run of steps at a time on this episode's own MjData
@@ -237,12 +250,12 @@ class Episode:
         except StopIteration:
             pass
 
-    def _period(self, k: int, u: np.ndarray) -> Period:
+    def _period(self, k: int, u: np.ndarray, delay: int = 0) -> Period:
         """Control period ``k`` with command ``u``: yields each run of physics steps ``(n, stop)`` to be
         stepped (with the inputs set in MuJoCo's data, ``full[n]`` its state) and is sent back None or the
         first step MuJoCo warned on (:meth:`_advance`'s contract); then the checks at the period's end."""
         try:
-            ended = yield from self._simulate(k, u)
+            ended = yield from self._simulate(k, u, delay)
         except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
             self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
             del self.infos[k:]
@@ -279,11 +292,12 @@ class Episode:
         if self.bounds and self.status == "ok" and self.k >= self.K:  # the last period's: no instant follows
             self._beyond_bounds(self._last_state()[0])
 
-    def _simulate(self, k: int, u: np.ndarray) -> Generator[tuple[int, int], int | None, bool]:
+    def _simulate(self, k: int, u: np.ndarray, delay: int = 0) -> Generator[tuple[int, int], int | None, bool]:
         """Control period ``k`` with command ``u``: latency queue, band, rotor limits and faults, then
         its physics steps, yielded as runs ``(n, stop)`` (see :meth:`_period`). Returns True when the run
         ended inside it (at a MuJoCo warning, or a disturbance or fault whose next change is not after
-        the current step: it would loop there for ever)."""
+        the current step: it would loop there for ever). ``delay`` (0..spc physics steps): the input the
+        queue gives out takes over only then; the one applied before holds until then."""
         spc = self.spc
         faults = self.setup.faults
         if faults.timing:  # a latency step: the queue grows (repeating the last command) or drops the oldest
@@ -301,6 +315,7 @@ class Episode:
         if self._rotors_narrower and (thrust.min() < tmin - 1e-9 or thrust.max() > tmax + 1e-9):
             thrust = np.clip(thrust, tmin, tmax)  # only under model mismatch (not for rounding)
             ua = thrust - self.hover
+        prev = self._u_last
         self._u_last = ua
         self.u_app[k] = ua
         plant = self.setup.plant
@@ -310,6 +325,11 @@ class Episode:
             v_W = plant.data.qvel[plant.map.v_lin_W]
         faulty, n0 = bool(faults.actuator), k * spc
         end = fault_change = n0 + spc
+        switch = end
+        if delay:  # the previous input holds for `delay` physics steps (this one is recorded as applied)
+            switch = n0 + delay
+            ua_new, thrust_new, ua = ua, thrust, prev
+            thrust = self.hover + prev
         if faulty:  # what the rotors make from this command (a rotor fault acts per physics step)
             ctrl, gain, self.thrust[k] = faults.actuation(n0, thrust, plant.thrust_now_N())
             plant.set_thrust_gain(gain)
@@ -325,6 +345,17 @@ class Episode:
         # recording rate (the recorder decimates)
         n = n0
         while n < end:
+            if n == switch:  # (a delayed command takes over)
+                ua, thrust, switch = ua_new, thrust_new, end
+                if faulty:
+                    ctrl, gain, self.thrust[k] = faults.actuation(n, thrust, plant.thrust_now_N())
+                    plant.set_thrust(ctrl)
+                    plant.set_thrust_gain(gain)
+                    fault_change = faults.next_change(n)
+                    gain_now = plant.thrust_gain
+                else:
+                    self.thrust[k] = thrust * self.rotor_gain
+                    plant.set_thrust(thrust)
             if disturbed and n >= change:
                 F, Tq, change = dist.segment(n, v_W)
                 plant.set_wrench(F, Tq)
@@ -345,7 +376,7 @@ class Episode:
                     f"{who} gave its next change at physics step {nxt}, not after step {n} (t = {self._t(n)} s)",
                 )
                 return True
-            stop = min(end, change, fault_change) if disturbed else min(end, fault_change)
+            stop = min(switch, change, fault_change) if disturbed else min(switch, fault_change)
             if disturbed:
                 force[n:stop], torque[n:stop] = F, Tq
             if faulty:
@@ -538,11 +569,12 @@ def run(setup: Setup, progress=None) -> Trajectory:
             try:
                 cmd = ctrl.step(*obs)
                 u, info, xh = unpack_command(cmd, nu, nx)
+                delay = _delay_steps(cmd, ep.dt_s)
             except Exception as e:  # noqa: BLE001 - a controller bug ends the run, and the run keeps its data
                 ep.end("error", f"controller raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
                 break
             try:
-                ep.apply(u, info, xh, perf() - c0)
+                ep.apply(u, info, xh, perf() - c0, delay)
             except Exception:  # noqa: BLE001 - a bug inside the period (a disturbance, a fault model): the
                 break  # episode has ended with status error and its message; the run keeps its data
             if progress is not None:
@@ -552,6 +584,16 @@ def run(setup: Setup, progress=None) -> Trajectory:
         ep._cut(ep.n_rec - 1)  # MuJoCo back at the last state kept (an interrupt may land inside a period)
     ep.wall_s = perf() - wall0
     return ep.trajectory()
+
+
+def _delay_steps(cmd, dt_s: float) -> int:
+    """Whole physics steps of a command's ``delay_s`` (rounded up; 0 when it has none)."""
+    d = getattr(cmd, "delay_s", 0.0)
+    if not d:
+        return 0
+    if not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0):
+        raise ControllerOutputError(f"Command.delay_s must be a number of seconds >= 0, got {d!r}")
+    return math.ceil(d / dt_s - 1e-9)
 
 
 class ControllerOutputError(TypeError):

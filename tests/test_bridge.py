@@ -395,6 +395,31 @@ def test_lockstep_is_independent_of_wall_time_and_realtime_paces_it():
     assert runs[False][1] < runs[True][1]
 
 
+@pytest.mark.timeout(120)
+def test_measured_latency_holds_the_previous_command_for_the_turnaround():
+    """measured_latency: a controller that takes 30 ms per step (15 physics steps of 2 ms) has each
+    command take effect that many steps or more into its period, the previous one held until then."""
+    over = {"timing.duration_s": 1.0}
+    with Peer(sys.executable, str(REPO / "tests" / "bridge_peer.py"), "slow_lqr", "30") as peer:
+        res = quadpend.simulate("lqr_hover", dict(external(peer.address), measured_latency=True), overrides=over)
+    tr = res.trajectory
+    assert res.status == "ok", tr.message
+    spc, dt = res.setup.steps_per_ctrl, res.setup.plant.dt_s
+    assert res.setup.plant.params.motor_tau_s == 0  # (no lag: the rotors make the command at once)
+    made = tr.thrust_N - tr.hover_thrust_N  # (n_rec, 4) deviation made over each physics step, N
+    prev = np.zeros(INPUTS.size)
+    for k in range(len(tr.u_cmd_N)):
+        rows = made[k * spc : (k + 1) * spc]
+        new = np.flatnonzero(np.all(np.isclose(rows, tr.u_applied_N[k], atol=1e-12), axis=1))
+        assert new.size, k
+        d = int(new[0])
+        assert math.ceil(0.030 / dt) <= d < spc, (k, d)  # at least the sleep, in whole physics steps
+        assert np.allclose(rows[:d], prev, atol=1e-12) and np.allclose(rows[d:], tr.u_applied_N[k], atol=1e-12)
+        prev = tr.u_applied_N[k]
+    lockstep = quadpend.simulate("lqr_hover", overrides=over).trajectory
+    assert not np.allclose(tr.x_true[-1], lockstep.x_true[-1], atol=1e-9)  # the delay changed the run
+
+
 # ------------------------------------------------------------------------------ input checking
 
 
