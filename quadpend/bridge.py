@@ -70,7 +70,10 @@ def serve_connection(ch: wire.Channel, factory: Factory, log=None) -> int:
             if ftype == wire.END:
                 return episodes
             if ftype == wire.RESET:
-                ctrl.reset()
+                try:
+                    ctrl.reset()
+                except Exception as e:  # noqa: BLE001 - the controller's bug: the simulator's run ends with it
+                    raise wire.ProtocolError(f"the controller's reset() raised {type(e).__name__}: {e}") from None
                 episodes += 1
                 continue
             episode, k, t_s, y, valid, x_ref, ex = wire.decode_measurement(payload, hello)
