@@ -29,7 +29,7 @@ from quadpend.controllers.config import ControllerConfig
 from quadpend.controllers.design.context import DesignContext
 from quadpend.controllers.registry import register
 from quadpend.core import wire
-from quadpend.core.interface import Command, Measurement, ReferenceSample
+from quadpend.core.interface import Command, Measurement, ReferenceSample, diagnostic_key_problem
 from quadpend.core.layout import INPUTS, STATES
 
 #: the names of the reference extras on a circle (quadpend.plant.references): NaN before it starts
@@ -140,6 +140,9 @@ class ExternalController:
             ch.send(self._hello_bytes)
             _, payload = ch.recv({wire.WELCOME: wire.MAX_WELCOME_BYTES}, "WELCOME")
             welcome = wire.decode_welcome(payload, self.hello.max_diagnostics)
+            taken = [d for d in welcome.diagnostics if diagnostic_key_problem(d)]
+            if taken:
+                raise wire.ProtocolError(f"WELCOME frame: {diagnostic_key_problem(taken[0])}")
         except wire.ProtocolError as e:
             ch.close()
             raise BridgeError(str(e)) from None

@@ -5,7 +5,7 @@ command until control step STEP (default 5), where MODE decides what it does ins
 
 silent (never answers), hangup (closes the connection), short (a COMMAND 8 bytes short), oversized
 (a header announcing 2 GiB), wrong_version (a COMMAND of protocol version 2), nan (NaN thrusts),
-wrong_step (answers another step), error (an ERROR frame), garbage (random bytes). Modes ending in
+wrong_step (answers another step), error (an ERROR frame), garbage (random bytes), reserved (a diagnostic named compute_ms). Modes ending in
 ``_welcome`` misbehave in place of the WELCOME instead; ``no_welcome`` accepts and never answers.
 ``slow_lqr MS``: lqr_hover's LQR served by quadpend.bridge, sleeping MS milliseconds per step.
 """
@@ -66,6 +66,8 @@ def misbehave(what: str, good: bytes) -> None:
         sock.sendall(wire.HEADER.pack(n, t, 2) + good[wire.HEADER_BYTES :])
     elif what == "error":
         ch.send(wire.encode_error("the peer gave up"))
+    elif what == "reserved":  # a diagnostic named as the runner's own
+        ch.send(wire.encode_welcome(wire.Welcome("peer", False, ("compute_ms",))))
     elif what == "garbage":
         sock.sendall(os.urandom(4096))
     time.sleep(30)

@@ -315,6 +315,7 @@ FAULTS = [
     ("wrong_version_welcome", "speaks protocol version 2"),
     ("oversized_welcome", "WELCOME frame of 2147483648 bytes"),
     ("short_welcome", "WELCOME frame is short"),
+    ("reserved_welcome", "diagnostic key 'compute_ms' is the runner's own"),
 ]
 
 
