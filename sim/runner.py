@@ -255,7 +255,7 @@ class Episode:
         stepped (with the inputs set in MuJoCo's data, ``full[n]`` its state) and is sent back None or the
         first step MuJoCo warned on (:meth:`_advance`'s contract); then the checks at the period's end."""
         try:
-            ended = yield from self._simulate(k, u, delay)
+            ended = yield from (self._simulate(k, u, delay) if delay else self._simulate(k, u))
         except BaseException as e:  # an interrupt (or a bug) inside the period: the run ends at the last
             self._cut(self.n_rec - 1)  # state kept, MuJoCo back there, this period's record dropped
             del self.infos[k:]
