@@ -340,64 +340,106 @@ def is_loopback(host: str) -> bool:
 
 class Channel:
     """A connected socket speaking frames, every read bounded in time (``timeout_s`` per frame) and
-    in size (the caller says how many payload bytes a frame of each type may have)."""
+    in size (the caller says how many payload bytes a frame of each type may have).
+
+    The socket is blocking with the kernel's receive and send timeouts (``SO_RCVTIMEO``,
+    ``SO_SNDTIMEO``), so a round trip costs one ``send`` and usually one ``recv`` (no ``poll`` before
+    each call); what one ``recv`` brings beyond a frame is kept for the next (bounded: a read is asked
+    for only while a frame within its bound is incomplete)."""
 
     def __init__(self, sock: socket.socket, timeout_s: float, peer: str):
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.sock, self.timeout_s, self.peer = sock, float(timeout_s), peer
-        self._buf = bytearray(HEADER_BYTES)
+        self.sock, self.peer = sock, peer
+        self._buf = bytearray()
+        self._kernel_timeouts = hasattr(socket, "SO_RCVTIMEO")
+        if self._kernel_timeouts:
+            sock.settimeout(None)
+        self.timeout_s = timeout_s
+
+    @property
+    def timeout_s(self) -> float:
+        """The longest wait for a frame (and for a send to make progress), s."""
+        return self._timeout_s
+
+    @timeout_s.setter
+    def timeout_s(self, value: float) -> None:
+        self._timeout_s = float(value)
+        self._set_timeout(self._timeout_s)
+
+    def _set_timeout(self, seconds: float) -> None:
+        if not self._kernel_timeouts:
+            self.sock.settimeout(max(seconds, 1e-6))
+            return
+        sec = int(seconds)
+        usec = max(int((seconds - sec) * 1e6), 1 if sec == 0 else 0)
+        tv = struct.pack("ll", sec, usec)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, tv)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, tv)
+        except OSError:  # (a platform without them: Python's own timeouts)
+            self._kernel_timeouts = False
+            self.sock.settimeout(max(seconds, 1e-6))
 
     def send(self, data: bytes) -> None:
         try:
-            self.sock.settimeout(self.timeout_s)
             self.sock.sendall(data)
-        except TimeoutError:
-            raise ProtocolError(f"{self.peer} took no data for {self.timeout_s:g} s") from None
+        except (TimeoutError, BlockingIOError):
+            raise ProtocolError(f"{self.peer} took no data for {self._timeout_s:g} s") from None
         except OSError as e:
             raise ProtocolError(f"{self.peer} went away ({e.strerror or e})") from None
 
-    def _read(self, n: int, deadline: float, what: str) -> bytearray:
-        buf = bytearray(n)
-        view, got = memoryview(buf), 0
-        sock = self.sock
-        while got < n:
+    def _fill(self, deadline: float, what: str, first: bool) -> None:
+        """One ``recv`` onto the buffer: the first of a frame waits ``timeout_s``, a later one what is
+        left until the frame's deadline."""
+        late = f"{self.peer} did not answer within {self._timeout_s:g} s (waiting for {what})"
+        if not first:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise ProtocolError(f"{self.peer} did not answer within {self.timeout_s:g} s (waiting for {what})")
-            sock.settimeout(left)
-            try:
-                r = sock.recv_into(view[got:], n - got)
-            except TimeoutError:
-                raise ProtocolError(
-                    f"{self.peer} did not answer within {self.timeout_s:g} s (waiting for {what})"
-                ) from None
-            except OSError as e:
-                raise ProtocolError(f"{self.peer} went away ({e.strerror or e}) while we waited for {what}") from None
-            if r == 0:
-                raise ProtocolError(
-                    f"{self.peer} closed the connection " + ("mid-frame" if got else f"while we waited for {what}")
-                )
-            got += r
-        return buf
+                raise ProtocolError(late)
+            self._set_timeout(left)
+        try:
+            chunk = self.sock.recv(65536)
+        except (TimeoutError, BlockingIOError):
+            raise ProtocolError(late) from None
+        except OSError as e:
+            raise ProtocolError(f"{self.peer} went away ({e.strerror or e}) while we waited for {what}") from None
+        finally:
+            if not first:
+                self._set_timeout(self._timeout_s)
+        if not chunk:
+            raise ProtocolError(
+                f"{self.peer} closed the connection " + ("mid-frame" if self._buf else f"while we waited for {what}")
+            )
+        self._buf += chunk
 
-    def recv(self, limits: dict[int, int], what: str) -> tuple[int, bytearray]:
+    def recv(self, limits: dict[int, int], what: str) -> tuple[int, bytes]:
         """(type, payload) of the next frame; ``limits`` maps each frame type expected here to its
         largest payload (an ERROR frame is always accepted, and raised as the peer's message)."""
-        deadline = time.monotonic() + self.timeout_s
-        n, ftype, version = HEADER.unpack(self._read(HEADER_BYTES, deadline, what))
+        deadline = time.monotonic() + self._timeout_s
+        buf, first = self._buf, True
+        while len(buf) < HEADER_BYTES:
+            self._fill(deadline, what, first)
+            first = False
+        n, ftype, version = HEADER.unpack_from(buf, 0)
         if version != VERSION:
             raise ProtocolError(f"{self.peer} speaks protocol version {version}; this end speaks {VERSION}")
         if ftype == ERROR:
             if n > MAX_ERROR_BYTES:
                 raise ProtocolError(f"{self.peer} sent an ERROR frame of {n} bytes (at most {MAX_ERROR_BYTES})")
-            msg = decode_error(self._read(n, deadline, what))
-            raise ProtocolError(f"{self.peer} reported an error: {msg}")
-        if ftype not in limits:
+        elif ftype not in limits:
             name = FRAME_NAMES.get(ftype, f"unknown frame type {ftype}")
             raise ProtocolError(f"{self.peer} sent {name} where {what} was expected")
-        if n > limits[ftype]:
+        elif n > limits[ftype]:
             raise ProtocolError(f"{self.peer} sent a {FRAME_NAMES[ftype]} frame of {n} bytes (at most {limits[ftype]})")
-        return ftype, self._read(n, deadline, what) if n else bytearray()
+        end = HEADER_BYTES + n
+        while len(buf) < end:
+            self._fill(deadline, what, first)
+            first = False
+        payload = bytes(buf[HEADER_BYTES:end])
+        del buf[:end]
+        if ftype == ERROR:
+            raise ProtocolError(f"{self.peer} reported an error: {decode_error(payload)}")
+        return ftype, payload
 
     def close(self) -> None:
         try:

@@ -456,7 +456,9 @@ def test_gain_file_reads_back_exactly(tmp_path):
 
 
 def test_handshake_round_trip_and_every_truncation_refused():
-    setup = quadpend.pipeline.build(quadpend.load_scenario(LAG))
+    from quadpend.pipeline import build
+
+    setup = build(quadpend.load_scenario(LAG))
     from quadpend.controllers.external import ExternalConfig, hello_for
 
     h = hello_for(ExternalConfig(), setup.context)
