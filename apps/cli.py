@@ -18,6 +18,7 @@ import json
 import shutil
 import sys
 import textwrap
+from collections.abc import Sequence
 from pathlib import Path
 
 DEFAULT_SCENARIO = "lqr_hover"
@@ -482,7 +483,7 @@ def cmd_schema(args) -> int:
     return 0
 
 
-def _check_writable(out: str | Path, files: list[str] = (), what: str = "--out") -> Path:
+def _check_writable(out: str | Path, files: Sequence[str] = (), what: str = "--out") -> Path:
     """``out`` is (or can be made) a writable folder that is no link, and none of ``files`` in it is a
     folder: checked before anything runs, so bad output is bad input, not a lost run. Created only
     when something is written."""

@@ -12,8 +12,13 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # (matplotlib is imported when a figure is drawn)
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 FIG_SIZE_IN = (8.0, 5.0)
 DPI = 160  # -> 1280 x 800 px
@@ -64,7 +69,7 @@ def styled_figure(
     width_ratios=None,
     sharex: bool = False,
     keep: list | None = None,
-) -> Iterator[tuple[object, object]]:
+) -> Iterator[tuple[Figure, list[Axes] | dict[Any, Axes]]]:
     """A figure in the shared style: ``with styled_figure(path, title, nrows=3) as (fig, axes): ...``.
 
     Yields the figure and its axes: a list (row-major) for ``nrows`` x ``ncols``, or the dict of

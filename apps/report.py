@@ -74,7 +74,7 @@ class Report:
     ) -> dict:
         """``figNN.png`` in the shared style (``draw(axes)`` returns the plotted data) and ``figNN.npz``."""
         path = self.out / f"fig{num:02d}.png"
-        kept = [] if self.keep_figures else None
+        kept: list | None = [] if self.keep_figures else None
         with styled_figure(
             path,
             f"Fig {num}: {title}",
@@ -212,12 +212,13 @@ def _figs_stability(rep: Report, say) -> None:
     sl.basin = analysis.basin(
         r4.scenario, ("r", "rdot"), sl.a, sl.b, np.zeros(16), out / "basin", workers=0 if quick else None
     )
-    kept = [] if rep.keep_figures else None
+    kept: list | None = [] if rep.keep_figures else None
     analysis.plot_slice(sl, out / "fig01.png", "Fig 1: X_N slice (r, rdot), exact polygon and MuJoCo basin", keep=kept)
     if kept:
         rep.figure_objects[1] = kept[0]
     fsio.save_npz(out / "fig01.npz", a=sl.a, b=sl.b, feasible=sl.feasible, polygon=sl.polygon, basin=sl.basin)
     rep.figures.append("fig01.png")
+    assert sl.polygon is not None  # slice_xn(..., exact=True) computes it
     rep.claim(
         "Fig 1",
         "X_N: initial states steered into X_f in N = 20 steps (grid)",

@@ -138,7 +138,11 @@ class Axis(Strict):
                         f"level {lab!r} is empty: give {{dotted.path: value}}, or a path and null "
                         "for the unperturbed level"
                     )
-        paths = [self.path] if self.path is not None else [k for ov in self.levels.values() for k in ov]
+        if self.path is not None:
+            paths = [self.path]
+        else:
+            assert isinstance(self.levels, dict)  # (a list of levels needs a path: refused above)
+            paths = [k for ov in self.levels.values() for k in ov]
         if any(str(k).split(".")[0].split("[")[0] == "seed" for k in paths):
             raise ValueError("the seed is the spec's seeds: (every level runs on every seed); it is not an axis")
         labels = [lab for lab, _ in self.cases()]
@@ -182,6 +186,11 @@ class ControllerEntry(Strict):
         return self
 
 
+def _run_ok() -> dict[str, ExpectValue]:
+    """The default success criterion: the run ended ``ok``."""
+    return {"status": "ok"}
+
+
 class RobustnessSpec(Strict):
     name: FolderName = ""
     """the folder under --out; default: the file's name"""
@@ -203,7 +212,7 @@ class RobustnessSpec(Strict):
     """seed of the x0 jitter draws"""
     axes: dict[str, Axis]
     """label -> a perturbation axis (one axis at a time)"""
-    success: dict[str, ExpectValue] = Field(default_factory=lambda: {"status": "ok"})
+    success: dict[str, ExpectValue] = Field(default_factory=_run_ok)
     """what counts as a success: expect-style bounds on each run's metrics"""
     settling_state: str = Field("x", description="the state whose settling time the scorecard reports")
     quick_seeds: PositiveInt = Field(3, description="seeds under --quick (the first ones)")

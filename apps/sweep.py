@@ -32,7 +32,7 @@ import math
 import re
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
@@ -52,6 +52,9 @@ from quadpend.sim.scenario import (
 )
 from quadpend.sim.setup import check_timing
 
+if TYPE_CHECKING:
+    from distributed import Future
+
 
 class RandomAxis(BaseModel):
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
@@ -64,7 +67,9 @@ class RandomAxis(BaseModel):
     def _one(self):
         if (self.uniform is None) == (self.normal is None):
             raise ValueError("give exactly one of uniform: [low, high] or normal: [mean, std]")
-        a, b = self.uniform or self.normal
+        bounds = self.uniform or self.normal
+        assert bounds is not None  # exactly one (checked above)
+        a, b = bounds
         if not (math.isfinite(a) and math.isfinite(b)):
             raise ValueError(f"the bounds must be finite numbers, got [{a}, {b}]")
         if self.uniform is not None and not a <= b:
@@ -125,7 +130,7 @@ class SweepSpec(BaseModel):
     """seeded random samples, crossed with the grid"""
     repeat: Annotated[int, Field(strict=True, ge=1)] = 1
     """Monte Carlo: each combination repeated with seed = base seed + 0..K-1"""
-    batch_size: PositiveInt | None = Field(None, description="runs per dask task (default: automatic)")
+    batch_size: PositiveInt | None = Field(default=None, description="runs per dask task (default: automatic)")
 
     @field_validator("grid")
     @classmethod
@@ -227,14 +232,18 @@ def expand(spec: SweepSpec, base: dict, src: str = "<sweep>") -> list[Run]:
     grid = list(itertools.product(*spec.grid.values())) if grid_keys else [()]
     zkeys = list(spec.zip)
     zrows = list(zip(*spec.zip.values())) if zkeys else [()]
-    rand = [{}]
+    rand: list[dict[str, float]] = [{}]
     if spec.random:
         rng = np.random.default_rng(spec.random.seed)
         rand = []
         for i in range(spec.random.n):
-            row = {"seed": int(spec.random.seed * 100000 + i)} if spec.random.vary_seed else {}
+            row: dict[str, float] = {"seed": int(spec.random.seed * 100000 + i)} if spec.random.vary_seed else {}
             for k, ax in spec.random.axes.items():
-                row[k] = float(rng.uniform(*ax.uniform)) if ax.uniform else float(rng.normal(*ax.normal))
+                if ax.uniform:
+                    row[k] = float(rng.uniform(*ax.uniform))
+                else:
+                    assert ax.normal is not None  # exactly one of uniform, normal (RandomAxis)
+                    row[k] = float(rng.normal(*ax.normal))
             rand.append(row)
     runs, seen = [], set()
     for g in grid:
@@ -648,6 +657,7 @@ def execute(
     bs = batch_size or default_batch_size(len(items), n_workers)
     batches = [items[i : i + bs] for i in range(0, len(items), bs)]
     finished = False
+    futures: list[Future] | None  # released in the finally clause
     try:
         threads = max(1, (os.cpu_count() or 1) // n_workers) if cluster is not None else 1
         futures = [client.submit(run_batch, b, record_dir, threads, batched, pure=False) for b in batches]

@@ -50,7 +50,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import ClassVar, Literal, cast
 
 import numpy as np
 import scipy.linalg
@@ -259,12 +259,12 @@ class CircleQP(PredictionQP):
     # Two matrices only states() and residuals() read, rebuilt on demand: they are 45 % of a design's
     # memory (0.3 of 0.7 MB; the Fig 14 run keeps 141 designs)
     @property
-    def _Z(self) -> np.ndarray:
+    def _Z(self) -> np.ndarray:  # type: ignore[override]  # read-only here: CircleQP never assigns it
         N, n, m = self.N, self.n, self.m
         return self._AkB[self._toeplitz].transpose(0, 2, 1, 3).reshape((N + 1) * n, N * m)
 
     @property
-    def G(self) -> np.ndarray:
+    def G(self) -> np.ndarray:  # type: ignore[override]  # read-only here: CircleQP never assigns it
         return np.vstack([self._Mv, -self._Mv])
 
 
@@ -379,7 +379,7 @@ class AdaptiveCircleMPC:
         if isinstance(terminal, str):
             if terminal != "dare":
                 raise ValueError(f"terminal must be 'dare' or a number, got {terminal!r}")
-            self.terminal = "dare"
+            self.terminal: Literal["dare"] | float = "dare"
         else:
             self.terminal = float(terminal)
         if predictor not in ("linear", "nonlinear"):
@@ -543,6 +543,7 @@ class AdaptiveCircleMPC:
         the DARE by doubling, the shared condensing."""
         if A is None:
             A, B = linearize_C(self.params, nom)
+        assert B is not None  # given with A
         Ad, Bd = self._discrete(A, B, zoh_numpy)
         P_lqr = dare_doubling(Ad, Bd, self.Q, self.R)
         if P_lqr is None:  # not converged: scipy's solver
@@ -572,8 +573,8 @@ class AdaptiveCircleMPC:
             n0,
             R=sum(w * d.nom.R for d, w in designs),
             Omega=sum(w * d.nom.Omega for d, w in designs),
-            x=sum(w * d.nom.x for d, w in designs),
-            thrust_N=sum(w * d.nom.thrust_N for d, w in designs),
+            x=cast(np.ndarray, sum(w * d.nom.x for d, w in designs)),  # (not the start 0: designs is not empty)
+            thrust_N=cast(np.ndarray, sum(w * d.nom.thrust_N for d, w in designs)),
         )
 
     def _use_bounds(self, d: Design, nom: Nominal) -> None:
@@ -601,6 +602,7 @@ class AdaptiveCircleMPC:
         for u in self.pipeline.pending:
             x, f_next = nlm.advance(self.params, x, f if self.motor_lag else None, u, self.dt_s)
             if self.motor_lag:
+                assert f_next is not None  # advance returns the thrusts it was given
                 f = f_next
         return x, f
 
@@ -735,7 +737,7 @@ class AdaptiveMPCConfig(PredictiveDesign):
 
 def _schedule_times(c, duration_s: float) -> np.ndarray:
     """Sample times covering a circle schedule: 41 over the run plus every ramp/step breakpoint."""
-    t = [np.linspace(0.0, duration_s, 41)]
+    t: list[np.ndarray | list[float]] = [np.linspace(0.0, duration_s, 41)]
     for sch in (c.radius_m, c.omega_radps):
         if hasattr(sch, "ramp"):
             t.append([sch.ramp.t0_s, sch.ramp.t1_s])

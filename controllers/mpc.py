@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, PositiveFloat, ValidationInfo, field_validator
@@ -11,11 +11,14 @@ from quadpend.controllers.config import PredictiveDesign
 from quadpend.controllers.design.context import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import HoverFeedback
 from quadpend.controllers.qp.backends import CONDENSED_BACKENDS, qpsolvers_name
-from quadpend.controllers.qp.condensed import SPARSE_SOLVERS, PredictionQP
+from quadpend.controllers.qp.condensed import SPARSE_SOLVERS, MPCProblem, PredictionQP
 from quadpend.controllers.qp.sparse import SparseQP
 from quadpend.controllers.registry import register
 from quadpend.core.interface import Command, Diagnostic, Measurement, ReferenceSample
 from quadpend.core.layout import STATES
+
+if TYPE_CHECKING:
+    from quadpend.controllers.qp.tinympc import TinyMPCQP
 
 SLACK_ACTIVE = 1e-6  # slack above this (state units) counts as a softened constraint
 
@@ -42,9 +45,9 @@ class RegulationMPC:
 
     def __init__(
         self,
-        qp: PredictionQP | SparseQP,
+        qp: MPCProblem,
         front: HoverFeedback,
-        fallback: PredictionQP | SparseQP | None = None,
+        fallback: MPCProblem | None = None,
         terminal_set=None,
     ):
         """``qp`` is solved every step; ``fallback`` (the softened problem) only when ``qp`` fails,
@@ -149,7 +152,7 @@ def build_mpc(cfg: MPCConfig, ctx: DesignContext) -> RegulationMPC:
         else "condensed"
     )
     softening = cfg.softening or ("hard_first" if formulation == "sparse" else "slack")
-    cls = SparseQP if formulation == "sparse" else PredictionQP
+    cls: type[SparseQP] | type[PredictionQP] | type[TinyMPCQP] = SparseQP if formulation == "sparse" else PredictionQP
     if cfg.solver == "tinympc":  # its own MPC-structured problem (hard state bounds)
         from quadpend.controllers.qp.tinympc import TinyMPCQP
 

@@ -23,6 +23,7 @@ import errno
 import os
 import re
 import stat
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -291,7 +292,7 @@ def locked(folder: str | os.PathLike) -> Iterator[None]:
         os.close(fd)
 
 
-try:
+if sys.platform != "win32":
     import fcntl
 
     def _lock(fd: int) -> None:
@@ -299,7 +300,7 @@ try:
 
     def _unlock(fd: int) -> None:
         fcntl.flock(fd, fcntl.LOCK_UN)
-except ImportError:  # Windows
+else:  # Windows
     import msvcrt
 
     def _lock(fd: int) -> None:

@@ -134,11 +134,17 @@ class Controller(Protocol):
         """Compute the command held over the next control interval."""
 
 
+class StateSet(Protocol):
+    """A set of states (an MPC's X_f): ``contains(x)`` for a (16,) state."""
+
+    def contains(self, x: np.ndarray) -> bool: ...
+
+
 @runtime_checkable
 class HasTerminalSet(Protocol):
     """A controller with a terminal set X_f (``None`` when its terminal constraint is off)."""
 
-    terminal_set: object | None
+    terminal_set: StateSet | None
 
 
 #: Diagnostic keys the runner records itself, and state-diagnostic labels that name the runner's

@@ -165,7 +165,7 @@ def _from_mjcf(path: str | None) -> QuadParams:
     return QuadParams(
         g_mps2=float(-m.opt.gravity[2]),
         vehicle_mass_kg=float(veh.mass[0]),
-        vehicle_inertia_kgm2=tuple(float(v) for v in veh.inertia),
+        vehicle_inertia_kgm2=(float(veh.inertia[0]), float(veh.inertia[1]), float(veh.inertia[2])),
         arm_length_m=arms[0],
         pendulum_length_m=float(pend.ipos[2]),
         pendulum_mass_kg=mp,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bisect
 import itertools
+from typing import Protocol, overload
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, model_validator
@@ -53,6 +54,26 @@ class StepsSchedule(BaseModel):
 
 
 Schedule = float | RampSchedule | StepsSchedule
+
+
+class CircleSchedules(Protocol):
+    """A circle reference's schedules (a scenario's ``references.circle``): radius R(t) m, angular
+    rate Omega(t) rad/s, altitude z(t) m, from ``start_s``."""
+
+    @property
+    def radius_m(self) -> Schedule: ...
+    @property
+    def omega_radps(self) -> Schedule: ...
+    @property
+    def altitude_m(self) -> Schedule: ...
+    @property
+    def start_s(self) -> float: ...
+
+
+@overload
+def evaluate(s: Schedule, t_s: float) -> float: ...
+@overload
+def evaluate(s: Schedule, t_s: np.ndarray) -> float | np.ndarray: ...  # a float for a 0-d array
 
 
 def evaluate(s: Schedule, t_s: float | np.ndarray) -> float | np.ndarray:

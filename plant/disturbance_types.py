@@ -5,7 +5,7 @@ modules form no cycle."""
 
 from __future__ import annotations
 
-from typing import Annotated, Union
+from typing import TYPE_CHECKING, Annotated, Union
 
 from pydantic import Field
 
@@ -14,4 +14,9 @@ from quadpend.plant.turbulence import Dryden
 
 #: the config classes, in the order the schema lists them
 DISTURBANCE_TYPES = (Wind, Step, Gust, Dryden)
-DisturbanceSpec = Annotated[Union[DISTURBANCE_TYPES], Field(discriminator="type")]  # noqa: UP007 - a Union of the registry's tuple (X | Y cannot spread one)
+if TYPE_CHECKING:  # a Union of a runtime tuple is no static type: the checker sees the common base
+    from quadpend.plant.disturbances import DisturbanceConfig
+
+    DisturbanceSpec = DisturbanceConfig
+else:
+    DisturbanceSpec = Annotated[Union[DISTURBANCE_TYPES], Field(discriminator="type")]  # noqa: UP007 - a Union of the registry's tuple (X | Y cannot spread one)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, ClassVar, Literal, Union
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal, TypeGuard, Union
 
 import numpy as np
 from pydantic import Field, NonNegativeFloat, NonNegativeInt, field_validator, model_validator
@@ -287,7 +287,23 @@ class LatencyStep(FaultConfig):
 
 #: Every fault type a scenario may name (its ``type`` tag selects the config).
 FAULT_TYPES = (RotorLoss, RotorStuck, ThrustBias, SensorBias, SensorFreeze, DropoutBurst, LatencyStep)
-FaultSpec = Annotated[Union[FAULT_TYPES], Field(discriminator="type")]  # noqa: UP007 - a Union of the registry's tuple (X | Y cannot spread one)
+if TYPE_CHECKING:  # a Union of a runtime tuple is no static type: the checker sees the common base
+    FaultSpec = FaultConfig
+else:
+    FaultSpec = Annotated[Union[FAULT_TYPES], Field(discriminator="type")]  # noqa: UP007 - a Union of the registry's tuple (X | Y cannot spread one)
+
+
+# the stage tag selects a fault's kind (every actuator fault is an ActuatorFault, ...): typed predicates
+def _acts_on_rotors(f: FaultConfig) -> TypeGuard[ActuatorFault]:
+    return f.stage == "actuator"
+
+
+def _acts_on_sensors(f: FaultConfig) -> TypeGuard[SensorFault]:
+    return f.stage == "sensor"
+
+
+def _acts_on_timing(f: FaultConfig) -> TypeGuard[LatencyStep]:
+    return f.stage == "timing"
 
 
 class FaultSet:
@@ -301,7 +317,7 @@ class FaultSet:
         for f in self.faults:
             f.check(ctx)
         self.actuator = sorted(
-            ((f, *f.steps(ctx.physics_dt_s)) for f in self.faults if f.stage == "actuator"), key=lambda e: e[0].order
+            ((f, *f.steps(ctx.physics_dt_s)) for f in self.faults if _acts_on_rotors(f)), key=lambda e: e[0].order
         )
         self.range_N = ctx.thrust_range_N
         self.plant_gain = np.asarray(ctx.rotor_gain, float)
@@ -313,16 +329,18 @@ class FaultSet:
                 np.array([chan[n] for n in f.names()] if f.names() else range(len(ctx.channels)), dtype=int),
             )
             for f in self.faults
-            if f.stage == "sensor"
+            if _acts_on_sensors(f)
         ]
-        self.timing = [(f, *f.steps(ctx.ctrl_dt_s)) for f in self.faults if f.stage == "timing"]
+        self.timing = [(f, *f.steps(ctx.ctrl_dt_s)) for f in self.faults if _acts_on_timing(f)]
 
         def at(
             step: int, dt_s: float
         ) -> float:  # the step's start time, without float noise (0.6, not 0.6000000000000001)
             return round(step * dt_s, 12)
 
-        timed = [(f, at(a, ctx.physics_dt_s), at(b, ctx.physics_dt_s)) for f, a, b in self.actuator]
+        timed: list[tuple[FaultConfig, float, float]] = [
+            (f, at(a, ctx.physics_dt_s), at(b, ctx.physics_dt_s)) for f, a, b in self.actuator
+        ]
         timed += [(f, at(a, ctx.ctrl_dt_s), at(b, ctx.ctrl_dt_s)) for f, a, b, *_ in self.sensor + self.timing]
         #: onsets and ends at the physics step / control instant where they take effect (the runner
         #: keeps those inside what was simulated)

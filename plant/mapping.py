@@ -7,6 +7,7 @@ dynamics of a point mass); :meth:`StateMap.to_mujoco` sets it, and its rate, to 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -151,7 +152,7 @@ def _cos_tilt(f: _Ops, q_WB, q_BP):
     return r2[0] * B[0][2] + r2[1] * B[1][2] + r2[2] * B[2][2]  # (the same sum as _state_values' cz)
 
 
-def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> tuple[list, object]:
+def _state_values(f: _Ops, p_W, q_WB, v_W, w_B, q_BP, w_P, L: float) -> tuple[list[Any], Any]:
     """(the 16 state values in layout order, the cosine of the pendulum's tilt ``(R_WB R_BP e_z)_z``,
     bit for bit :func:`_cos_tilt`) (floats, or arrays of samples) from the vehicle's position
     ``p_W`` (m) and quaternion ``q_WB`` (w, x, y, z), its world-frame velocity ``v_W`` (m/s) and body

@@ -25,7 +25,12 @@ class Reference:
         duration_s: horizon over which the circle phase is tabulated.
     """
 
-    def __init__(self, setpoints: list[tuple[float, dict[str, float]]], circle=None, duration_s: float = 0.0):
+    def __init__(
+        self,
+        setpoints: list[tuple[float, dict[str, float]]],
+        circle: schedule.CircleSchedules | None = None,
+        duration_s: float = 0.0,
+    ):
         self.setpoints = sorted(setpoints, key=lambda p: p[0])
         self.circle = circle
         # the setpoint in force from each step on, (16,) on immutable memory: what at() starts from
@@ -56,7 +61,7 @@ class Reference:
         fresh array."""
         i = bisect.bisect_right(self._times, t_s) if t_s == t_s else 0  # the setpoints with t0 <= t_s (none at NaN)
         held = self._held[i]
-        extras = {}
+        extras: dict[str, float] = {}
         if self.circle is None or not t_s >= self.circle.start_s:
             return ReferenceSample(t_s, held, extras)  # (immutable: no caller can change later instants)
         x_ref = held.copy()

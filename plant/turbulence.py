@@ -201,7 +201,10 @@ class DrydenTurbulence:
         self.P = stationary_covariance(self.A, self.B)
         self._P_sqrt = _factor(self.P)
         self.dt_s = math.nan
-        self.Phi = self.Qd = self._Qd_sqrt = None
+        #: the step's transition, noise covariance and its square root (None until :meth:`bind`)
+        self.Phi: np.ndarray | None = None
+        self.Qd: np.ndarray | None = None
+        self._Qd_sqrt: np.ndarray | None = None
         self._on = (0, 1 << 62)
         #: the wind velocity (3,) m/s, world frame, of the last step :meth:`segment` evaluated
         self.wind_W = np.zeros(3)
@@ -224,6 +227,7 @@ class DrydenTurbulence:
         """The next chunk of the process: u, v, w at the next ``_CHUNK`` physics steps."""
         if self.Phi is None:
             raise RuntimeError("bind(dt_s) before use")
+        assert self._Qd_sqrt is not None  # bind sets it with Phi
         if self._x is None:  # the first step: drawn from the stationary distribution
             self._x = self._P_sqrt @ self.rng.standard_normal(5)
         X = np.empty((_CHUNK, 5))

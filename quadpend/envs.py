@@ -33,7 +33,7 @@ import os
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -46,6 +46,9 @@ from quadpend.sim.metrics import state_error
 from quadpend.sim.runner import Episode, unpack_command
 from quadpend.sim.score import score
 from quadpend.sim.setup import build
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 #: The randomised start of ``quadpend/Balance-v0``: uniform offsets added to lqr_hover's x0 (m, rad).
 BALANCE_RANGES = {
@@ -88,7 +91,7 @@ class QuadpendEnv(gym.Env):
         hover_action: (4,) the action of zero thrust deviation (0 only for a symmetric band).
     """
 
-    metadata: ClassVar[dict] = {"render_modes": ["rgb_array", "rerun"]}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array", "rerun"]}  # noqa: RUF012 - gymnasium.Env declares it an instance attribute (__init__ adds render_fps per instance)
 
     def __init__(
         self,
@@ -133,7 +136,8 @@ class QuadpendEnv(gym.Env):
             raise ValueError("render_mode='rerun' needs rerun_path= (the .rrd file to write)")
         self.render_mode, self.size = render_mode, (width, height)
         self.rerun_path = Path(rerun_path) if rerun_path is not None else None
-        self._renderer = self._rec = None
+        self._renderer: Any = None  # a mujoco.Renderer (mujoco publishes no types), made on the first render
+        self._rec: rr.RecordingStream | None = None  # the render_mode="rerun" recording, opened on the first render
         self._ref: ReferenceSample | None = None
         self._over = True  # an episode has ended (or none started): step() needs a reset()
         self._episodes = 0
@@ -173,6 +177,7 @@ class QuadpendEnv(gym.Env):
     def _observation(self, y: np.ndarray) -> np.ndarray:
         if not self.observe_reference:
             return y
+        assert self._ref is not None  # reset() sets it
         ex = self._ref.extras
         circle = (
             [ex.get("radius_m", 0.0), ex.get("omega_radps", 0.0), ex.get("theta_rad", 0.0)]
@@ -242,6 +247,7 @@ class QuadpendEnv(gym.Env):
         x = np.array(vals)
         if obs is None:  # the episode ends here: the sensors' reading of the final state
             obs = self._final_measurement()
+        assert self._ref is not None  # reset() sets it (an episode is running)
         e = state_error(x, self._ref.x_ref) if all(map(math.isfinite, vals)) else np.full(STATES.size, 1e3)
         ua = ep.u_app[min(k, ep.K - 1)]
         ua = np.zeros(INPUTS.size) if not all(map(math.isfinite, ua.tolist())) else ua
@@ -254,6 +260,7 @@ class QuadpendEnv(gym.Env):
     def _info(self, x_true: np.ndarray | None = None) -> dict:
         ep = self.episode
         k = max(ep.k - 1, 0)
+        assert self._ref is not None  # reset() sets it
         return {
             "x_true": self.episode.state() if x_true is None else x_true,
             "x_ref": self._ref.x_ref.copy(),
@@ -305,6 +312,7 @@ class QuadpendEnv(gym.Env):
             if self._rec is None:
                 from quadpend.core import fsio
 
+                assert self.rerun_path is not None  # required with render_mode="rerun" (__init__)
                 fsio.out_folder(self.rerun_path.parent, what="rerun_path's folder")
                 self._staged = fsio.Staged(self.rerun_path, ".rrd")  # in place at close(), whole
                 self._rec = rr.RecordingStream(
@@ -464,7 +472,7 @@ def controller_policy(controller, scenario="lqr_hover") -> Callable[[np.ndarray,
         meas = Measurement(info["t_s"], info["channels"], obs, info["valid"])
         return controller.step(meas, ReferenceSample(info["t_s"], info["x_ref"], info["reference_extras"]))
 
-    policy.controller = controller
+    policy.controller = controller  # type: ignore[attr-defined]  # mypy does not model attributes set on a function
     return policy
 
 

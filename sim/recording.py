@@ -524,9 +524,10 @@ def log_scene(rec, geometry: Mapping[str, float]) -> None:
         ),
         static=True,
     )
+    rod_strip: list[list[float]] = [[0, 0, 0], [0, 0, rod]]  # pivot to drawn end, m
     rec.log(
         "world/pendulum/rod",
-        rr.LineStrips3D([[[0, 0, 0], [0, 0, rod]]], radii=0.005, colors=[[230, 200, 50]]),
+        rr.LineStrips3D([rod_strip], radii=0.005, colors=[[230, 200, 50]]),
         static=True,
     )
     rec.log("world/pendulum/com", rr.Points3D([[0, 0, L]], radii=0.02, colors=[[240, 130, 30]]), static=True)
@@ -645,9 +646,9 @@ def log_run(rec, tr: Trajectory, scenario_yaml: str, metrics: Mapping[str, Any],
             ("slack_active", "state constraints softened"),
             ("qp_failed", "QP failed: saturated LQR fallback"),
         ):
-            arr = tr.info.get(key)
-            if arr is not None and arr.ndim == 1:
-                for k in np.nonzero(arr > 0)[0]:
+            flags = tr.info.get(key)
+            if flags is not None and flags.ndim == 1:
+                for k in np.nonzero(flags > 0)[0]:
                     rec.set_time(TIMELINE, duration=float(tc[k]))
                     rec.log("events", rr.TextLog(f"{what} at t = {tc[k]:.2f} s", level="WARN"))
     if np.any(tr.force_W) or np.any(tr.torque_W):

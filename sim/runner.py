@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Generator
+from collections.abc import Generator, Sequence
 
 import mujoco
 import numpy as np
@@ -138,7 +138,8 @@ class Episode:
         if setup.faults.actuator:
             plant.set_thrust_gain(np.ones(INPUTS.size))
         mujoco.mj_getState(plant.model, plant.data, self.full[0], self._spec_full)
-        self._last = None  # (n, state values, cos tilt) of physics step n (see _last_state)
+        # (n, state values, cos tilt) of physics step n (see _last_state)
+        self._last: tuple[int, list[float], float] | None = None
         self.k, self.n_rec = 0, 1
         self._warned = np.zeros(0, int)  # the warnings MuJoCo raised at the step a diverging run ended on
         self.status, self.message = "ok", ""
@@ -380,6 +381,7 @@ class Episode:
             if disturbed:
                 force[n:stop], torque[n:stop] = F, Tq
             if faulty:
+                assert gains is not None  # allocated for a run with actuator faults
                 gains[n:stop] = gain_now
             bad = yield n, stop  # stepped by the caller: _advance here, or a BatchPhysics with others
             if bad is not None:  # the run ends at the physics step MuJoCo warned on (its state is the last)
@@ -392,7 +394,7 @@ class Episode:
         self._F, self._Tq, self._change = F, Tq, change
         return False
 
-    def _beyond_bounds(self, x: np.ndarray) -> bool:
+    def _beyond_bounds(self, x: Sequence[float]) -> bool:
         """Whether the true state ``x`` (16,) at the last physics step is beyond a ``termination.max_abs``
         bound; if so the run ends at the first physics step beyond one, searched back over the last
         control period."""
@@ -637,7 +639,7 @@ def _snapshot(info: dict | None) -> dict:
     A value numpy cannot read as numbers is kept as it is (the trajectory names it as malformed)."""
     if not info:
         return {}
-    out = {}
+    out: dict = {}  # (a controller may use any key: _stack_info names a bad one)
     for k, v in info.items():
         if v is None or isinstance(v, (float, int)):
             out[k] = v

@@ -89,7 +89,7 @@ class ModelSection(_Strict):
     that may differ from what the controllers design on (model mismatch): ``plant_scale`` multiplies
     the plant's value of a field (every component of a vector field), ``plant_overrides`` sets it."""
 
-    preset: str = Field("paper", description="parameter preset: paper or physical")
+    preset: str = Field(default="paper", description="parameter preset: paper or physical")
     overrides: dict[str, float] = Field(default_factory=dict, description="QuadParams fields to change")
     plant_scale: dict[str, float] = Field(
         default_factory=dict,
@@ -121,8 +121,10 @@ class Timing(_Strict):
     """length of the run, s (a whole number of control periods)"""
     ctrl_dt_s: PositiveFloat = 0.1
     """control period, s (a whole number of physics steps)"""
-    physics_dt_s: PositiveFloat | None = Field(None, description="override the MJCF timestep")
-    latency_steps: NonNegativeInt = Field(0, strict=True, description="controller latency in whole control periods")
+    physics_dt_s: PositiveFloat | None = Field(default=None, description="override the MJCF timestep")
+    latency_steps: NonNegativeInt = Field(
+        default=0, strict=True, description="controller latency in whole control periods"
+    )
 
     @model_validator(mode="after")
     def _latency_within_run(self):
@@ -179,7 +181,7 @@ class Sensors(_Strict):
     )
     bias: dict[str, float] = Field(default_factory=dict)
     """a constant added to a channel, by name (SI units)"""
-    dropout_prob: float = Field(0.0, ge=0.0, lt=1.0)
+    dropout_prob: float = Field(default=0.0, ge=0.0, lt=1.0)
     """probability that a sample drops out (the controller sees the last valid value, valid = false)"""
 
     def channel_names(self) -> tuple[str, ...]:
@@ -269,14 +271,14 @@ class References(_Strict):
 class Recording(_Strict):
     enabled: bool = True
     """write a .rrd recording when the run is saved"""
-    rate_hz: PositiveFloat = Field(50.0, description="rate of the recorded true state and 3D scene")
+    rate_hz: PositiveFloat = Field(default=50.0, description="rate of the recorded true state and 3D scene")
 
 
 class Termination(_Strict):
     """The run ends early: ``fell`` when the pendulum tilts beyond the angle, ``diverged`` on NaN or
     when a named state leaves its bound."""
 
-    max_pendulum_angle_deg: float = Field(50.0, gt=0.0, le=180.0)
+    max_pendulum_angle_deg: float = Field(default=50.0, gt=0.0, le=180.0)
     """the run ends as fell when the pendulum tilts beyond this from the vertical, deg (checked at every physics step)"""
     max_abs: dict[str, float] = Field(
         default_factory=lambda: {"x": 100.0, "y": 100.0, "z": 100.0, "beta": 1.4, "gamma": 1.4}
@@ -293,9 +295,9 @@ class MetricsSection(_Strict):
     """How metrics are scored: the settling band is max(fraction x initial deviation, floor), in the
     state's units. Widen the floor above the noise level for runs with sensor noise."""
 
-    settling_fraction: float = Field(0.02, gt=0.0, lt=1.0)
+    settling_fraction: float = Field(default=0.02, gt=0.0, lt=1.0)
     """the settling band as a fraction of the initial deviation (or step size)"""
-    settling_floor: float = Field(1e-4, gt=0.0)
+    settling_floor: float = Field(default=1e-4, gt=0.0)
     """the smallest settling band, in the state's unit (raise it above the noise level)"""
 
 

@@ -65,8 +65,10 @@ def _check_circle(scn: Scenario, params: QuadParams, source: str, x0: np.ndarray
     from quadpend.core import schedule
 
     c = scn.references.circle
+    assert c is not None  # the caller's check
     t = np.linspace(0.0, scn.timing.duration_s, 41)
     Rs, Oms = schedule.evaluate(c.radius_m, t), schedule.evaluate(c.omega_radps, t) * (t >= c.start_s)
+    assert isinstance(Rs, np.ndarray)  # at the 41 times
     try:
         for R, Om in sorted({(float(R), float(Om)) for R, Om in zip(Rs, Oms)}, key=lambda p: (p[1], p[0])):
             nominal(params, R, Om, 0.0, scn.termination.max_pendulum_angle_deg)

@@ -13,6 +13,7 @@ from quadpend.controllers.models.actuation import CommandPipeline, with_motor_la
 from quadpend.controllers.models.linear import LinearModel, discretize, hover_model
 from quadpend.core.layout import STATES, Layout
 from quadpend.core.params import QuadParams
+from quadpend.core.schedule import CircleSchedules
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,7 @@ class DesignContext:
     u_upper_N: np.ndarray
     channels: tuple[str, ...]
     state_bounds: Mapping[str, float] = field(default_factory=dict)
-    circle: object | None = None  # the scenario's circle reference (schedules), if any
+    circle: CircleSchedules | None = None  # the scenario's circle reference (schedules), if any
     max_pendulum_angle_deg: float = 50.0
     duration_s: float = 0.0  # the run's length (for designs precomputed over a schedule)
     latency_steps: int = 0

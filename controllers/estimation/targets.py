@@ -85,10 +85,12 @@ class TargetSelector:
         )
         sol = qpsolvers.solve_problem(prob, solver=self.solver)
         if sol.found:
+            assert sol.x is not None  # a found solution has its x
             return Target(sol.x[: self.n], sol.x[self.n :], True)
         q = -self.miss_weight * self._Aall.T @ np.concatenate([beq, yt])
         prob = qpsolvers.Problem(self._Pmiss, q, None, None, None, None, self.lb, self.ub)
         sol = qpsolvers.solve_problem(prob, solver=self.solver)
         if sol.found:
+            assert sol.x is not None  # a found solution has its x
             return Target(sol.x[: self.n], sol.x[self.n :], False)
         return Target(np.zeros(self.n), np.zeros(self.m), False)  # nothing reachable: hover at the origin

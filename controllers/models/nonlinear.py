@@ -13,6 +13,7 @@ State vectors use :data:`quadpend.core.layout.STATES`; ``s = -dy`` (see the layo
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -205,7 +206,7 @@ def advance(
     f_N: np.ndarray | None,
     u_N: np.ndarray,
     dt_s: float,
-    force_W: np.ndarray | None = None,
+    force_W: np.ndarray | Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The world state after holding one command for ``dt_s``: RK4 on :func:`derivative_point` in
     substeps of at most :data:`MAX_SUBSTEP_S`.

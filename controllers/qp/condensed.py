@@ -29,6 +29,7 @@ import os
 import time
 import warnings
 from dataclasses import dataclass
+from typing import Protocol
 
 # osqp's Python wrapper probes for its CUDA and MKL algebras (two failed imports, ~0.35 ms) in every
 # OSQP() that qpsolvers creates, unless this variable names the algebra. A user's own choice wins.
@@ -97,6 +98,17 @@ class QPSolution:
     fell_back: bool = False
 
 
+class MPCProblem(Protocol):
+    """What a controller solves every step: :class:`PredictionQP`, :class:`~quadpend.controllers.qp.sparse.SparseQP`
+    or :class:`~quadpend.controllers.qp.tinympc.TinyMPCQP`."""
+
+    interior_shortcut: bool
+
+    def reset(self) -> None: ...
+
+    def solve(self, x0: np.ndarray, interior_shortcut: bool | None = None) -> QPSolution: ...
+
+
 def solve_safely(prob: qpsolvers.Problem, solver: str, options: dict) -> np.ndarray | None:
     """The backend's solution, or None when it fails, crashes or returns non-finite values (a failed
     step is reported in the result, never raised, so the control loop goes on)."""
@@ -153,6 +165,17 @@ class PredictionQP:
         soft_weight: rho, the linear (exact) penalty per unit of slack; soft_quadratic: sigma.
         solver: a qpsolvers backend name.
     """
+
+    # set by _init_common (shared with SparseQP)
+    n: int
+    m: int
+    N: int
+    K: np.ndarray  # (m, n)
+    solver: str
+    options: dict  # the backend's
+    # (n_c,) state bounds, None without constrained states (set_bounds)
+    x_lower: np.ndarray | None
+    x_upper: np.ndarray | None
 
     def __init__(
         self,

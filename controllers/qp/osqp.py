@@ -32,6 +32,8 @@ forgets the warm start and restores the initial rho.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg.lapack import dposv as _dposv
@@ -127,6 +129,9 @@ class OsqpMPC:
     its ``x0`` alone: for an instance that is not reset between episodes, e.g. the softened QP of
     "hard first", which the controller calls only when the hard one fails).
     """
+
+    _osqp: Any  # the osqp.OSQP workspace (osqp publishes no types); None until _setup, and when pickled
+    _prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None  # last certified (y, lam, x0), for the warm start
 
     def __init__(
         self,
@@ -431,6 +436,7 @@ class OsqpMPC:
         if info is not None:
             info.iter, info.polishes, info.certified = total, polishes, w is not None
         if w is not None:  # the next step starts from this iterate, shifted
+            assert res is not None  # w is the certified polish of this result's iterate
             self._prev = (res.x.copy(), res.y.copy(), np.array(x0, float))
         else:
             # not certified (budget spent, infeasible, failed): OSQP's iterate and its adapted rho

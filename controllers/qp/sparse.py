@@ -72,6 +72,18 @@ class SparseQP:
     """
 
     interior_shortcut = True
+    # set by _init_common (shared with PredictionQP)
+    n: int
+    m: int
+    N: int
+    K: np.ndarray  # (m, n)
+    solver: str
+    options: dict  # the backend's
+    fallback_qp: PredictionQP | None
+    _osqp: OsqpMPC | None
+    # (n_c,) state bounds, None without constrained states (set_bounds)
+    x_lower: np.ndarray | None
+    x_upper: np.ndarray | None
 
     def __init__(
         self,
@@ -268,6 +280,7 @@ class SparseQP:
     # ---- OSQP through its own API -------------------------------------------------------------
     def _solve_osqp(self, x0: np.ndarray) -> np.ndarray | None:
         """OSQP's certified solution in this class's layout ``[U; X; slacks]``, or None."""
+        assert self._osqp is not None  # called with OSQP only
         w = self._osqp.solve(x0)
         if w is None:
             return None
@@ -290,6 +303,7 @@ class SparseQP:
             return False
         if self.n_con:
             Xc = X[:, self.state_idx]
+            assert self.x_lower is not None and self.x_upper is not None  # set with the constrained states
             if np.any(Xc > self.x_upper + tol) or np.any(Xc < self.x_lower - tol):
                 return False
         return self._hf is None or bool(np.all(self._Hf @ X[-1] <= self._hf + tol))
@@ -302,6 +316,7 @@ class SparseQP:
         if interior_shortcut is None:
             interior_shortcut = self.interior_shortcut
         t0 = time.perf_counter()
+        y: np.ndarray | None  # [U; X; slacks], None when the backend failed
         if interior_shortcut:
             U, X = self.unconstrained(x0)
             if self._feasible(U, X):
@@ -320,6 +335,7 @@ class SparseQP:
             self.fallback_qp.reset()  # cold: its last solve was not necessarily the last step's
             sol = self.fallback_qp.solve(x0, interior_shortcut=False)
             if sol.ok:
+                assert sol.z is not None  # an ok solution has its decision vector
                 # y = [U; X; slacks] of the condensed solution (same decision, same layout)
                 Xp = self.fallback_qp.states(sol.z, x0)[1:]
                 y = np.concatenate([sol.U.ravel(), Xp.ravel(), sol.z[self.fallback_qp.nv :]])

@@ -42,6 +42,8 @@ class FeasibleSet:
         """The same test by solving the hard MPC QP (DAQP, ~50x faster than the LP; used for grids)."""
         if np.any(self.Ex @ x0 > self.ex + 1e-12):
             return False
+        if self.qp is None:
+            raise ValueError("feasible_qp needs the MPC QP: build the set with FeasibleSet.from_qp")
         return self.qp.solve(x0).ok
 
     def feasible(self, x0: np.ndarray) -> bool:
@@ -83,7 +85,8 @@ def _convex_hull(P: np.ndarray) -> np.ndarray:
     def cross(o, a, b):
         return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
-    lower, upper = [], []
+    lower: list[np.ndarray] = []
+    upper: list[np.ndarray] = []
     for p in P:
         while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-14:
             lower.pop()
