@@ -389,8 +389,8 @@ def limits_page() -> str:
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("edges_table", REPO / "scripts" / "edges_table.py")
+    assert spec is not None and spec.loader is not None  # a .py file's spec, with its loader
     mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
     spec.loader.exec_module(mod)
     return mod.render().replace(
         "# Hostile and oversized input: the rules and their tests", "# Limits and hostile input", 1

@@ -38,11 +38,11 @@ def _controller_schema() -> dict[str, Any]:
         if not getattr(entry.factory, "__module__", "").startswith("quadpend."):
             continue
         s = copy.deepcopy(entry.config.model_json_schema(ref_template="#/$defs/{model}"))
-        defs = s.pop("$defs", {})
+        member_defs = s.pop("$defs", {})
         s["properties"]["type"] = {"const": name, "description": f"the registered controller {name!r}"}
         s["required"] = sorted(set(s.get("required", [])) | {"type"})
         s["title"] = name
-        variants.append((s, defs))
+        variants.append((s, member_defs))
     plugin = {
         "title": "a plug-in controller",
         "type": "object",
@@ -58,8 +58,8 @@ def _controller_schema() -> dict[str, Any]:
         "additionalProperties": True,
     }
     defs: dict[str, Any] = {}
-    for _, d in variants:
-        defs.update(d)
+    for _, member_defs in variants:
+        defs.update(member_defs)
     return {"oneOf": [v for v, _ in variants] + [plugin], "$defs": defs}
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import yaml
@@ -36,6 +36,9 @@ from quadpend.plant.disturbance_types import DisturbanceSpec
 from quadpend.plant.faults import FaultSpec
 from quadpend.plant.references import Reference
 from quadpend.plant.sensors import SensorSuite
+
+if TYPE_CHECKING:
+    from pydantic_core import ErrorDetails
 
 #: the most disturbances, and the most faults, one scenario may hold
 MAX_COMPONENTS = 64
@@ -177,7 +180,7 @@ class Sensors(_Strict):
     channels: Literal["full_state"] | list[str] = "full_state"
     """the measured channels: full_state, or a list of 16-state names and omega_x/y/z (body rates, rad/s)"""
     noise_std: NonNegativeFloat | dict[str, NonNegativeFloat] = Field(
-        0.0, description="white noise, standard deviation per sample (SI units): one for all, or by channel"
+        default=0.0, description="white noise, standard deviation per sample (SI units): one for all, or by channel"
     )
     bias: dict[str, float] = Field(default_factory=dict)
     """a constant added to a channel, by name (SI units)"""
@@ -490,7 +493,7 @@ def _line_map(text: str) -> dict[tuple, int]:
     return lines
 
 
-def _rank(err: dict, data: Any) -> int:
+def _rank(err: ErrorDetails, data: Any) -> int:
     """Which of pydantic's errors to report (lowest first): an unknown key outside any union (it
     explains a "Field required" beside it: a typo), then what a validator of the matching member said
     (a bad ramp inside ``float | ramp | steps``, not the other members' "extra key"), then a missing
