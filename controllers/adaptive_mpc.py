@@ -257,15 +257,24 @@ class CircleQP(PredictionQP):
         return QPSolution(U[0], U, z[self.nv :], True, time.perf_counter() - t0, z, True, "interior")
 
     # Two matrices only states() and residuals() read, rebuilt on demand: they are 45 % of a design's
-    # memory (0.3 of 0.7 MB; the Fig 14 run keeps 141 designs)
+    # memory (0.3 of 0.7 MB; the Fig 14 run keeps 141 designs). PredictionQP's are attributes, so
+    # each has a setter, which refuses (as a property without one would)
     @property
-    def _Z(self) -> np.ndarray:  # type: ignore[override]  # read-only here: CircleQP never assigns it
+    def _Z(self) -> np.ndarray:
         N, n, m = self.N, self.n, self.m
         return self._AkB[self._toeplitz].transpose(0, 2, 1, 3).reshape((N + 1) * n, N * m)
 
+    @_Z.setter
+    def _Z(self, value: np.ndarray) -> None:
+        raise AttributeError("CircleQP._Z is rebuilt from its blocks on demand: it cannot be assigned")
+
     @property
-    def G(self) -> np.ndarray:  # type: ignore[override]  # read-only here: CircleQP never assigns it
+    def G(self) -> np.ndarray:
         return np.vstack([self._Mv, -self._Mv])
+
+    @G.setter
+    def G(self, value: np.ndarray) -> None:
+        raise AttributeError("CircleQP.G is rebuilt from its blocks on demand: it cannot be assigned")
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ Every array indexed by state or input goes through these names; never write ``x[
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -81,6 +81,8 @@ class Layout:
 
     names: tuple[str, ...]
     kind: str = "state"
+    #: name -> index, built once from ``names`` (not an argument, not compared, not shown)
+    _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_index", {n: i for i, n in enumerate(self.names)})
@@ -93,12 +95,12 @@ class Layout:
         return len(self.names)
 
     def __contains__(self, name: object) -> bool:
-        return name in self._index  # type: ignore[attr-defined]
+        return name in self._index
 
     def index(self, name: str) -> int:
         """Index of ``name``; raises :class:`UnknownNameError` listing the known names."""
         try:
-            return self._index[name]  # type: ignore[attr-defined]
+            return self._index[name]
         except KeyError:
             raise UnknownNameError(
                 f"unknown {self.kind} {name!r}{did_you_mean(name, self.names)}; known: {', '.join(self.names)}"

@@ -33,13 +33,13 @@ import os
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
 
 from quadpend.controllers.design.context import weight_matrix
-from quadpend.core.interface import Command, Measurement, ReferenceSample
+from quadpend.core.interface import Command, Controller, Measurement, ReferenceSample
 from quadpend.core.layout import INPUTS, STATES
 from quadpend.pipeline import Result, _load, metrics_document
 from quadpend.sim.metrics import state_error
@@ -445,7 +445,16 @@ def _add_floor(scene, z_m: float, half_size_m: float = 20.0) -> None:
     scene.ngeom += 1
 
 
-def controller_policy(controller, scenario="lqr_hover") -> Callable[[np.ndarray, dict], Command]:
+class ControllerPolicy(Protocol):
+    """A policy made of a quadpend controller (:func:`controller_policy`): called as ``policy(obs, info)``,
+    the controller it runs as its ``controller``."""
+
+    controller: Controller
+
+    def __call__(self, obs: np.ndarray, info: dict) -> Command: ...
+
+
+def controller_policy(controller: Any, scenario: Any = "lqr_hover") -> ControllerPolicy:
     """A quadpend controller as a policy for :func:`evaluate`: its measurement is the observation,
     its reference (with the circle's extras) comes from ``info``; it returns the controller's
     :class:`Command`, so its diagnostics are recorded too.
@@ -472,8 +481,9 @@ def controller_policy(controller, scenario="lqr_hover") -> Callable[[np.ndarray,
         meas = Measurement(info["t_s"], info["channels"], obs, info["valid"])
         return controller.step(meas, ReferenceSample(info["t_s"], info["x_ref"], info["reference_extras"]))
 
-    policy.controller = controller  # type: ignore[attr-defined]  # mypy does not model attributes set on a function
-    return policy
+    made = cast(ControllerPolicy, policy)  # (a function, given its controller attribute here)
+    made.controller = controller
+    return made
 
 
 class QuadpendVectorEnv(gym.vector.VectorEnv):
