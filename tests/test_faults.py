@@ -533,3 +533,16 @@ def ep_trajectory(setup):
     from quadpend.sim.runner import run
 
     return run(setup)
+
+
+def test_a_faults_stage_tag_names_its_kind():
+    """FaultSet sorts faults by their ``stage`` tag and then uses each kind's own methods (typed
+    predicates in plant/faults.py): every actuator fault is an ActuatorFault, every sensor fault a
+    SensorFault, the timing fault the LatencyStep."""
+    from quadpend.plant import faults as F
+
+    kinds = {"actuator": F.ActuatorFault, "sensor": F.SensorFault, "timing": F.LatencyStep}
+    for cls in F.FAULT_TYPES:
+        stage = cls.stage
+        assert stage in kinds, cls
+        assert issubclass(cls, kinds[stage]), (cls, stage)
