@@ -33,7 +33,7 @@ import os
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import gymnasium as gym
 import numpy as np
@@ -515,7 +515,10 @@ class QuadpendVectorEnv(gym.vector.VectorEnv):
         nthread: the rollout's worker threads (default: one per core this process may use).
     """
 
-    metadata: ClassVar[dict] = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata: dict[str, Any] = {  # noqa: RUF012 - gymnasium's VectorEnv declares it an instance attribute (__init__ adds render_fps per instance)
+        "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP,
+        "render_modes": [],
+    }
 
     def __init__(
         self,
@@ -533,7 +536,7 @@ class QuadpendVectorEnv(gym.vector.VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = int(num_envs)
-        kw = dict(
+        kw: dict[str, Any] = dict(
             randomize=randomize, reward_weights=reward_weights, overrides=overrides, observe_reference=observe_reference
         )
         self.envs = [QuadpendEnv(scenario, **kw) for _ in range(self.num_envs)]
@@ -550,7 +553,9 @@ class QuadpendVectorEnv(gym.vector.VectorEnv):
         self._hi = np.stack([e.hi for e in self.envs])
         self._extras = tuple(env0.setup.reference.at(0.0).extras)
         self._physics = BatchPhysics(nthread)
-        self._obs = np.zeros((self.num_envs, *self.single_observation_space.shape))
+        obs_shape = self.single_observation_space.shape
+        assert obs_shape is not None  # (a Box has its shape)
+        self._obs = np.zeros((self.num_envs, *obs_shape))
         self._autoreset = np.zeros(self.num_envs, bool)
         self._started = False
 
@@ -560,7 +565,9 @@ class QuadpendVectorEnv(gym.vector.VectorEnv):
         N = self.num_envs
         if seed is None:
             seeds: list = [None] * N
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        elif isinstance(seed, bool):  # (an int to Python, no seed here: as list(True), a TypeError)
+            raise TypeError(f"reset(seed=...) takes None, an int or one seed per env, got {seed!r}")
+        elif isinstance(seed, (int, np.integer)):
             seeds = [int(seed) + i for i in range(N)]
         else:
             seeds = list(seed)
@@ -647,15 +654,17 @@ class QuadpendVectorEnv(gym.vector.VectorEnv):
         env = self.envs[i]
         ep = env.episode
         k = max(ep.k - 1, 0)
+        ref = env._ref
+        assert ref is not None  # reset() sets it
         infos["x_true"][i] = x
-        infos["x_ref"][i] = env._ref.x_ref
+        infos["x_ref"][i] = ref.x_ref
         infos["t_s"][i] = ep.t_end_s if ep.status != "ok" else ep.k * env.scenario.timing.ctrl_dt_s
         infos["u_applied_N"][i] = ep.u_app[k]
         infos["valid"][i] = ep.valid[min(ep.k, ep.K - 1)]
         infos["status"][i], infos["message"][i] = ep.status, ep.message
         if self._extras:
             ex = infos["reference_extras"]
-            for key, v in env._ref.extras.items():
+            for key, v in ref.extras.items():
                 ex[key][i] = v
 
     def close_extras(self, **kwargs) -> None:

@@ -81,7 +81,7 @@ class BatchPhysics:
         last state kept) and is raised.
         """
         errors: list[BaseException | None] = [None] * len(periods)
-        self._live: dict[int, Period] = {}  # the periods not yet at their end
+        self._live = {}  # the periods not yet at their end
         pending: list[tuple[int, Episode, Period, tuple[int, int]]] = []
         try:
             for i, (ep, period) in enumerate(periods):
@@ -245,7 +245,8 @@ def run_many(
     A KeyboardInterrupt ends every run still going as ``interrupted`` and is raised.
     """
     own = physics is None
-    physics = BatchPhysics(nthread) if own else physics
+    if physics is None:
+        physics = BatchPhysics(nthread)
     eps = [Episode(s) for s in setups]
     nu, nx = (eps[0].nu, eps[0].nx) if eps else (0, 0)
     for ep in eps:
