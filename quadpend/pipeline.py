@@ -392,4 +392,8 @@ def simulate_many(
                 out[i] = Result(scn, src, setup, tr, metrics_document(scn, src, score(setup, tr)))
             except Exception as e:  # noqa: BLE001 - as simulate would raise it, for this run only
                 out[i] = e
-    return out  # type: ignore[return-value]
+    results: list[Result | Exception] = []
+    for r in out:
+        assert r is not None  # every scenario gave its result or its exception
+        results.append(r)
+    return results

@@ -117,9 +117,10 @@ def render() -> str:
         "",
         "```python",
         "import quadpend.envs as E",
-        'venv = E.make_vec("quadpend/Balance-v0", 8)   # or gymnasium.make_vec(id, 8, vectorization_mode="vector_entry_point")',
-        "obs, infos = venv.reset(seed=0)               # env i is seeded 0 + i, as Gymnasium's vector envs",
-        "obs, rewards, terminated, truncated, infos = venv.step(actions)   # actions (8, 4) in [-1, 1]",
+        "",  # (the block as ruff format writes it: the page is in ruff's scope)
+        'venv = E.make_vec("quadpend/Balance-v0", 8)  # or gymnasium.make_vec(id, 8, vectorization_mode="vector_entry_point")',
+        "obs, infos = venv.reset(seed=0)  # env i is seeded 0 + i, as Gymnasium's vector envs",
+        "obs, rewards, terminated, truncated, infos = venv.step(actions)  # actions (8, 4) in [-1, 1]",
         "```",
         "",
         "`make_vec(task, num_envs, **kwargs)` takes a registered id (its keyword arguments, updated by `kwargs`) "
