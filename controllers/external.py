@@ -166,8 +166,10 @@ class ExternalController:
         self.episode += 1
         self.k = 0
         self._t0 = time.monotonic()  # the wall time of the episode's t = 0 (realtime pacing)
+        ch = self._link.ch
+        assert ch is not None  # _connect opened it
         try:
-            self._link.ch.send(wire.encode_reset(self.episode))
+            ch.send(wire.encode_reset(self.episode))
         except wire.ProtocolError as e:
             raise self._fail(str(e)) from None
 
@@ -175,7 +177,8 @@ class ExternalController:
         ch = self._link.ch
         if ch is None:
             raise BridgeError(f"not connected to the {self.peer} (an earlier error closed the connection)")
-        h = self.hello
+        h, welcome = self.hello, self.welcome
+        assert welcome is not None  # the handshake's, with the connection
         if ref.extras and not self._extra_names.issuperset(ref.extras):
             raise self._fail(f"the reference has extras {sorted(ref.extras)} the handshake did not name")
         extras = [ref.extras.get(n, math.nan) for n in h.extras]
@@ -188,7 +191,7 @@ class ExternalController:
             ch.send(wire.encode_measurement(self.episode, self.k, meas.t_s, meas.y, meas.valid, ref.x_ref, extras))
             _, payload = ch.recv(self._cmd_limit, "COMMAND")
             turnaround_s = time.perf_counter() - sent
-            episode, k, u, x_hat, diag = wire.decode_command(payload, h, self.welcome)
+            episode, k, u, x_hat, diag = wire.decode_command(payload, h, welcome)
         except wire.ProtocolError as e:
             raise self._fail(str(e)) from None
         if (episode, k) != (self.episode, self.k):

@@ -16,6 +16,7 @@ import math
 import socket
 import struct
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,9 +217,11 @@ def decode_hello(payload) -> Hello:
     A = r.f64(n_model * n_model).reshape(n_model, n_model) if n_model else np.zeros((0, 0))
     B = r.f64(n_model * n_u).reshape(n_model, n_u) if n_model else np.zeros((0, 0))
     scenario = r.text()
-    names = [tuple(r.text() for _ in range(n)) for n in (n_y, n_x, n_u, n_e)]
+    channels, states, inputs, extras = (tuple(r.text() for _ in range(n)) for n in (n_y, n_x, n_u, n_e))
     r.done()
-    return Hello(scenario, ctrl_dt, phys_dt, hover, *names, lo, hi, u0, latency, n_ctrl, A, B, max_diag)
+    return Hello(
+        scenario, ctrl_dt, phys_dt, hover, channels, states, inputs, extras, lo, hi, u0, latency, n_ctrl, A, B, max_diag
+    )
 
 
 def encode_welcome(w: Welcome) -> bytes:
@@ -247,7 +250,7 @@ def encode_reset(episode: int) -> bytes:
 
 
 def encode_measurement(
-    episode: int, k: int, t_s: float, y: np.ndarray, valid: np.ndarray, x_ref: np.ndarray, extras: np.ndarray
+    episode: int, k: int, t_s: float, y: np.ndarray, valid: np.ndarray, x_ref: np.ndarray, extras: Sequence[float]
 ) -> bytes:
     vals = np.concatenate([[t_s], y, valid.astype(float), x_ref, extras])
     return frame(MEASUREMENT, _STEP_HEAD.pack(episode, k) + vals.astype("<f8", copy=False).tobytes())

@@ -32,12 +32,12 @@ from collections.abc import Callable
 import numpy as np
 
 from quadpend.core import wire
-from quadpend.core.interface import Measurement, ReferenceSample, declared_diagnostics
+from quadpend.core.interface import Controller, Measurement, ReferenceSample, declared_diagnostics
 
 #: how long the server waits for the simulator's next frame between two episodes, s
 IDLE_TIMEOUT_S = 3600.0
 
-Factory = Callable[[wire.Hello], object]
+Factory = Callable[[wire.Hello], Controller]
 
 
 def scalar_diagnostics(controller: object) -> tuple[str, ...]:
