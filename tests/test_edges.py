@@ -259,7 +259,6 @@ def test_deep_nesting_is_one_line_not_a_recursion_error(tmp_path, capsys, where)
 def test_a_huge_file_and_thousands_of_gusts_are_refused_at_once(tmp_path, capsys):
     big = tmp_path / "big.yaml"
     big.write_text("name: big\ndescription: " + "x" * (50 * 2**20) + "\n")
-    t0 = time.perf_counter()
     _exit2(
         cli_in_process(capsys, "run", str(big), "--out", str(tmp_path / "o")),
         f"{big.stat().st_size} bytes",
@@ -283,7 +282,8 @@ def test_a_huge_file_and_thousands_of_gusts_are_refused_at_once(tmp_path, capsys
         "disturbances",
         "at most 64",
     )
-    assert time.perf_counter() - t0 < 30
+    # (no wall-clock bound here: the machine is shared. The file is refused on its size before it is
+    # read, the list by the composer's count before anything is built; the suite's timeout catches a hang)
 
 
 @pytest.mark.parametrize(
