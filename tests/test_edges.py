@@ -926,14 +926,20 @@ def test_a_tls_scheduler_without_dask_tls_settings_is_a_one_line_error(tmp_path,
         srv.close()
 
 
-def test_a_basin_grid_over_the_run_cap_is_refused_before_any_work(tmp_path, capsys):
-    t0 = time.perf_counter()
+def test_a_basin_grid_over_the_run_cap_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    from quadpend.apps import analysis
+
+    def no_work(*a, **k):  # the refusal must come before the design or the grid is computed
+        raise AssertionError("the X_N grid was computed before the run count was checked")
+
+    monkeypatch.setattr(analysis, "slice_xn", no_work)
+    monkeypatch.setattr(analysis.Design, "from_context", no_work)
     p = cli_in_process(
         capsys, "analyze", "xn", "paper/fig4_mpc_outside_xf", "--slice", "r,rdot", "--grid", "142", "--basin",
         "--out", str(tmp_path / "o"), "--workers", "0",
     )  # fmt: skip
     _exit2(p, "--grid 142 --basin", "20164", "--grid 141")
-    assert time.perf_counter() - t0 < 5 and not (tmp_path / "o").exists()
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("args", [["schema", "scenario"], ["list"]])
