@@ -161,6 +161,9 @@ def test_absurd_sizes_exit_2_at_once(tmp_path, field, value):
     assert p.returncode == 2 and field in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
+#: MPC settings that only a positive number may take (an accepted zero or negative one is a lost validator)
+POSITIVE_MPC = {"horizon", "horizon_s", "terminal_scale", "soft_weight"}
+
 MPC_PATHS = [
     "horizon",
     "horizon_s",
@@ -183,6 +186,18 @@ MPC_PATHS = [
 def test_hostile_mpc_settings_are_scenario_errors(key, value):
     d = _mutate(("controller",), {"type": "mpc", "horizon": 10, key: value})
     try:
-        build(scenario_from_dict(d, "fuzz.yaml"), "fuzz.yaml")
+        setup = build(scenario_from_dict(d, "fuzz.yaml"), "fuzz.yaml")
     except ScenarioError as e:
         assert "\n" not in str(e) and str(e).startswith("fuzz.yaml"), str(e)
+        return
+    # accepted: then the value is one the schema allows, and the controller it built steps sanely
+    if key in POSITIVE_MPC and isinstance(value, (int, float)) and not isinstance(value, bool):
+        assert value > 0, (key, value)
+    import numpy as np
+
+    from quadpend.sim.runner import Episode
+
+    ep = Episode(setup)
+    setup.controller.reset()
+    u = np.asarray(setup.controller.step(*ep.observe()).u_N, float)
+    assert u.shape == (4,) and np.isfinite(u).all(), (key, value, u)
