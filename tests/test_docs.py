@@ -145,3 +145,22 @@ def test_the_site_builds_strict_offline(tmp_path):
     api = (tmp_path / "site" / "reference" / "python-api" / "index.html").read_text()
     assert "simulate" in api and "DesignContext" in api
     json.loads((tmp_path / "site" / "search" / "search_index.json").read_text())
+
+
+@pytest.mark.slow
+def test_the_committed_report_claims_are_what_the_report_writes_today(tmp_path):
+    """The report's runs are deterministic (seeded), so its claims -- the numbers the docs quote --
+    regenerate exactly; a difference is a change in behaviour or stale data (regenerate:
+    ``quadpend report --out docs/report``). Fig 11's claims were found stale this way once."""
+    p = subprocess.run(
+        [sys.executable, "-m", "quadpend", "report", "--out", str(tmp_path / "r"), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=3000,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    fresh = json.loads((tmp_path / "r" / "claims.json").read_text())
+    committed = json.loads((REPO / "docs" / "report" / "claims.json").read_text())
+    assert [(c["figure"], c["result"], c["verdict"]) for c in fresh] == [
+        (c["figure"], c["result"], c["verdict"]) for c in committed
+    ]
