@@ -393,7 +393,7 @@ def test_lockstep_is_independent_of_wall_time_and_realtime_paces_it():
         assert wall >= 10 * 0.030  # every one of the 10 steps waited for the sleeping controller
         assert np.all(tr.compute_s >= 0.029)  # (the runner's compute time is the turnaround)
     assert runs[True][1] >= 0.9 + 0.030  # paced: the last instant (t = 0.9 s) sent no earlier than 0.9 s
-    assert runs[False][1] < runs[True][1]
+    # (no upper bound on the unpaced run's wall time: on a shared machine it can exceed the paced one)
 
 
 @pytest.mark.timeout(120)

@@ -236,11 +236,16 @@ def test_precompute_and_reference_path_still_work_with_interpolation():
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_adaptive", scenarios_dir().parent / "benchmarks" / "bench_adaptive.py"
-    )
+    import sys
+
+    folder = scenarios_dir().parent / "benchmarks"
+    spec = importlib.util.spec_from_file_location("bench_adaptive", folder / "bench_adaptive.py")
     mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    sys.path.insert(0, str(folder))  # (its `from machine import ...`, as when it runs as a script)
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(folder))
     return mod
 
 
