@@ -8,8 +8,9 @@ the contributing page shows.
     python scripts/mutation_probe.py --only settling_one_sample_late   # (updates its row in the file)
 
 Each mutant is a replacement of one exact piece of source (found exactly once, or the probe stops:
-a drifted mutant is a bug of the probe). The file is restored byte for byte after each run, also on
-an interrupt; the probe refuses to start on a file with uncommitted changes.
+a drifted mutant is a bug of the probe), planted at import by scripts/mutation_plugin.py in the test
+processes: nothing on disk changes (the probe can run beside other work). Tests that run quadpend
+in a subprocess of their own see the unmutated code.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -163,41 +163,36 @@ MUTANTS = [
 ]
 
 
-def _run_tests(timeout_s: float) -> tuple[bool, str, float]:
-    """(caught, first failing test, seconds) of the probe's test files on the current tree."""
+def _run_tests(timeout_s: float, mutant: Mutant | None = None) -> tuple[bool, str, float]:
+    """(caught, first failing test, seconds) of the probe's test files, with ``mutant`` planted by
+    scripts/mutation_plugin.py at import (nothing on disk changes)."""
     t0 = time.perf_counter()
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO / "scripts"), env.get("PYTHONPATH", "")) if p)
+    env.pop("QUADPEND_MUTANT", None)
+    if mutant is not None:
+        env["QUADPEND_MUTANT"] = json.dumps({"path": mutant.path, "old": mutant.old, "new": mutant.new})
     try:
         p = subprocess.run(
-            [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-n", "2", *TESTS],
+            [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-p", "mutation_plugin",
+             "-n", "2", *TESTS],
             cwd=REPO,
             capture_output=True,
             text=True,
             timeout=timeout_s,
             env=env,
-        )
+        )  # fmt: skip
     except subprocess.TimeoutExpired:
         return True, "(timed out)", time.perf_counter() - t0
     failed = next((ln.split()[1] for ln in p.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))), "")
     return p.returncode != 0, failed, time.perf_counter() - t0
 
 
-def _clean(path: Path) -> bool:
-    r = subprocess.run(["git", "diff", "--quiet", "--", str(path)], cwd=REPO)
-    return r.returncode == 0
-
-
 def probe(mutant: Mutant, timeout_s: float) -> dict:
-    path = REPO / mutant.path
-    original = path.read_bytes()
-    text = original.decode()
+    text = (REPO / mutant.path).read_text()
     if text.count(mutant.old) != 1:
         raise SystemExit(f"{mutant.name}: its source is found {text.count(mutant.old)} times in {mutant.path}")
-    try:
-        path.write_text(text.replace(mutant.old, mutant.new))
-        caught, failed, seconds = _run_tests(timeout_s)
-    finally:
-        path.write_bytes(original)
+    caught, failed, seconds = _run_tests(timeout_s, mutant)
     return {
         "name": mutant.name,
         "module": mutant.path,
@@ -208,10 +203,6 @@ def probe(mutant: Mutant, timeout_s: float) -> dict:
     }
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--list", action="store_true", help="list the mutants")
@@ -219,17 +210,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=900, help="seconds per mutant's test run")
     ap.add_argument("--no-save", action="store_true", help="do not write docs/data/mutation.json")
     a = ap.parse_args(argv)
-    signal.signal(signal.SIGTERM, _interrupt)  # a killed probe still restores the file it mutated
     chosen = [m for m in MUTANTS if not a.only or m.name in a.only]
     if a.list:
         for m in chosen:
             found = (REPO / m.path).read_text().count(m.old)
             print(f"{m.name:32s} {m.path:32s} {m.what}" + ("" if found == 1 else f"  (source found {found} times!)"))
         return 0
-    dirty = sorted({m.path for m in chosen if not _clean(REPO / m.path)})
-    if dirty:
-        print(f"refusing: uncommitted changes in {', '.join(dirty)}", file=sys.stderr)
-        return 2
     base_ok = not _run_tests(a.timeout)[0]
     if not base_ok:
         print("the probe's tests fail on the unmutated tree: fix them first", file=sys.stderr)
