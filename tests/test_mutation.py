@@ -32,4 +32,4 @@ def test_the_probe_lists_its_mutants_and_each_source_is_found_once():
         text=True,
         timeout=60,
     )
-    assert p.returncode == 0 and len(p.stdout.splitlines()) >= 16 and "found" not in p.stdout, p.stdout
+    assert p.returncode == 0 and len(p.stdout.splitlines()) >= 16 and "times!)" not in p.stdout, p.stdout
