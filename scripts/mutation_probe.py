@@ -100,8 +100,8 @@ MUTANTS = [
     Mutant(
         "dropout_one_allowed",
         "sim/scenario.py",
-        "dropout_prob: float = Field(0.0, ge=0.0, lt=1.0)",
-        "dropout_prob: float = Field(0.0, ge=0.0, le=1.0)",
+        "dropout_prob: float = Field(default=0.0, ge=0.0, lt=1.0)",
+        "dropout_prob: float = Field(default=0.0, ge=0.0, le=1.0)",
         "a dropout probability of 1 accepted",
     ),
     Mutant(
@@ -114,8 +114,8 @@ MUTANTS = [
     Mutant(
         "latency_not_negative_removed",
         "sim/scenario.py",
-        "latency_steps: NonNegativeInt = Field(0, strict=True,",
-        "latency_steps: int = Field(0, strict=True,",
+        "    latency_steps: NonNegativeInt = Field(",
+        "    latency_steps: int = Field(",
         "a negative latency accepted",
     ),
     Mutant(
