@@ -533,6 +533,13 @@ class ArgumentParser(argparse.ArgumentParser):
         message = " ".join(str(message).split())
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
+    def _print_message(self, message, file=None):
+        """As argparse's, but a failed write (a full device) is not swallowed: main reports it."""
+        if message:
+            file = file or sys.stderr
+            file.write(message)
+            file.flush()
+
 
 def parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="quadpend", description="MuJoCo quadrotor-pendulum MPC testbed")
@@ -672,7 +679,17 @@ def main(argv: list[str] | None = None) -> int:
 
     from quadpend.core.fsio import OutputError
 
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except BrokenPipeError:  # `quadpend --help | head -1`
+        _drop_stdout()
+        return 0
+    except OSError as err:  # --help to a full device
+        if err.errno not in (errno.ENOSPC, errno.EIO, errno.EDQUOT):
+            raise
+        _drop_stdout()
+        print(f"quadpend: error: cannot write the output: {err.strerror}", file=sys.stderr)
+        return 1
     # numerical warnings of numpy/scipy (an overflow in a design with Q = 1e300) are not the CLI's
     # messages: what went wrong is said on one line (a ScenarioError), or the run's status says it
     warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|scipy)(\.|$)")

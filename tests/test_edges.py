@@ -879,6 +879,8 @@ def test_a_renamed_cache_entry_of_another_design_is_recomputed(tmp_path, monkeyp
 
 
 def test_the_cache_check_passes_the_true_set_and_refuses_a_truncated_one(fig4_design):
+    """(and one with repeated rows: the same set, but not what the redundancy removal writes, and
+    its row count misreported -- found by the third audit)"""
     from quadpend.controllers.sets.admissible import TerminalSet, is_maximal_admissible_set
 
     xf = fig4_design.terminal_set()
@@ -889,6 +891,10 @@ def test_the_cache_check_passes_the_true_set_and_refuses_a_truncated_one(fig4_de
     assert is_maximal_admissible_set(fewer, A_K, C, b)
     looser = TerminalSet(xf.H, xf.h * 1.5, xf.k_star, 0, len(xf.h), 0.0)
     assert is_maximal_admissible_set(looser, A_K, C, b)
+    doubled = TerminalSet(np.vstack([xf.H, xf.H[:20]]), np.r_[xf.h, xf.h[:20]], xf.k_star, 0, len(xf.h) + 20, 0.0)
+    assert "repeated" in is_maximal_admissible_set(doubled, A_K, C, b)
+    permuted = TerminalSet(xf.H[::-1], xf.h[::-1], xf.k_star, 0, len(xf.h), 0.0)  # the same set, exactly
+    assert is_maximal_admissible_set(permuted, A_K, C, b) == ""
 
 
 @pytest.mark.parametrize(
@@ -942,7 +948,7 @@ def test_a_basin_grid_over_the_run_cap_is_refused_before_any_work(tmp_path, caps
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("args", [["schema", "scenario"], ["list"]])
+@pytest.mark.parametrize("args", [["schema", "scenario"], ["list"], ["--help"], ["run", "--help"]])
 def test_stdout_on_a_full_device_is_a_one_line_error(args):
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full here")

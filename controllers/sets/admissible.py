@@ -204,6 +204,8 @@ def is_maximal_admissible_set(xf: TerminalSet, A_K: np.ndarray, C: np.ndarray, b
     H, h, k = np.asarray(xf.H, float), np.asarray(xf.h, float), int(xf.k_star)
     if H.shape[1] != A_K.shape[0] or not 0 <= k <= 400:
         return "the set does not fit the design"
+    if len(np.unique(np.round(np.c_[H, h], 9), axis=0)) != len(h):
+        return "a repeated inequality (the redundancy removal keeps each once)"
     blocks, CAk = [], C.copy()
     for _ in range(k + 2):
         blocks.append(CAk)
