@@ -679,21 +679,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from quadpend.core.fsio import OutputError
 
-    try:
-        args = parser().parse_args(argv)
-    except BrokenPipeError:  # `quadpend --help | head -1`
-        _drop_stdout()
-        return 0
-    except OSError as err:  # --help to a full device
-        if err.errno not in (errno.ENOSPC, errno.EIO, errno.EDQUOT):
-            raise
-        _drop_stdout()
-        print(f"quadpend: error: cannot write the output: {err.strerror}", file=sys.stderr)
-        return 1
     # numerical warnings of numpy/scipy (an overflow in a design with Q = 1e300) are not the CLI's
     # messages: what went wrong is said on one line (a ScenarioError), or the run's status says it
     warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|scipy)(\.|$)")
-    try:
+    try:  # (parsing too: --help to a full device or a closed pipe ends below)
+        args = parser().parse_args(argv)
         if getattr(args, "out", None):  # normalised once (o/sub/.. is o): what is checked is what is written
             args.out = str(_out_path(args.out))
         code = args.func(args)
