@@ -1,6 +1,6 @@
 """``quadpend`` command line: ``run`` scenarios, ``list`` the shipped ones.
 
-Exit codes (``run``, ``sweep``, ``robustness``): 0 success; 1 a run ended with status ``error`` (no
+Exit codes (``run``, ``sweep``, ``robustness``, ``bench``): 0 success; 1 a run ended with status ``error`` (no
 result: its controller or a model raised; everything is still written) or, for ``run --check``, an
 ``expect:`` bound failed; 2 bad input (one line on stderr, no traceback), including nothing listening
 at ``--live``/``--connect``; 130 interrupted (what was simulated is still written).
@@ -461,6 +461,42 @@ def cmd_robustness(args) -> int:
         raise UsageError(str(e)) from None
 
 
+def cmd_bench(args) -> int:
+    from quadpend.apps.bench import command
+    from quadpend.apps.bench.targets import TargetError
+    from quadpend.apps.sweep import SweepError
+    from quadpend.controllers.registry import UnknownControllerError
+    from quadpend.sim.scenario import ScenarioError
+
+    try:
+        return command.main(
+            args.targets,
+            args.suite,
+            args.out,
+            args.quick,
+            args.workers,
+            args.scheduler,
+            args.retry_errors,
+            args.quiet,
+            args.seed_offset,
+            args.actions,
+            args.compute_repeats,
+        )
+    except (ScenarioError, SweepError, TargetError) as e:
+        raise UsageError(str(e)) from None
+    except UnknownControllerError as e:
+        raise UsageError(str(e).strip("'\"")) from None
+
+
+def cmd_bench_compare(args) -> int:
+    from quadpend.apps.bench import compare
+
+    try:
+        return compare.main(args.base, args.new, args.alpha)
+    except compare.CompareError as e:
+        raise UsageError(str(e)) from None
+
+
 def cmd_report(args) -> int:
     from quadpend.apps.report import build_report
 
@@ -590,13 +626,42 @@ def parser() -> argparse.ArgumentParser:
     _cluster_arguments(rb)
     rb.add_argument("--quick", action="store_true", help="only the first seeds (the spec's quick_seeds, default 3)")
     rb.set_defaults(func=cmd_robustness)
+    be = sub.add_parser(
+        "bench",
+        help="score controllers or policies on a versioned suite (bench compare BASE NEW: gate regressions)",
+        description="Score each TARGET on a bench suite and write OUT/<suite>/scorecard.{json,md,html}. "
+        "`quadpend bench compare BASE.json NEW.json` compares two scorecards (exit 1 when NEW is worse).",
+    )
+    be.add_argument(
+        "targets",
+        nargs="+",
+        metavar="TARGET",
+        help="a controller name, package.module:Class, a scenario .yaml (its controller) or package.module:function "
+        "(a policy); LABEL=TARGET names it",
+    )
+    be.add_argument("--suite", default="v1", help="a suite YAML or the name of a shipped suite (bench/; default v1)")
+    be.add_argument("--out", default="runs/bench", help="results and scorecard go to OUT/<suite name>/")
+    be.add_argument(
+        "--quick", action="store_true", help="each task's first quick_seeds seeds per cell (under a minute)"
+    )
+    be.add_argument(
+        "--seed-offset", type=_seed, default=0, help="shift every seed by this (another seed set; default 0)"
+    )
+    be.add_argument(
+        "--actions", choices=["scaled", "newtons"], default="scaled", help="a policy's actions: [-1, 1] or newtons"
+    )
+    be.add_argument(
+        "--compute-repeats", type=_repeats, default=None, help="episodes of the compute task per target (1 to 50)"
+    )
+    _cluster_arguments(be)
+    be.set_defaults(func=cmd_bench)
     rp = sub.add_parser("report", help="re-run the paper's studies, regenerate Figs 1-15 and a claim table")
     rp.add_argument("--out", default="runs/report")
     rp.add_argument("--quick", action="store_true", help="coarse X_N grid, serial: a few minutes on 2 cores")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_report)
-    sc = sub.add_parser("schema", help="print the JSON Schema of scenario, sweep or robustness files (for editors)")
-    sc.add_argument("kind", choices=["scenario", "sweep", "robustness"])
+    sc = sub.add_parser("schema", help="print the JSON Schema of scenario, sweep, robustness or bench files (for editors)")
+    sc.add_argument("kind", choices=["scenario", "sweep", "robustness", "bench"])
     sc.set_defaults(func=cmd_schema)
     an = sub.add_parser("analyze", help="stability analysis: terminal set X_f, region of attraction X_N")
     asub = an.add_subparsers(dest="what", required=True)
@@ -622,6 +687,40 @@ def parser() -> argparse.ArgumentParser:
     ga.add_argument("--out", default="runs", help="writes OUT/<scenario name>.gains.txt (default: runs/)")
     ga.set_defaults(func=cmd_analyze_gains)
     return ap
+
+
+def compare_parser() -> argparse.ArgumentParser:
+    """``quadpend bench compare BASE.json NEW.json``."""
+    cp = ArgumentParser(
+        prog="quadpend bench compare",
+        description="What changed per task between two scorecards of one suite; exit 1 when NEW is "
+        "significantly worse on any task (exact and paired tests, Holm-adjusted).",
+    )
+    cp.add_argument("base", help="the reference scorecard.json")
+    cp.add_argument("new", help="the scorecard.json to check")
+    cp.add_argument("--alpha", type=_alpha, default=0.05, help="family-wise level (default 0.05)")
+    cp.set_defaults(func=cmd_bench_compare)
+    return cp
+
+
+def _alpha(v: str) -> float:
+    try:
+        a = float(v) if len(v) <= 30 else -1.0
+    except ValueError:
+        a = -1.0
+    if not 0.0 < a < 1.0:
+        raise argparse.ArgumentTypeError(f"{v[:20]!r}: a level between 0 and 1, e.g. 0.05")
+    return a
+
+
+def _repeats(v: str) -> int:
+    try:
+        n = int(v) if len(v) <= 10 else -1
+    except ValueError:
+        n = -1
+    if not 1 <= n <= 50:
+        raise argparse.ArgumentTypeError(f"{v[:20]!r}: a whole number from 1 to 50")
+    return n
 
 
 def max_workers() -> int:
@@ -683,7 +782,8 @@ def main(argv: list[str] | None = None) -> int:
     # messages: what went wrong is said on one line (a ScenarioError), or the run's status says it
     warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|scipy)(\.|$)")
     try:  # (parsing too: --help to a full device or a closed pipe ends below)
-        args = parser().parse_args(argv)
+        argv = list(sys.argv[1:] if argv is None else argv)
+        args = compare_parser().parse_args(argv[2:]) if argv[:2] == ["bench", "compare"] else parser().parse_args(argv)
         if getattr(args, "out", None):  # normalised once (o/sub/.. is o): what is checked is what is written
             args.out = str(_out_path(args.out))
         code = args.func(args)

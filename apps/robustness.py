@@ -37,16 +37,22 @@ pendulum angle and median RMS position error (a fallen run has none of these).
 from __future__ import annotations
 
 import copy
-import math
-import statistics
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 from pydantic import Field, NonNegativeInt, PositiveInt, field_validator, model_validator
 
+from quadpend.apps.cells import (
+    RUN_STATUSES,
+    jitter_draw,
+    jittered_x0,
+    median,
+    plot_rate_heatmap,
+    succeeded,
+    wilson_interval,
+)
 from quadpend.apps.sweep import (
     FOLDER_NAME,
     MAX_SWEEP_RUNS,
@@ -76,32 +82,8 @@ from quadpend.sim.scenario import (
 )
 from quadpend.sim.setup import build
 
-#: z of the two-sided 95 % normal quantile (``statistics.NormalDist().inv_cdf(0.975)``)
-Z_95 = 1.959963984540054
 #: most seeds a spec may ask for per cell
 MAX_SEEDS = 10_000
-#: the statuses a run ends with (``sim.runner.run``)
-RUN_STATUSES = ("ok", "fell", "diverged", "error", "interrupted")
-
-
-def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """The Wilson score interval (default 95 %) of a binomial proportion ``successes / n``.
-
-    Unlike the normal approximation it stays inside [0, 1] and is not degenerate at 0/n or n/n
-    (0/20 gives [0, 0.161]). ``n = 0`` gives the uninformative [0, 1].
-    """
-    if not 0 <= successes <= n:
-        raise ValueError(f"need 0 <= successes <= n, got {successes} of {n}")
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    z2 = z * z
-    denom = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return lo, hi
 
 
 # ---- spec ----------------------------------------------------------------------------------------
@@ -348,10 +330,7 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
                 for seed in seeds:
                     ds = copy.deepcopy(d)
                     ds["seed"] = seed
-                    x0 = dict(ds.get("x0") or {})
-                    for s, dx in jitter[seed].items():
-                        x0[s] = x0.get(s, 0.0) + dx
-                    ds["x0"] = x0
+                    jittered_x0(ds, jitter[seed])
                     try:
                         scn = scenario_from_dict(ds, src)
                         if seed == seeds[0]:  # each cell is built once (the seed changes no size or design)
@@ -375,33 +354,10 @@ def load_spec(path: str | Path, quick: bool = False) -> Plan:
 
 def _jitter(spec: RobustnessSpec, seed: int) -> dict[str, float]:
     """The x0 offsets of one seed: its own stream, the same for every controller and level."""
-    if not spec.x0_jitter:
-        return {}
-    rng = np.random.default_rng([spec.jitter_seed, seed])
-    return {s: float(rng.uniform(-a, a)) for s, a in spec.x0_jitter.items()}
+    return jitter_draw(spec.x0_jitter, spec.jitter_seed, seed)
 
 
 # ---- scoring -------------------------------------------------------------------------------------
-def succeeded(row: dict, success: dict[str, Any]) -> bool:
-    """Whether a results row (flattened metrics) meets every ``success:`` criterion."""
-    for path, want in success.items():
-        got = row.get(path)
-        if isinstance(want, (str, bool)):
-            if got != want:
-                return False
-            continue
-        if isinstance(got, bool) or not isinstance(got, (int, float)) or math.isnan(got):
-            return False
-        if (want.min is not None and got < want.min) or (want.max is not None and got > want.max):
-            return False
-    return True
-
-
-def _median(vals) -> float | None:
-    v = [float(x) for x in vals if isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)]
-    return float(statistics.median(v)) if v else None
-
-
 def scorecard(plan: Plan, rows: list[dict]) -> list[dict]:
     """One record per (axis, level, controller), in spec order.
 
@@ -442,10 +398,10 @@ def scorecard(plan: Plan, rows: list[dict]) -> list[dict]:
                 "ci95_low": lo if n else None,
                 "ci95_high": hi if n else None,
                 "settled": len(settle),
-                "settling_time_s_median": _median(settle),
-                "peak_pendulum_angle_deg_median": _median(peaks),
+                "settling_time_s_median": median(settle),
+                "peak_pendulum_angle_deg_median": median(peaks),
                 "peak_pendulum_angle_deg_max": max((float(x) for x in peaks if x is not None), default=None),
-                "rms_tracking_error_m_median": _median(r.get("rms_tracking_error_m") for r in ok),
+                "rms_tracking_error_m_median": median(r.get("rms_tracking_error_m") for r in ok),
             }
         )
     return out
@@ -597,56 +553,10 @@ def write_parquet(card: list[dict], path: Path) -> None:
 def plot_heatmap(plan: Plan, card: list[dict], path: Path) -> None:
     """Success rate as a heat-map: controllers (rows) x levels (columns) grouped by axis, each cell
     annotated with its rate in %; cells without runs are grey."""
-    from quadpend.apps.figures import _pyplot
-
-    plt = _pyplot()
-    import matplotlib
-
-    ctrls = list(plan.spec.controllers)
-    cols = [(a, lev) for a, ax in plan.spec.axes.items() for lev, _ in ax.cases()]
-    idx = {(r["controller"], r["axis"], r["level"]): r for r in card}
-    M = np.full((len(ctrls), len(cols)), np.nan)
-    for i, c in enumerate(ctrls):
-        for j, (a, lev) in enumerate(cols):
-            rate = idx[(c, a, lev)]["success_rate"]
-            M[i, j] = np.nan if rate is None else rate
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.62 * len(cols) + 2.6), 0.55 * len(ctrls) + 2.2), dpi=110)
-    cmap = matplotlib.colormaps["RdYlGn"].with_extremes(bad="0.85")
-    im = ax.imshow(np.ma.masked_invalid(M), cmap=cmap, vmin=0.0, vmax=1.0, aspect="auto")
-    for i in range(len(ctrls)):
-        for j in range(len(cols)):
-            dark = not np.isnan(M[i, j]) and (M[i, j] < 0.15 or M[i, j] > 0.85)
-            ax.text(
-                j,
-                i,
-                "–" if np.isnan(M[i, j]) else f"{100 * M[i, j]:.0f}",
-                ha="center",
-                va="center",
-                fontsize=8,
-                color="white" if dark else "black",
-            )
-    ax.set_yticks(range(len(ctrls)), ctrls)
-    ax.set_xticks(range(len(cols)), [lev for _, lev in cols], rotation=60, ha="right", fontsize=8)
-    # axis groups: separators and the axis names on top
-    starts, j = [], 0
-    for a, axis in plan.spec.axes.items():
-        starts.append((a, j, j + len(axis.cases()) - 1))
-        j += len(axis.cases())
-    for _, s0, _ in starts[1:]:
-        ax.axvline(s0 - 0.5, color="white", lw=3)
-    top = ax.secondary_xaxis("top")
-    top.set_xticks([(s0 + s1) / 2 for _, s0, s1 in starts], [a for a, _, _ in starts], fontsize=9)
-    top.tick_params(length=0)
-    fig.colorbar(im, ax=ax, fraction=0.025, pad=0.01, label="success rate")
-    ax.set_title(f"{plan.spec.name}: success rate in % over {len(plan.seeds)} seeds per cell", fontsize=10, pad=22)
-    fig.tight_layout()
-    from quadpend.core import fsio
-
-    try:
-        with fsio.replacing(path, ".png") as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
+    rate = {(r["controller"], r["axis"], r["level"]): r["success_rate"] for r in card}
+    groups = [(a, [lev for lev, _ in ax.cases()]) for a, ax in plan.spec.axes.items()]
+    title = f"{plan.spec.name}: success rate in % over {len(plan.seeds)} seeds per cell"
+    plot_rate_heatmap(list(plan.spec.controllers), groups, rate, title, path)
 
 
 def write_scorecard(plan: Plan, card: list[dict], folder: Path) -> dict[str, Path]:

@@ -21,7 +21,7 @@ import sys
 from typing import Any
 
 #: the files a user writes, by the name ``quadpend schema KIND`` takes
-KINDS = ("scenario", "sweep", "robustness")
+KINDS = ("scenario", "sweep", "robustness", "bench")
 SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
 
@@ -114,11 +114,32 @@ def robustness_schema() -> dict[str, Any]:
     return s
 
 
+def bench_schema() -> dict[str, Any]:
+    from quadpend.apps.bench.suite import Suite
+
+    s = Suite.model_json_schema(ref_template="#/$defs/{model}")
+    scn = scenario_schema()
+    s.setdefault("$defs", {}).update(scn.pop("$defs"))
+    s["$defs"]["Scenario"] = scn
+    base = {
+        "description": "a shipped scenario name, a path (relative to the suite), or a scenario",
+        "anyOf": [{"type": "string"}, {"$ref": "#/$defs/Scenario"}],
+    }
+    s["$defs"]["TaskSpec"]["properties"]["base"] = base
+    s["$defs"]["CellSpec"]["properties"]["base"] = {**base, "anyOf": [*base["anyOf"], {"type": "null"}]}
+    return s
+
+
 def json_schema(kind: str) -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a ``kind`` of file (:data:`KINDS`)."""
     if kind not in KINDS:
         raise ValueError(f"unknown schema {kind!r}; known: {', '.join(KINDS)}")
-    s = {"scenario": scenario_schema, "sweep": sweep_schema, "robustness": robustness_schema}[kind]()
+    s = {
+        "scenario": scenario_schema,
+        "sweep": sweep_schema,
+        "robustness": robustness_schema,
+        "bench": bench_schema,
+    }[kind]()
     return {
         "$schema": SCHEMA_DRAFT,
         "$id": f"https://quadpend.invalid/schemas/{kind}.schema.json",

@@ -186,11 +186,15 @@ class SweepSpec(BaseModel):
 
 
 class Run(BaseModel):
-    """One resolved run: its axis values, its scenario (as data) and its hash."""
+    """One resolved run: its axis values, its scenario (as data) and its hash. With ``policy``
+    (``package.module:function``), the policy drives the scenario through
+    :func:`quadpend.envs.evaluate` (``actions``: its convention) in place of the scenario's controller."""
 
     run_id: str
     axes: dict[str, Any]
     scenario: dict
+    policy: str | None = None
+    actions: str = "scaled"
 
 
 def _hash(d: dict) -> str:
@@ -335,6 +339,10 @@ def run_batch(
 
     rows: list[dict] = []
     try:
+        policies = [item for item in batch if item.get("policy")]
+        batch = [item for item in batch if not item.get("policy")]
+        for item in policies:  # a policy steps its env one run at a time
+            rows.append(_run_one(item, record_dir, _policy_simulate(item)))
         if not batched:
             for item in batch:
                 rows.append(_run_one(item, record_dir, simulate))
@@ -369,6 +377,18 @@ class BatchInterrupted(KeyboardInterrupt):
     def __init__(self, rows: list[dict]):
         super().__init__(rows)  # in args, so that it pickles back from a dask worker
         self.rows = rows
+
+
+def _policy_simulate(item: dict):
+    """``simulate(scenario)`` for a policy run: the policy through :func:`quadpend.envs.evaluate`."""
+
+    def simulate(scn):
+        from quadpend.apps.bench.targets import load_policy
+        from quadpend.envs import evaluate
+
+        return evaluate(load_policy(item["policy"]), scn, actions=item.get("actions", "scaled"))
+
+    return simulate
 
 
 def _run_one(item: dict, record_dir: str | None, simulate) -> dict:

@@ -213,18 +213,22 @@ def imports_allowed() -> bool:
     )
 
 
-def _import_ref(ref: str) -> Entry:
-    """``package.module:Name`` -> the entry registered for that object (importing the module)."""
+def import_object(ref: str, what: str = "controller") -> tuple[Any, Any]:
+    """``package.module:Name`` -> (the module, the object it names or None), imported under the rules
+    of the module docstring (no standard library, no part starting with ``_``, not from the current
+    folder only, not when ``QUADPEND_IMPORT_CONTROLLERS=0``); :class:`UnknownControllerError` says why
+    not. ``what`` names the thing in the messages (a ``controller``, a ``policy``)."""
     mod_name, _, attr = ref.partition(":")
     if not (_DOTTED.fullmatch(mod_name) and _DOTTED.fullmatch(attr)):
-        raise UnknownControllerError(f"controller {ref!r}: expected package.module:Name (no part starting with '_')")
+        raise UnknownControllerError(f"{what} {ref!r}: expected package.module:Name (no part starting with '_')")
     top = mod_name.split(".")[0]
     if top in sys.stdlib_module_names or _in_stdlib(top):
-        raise UnknownControllerError(f"controller {ref!r}: standard-library modules are not controllers")
+        plural = {"policy": "policies"}.get(what, f"{what}s")
+        raise UnknownControllerError(f"{what} {ref!r}: standard-library modules are not {plural}")
     if mod_name not in sys.modules:
         if not imports_allowed():
             raise UnknownControllerError(
-                f"controller {ref!r}: importing controller modules is off "
+                f"{what} {ref!r}: importing controller modules is off "
                 "(QUADPEND_IMPORT_CONTROLLERS=0); use a registered or entry-point name"
             )
         try:
@@ -233,22 +237,29 @@ def _import_ref(ref: str) -> Entry:
             local = False
         if local:
             raise UnknownControllerError(
-                f"controller {ref!r}: {top!r} would be imported from the current folder; "
+                f"{what} {ref!r}: {top!r} would be imported from the current folder; "
                 "put its folder on PYTHONPATH or install it"
             )
     try:
         module = importlib.import_module(mod_name)
     except ImportError as e:
         raise UnknownControllerError(
-            f"controller {ref!r}: cannot import {mod_name!r} ({e}); is it installed or on PYTHONPATH?"
+            f"{what} {ref!r}: cannot import {mod_name!r} ({e}); is it installed or on PYTHONPATH?"
         ) from None
     except Exception as e:  # noqa: BLE001 - a module that fails on import (SyntaxError, its own errors)
         raise UnknownControllerError(
-            f"controller {ref!r}: importing {mod_name!r} failed: {type(e).__name__}: {e}"
+            f"{what} {ref!r}: importing {mod_name!r} failed: {type(e).__name__}: {e}"
         ) from None
     obj: Any = module
     for part in attr.split("."):
         obj = getattr(obj, part, None)
+    return module, obj
+
+
+def _import_ref(ref: str) -> Entry:
+    """``package.module:Name`` -> the entry registered for that object (importing the module)."""
+    mod_name, _, attr = ref.partition(":")
+    module, obj = import_object(ref)
     entry = REGISTRY.get(ref) or (entry_of(obj) if obj is not None else None)
     if entry is None:
         # what the module does register (by the attribute a reference would name), for a misspelt class
@@ -358,6 +369,7 @@ __all__ = [
     "available",
     "build",
     "get",
+    "import_object",
     "register",
     "validate",
 ]

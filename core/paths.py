@@ -1,4 +1,4 @@
-"""The one place where the data folders (``assets/``, ``scenarios/``, ``sweeps/``, ``robustness/``) are resolved.
+"""The one place where the data folders (``assets/``, ``scenarios/``, ``sweeps/``, ``robustness/``, ``bench/``) are resolved.
 
 In a source checkout or an editable install they sit at the repository's top, beside ``core/``; a
 wheel carries them inside ``quadpend/_data`` (see ``pyproject.toml``). Set ``QUADPEND_HOME`` to use
@@ -41,6 +41,11 @@ def sweeps_dir() -> Path:
 def robustness_dir() -> Path:
     """Folder holding the shipped robustness specs."""
     return _root() / "robustness"
+
+
+def bench_dir() -> Path:
+    """Folder holding the shipped bench suites (``quadpend bench --suite v1``)."""
+    return _root() / "bench"
 
 
 def schemas_dir() -> Path:

@@ -12,7 +12,7 @@ import yaml
 from helpers import REPO, cli_in_process
 from quadpend.apps.schema import KINDS, json_schema, render
 
-FOLDERS = {"scenario": "scenarios", "sweep": "sweeps", "robustness": "robustness"}
+FOLDERS = {"scenario": "scenarios", "sweep": "sweeps", "robustness": "robustness", "bench": "bench"}
 
 
 @pytest.mark.parametrize("kind", KINDS)
