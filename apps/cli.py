@@ -660,7 +660,9 @@ def parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="coarse X_N grid, serial: a few minutes on 2 cores")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_report)
-    sc = sub.add_parser("schema", help="print the JSON Schema of scenario, sweep, robustness or bench files (for editors)")
+    sc = sub.add_parser(
+        "schema", help="print the JSON Schema of scenario, sweep, robustness or bench files (for editors)"
+    )
     sc.add_argument("kind", choices=["scenario", "sweep", "robustness", "bench"])
     sc.set_defaults(func=cmd_schema)
     an = sub.add_parser("analyze", help="stability analysis: terminal set X_f, region of attraction X_N")

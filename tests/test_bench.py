@@ -376,7 +376,10 @@ def test_holm_adjustment():
         (("name: small", "name: ../escape"), r"name"),
         (("seeds: 12", "seeds: 1000"), r"expands to 30002 runs per target; at most 20000"),
         (("lqr: {type: lqr, Q: 10.0, R: 0.1}", "lqr: {Q: 10.0}"), r"designs\.lqr|give its type"),
-        (("timing.duration_s: 8.0", "timing.nope_s: 8.0"), r"bench_bad\.yaml:\d+: tasks\.regulation\.set: timing\.nope_s: Extra inputs"),
+        (
+            ("timing.duration_s: 8.0", "timing.nope_s: 8.0"),
+            r"bench_bad\.yaml:\d+: tasks\.regulation\.set: timing\.nope_s: Extra inputs",
+        ),
     ],
 )
 def test_a_bad_suite_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, edit, where):
