@@ -56,6 +56,7 @@ nav:
       - Sweeps on an existing Dask cluster: how-to/dask-cluster.md
       - The headless viewer and screenshots: how-to/headless-viewer.md
       - expect gates in CI: how-to/expect-gates-ci.md
+      - Score a controller with quadpend bench: how-to/bench.md
       - The Python API in a notebook: how-to/notebook-api.md
   - Reference:
       - Command line: reference/cli.md
@@ -64,6 +65,7 @@ nav:
       - Controllers: reference/controllers.md
       - Sweep specs: reference/sweep.md
       - Robustness specs: reference/robustness.md
+      - Bench suites: reference/bench.md
       - Metrics: reference/metrics.md
       - Recordings: reference/recording.md
       - Python API: reference/python-api.md
@@ -75,6 +77,7 @@ nav:
       - The operating envelope: explanation/envelope.md
       - Benchmarks: explanation/benchmarks.md
       - The vector env and batched runs: explanation/vector-env.md
+      - The bench suite and its scorecard: explanation/bench.md
       - Security and limits: explanation/security.md
       - 'The lockstep bridge: protocol': explanation/bridge-protocol.md
       - Architecture: explanation/architecture.md

@@ -56,6 +56,9 @@ def data(docs: Path = DOCS) -> dict[str, Any]:
                 key = f"{key}_{i}"
             by[key] = c
         out["claims"] = by
+    board = docs / "report" / "leaderboard.json"
+    if board.exists():
+        out["leaderboard"] = json.loads(board.read_text())
     env = REPO / "apps" / "envelope.json"
     if env.exists():
         out["envelope"] = json.loads(env.read_text())
@@ -326,6 +329,7 @@ def schema_pages() -> dict[str, str]:
             skip=("Scenario",),
         ),
     }
+    pages["reference/bench.md"] = bench_page(modeline.format(kind="bench"))
     ctrl = [
         "# Controllers",
         "",
@@ -339,6 +343,49 @@ def schema_pages() -> dict[str, str]:
         ctrl += [f"## `type: {name}`", "", body.replace("## `", "### `")]
     pages["reference/controllers.md"] = "\n".join(ctrl)
     return pages
+
+
+def bench_page(modeline: str) -> str:
+    """The bench suite schema and the shipped suites' tasks (cells, seeds, success, metrics), from the files."""
+    from quadpend.apps.bench.suite import Suite, load_suite
+    from quadpend.core.paths import bench_dir
+
+    text = model_tables(
+        Suite,
+        "Bench suites",
+        "Generated from the pydantic models that validate a suite (`quadpend bench --suite FILE`). " + modeline,
+        skip=("Scenario",),
+    )
+    lines = [text, "", "## The shipped suites", ""]
+    for f in sorted(bench_dir().glob("*.yaml")):
+        s = load_suite(f)
+        lines += [
+            f"### `{s.name}` (version {s.suite.version})",
+            "",
+            " ".join(s.suite.description.split()),
+            "",
+            f"Digest `{s.digest}`; {s.n_runs()} runs per target ({load_suite(f, quick=True).n_runs()} with `--quick`).",
+            "",
+            "| task | cells (seeds) | success | metrics (better) | met at |",
+            "|---|---|---|---|---|",
+        ]
+        for name, task in s.suite.tasks.items():
+            cells = ", ".join(f"{c.label} ({len(c.seeds)})" for c in s.cells[name])
+            crit = ", ".join(
+                f"`{k}` = {v}"
+                if isinstance(v, (str, bool))
+                else f"`{k}` "
+                + " ".join(
+                    x
+                    for x in (f"≥ {v.min:g}" if v.min is not None else "", f"≤ {v.max:g}" if v.max is not None else "")
+                    if x
+                )
+                for k, v in task.success.items()
+            )
+            mets = ", ".join(f"`{m}` ({d})" for m, d in task.metrics.items()) or "–"
+            lines.append(f"| `{name}` | {cells} | {crit} | {mets} | {100 * task.pass_rate:.0f} % |")
+        lines.append("")
+    return "\n".join(lines)
 
 
 # ---- metrics and recordings -----------------------------------------------------------------------

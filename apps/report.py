@@ -613,6 +613,88 @@ def _robustness(rep: Report, say) -> None:
     )
 
 
+#: the leaderboard's targets: every shipped controller (and any registered later that the suite designs)
+LEADERBOARD = ("lqr", "saturated_lqr", "mpc", "output_mpc", "adaptive_mpc")
+
+
+def leaderboard_targets() -> list[str]:
+    """:data:`LEADERBOARD`, plus every other registered controller the v1 suite has a design for
+    (a controller added later, e.g. one needing an optional extra, joins when it is installed)."""
+    from quadpend.apps.bench.suite import load_suite, resolve_suite
+    from quadpend.controllers import registry
+
+    designs = load_suite(resolve_suite("v1"), quick=True).suite.designs
+    extra = [n for n in designs if n not in LEADERBOARD and n in registry.available()]
+    return [*LEADERBOARD, *extra]
+
+
+def leaderboard_rows(doc: dict) -> dict:
+    """The leaderboard table (``{"columns", "rows"}``, docgen's table shape) of a bench scorecard:
+    per target, tasks met, each task's success rate in % (– where not supported) and the compute
+    ratio to the LQR."""
+    tasks = [t["name"] for t in doc["tasks"]]
+    res = {(r["target"], r["task"]): r for r in doc["results"]}
+    comp = doc.get("timing", {}).get("compute", {}).get("targets", {})
+    rows = []
+    for h in doc["headline"]:
+        c = comp.get(h["target"], {})
+        row: list = [h["target"], f"{h['tasks_met']} of {h['tasks']}"]
+        for t in tasks:
+            r = res[(h["target"], t)]
+            row.append("–" if not r["supported"] else f"{100 * r['success_rate']:.0f}{' ✓' if r['met'] else ''}")
+        row.append("–" if c.get("ratio_median") is None else f"{c['ratio_median']:.2g}×")
+        rows.append(row)
+    return {
+        "columns": ["target", "tasks met", *[f"{t} [%]" for t in tasks], "step time (× LQR)"],
+        "rows": rows,
+        "suite": doc["suite"],
+        "quadpend": doc["quadpend"],
+        "wall_s": doc.get("timing", {}).get("wall_s"),
+    }
+
+
+def write_leaderboard(out: Path, targets: list[str], quick: bool = False) -> dict:
+    """Score ``targets`` on suite v1 under ``out/bench/`` (resumable) and write
+    ``out/leaderboard.{md,html,png}`` (the scorecard) and ``out/leaderboard.json`` (the table the docs
+    show, :func:`leaderboard_rows`); returns the table."""
+    import contextlib
+    import io
+
+    from quadpend.apps.bench import command
+
+    folder = out / "bench"
+    with contextlib.redirect_stdout(io.StringIO()):
+        command.main(targets, "v1", str(folder), quick=quick, quiet=True)
+    stem = "scorecard_quick" if quick else "scorecard"
+    doc = json.loads((folder / "v1" / f"{stem}.json").read_text())
+    for ext in ("md", "html", "png"):
+        fsio.write_bytes(out / f"leaderboard.{ext}", (folder / "v1" / f"{stem}.{ext}").read_bytes())
+    table = leaderboard_rows(doc)
+    fsio.write_text(out / "leaderboard.json", json.dumps(table, indent=1) + "\n")
+    return table
+
+
+def _bench(rep: Report, say) -> None:
+    """The leaderboard (:func:`write_leaderboard`) of :func:`leaderboard_targets`. Skipped by
+    ``--quick``, as the robustness scorecard."""
+    if rep.quick:
+        rep.notes.append(("Bench leaderboard", "Skipped by `--quick`; run `quadpend bench lqr mpc ... --quick`."))
+        return
+    targets = leaderboard_targets()
+    say(f"bench: v1 leaderboard of {', '.join(targets)} (resumable)")
+    table = write_leaderboard(rep.out, targets)
+    rep.figures.append("leaderboard.png")
+    head = "| " + " | ".join(table["columns"]) + " |\n|" + "---|" * len(table["columns"])
+    body = "\n".join("| " + " | ".join(str(v) for v in r) + " |" for r in table["rows"])
+    rep.notes.append(
+        (
+            "Bench leaderboard: suite v1, success rate per task in % (✓: met), compute as the step "
+            "time's median over the LQR's (`quadpend bench`; leaderboard.html)",
+            head + "\n" + body,
+        )
+    )
+
+
 def _viewer_screenshot(rep: Report, say) -> None:
     """The real Rerun viewer on the Fig 14 recording, headless (``scripts/screenshot.py``; needs the
     system package ``mesa-vulkan-drivers``): ``rerun_viewer_fig14.png``, or a note why not."""
@@ -642,6 +724,7 @@ SECTIONS = {
     "output_mpc": _figs_output_mpc,
     "circle": _figs_circle,
     "robustness": _robustness,
+    "bench": _bench,
     "viewer": _viewer_screenshot,
 }
 

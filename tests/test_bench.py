@@ -458,3 +458,21 @@ def test_the_cli_runs_in_a_subprocess_without_a_traceback(tmp_path):
     assert p.returncode == 0 and "1 of 2 tasks met" in p.stdout, p.stderr
     p = cli("bench", "compare", str(tmp_path / "small" / "scorecard_quick.json"), str(tmp_path / "nope.json"))
     assert p.returncode == 2 and "Traceback" not in p.stderr
+
+
+def test_the_report_writes_the_leaderboard_the_docs_show(tmp_path):
+    """``quadpend report``'s bench section (here --quick, two targets): the scorecard pages and the
+    table docgen renders, one row per target, one column per task."""
+    from quadpend.apps.docgen import table
+    from quadpend.apps.report import leaderboard_targets, write_leaderboard
+
+    assert leaderboard_targets()[:5] == ["lqr", "saturated_lqr", "mpc", "output_mpc", "adaptive_mpc"]
+    t = write_leaderboard(tmp_path, ["lqr", "adaptive_mpc"], quick=True)
+    for ext in ("md", "html", "png", "json"):
+        assert (tmp_path / f"leaderboard.{ext}").stat().st_size > 100
+    assert t["columns"][:2] == ["target", "tasks met"] and t["columns"][-1] == "step time (× LQR)"
+    rows = {r[0]: r for r in t["rows"]}
+    assert rows["adaptive_mpc"][1] == "1 of 6"  # the circles only
+    assert rows["adaptive_mpc"][t["columns"].index("regulation [%]")] == "–"
+    assert rows["lqr"][t["columns"].index("output_feedback [%]")] == "–"
+    assert table(t).count("\n") >= 3

@@ -16,7 +16,7 @@ import pytest
 from helpers import REPO
 
 #: shorter timed runs where a benchmark has them (the numbers are not checked here)
-EXTRA = {"bench_env.py": ["--steps", "10"]}
+EXTRA = {"bench_env.py": ["--steps", "10"], "bench_suite.py": ["--targets", "lqr", "--quick-only"]}
 
 DATA = REPO / "docs" / "data"
 
@@ -29,6 +29,7 @@ SAVED = {
     "bench_sets.py": ["sets"],
     "bench_sweep.py": ["sweep"],
     "bench_physics_step.py": ["physics_step_scenarios", "physics_step_accuracy", "physics_step_speed"],
+    "bench_suite.py": ["suite"],
 }
 COMMITTED = sorted(name for names in SAVED.values() for name in names)
 #: a cell that is a number typed as text with its unit (units belong in the column name)
@@ -95,6 +96,7 @@ def test_the_benchmarks_page_renders_every_committed_table():
                 "native x8 @ 50 Hz",
             ],
         ),
+        ("bench_suite.py", ["lqr "]),
         ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
     ],
 )

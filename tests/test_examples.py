@@ -16,6 +16,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -179,13 +180,37 @@ def test_train_sb3_trains_and_scores(tmp_path):
     assert (tmp_path / "ppo_balance.zip").exists() and (tmp_path / "ppo" / "lqr_hover.metrics.json").exists()
 
 
+def test_late_lqr_answers_one_period_late(monkeypatch):
+    """examples/late_lqr.py (the bench how-to's degraded controller, "late_lqr.py"): each command is the shipped
+    LQR's of the instant before, the first is hover; fed the same measurements."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    import quadpend
+    from quadpend.core.interface import Measurement, ReferenceSample
+    from quadpend.core.layout import STATES
+
+    importlib.import_module("late_lqr")
+    late = quadpend.make_controller("late_lqr:LateLQR", "paper/fig5_mpc_inside_xf")
+    lqr = quadpend.make_controller({"type": "lqr", "Q": 10.0, "R": 0.1}, "paper/fig5_mpc_inside_xf")
+    late.reset()
+    lqr.reset()
+    rng = np.random.default_rng(0)
+    prev = np.zeros(4)
+    for k in range(5):
+        y = rng.normal(0.0, 0.02, STATES.size)
+        meas = Measurement(0.1 * k, STATES.names, y, np.ones(STATES.size, bool))
+        ref = ReferenceSample(0.1 * k, np.zeros(STATES.size))
+        u_late, u_lqr = late.step(meas, ref).u_N, lqr.step(meas, ref).u_N
+        assert np.array_equal(u_late, prev) and np.any(u_lqr != 0)
+        prev = u_lqr
+
+
 def test_every_example_is_tested_here():
     text = Path(__file__).read_text()
     assert all(f'"{f.name}"' in text for f in EXAMPLES.glob("*.py")), "an example without a test"
 
 
 # ---- the pages' commands --------------------------------------------------------------------------
-COMMANDS = ("run", "list", "sweep", "robustness", "report", "schema", "analyze")
+COMMANDS = ("run", "list", "sweep", "robustness", "report", "schema", "analyze", "bench")
 _CMD = re.compile(rf"(?<![\w./-])quadpend (?:{'|'.join(COMMANDS)})\b[^`\n]*")
 _FENCE = re.compile(r"^([ \t]*)```(\w*)\n(.*?)^\1```", re.S | re.M)
 _SHELL_STOP = {">", ">>", "<", "|", "||", "&&", ";", "2>&1", "&"}
