@@ -5,6 +5,9 @@ against the in-process LQR, measured in the same run.
                  (encode the MEASUREMENT, send, wait, read and check the COMMAND), against the C
                  reference client (examples/bridge_lqr.c, compiled here with cc) and against the
                  Python reference server (quadpend.bridge, a shipped LQR in it)
+    floor        the machine's own loopback TCP round trip, both ends C (benchmarks/loopback_pingpong.c,
+                 the MEASUREMENT and COMMAND frames' sizes, TCP_NODELAY): no quadpend code at all, so
+                 what no bridge on this machine can beat (on a VM, mostly the wake-up of an idle core)
     episode      lqr_hover (10 s, 100 control periods, 50 physics steps each): the shipped LQR in
                  process, and the C LQR over the bridge; real-time factor = simulated / wall time
 
@@ -59,6 +62,19 @@ def compile_c(folder: Path) -> str | None:
     src = REPO / "examples" / "bridge_lqr.c"
     subprocess.run([cc, "-O2", "-ffp-contract=off", "-o", str(exe), str(src), "-lm"], check=True)
     return str(exe)
+
+
+def floor_us(folder: Path, n: int) -> tuple[float, float] | None:
+    """(median, p99) of the C-to-C loopback ping-pong, us (None without cc)."""
+    cc = shutil.which("cc")
+    if cc is None:
+        return None
+    exe = folder / "loopback_pingpong"
+    subprocess.run([cc, "-O2", "-o", str(exe), str(REPO / "benchmarks" / "loopback_pingpong.c")], check=True)
+    setup = build(load_scenario(SCENARIO))
+    up = 8 + 8 + 4 + 4 + 8 + 8 * (2 * len(setup.sensors.names) + 16)  # about a MEASUREMENT frame's bytes
+    out = subprocess.run([str(exe), str(n), str(up), "56"], capture_output=True, text=True, check=True).stdout.split()
+    return float(out[1]), float(out[3])
 
 
 def round_trips_us(address: str, n: int) -> np.ndarray:
@@ -117,6 +133,9 @@ def main() -> None:
                 us = round_trips_us(addr, args.round_trips)
                 medians[name] = float(np.median(us))
                 print(f"{name:42s} median {np.median(us):7.1f}  p99 {np.percentile(us, 99):7.1f}  max {us.max():8.1f}")
+            floor = floor_us(Path(tmp), args.round_trips)
+            if floor:
+                print(f"{'floor: C to C loopback, no quadpend':42s} median {floor[0]:7.1f}  p99 {floor[1]:7.1f}")
             c_addr = next(iter(servers.values()))
             inproc, bridged = [], []
             for _ in range(args.repeats):  # interleaved: both see the same machine load
@@ -137,6 +156,7 @@ def main() -> None:
                 f"\nratios: round-trip median / goal {RTT_GOAL_US:g} us = {rtt / RTT_GOAL_US:.2f} "
                 f"({'meets' if rtt <= RTT_GOAL_US else 'misses'} the goal); bridge RTF / in-process RTF = "
                 f"{ratio:.2f} (goal >= {RTF_GOAL:g}: {'meets' if ratio >= RTF_GOAL else 'misses'})"
+                + (f"; round trip / the machine's floor = {rtt / floor[0]:.1f}" if floor else "")
             )
         finally:
             for p in procs:
