@@ -82,7 +82,7 @@ def failure_mode(row: Mapping[str, Any], success: Mapping[str, Any]) -> str | No
             if got != want:
                 return "missed"
             continue
-        if isinstance(got, bool) or not _number(got):
+        if isinstance(got, bool) or not isinstance(got, (int, float)) or math.isnan(got):
             return "missed"
         lo, hi = _bounds(want)
         if (lo is not None and got < lo) or (hi is not None and got > hi):

@@ -218,9 +218,11 @@ def report(base: dict, new: dict, tests: list[Test], alpha: float) -> str:
     ]
     for t in tests:
         verdict = "WORSE" if t.flagged else "same"
+        tested = not t.note.endswith("not tested")
+        p = f"{t.adjusted:>10.3g}" if tested else f"{'–':>10}"
         lines.append(
             f"{t.target[:16]:<16} {t.task[:16]:<16} {t.what[:34]:<34} {t.base[:10]:>10} {t.new[:10]:>10} "
-            f"{t.adjusted:>10.3g}  {verdict}{'  (' + t.note + ')' if t.note else ''}"
+            f"{p}  {verdict if tested else 'not tested'}{'  (' + t.note + ')' if t.note else ''}"
         )
     flagged = [t for t in tests if t.flagged]
     lines += [

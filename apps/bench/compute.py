@@ -114,7 +114,7 @@ def measure(plan: BenchPlan, repeats: int | None = None) -> dict[str, Any]:
             targets[t.label] = {"supported": False}
             continue
         lqr = _stats(times[(ref_, "\0lqr")])
-        s = _stats(times[(ref_, t.label)])
+        s: dict[str, Any] = dict(_stats(times[(ref_, t.label)]))
         task, _, cell_label = ref_.partition(".")
         s |= {
             "task": task,
