@@ -128,7 +128,7 @@ def test_a_quick_benchmark_runs_and_prints_its_rows(script, rows, tmp_path):
     for name in saves:
         doc = json.loads((tmp_path / f"bench_{name}.json").read_text())
         check_table(doc, name)
-        assert doc["command"].endswith("--repeats 1 --save")
+        assert doc["command"].endswith("--save") and " --repeats 1 " in doc["command"]
         for r in doc["rows"]:  # the rows it printed
             assert any(line.startswith(r[0]) for line in lines), (r[0], out.stdout)
     assert {p: p.read_bytes() for p in DATA.glob("bench_*.json")} == committed, "a test overwrote the committed data"
