@@ -645,7 +645,7 @@ def parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="each task's first quick_seeds seeds per cell (under a minute)"
     )
     be.add_argument(
-        "--seed-offset", type=_seed, default=0, help="shift every seed by this (another seed set; default 0)"
+        "--seed-offset", type=_seed_offset, default=0, help="shift every seed by this (another seed set; default 0)"
     )
     be.add_argument(
         "--actions", choices=["scaled", "newtons"], default="scaled", help="a policy's actions: [-1, 1] or newtons"
@@ -713,6 +713,18 @@ def _alpha(v: str) -> float:
     if not 0.0 < a < 1.0:
         raise argparse.ArgumentTypeError(f"{v[:20]!r}: a level between 0 and 1, e.g. 0.05")
     return a
+
+
+def _seed_offset(v: str) -> int:
+    from quadpend.apps.bench.suite import MAX_SEED_OFFSET
+
+    try:
+        n = int(v) if len(v) <= 20 else -1
+    except ValueError:
+        n = -1
+    if not 0 <= n <= MAX_SEED_OFFSET:
+        raise argparse.ArgumentTypeError(f"{v[:20]!r}: a whole number from 0 to {MAX_SEED_OFFSET}")
+    return n
 
 
 def _repeats(v: str) -> int:

@@ -476,3 +476,23 @@ def test_the_report_writes_the_leaderboard_the_docs_show(tmp_path):
     assert rows["adaptive_mpc"][t["columns"].index("regulation [%]")] == "–"
     assert rows["lqr"][t["columns"].index("output_feedback [%]")] == "–"
     assert table(t).count("\n") >= 3
+
+
+def test_a_suite_whose_jittered_start_is_invalid_is_the_suites_error_not_unsupported(tmp_path, capsys):
+    """A jitter that pushes the pendulum offset past its length is refused naming the cell (exit 2),
+    not reported as every target's "not supported"."""
+    text = Path(SMALL).read_text().replace("x0_jitter: {r: 0.01,", "x0_jitter: {r: 9.0,")
+    suite = write_yaml(tmp_path, text, "jitter.yaml")
+    p = cli_in_process(capsys, "bench", "lqr", "--suite", str(suite), "--out", str(tmp_path / "o"), "--workers", "0")
+    assert p.returncode == 2 and "tasks.regulation.cells.paper: seed" in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_largest_seed_offset_still_gives_valid_seeds(tmp_path, capsys):
+    from quadpend.apps.bench.suite import MAX_SEED_OFFSET
+
+    code, doc, out = bench(capsys, tmp_path, "lqr", extra=("--quick", "--seed-offset", str(MAX_SEED_OFFSET)))
+    assert code == 0, out
+    assert doc["tasks"][0]["cells"][0]["seeds"][0] == MAX_SEED_OFFSET and result(doc, "lqr", "regulation")["n"] == 3
+    p = cli_in_process(capsys, "bench", "lqr", "--suite", SMALL, "--seed-offset", str(MAX_SEED_OFFSET + 1))
+    assert p.returncode == 2 and "--seed-offset" in p.stderr

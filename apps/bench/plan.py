@@ -2,9 +2,10 @@
 
 Every (target, task, cell, seed) is one resolved, schema-validated scenario with the target's
 controller (or, for a policy, the scenario its policy drives). A cell is built once per target: a
-build that refuses the scenario (a state-feedback controller on partial sensors, an adaptive MPC
-without a circle) makes the whole task **not supported** for that target, with the reason, and
-nothing of that task runs for it. Runs are keyed by the hash of what they run, as in a sweep, so
+build that refuses the target's controller (a state-feedback controller on partial sensors, an
+adaptive MPC without a circle, a config the controller does not accept) makes the whole task **not
+supported** for that target, with the reason, and nothing of that task runs for it. Anything else
+that does not validate (a seed's jittered start outside the model, say) is the suite's error. Runs are keyed by the hash of what they run, as in a sweep, so
 re-running skips what is finished and targets that resolve to one run share it.
 """
 
@@ -79,6 +80,11 @@ def make_plan(suite: LoadedSuite, targets: list[Target], quick: bool = False, se
                         if i == 0:  # each cell is built once (the seed changes no size or design)
                             _check_supported(scn, target, build)
                     except ScenarioError as e:
+                        if not e.field.startswith(("controller", "policy")):  # the suite's fault, not the target's
+                            raise suite.fail(
+                                ("tasks", task, "cells", cell.label),
+                                f"seed {seed}: {e.field + ': ' if e.field else ''}{e.message}",
+                            ) from None
                         why = f"cell {cell.label}: {e.field + ': ' if e.field else ''}{e.message}"
                         break
                     resolved = scn.model_dump(mode="json")

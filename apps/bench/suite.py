@@ -38,10 +38,12 @@ from quadpend.sim.scenario import (
 MAX_SEEDS = 1000
 #: most tasks and cells per task of one suite
 MAX_TASKS, MAX_CELLS = 50, 100
+#: the largest --seed-offset (a listed seed is at most MAX_SEED - this, so every shifted seed is a seed)
+MAX_SEED_OFFSET = 10**12
 
 Seeds = (
     Annotated[int, Field(strict=True, ge=1, le=MAX_SEEDS)]
-    | list[Annotated[int, Field(strict=True, ge=0, le=MAX_SEED - 10 * MAX_SEEDS)]]
+    | list[Annotated[int, Field(strict=True, ge=0, le=MAX_SEED - MAX_SEED_OFFSET)]]
 )
 Jitter = dict[str, Annotated[float, Field(ge=0.0, le=10.0)]]
 #: a design: a controller mapping ``{type: ..., ...}``, or ``{scenario: NAME}`` (that scenario's controller)
@@ -265,8 +267,8 @@ def load_suite(path: str | Path, quick: bool = False, seed_offset: int = 0) -> L
     src, p = str(path), Path(path)
     data, text = read_yaml(p)
     suite = validate_mapping(Suite, data, src, text, "bench suite")
-    if not 0 <= seed_offset <= 10 * MAX_SEEDS * 1000:
-        raise ScenarioError(src, "", f"seed offset {seed_offset}: a whole number from 0 to {10 * MAX_SEEDS * 1000}")
+    if not 0 <= seed_offset <= MAX_SEED_OFFSET:
+        raise ScenarioError(src, "", f"--seed-offset {seed_offset}: a whole number from 0 to {MAX_SEED_OFFSET}")
 
     def fail(where: tuple, message: str):
         raise ScenarioError(src, ".".join(str(w) for w in where), message, line_of(where, text)) from None
