@@ -14,7 +14,9 @@ against the in-process LQR, measured in the same run.
 Goals: a round-trip median <= 50 us, and the bridge episode >= 50 % of the in-process episode's
 real-time factor. Prints medians over repeats and the ratios.
 
-    python benchmarks/bridge.py [--repeats 5] [--round-trips 5000]
+    python benchmarks/bridge.py [--repeats 5] [--round-trips 5000] [--save]
+
+``--save`` writes ``docs/data/bench_bridge.json`` (the benchmarks page renders it).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import machine  # benchmarks/machine.py
+from machine import command, machine, save  # benchmarks/machine.py
 
 from quadpend.bridge import gains_text
 from quadpend.controllers import registry
@@ -108,6 +110,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--round-trips", type=int, default=5000)
+    ap.add_argument("--save", action="store_true", help="write docs/data/bench_bridge.json")
     args = ap.parse_args()
     print(f"machine: {machine()}")
     scn = load_scenario(SCENARIO)
@@ -129,13 +132,16 @@ def main() -> None:
             servers["Python server (quadpend.bridge, lqr)"] = addr
             print(f"\nround trip, one ExternalController.step ({args.round_trips} in a row), us:")
             medians = {}
+            table = []
             for name, addr in servers.items():
                 us = round_trips_us(addr, args.round_trips)
                 medians[name] = float(np.median(us))
+                table.append([name, float(np.median(us)), float(np.percentile(us, 99)), float(us.max())])
                 print(f"{name:42s} median {np.median(us):7.1f}  p99 {np.percentile(us, 99):7.1f}  max {us.max():8.1f}")
             floor = floor_us(Path(tmp), args.round_trips)
             if floor:
                 print(f"{'floor: C to C loopback, no quadpend':42s} median {floor[0]:7.1f}  p99 {floor[1]:7.1f}")
+                table.append(["floor: C to C loopback, no quadpend", floor[0], floor[1], None])
             c_addr = next(iter(servers.values()))
             inproc, bridged = [], []
             for _ in range(args.repeats):  # interleaved: both see the same machine load
@@ -158,6 +164,22 @@ def main() -> None:
                 f"{ratio:.2f} (goal >= {RTF_GOAL:g}: {'meets' if ratio >= RTF_GOAL else 'misses'})"
                 + (f"; round trip / the machine's floor = {rtt / floor[0]:.1f}" if floor else "")
             )
+            if args.save:
+                save(
+                    "bridge",
+                    ["round trip", "median [us]", "p99 [us]", "max [us]"],
+                    table,
+                    command(),
+                    notes={
+                        "rtt_median_us": rtt,
+                        "rtt_goal_us": RTT_GOAL_US,
+                        "rtf_in_process": rtf_in,
+                        "rtf_bridge": rtf_br,
+                        "rtf_ratio": ratio,
+                        "rtf_goal": RTF_GOAL,
+                        "floor_median_us": floor[0] if floor else None,
+                    },
+                )
         finally:
             for p in procs:
                 p.kill()

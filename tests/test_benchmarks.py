@@ -30,6 +30,7 @@ SAVED = {
     "bench_sweep.py": ["sweep"],
     "bench_physics_step.py": ["physics_step_scenarios", "physics_step_accuracy", "physics_step_speed"],
     "bench_suite.py": ["suite"],
+    "bridge.py": ["bridge"],
 }
 COMMITTED = sorted(name for names in SAVED.values() for name in names)
 #: a cell that is a number typed as text with its unit (units belong in the column name)
