@@ -1,5 +1,5 @@
 /* Loopback TCP ping-pong, both ends C (fork): the machine's floor for one lockstep round trip
-   (benchmarks/bridge.py). Usage: loopback_pingpong N UP_BYTES DOWN_BYTES; prints the median and p99 in us. */
+   (benchmarks/bench_bridge.py). Usage: loopback_pingpong N UP_BYTES DOWN_BYTES; prints the median and p99 in us. */
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>

@@ -30,7 +30,7 @@ SAVED = {
     "bench_sweep.py": ["sweep"],
     "bench_physics_step.py": ["physics_step_scenarios", "physics_step_accuracy", "physics_step_speed"],
     "bench_suite.py": ["suite"],
-    "bridge.py": ["bridge"],
+    "bench_bridge.py": ["bridge"],
 }
 COMMITTED = sorted(name for names in SAVED.values() for name in names)
 #: a cell that is a number typed as text with its unit (units belong in the column name)
@@ -83,7 +83,10 @@ def test_the_benchmarks_page_renders_every_committed_table():
                 "MPC, run + metrics + .rrd",
             ],
         ),
-        ("bridge.py", ["C client (bridge_lqr.c)  ", "Python server (quadpend.bridge", "in-process LQR", "ratios: "]),
+        (
+            "bench_bridge.py",
+            ["C client (bridge_lqr.c)  ", "Python server (quadpend.bridge", "in-process LQR", "ratios: "],
+        ),
         (
             "bench_env.py",
             [

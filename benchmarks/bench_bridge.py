@@ -14,7 +14,7 @@ against the in-process LQR, measured in the same run.
 Goals: a round-trip median <= 50 us, and the bridge episode >= 50 % of the in-process episode's
 real-time factor. Prints medians over repeats and the ratios.
 
-    python benchmarks/bridge.py [--repeats 5] [--round-trips 5000] [--save]
+    python benchmarks/bench_bridge.py [--repeats 5] [--round-trips 5000] [--save]
 
 ``--save`` writes ``docs/data/bench_bridge.json`` (the benchmarks page renders it).
 """
