@@ -102,9 +102,21 @@ def succeeded(row: Mapping[str, Any], success: Mapping[str, Any]) -> bool:
 
 
 def median(vals: Iterable[Any]) -> float | None:
-    """The median of the finite numbers among ``vals`` (None when there are none)."""
+    """The median of the finite numbers among ``vals`` (None when there are none, or it overflows)."""
     v = [float(x) for x in vals if _number(x) and math.isfinite(x)]
-    return float(statistics.median(v)) if v else None
+    m = float(statistics.median(v)) if v else None
+    return m if m is not None and math.isfinite(m) else None
+
+
+def median_worst(vals: Iterable[Any], better: str) -> float | None:
+    """The median of ``vals`` where a missing value (None, NaN: a settling time that never came)
+    counts as the worst (``better`` is ``"lower"`` or ``"higher"``); None when the median is one."""
+    worst = math.inf if better == "lower" else -math.inf
+    v = [float(x) if _number(x) and math.isfinite(x) else worst for x in vals]
+    if not v:
+        return None
+    m = float(statistics.median(v))
+    return m if math.isfinite(m) else None
 
 
 def plot_rate_heatmap(

@@ -335,6 +335,13 @@ def run_batch(
     (:func:`quadpend.pipeline.simulate_many`: controllers one by one, physics in one rollout call per
     period with ``nthread`` worker threads), in groups of at most :data:`BATCH_GROUP` runs; each row is
     the one the run alone gives. Else one run at a time."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # as on a dask worker (one BLAS thread): the same digits either way
+        return _run_batch(batch, record_dir, nthread, batched)
+
+
+def _run_batch(batch: list[dict], record_dir: str | None, nthread: int | None, batched: bool) -> list[dict]:
     from quadpend.pipeline import simulate, simulate_many
 
     rows: list[dict] = []
@@ -396,8 +403,8 @@ def _run_one(item: dict, record_dir: str | None, simulate) -> dict:
     t0 = time.perf_counter()
     try:
         res = simulate(scenario_from_dict(item["scenario"], f"run {item['run_id']}"))
-    except Exception as e:  # noqa: BLE001 - one bad run must not abort the sweep
-        res = e
+    except (Exception, SystemExit) as e:  # noqa: BLE001 - one bad run must not abort the sweep (nor exit it)
+        res = e if isinstance(e, Exception) else RuntimeError(f"it raised SystemExit({e.code!r})")
     return _row(item, res, record_dir, time.perf_counter() - t0)
 
 
@@ -650,6 +657,7 @@ def execute(
 
     import logging
 
+    import dask
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -664,6 +672,9 @@ def execute(
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     else:
         n_workers = workers or os.cpu_count() or 1
+        # a worker that dies (a run called os._exit) fails its task at once, not after three more
+        # workers died of it: the batch is then split, so that only the killing run is lost
+        dask.config.set({"distributed.scheduler.allowed-failures": 0})
         cluster = LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,
@@ -678,21 +689,36 @@ def execute(
     batches = [items[i : i + bs] for i in range(0, len(items), bs)]
     finished = False
     futures: list[Future] | None  # released in the finally clause
+    batch_of: dict[Any, list[dict]] = {}
+    ac: Any = None
     try:
         threads = max(1, (os.cpu_count() or 1) // n_workers) if cluster is not None else 1
         futures = [client.submit(run_batch, b, record_dir, threads, batched, pure=False) for b in batches]
-        for fut in as_completed(futures):
+        batch_of.update(zip(futures, batches))
+        ac = as_completed(futures)
+        for fut in ac:
             try:
                 rows = fut.result()
             except BatchInterrupted as e:  # a worker saw the Ctrl-C: keep what its batch finished
                 results.add(e.rows)
                 raise KeyboardInterrupt from None
+            except Exception as e:  # noqa: BLE001 - a worker died (a run called os._exit, crashed the process)
+                batch = batch_of.pop(fut)
+                if len(batch) > 1:  # each run of the batch again on its own: only the one that kills fails
+                    for item in batch:
+                        f = client.submit(run_batch, [item], record_dir, threads, batched, pure=False)
+                        batch_of[f] = [item]
+                        ac.add(f)
+                    continue
+                why = f"its worker died running it ({type(e).__name__}: {' '.join(str(e).split())[:200]})"
+                rows = [_row(batch[0], RuntimeError(why), None, 0.0)]
             results.add(rows)
             if progress:
                 progress(len(rows))
         finished = True
     finally:
-        futures = fut = None  # release the futures while the client still runs (not from __del__ later)
+        futures = fut = ac = None  # release the futures while the client still runs (not from __del__ later)
+        batch_of.clear()
         _shutdown(client, cluster, quiet_workers=finished)
     return len(items)
 

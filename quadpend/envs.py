@@ -386,7 +386,7 @@ def evaluate(
         k, c0 = ep.k, perf()
         try:  # a policy's bug ends the episode with status error, as a controller's does in quadpend run
             out_ = policy(obs, info)
-        except Exception as e:  # noqa: BLE001
+        except (Exception, SystemExit) as e:  # noqa: BLE001 - (a policy calling sys.exit ends its episode only)
             ep.end("error", f"policy raised {type(e).__name__} at t = {ep.t_s:.2f} s: {e}")
             break
         try:
@@ -398,8 +398,11 @@ def evaluate(
                     raise ValueError(f"the policy returned {out_!r}: not {INPUTS.size} finite real numbers")
                 a = a.astype(float)
                 u = a if actions == "newtons" else env.lo + (np.clip(a, -1, 1) + 1.0) / 2.0 * (env.hi - env.lo)
-        except (ValueError, TypeError) as e:
-            ep.end("error", f"{e} at t = {ep.t_s:.2f} s")
+        except Exception as e:  # noqa: BLE001 - not an action (ValueError, TypeError; or its __array__ raised)
+            ep.end(
+                "error",
+                f"{e if isinstance(e, (ValueError, TypeError)) else f'{type(e).__name__}: {e}'} at t = {ep.t_s:.2f} s",
+            )
             break
         compute_s = perf() - c0
         try:

@@ -310,6 +310,12 @@ class Bound(_Strict):
     max: float | None = None
     """the metric must be at most this (null: no upper bound)"""
 
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"min {self.min:g} is above max {self.max:g}: no value can meet the bound")
+        return self
+
 
 ExpectValue = Bound | str | bool
 

@@ -55,6 +55,20 @@ class LateConfig(ControllerConfig):
     pass
 
 
+@quadpend.register("bench_short_lqr", config=LateConfig)
+class ShortLQR:
+    """The paper's LQR, registered under a short name (a worker knows it only by its module)."""
+
+    def __init__(self, cfg, ctx):
+        self.inner = registry.build(registry.validate(PAPER_LQR), ctx)
+
+    def reset(self):
+        self.inner.reset()
+
+    def step(self, meas, ref):
+        return self.inner.step(meas, ref)
+
+
 @quadpend.register(config=LateConfig)
 class LateLQR:
     """The paper's LQR answering one control period late (its previous command)."""
@@ -81,6 +95,28 @@ lqr = quadpend.envs.controller_policy({"type": "lqr", "Q": 10.0, "R": 0.1}, "pap
 
 def hover(obs, info):
     return np.zeros(4)
+
+
+def crash_on_partial(obs, info):
+    # kills its process where only 10 channels are measured (a worker dies); hovers elsewhere
+    if len(obs) == 10:
+        import os
+
+        os._exit(3)
+    return np.zeros(4)
+
+
+def exits(obs, info):
+    raise SystemExit(3)
+
+
+class _Bad:
+    def __array__(self, *a, **k):
+        raise RuntimeError("no array here")
+
+
+def bad_array(obs, info):
+    return _Bad()
 """
 
 
@@ -106,6 +142,8 @@ def bench(capsys, out: Path, *targets: str, suite: str = SMALL, extra: tuple = (
         capsys, "bench", *targets, "--suite", suite, "--out", str(out), "--workers", "0", "--quiet", *extra
     )
     name = "scorecard_quick.json" if "--quick" in extra else "scorecard.json"
+    if "--seed-offset" in extra:
+        name = name.replace(".json", f"_offset{extra[list(extra).index('--seed-offset') + 1]}.json")
     f = out / Path(suite).stem / name
     if not f.exists():
         f = next(out.glob(f"*/{name}"), f)
@@ -178,8 +216,8 @@ def test_a_plugin_from_outside_the_repository_is_scored_end_to_end(on_path, tmp_
     ns = result(doc, "lqr", "partial_sensors")
     assert ns["supported"] is False and "state-feedback controller needs every state measured" in ns["reason"]
     head = {h["target"]: h for h in doc["headline"]}
-    assert head["lqr"] == {"target": "lqr", "tasks_met": 1, "tasks_supported": 1, "tasks": 2}
-    assert head["benchlab.ctrl:WeakLQR"]["tasks_met"] == 0
+    assert head["lqr"] == {"target": "lqr", "tasks_met": 2, "tasks_supported": 2, "tasks": 3}
+    assert head["benchlab.ctrl:WeakLQR"]["tasks_met"] < head["lqr"]["tasks_met"]
     # the compute task: the LQR against itself is about 1x; the plug-in (LQR + a wrapper) costs more
     comp = doc["timing"]["compute"]["targets"]
     assert comp["lqr"]["task"] == "regulation" and comp["lqr"]["steps"] == 80
@@ -203,7 +241,7 @@ def test_a_policy_function_is_scored_through_the_env(on_path, tmp_path, capsys):
     # not given there and raises: a failure of the target ("error"), the scorecard still written
     assert result(doc, "benchlab.policies:hover", "partial_sensors")["supported"] is True
     assert result(doc, "benchlab.policies:lqr", "partial_sensors")["failures"]["error"] == 2
-    assert "2 of 40 distinct runs have status error" in out
+    assert "2 of 46 distinct runs have status error" in out
 
 
 def test_the_same_suite_target_and_seeds_give_the_same_scorecard(tmp_path, capsys):
@@ -222,7 +260,7 @@ def test_the_same_suite_target_and_seeds_give_the_same_scorecard(tmp_path, capsy
     p = cli_in_process(
         capsys, "bench", "lqr", "--suite", SMALL, "--out", str(tmp_path / "a"), "--workers", "0", "--quiet"
     )
-    assert p.returncode == 0 and "12 already done, 0 to run" in p.stdout
+    assert p.returncode == 0 and "14 already done, 0 to run" in p.stdout
 
 
 def test_the_html_page_is_self_contained_and_escapes_the_suite(tmp_path, capsys):
@@ -256,7 +294,8 @@ def cards(tmp_path_factory, userpkg):
             capture_output=True, text=True, env=env, cwd=REPO, timeout=600,
         )  # fmt: skip
         assert p.returncode == 0, p.stderr
-        return out / "small" / "scorecard.json"
+        offset = extra[extra.index("--seed-offset") + 1] if "--seed-offset" in extra else None
+        return out / "small" / (f"scorecard_offset{offset}.json" if offset else "scorecard.json")
 
     return {
         "base": score("base", "lqr"),
@@ -267,6 +306,7 @@ def cards(tmp_path_factory, userpkg):
     }
 
 
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
 def test_compare_flags_a_degraded_controller(cards, capsys):
     for bad in ("weak", "late"):
         p = cli_in_process(capsys, "bench", "compare", str(cards["base"]), str(cards[bad]))
@@ -275,6 +315,7 @@ def test_compare_flags_a_degraded_controller(cards, capsys):
         assert "regression(s): lqr/regulation success" in p.stdout
 
 
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
 def test_compare_does_not_flag_the_same_controller(cards, capsys):
     p = cli_in_process(capsys, "bench", "compare", str(cards["base"]), str(cards["again"]))
     assert p.returncode == 0 and "0 regression(s)" in p.stdout and "identical" in p.stdout, p.stdout
@@ -283,6 +324,7 @@ def test_compare_does_not_flag_the_same_controller(cards, capsys):
     assert p.returncode == 0, p.stdout
 
 
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
 def test_compare_on_other_seed_sets_is_not_flagged(cards, capsys):
     """The LQR against itself on three disjoint seed sets (unpaired tests): not flagged."""
     for k in (1, 2, 3):
@@ -374,7 +416,7 @@ def test_holm_adjustment():
         (("final_abs_error.x: {max: 0.05}", "no_such_metric: {max: 0.05}"), r"unknown metric 'no_such_metric'"),
         (("cells: [regulation.paper]", "cells: [regulation.nope]"), r"compute\.cells"),
         (("name: small", "name: ../escape"), r"name"),
-        (("seeds: 12", "seeds: 1000"), r"expands to 30002 runs per target; at most 20000"),
+        (("seeds: 12", "seeds: 1000"), r"expands to \d+ runs per target; at most 20000"),
         (("lqr: {type: lqr, Q: 10.0, R: 0.1}", "lqr: {Q: 10.0}"), r"designs\.lqr|give its type"),
         (
             ("timing.duration_s: 8.0", "timing.nope_s: 8.0"),
@@ -432,6 +474,7 @@ def test_out_through_a_link_is_refused(tmp_path, capsys):
     assert not list((tmp_path / "real").iterdir())
 
 
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
 @pytest.mark.parametrize(
     "content",
     [b"not json", b'{"schema": "something/else"}', b"[" * 100000, b'{"schema": "quadpend.bench.scorecard/1"}'],
@@ -444,6 +487,7 @@ def test_compare_refuses_what_is_not_a_scorecard(tmp_path, capsys, content, card
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
 
 
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
 def test_compare_refuses_scorecards_of_different_suites(tmp_path, capsys, cards):
     doc = json.loads(cards["base"].read_text())
     doc["suite"]["digest"] = "sha256:" + "0" * 64
@@ -455,7 +499,7 @@ def test_compare_refuses_scorecards_of_different_suites(tmp_path, capsys, cards)
 
 def test_the_cli_runs_in_a_subprocess_without_a_traceback(tmp_path):
     p = cli("bench", "lqr", "--suite", SMALL, "--out", str(tmp_path), "--workers", "0", "--quick", "--quiet")
-    assert p.returncode == 0 and "1 of 2 tasks met" in p.stdout, p.stderr
+    assert p.returncode == 0 and "2 of 3 tasks met" in p.stdout, p.stderr
     p = cli("bench", "compare", str(tmp_path / "small" / "scorecard_quick.json"), str(tmp_path / "nope.json"))
     assert p.returncode == 2 and "Traceback" not in p.stderr
 
@@ -496,3 +540,160 @@ def test_the_largest_seed_offset_still_gives_valid_seeds(tmp_path, capsys):
     assert doc["tasks"][0]["cells"][0]["seeds"][0] == MAX_SEED_OFFSET and result(doc, "lqr", "regulation")["n"] == 3
     p = cli_in_process(capsys, "bench", "lqr", "--suite", SMALL, "--seed-offset", str(MAX_SEED_OFFSET + 1))
     assert p.returncode == 2 and "--seed-offset" in p.stderr
+
+
+# ---- found by the independent audit --------------------------------------------------------------
+def test_a_short_named_plugin_runs_on_a_local_cluster(on_path, tmp_path, capsys):
+    """A class registered under a short name, given as module:Class: the workers import it from the
+    reference (they never saw the short name)."""
+    p = cli_in_process(
+        capsys, "bench", "benchlab.ctrl:ShortLQR", "--suite", SMALL, "--out", str(tmp_path), "--workers", "1",
+        "--quick", "--quiet",
+    )  # fmt: skip
+    doc = json.loads((tmp_path / "small" / "scorecard_quick.json").read_text())
+    assert p.returncode == 0, p.stderr
+    reg = result(doc, "benchlab.ctrl:ShortLQR", "regulation")
+    assert reg["successes"] == reg["n"] == 3 and reg["failures"]["error"] == 0
+
+
+def test_a_target_that_kills_its_worker_costs_only_its_own_runs(on_path, tmp_path, capsys):
+    """A policy that calls os._exit on one task: its runs there are errors (the worker died), the
+    other target's and its other tasks' runs are kept, and the scorecard is written."""
+    p = cli_in_process(
+        capsys, "bench", "lqr", "benchlab.policies:crash_on_partial", "--suite", SMALL, "--out", str(tmp_path),
+        "--workers", "1", "--quiet", "--actions", "newtons",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    doc = json.loads((tmp_path / "small" / "scorecard.json").read_text())
+    assert result(doc, "lqr", "regulation")["successes"] == 12
+    crash = result(doc, "benchlab.policies:crash_on_partial", "partial_sensors")
+    assert crash["failures"]["error"] == 2
+    assert result(doc, "benchlab.policies:crash_on_partial", "regulation")["failures"]["fell"] == 12
+
+
+@pytest.mark.parametrize("policy", ["exits", "bad_array"])
+def test_a_policy_that_exits_or_returns_no_array_is_an_error_not_a_crash(on_path, tmp_path, capsys, policy):
+    code, doc, out = bench(capsys, tmp_path, "lqr", f"benchlab.policies:{policy}", extra=("--quick",))
+    assert code == 0, out
+    r = result(doc, f"benchlab.policies:{policy}", "regulation")
+    assert r["failures"]["error"] == r["n"] == 3
+    comp = doc["timing"]["compute"]["targets"]  # (timed up to its failing call, as any policy)
+    assert comp["lqr"]["ratio_median"] > 0 and f"benchlab.policies:{policy}" in comp
+
+
+def test_serial_and_cluster_agree_to_the_last_digit_on_the_fast_circle(tmp_path, capsys):
+    """The 50 Hz rig circle with the MPC (its condensed QP is where a multi-threaded BLAS once
+    changed the last digits): one BLAS thread per run in both modes."""
+    from quadpend.apps.bench.scorecard import deterministic_part
+
+    docs = []
+    for w in ("0", "1"):
+        p = cli_in_process(capsys, "bench", "mpc", "--suite", SMALL, "--out", str(tmp_path / w), "--workers", w,
+                           "--quiet", "--quick")  # fmt: skip
+        assert p.returncode == 0, p.stderr
+        docs.append(json.loads((tmp_path / w / "small" / "scorecard_quick.json").read_text()))
+    assert deterministic_part(docs[0]) == deterministic_part(docs[1])
+    assert result(docs[0], "mpc", "circle")["cells"][0]["runs"]["rms_tracking_error_m"][0] is not None
+
+
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
+def test_compare_flags_an_incomplete_or_shorter_new_scorecard(cards, tmp_path, capsys):
+    doc = json.loads(cards["base"].read_text())
+    reg = result(doc, "lqr", "regulation")
+    short = json.loads(json.dumps(doc))
+    short["results"] = [r for r in short["results"] if r["task"] != "regulation"]
+    incomplete = json.loads(json.dumps(doc))
+    r = result(incomplete, "lqr", "regulation")
+    cell = r["cells"][0]
+    for k in cell["runs"]:
+        cell["runs"][k] = cell["runs"][k][:4]
+    r["missing"], r["n"], r["successes"] = reg["n"] - 4, 4, 4
+    for name, d in (("short", short), ("incomplete", incomplete)):
+        f = tmp_path / f"{name}.json"
+        f.write_text(json.dumps(d))
+        p = cli_in_process(capsys, "bench", "compare", str(cards["base"]), str(f))
+        assert p.returncode == 1 and "lqr/regulation" in p.stdout, p.stdout
+        p = cli_in_process(capsys, "bench", "compare", str(f), str(cards["base"]))  # as BASE
+        assert p.returncode == (2 if name == "incomplete" else 0), p.stdout + p.stderr
+
+
+@pytest.mark.xdist_group("bench_cards")  # (one worker builds the scorecards once)
+def test_compare_flags_runs_that_succeed_but_lose_a_metric(cards, tmp_path, capsys):
+    """A metric with no value where BASE had one (a settling time that never came) is the worst value."""
+    doc = json.loads(cards["base"].read_text())
+    r = result(doc, "lqr", "regulation")
+    r["cells"][0]["runs"]["rms_tracking_error_m"] = [None] * r["n"]
+    f = tmp_path / "never.json"
+    f.write_text(json.dumps(doc))
+    p = cli_in_process(capsys, "bench", "compare", str(cards["base"]), str(f))
+    assert p.returncode == 1 and re.search(r"rms_tracking_error_m .* never .* WORSE", p.stdout), p.stdout
+
+
+def test_a_median_counts_a_missing_value_as_the_worst_and_never_overflows():
+    from quadpend.apps.cells import median, median_worst
+
+    assert median_worst([1.0, 2.0, None], "lower") == 2.0 and median_worst([1.0, None, None], "lower") is None
+    assert median_worst([1.0, 2.0, None], "higher") == 1.0
+    assert median([1e308, 1e308]) is None and median([1.0, 3.0]) == 2.0
+
+
+@pytest.mark.parametrize(
+    ("edit", "where"),
+    [
+        (("lqr: {type: lqr, Q: 10.0, R: 0.1}", "lqr: {type: lqr, Q: 10.0, R: 0.1, nope: 1}"), r"designs\.lqr: .*nope"),
+        (("lqr: {type: lqr, Q: 10.0, R: 0.1}", "lqr: {type: 'os:system'}"), r"designs\.lqr"),
+        (("lqr: {type: lqr, Q: 10.0, R: 0.1}", "lqr: {type: mpc}"), r"designs\.lqr: the design of 'lqr' has type"),
+        (("cells: [regulation.paper]", "cells: [partial_sensors.lab]"), r"compute\.cells.*LQR baseline"),
+        (("name: small", "name: ''"), r"name"),
+        (("  partial_sensors:", "  partial.sensors:"), r"label 'partial\.sensors'"),
+        (("final_abs_error.x: {max: 0.05}", "final_abs_error.x: {min: 1.0, max: 0.05}"), r"min 1 is above max"),
+    ],
+)
+def test_suite_errors_the_audit_found_are_one_line_exit_2(tmp_path, capsys, edit, where):
+    text = Path(SMALL).read_text()
+    assert edit[0] in text
+    suite = write_yaml(tmp_path, text.replace(edit[0], edit[1], 1), "bench_bad.yaml")
+    p = cli_in_process(capsys, "bench", "lqr", "--suite", str(suite), "--out", str(tmp_path / "o"), "--workers", "0")
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stdout + p.stderr
+    assert re.search(where, p.stderr) and "bench_bad.yaml" in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_scenario_target_without_a_controller_is_refused(tmp_path, capsys):
+    scn = write_yaml(tmp_path, {"name": "bare", "timing": {"duration_s": 2.0}}, "bare.yaml")
+    p = cli_in_process(capsys, "bench", str(scn), "--suite", SMALL, "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "no controller: section" in p.stderr
+
+
+def test_an_edited_plugin_runs_again(userpkg, tmp_path, monkeypatch, capsys):
+    """Results are keyed by the plug-in's source too: after an edit the bench runs it again, and
+    without one it resumes."""
+    import shutil
+    import sys
+
+    pkg = tmp_path / "site"
+    shutil.copytree(userpkg, pkg)
+    (pkg / "benchlab").rename(pkg / "benchlab2")
+    src = pkg / "benchlab2" / "ctrl.py"
+    src.write_text(src.read_text().replace('"bench_short_lqr"', '"bench_short_lqr2"'))  # (one name, one class)
+    monkeypatch.syspath_prepend(str(pkg))
+    args = ["bench", "benchlab2.ctrl:WeakLQR", "--suite", SMALL, "--out", str(tmp_path / "o"), "--workers", "0",
+            "--quick", "--quiet"]  # fmt: skip
+    assert cli_in_process(capsys, *args).returncode == 0
+    assert "5 already done, 0 to run" in cli_in_process(capsys, *args).stdout
+    src.write_text(src.read_text().replace("Field(0.3,", "Field(0.31,"))
+    for m in [m for m in sys.modules if m.startswith("benchlab2")]:
+        del sys.modules[m]
+    out = cli_in_process(capsys, *args).stdout
+    assert "0 already done, 5 to run" in out, out
+
+
+def test_the_markdown_tables_keep_their_columns(tmp_path, capsys):
+    code, _, _ = bench(capsys, tmp_path, "lqr", extra=("--quick",))
+    assert code == 0
+    md = (tmp_path / "small" / "scorecard_quick.md").read_text()
+    for block in md.split("\n\n"):
+        rows = [l for l in block.splitlines() if l.startswith("|")]
+        if rows:
+            counts = {len(re.split(r"(?<!\\)\|", l)) for l in rows}
+            assert len(counts) == 1, block

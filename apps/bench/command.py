@@ -4,7 +4,7 @@ Runs what is not yet in ``OUT/<suite>/results.parquet`` on the sweep engine (a L
 default, ``--workers 0`` serially, ``--scheduler`` an existing cluster; resumable: a re-run skips what
 finished, and a target already scored on the same runs shares them), measures the compute task in
 this process, and writes ``OUT/<suite>/scorecard.{json,md,html,png}`` (``scorecard_quick.*`` with
-``--quick``). Exit codes: 0 when the scorecard is written -- a run that ended with status ``error``
+``--quick``, ``scorecard_offsetK.*`` with ``--seed-offset K``). Exit codes: 0 when the scorecard is written -- a run that ended with status ``error``
 (the target raised, or returned no valid command) is a failure of its target, counted under
 ``error`` and said on stderr; 2 for a bad suite, target or output folder; 130 when interrupted
 (the scorecard then covers what finished).
@@ -73,12 +73,14 @@ def main(
         except KeyboardInterrupt:
             code = 130
     doc = scorecard.build(plan, results.rows)
-    timing: dict[str, Any] = {}
-    if code == 0:
-        timing["compute"] = compute.measure(plan, compute_repeats)
-    timing["wall_s"] = time.perf_counter() - t0
+    timing: dict[str, Any] = {"wall_s": time.perf_counter() - t0}
     doc["timing"] = timing
-    paths = scorecard.write(doc, folder, "scorecard_quick" if quick else "scorecard")
+    stem = "scorecard" + ("_quick" if quick else "") + (f"_offset{seed_offset}" if seed_offset else "")
+    paths = scorecard.write(doc, folder, stem)  # first without the compute task: a target that takes
+    if code == 0:  # this process down while it is timed (os._exit) leaves the scorecard of its runs
+        timing["compute"] = compute.measure(plan, compute_repeats)
+        timing["wall_s"] = time.perf_counter() - t0
+        paths = scorecard.write(doc, folder, stem)
     for h in doc["headline"]:
         med, p99 = scorecard._compute_cells(doc, h["target"])
         print(

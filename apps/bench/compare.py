@@ -70,7 +70,74 @@ def load_scorecard(path: str | Path) -> dict[str, Any]:
     for k in ("suite", "targets", "tasks", "results"):
         if k not in doc:
             raise CompareError(f"{path}: no {k!r} section")
+    problem = _problem(doc)
+    if problem:
+        raise CompareError(f"{path}: not a valid scorecard: {problem}")
     return doc
+
+
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _problem(doc: dict) -> str | None:
+    """What makes ``doc`` unusable for a comparison (types, counts, per-run data), or None."""
+    if not isinstance(doc["suite"], dict) or not all(isinstance(doc["suite"].get(k), str) for k in ("name", "digest")):
+        return "suite: needs a name and a digest"
+    if not isinstance(doc["targets"], list) or not all(
+        isinstance(t, dict) and isinstance(t.get("label"), str) for t in doc["targets"]
+    ):
+        return "targets: a list of {label: ...}"
+    if not isinstance(doc["tasks"], list):
+        return "tasks: a list"
+    for t in doc["tasks"]:
+        if not isinstance(t, dict) or not isinstance(t.get("name"), str) or not isinstance(t.get("metrics", {}), dict):
+            return "tasks: each with a name and metrics"
+        if any(d not in ("lower", "higher") for d in t.get("metrics", {}).values()):
+            return f"tasks.{t['name']}.metrics: each lower or higher"
+    if not isinstance(doc["results"], list):
+        return "results: a list"
+    seen = set()
+    for r in doc["results"]:
+        if not isinstance(r, dict) or not isinstance(r.get("target"), str) or not isinstance(r.get("task"), str):
+            return "results: each with a target and a task"
+        key = (r["target"], r["task"])
+        if key in seen:
+            return f"results: {key[0]}/{key[1]} twice"
+        seen.add(key)
+        if not isinstance(r.get("supported"), bool):
+            return f"results.{key[0]}/{key[1]}.supported: true or false"
+        if not r["supported"]:
+            continue
+        n, k, miss = r.get("n"), r.get("successes"), r.get("missing", 0)
+        if not (_int(n) and _int(k) and _int(miss) and 0 <= k <= n and miss >= 0):
+            return f"results.{key[0]}/{key[1]}: n, successes, missing must be counts with successes <= n"
+        if not isinstance(r.get("cells"), list):
+            return f"results.{key[0]}/{key[1]}.cells: a list"
+        total = ok = 0
+        for c in r["cells"]:
+            runs = c.get("runs") if isinstance(c, dict) else None
+            if not isinstance(runs, dict) or not isinstance(c.get("cell"), str):
+                return f"results.{key[0]}/{key[1]}.cells: each with a cell and its runs"
+            seeds, fails = runs.get("seed"), runs.get("failure")
+            if not (isinstance(seeds, list) and isinstance(fails, list) and len(seeds) == len(fails)):
+                return f"results.{key[0]}/{key[1]}.{c['cell']}.runs: seed and failure lists of one length"
+            if not all(_int(x) for x in seeds) or len(set(seeds)) != len(seeds):
+                return f"results.{key[0]}/{key[1]}.{c['cell']}.runs.seed: distinct whole numbers"
+            if not all(f is None or isinstance(f, str) for f in fails):
+                return f"results.{key[0]}/{key[1]}.{c['cell']}.runs.failure: null or a failure mode"
+            for m, vals in runs.items():
+                if m in ("seed", "failure"):
+                    continue
+                if not isinstance(vals, list) or len(vals) != len(seeds):
+                    return f"results.{key[0]}/{key[1]}.{c['cell']}.runs.{m}: one value per run"
+                if not all(v is None or (_finite(v)) for v in vals):
+                    return f"results.{key[0]}/{key[1]}.{c['cell']}.runs.{m}: finite numbers or null"
+            total += len(seeds)
+            ok += sum(f is None for f in fails)
+        if (total, ok) != (n, k):
+            return f"results.{key[0]}/{key[1]}: {k}/{n} does not match its runs ({ok}/{total})"
+    return None
 
 
 def _runs(result: dict) -> dict[tuple[str, int], dict]:
@@ -105,36 +172,42 @@ def _fisher_worse(kb: int, nb: int, kn: int, nn: int) -> float:
 
 
 def _metric_worse(base: dict, new: dict, metric: str, direction: str, paired: bool) -> tuple[float, str, str, str]:
-    """(p, base median, new median, note) of a one-sided test that NEW's metric is worse."""
+    """(p, base median, new median, note) of a one-sided test that NEW's metric is worse. Over the
+    runs that succeeded; a missing value (a settling time that never came) counts as worse than any."""
     from scipy.stats import mannwhitneyu, wilcoxon
 
     sign = 1.0 if direction == "lower" else -1.0  # worse: sign * (new - base) > 0
+    finite = [float(d[k][metric]) for d in (base, new) for k in d if d[k]["ok"] and _finite(d[k].get(metric))]
+    big = 2.0 * max((abs(v) for v in finite), default=1.0) + 1.0
+    worst = sign * big  # beyond every measured value, on the bad side
 
-    def vals(d, keys):
-        return [float(d[k][metric]) for k in keys if _finite(d[k].get(metric))]
+    def value(d, k) -> float:
+        v = d[k].get(metric)
+        return float(v) if _finite(v) else worst
+
+    def med(vals: list[float]) -> str:
+        m = float(np.median(vals))
+        return "never" if abs(m) >= big else f"{m:.4g}"
 
     if paired:
         keys = [k for k in base if k in new and base[k]["ok"] and new[k]["ok"]]
-        keys = [k for k in keys if _finite(base[k].get(metric)) and _finite(new[k].get(metric))]
         if len(keys) < MIN_PAIRS:
             return 1.0, "", "", f"{len(keys)} pairs: not tested"
-        b = np.array([float(base[k][metric]) for k in keys])
-        n = np.array([float(new[k][metric]) for k in keys])
+        b = np.array([value(base, k) for k in keys])
+        n = np.array([value(new, k) for k in keys])
         d = sign * (n - b)
         d[np.abs(d) <= TIE_RTOL * np.maximum(1.0, np.abs(b))] = 0.0
-        med_b, med_n = f"{np.median(b):.4g}", f"{np.median(n):.4g}"
         if not np.any(d):
-            return 1.0, med_b, med_n, f"{len(keys)} pairs, identical"
+            return 1.0, med(list(b)), med(list(n)), f"{len(keys)} pairs, identical"
         p = float(wilcoxon(d, alternative="greater", zero_method="wilcox").pvalue)
-        return p, med_b, med_n, f"{len(keys)} pairs"
-    b_ok = [k for k in base if base[k]["ok"]]
-    n_ok = [k for k in new if new[k]["ok"]]
-    bv, nv = vals(base, b_ok), vals(new, n_ok)
+        return p, med(list(b)), med(list(n)), f"{len(keys)} pairs"
+    bv = [value(base, k) for k in base if base[k]["ok"]]
+    nv = [value(new, k) for k in new if new[k]["ok"]]
     if len(bv) < MIN_PAIRS or len(nv) < MIN_PAIRS:
         return 1.0, "", "", f"{len(bv)} and {len(nv)} runs: not tested"
     alt = "greater" if direction == "lower" else "less"
     p = float(mannwhitneyu(nv, bv, alternative=alt).pvalue)
-    return p, f"{np.median(bv):.4g}", f"{np.median(nv):.4g}", f"{len(bv)} vs {len(nv)} runs (unpaired)"
+    return p, med(bv), med(nv), f"{len(bv)} vs {len(nv)} runs (unpaired)"
 
 
 def _finite(v: Any) -> bool:
@@ -183,10 +256,20 @@ def compare(base: dict, new: dict, alpha: float = 0.05) -> list[Test]:
         label = lb if lb == ln else f"{lb} -> {ln}"
         for task in metrics:
             b, n = rb.get((lb, task)), rn.get((ln, task))
-            if b is None or n is None or not b["supported"]:
+            if b is None or not b["supported"]:
+                continue
+            if b.get("missing"):
+                raise CompareError(f"BASE is incomplete: {b['missing']} runs of {lb}/{task} have not run (re-run it)")
+            if n is None:
+                outright.append(Test(label, task, "present", "yes", "no", 0.0, 0.0, True, "NEW lacks the task"))
                 continue
             if not n["supported"]:
                 outright.append(Test(label, task, "supported", "yes", "no", 0.0, 0.0, True, n.get("reason", "")))
+                continue
+            if n.get("missing"):
+                outright.append(
+                    Test(label, task, "complete", "yes", "no", 0.0, 0.0, True, f"NEW misses {n['missing']} runs")
+                )
                 continue
             bruns, nruns = _runs(b), _runs(n)
             common = [k for k in bruns if k in nruns]
@@ -209,19 +292,22 @@ def compare(base: dict, new: dict, alpha: float = 0.05) -> list[Test]:
 def report(base: dict, new: dict, tests: list[Test], alpha: float) -> str:
     sb, sn = base["suite"], new["suite"]
     lines = [
-        f"suite {sb['name']} v{sb['version']} ({sb['digest'][:19]}...): base quadpend "
-        f"{base['quadpend']['version']}{' --quick' if sb.get('quick') else ''} seeds+{sb.get('seed_offset', 0)}, "
-        f"new quadpend {new['quadpend']['version']}{' --quick' if sn.get('quick') else ''} "
+        f"suite {sb['name']} (version {sb.get('version')}, {sb['digest'][:19]}...): base quadpend "
+        f"{_version(base)}{' --quick' if sb.get('quick') else ''} seeds+{sb.get('seed_offset', 0)}, "
+        f"new quadpend {_version(new)}{' --quick' if sn.get('quick') else ''} "
         f"seeds+{sn.get('seed_offset', 0)}; alpha {alpha:g}, Holm over {sum(t.what != 'supported' for t in tests)} tests",
         "",
-        f"{'target':<16} {'task':<16} {'what':<34} {'base':>10} {'new':>10} {'p (Holm)':>10}  verdict",
     ]
+    wt = max([6, *(len(t.target) for t in tests)])
+    wk = max([4, *(len(t.task) for t in tests)])
+    ww = max([4, *(len(t.what) for t in tests)])
+    lines.append(f"{'target':<{wt}} {'task':<{wk}} {'what':<{ww}} {'base':>10} {'new':>10} {'p (Holm)':>10}  verdict")
     for t in tests:
         verdict = "WORSE" if t.flagged else "same"
         tested = not t.note.endswith("not tested")
         p = f"{t.adjusted:>10.3g}" if tested else f"{'–':>10}"
         lines.append(
-            f"{t.target[:16]:<16} {t.task[:16]:<16} {t.what[:34]:<34} {t.base[:10]:>10} {t.new[:10]:>10} "
+            f"{t.target:<{wt}} {t.task:<{wk}} {t.what:<{ww}} {t.base[:10]:>10} {t.new[:10]:>10} "
             f"{p}  {verdict if tested else 'not tested'}{'  (' + t.note + ')' if t.note else ''}"
         )
     flagged = [t for t in tests if t.flagged]
@@ -233,6 +319,11 @@ def report(base: dict, new: dict, tests: list[Test], alpha: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _version(doc: dict) -> str:
+    q = doc.get("quadpend")
+    return str(q.get("version", "?"))[:40] if isinstance(q, dict) else "?"
+
+
 def main(base_path: str, new_path: str, alpha: float = 0.05) -> int:
     """Print the comparison; 1 when NEW is significantly worse on any task, else 0
     (:class:`CompareError`: not comparable, exit 2)."""
@@ -240,6 +331,8 @@ def main(base_path: str, new_path: str, alpha: float = 0.05) -> int:
     try:
         tests = compare(base, new, alpha)
     except (KeyError, TypeError, IndexError, AttributeError) as e:
-        raise CompareError(f"a malformed scorecard ({type(e).__name__}: {str(e)[:100]})") from None
+        raise CompareError(
+            f"{base_path} or {new_path}: a malformed scorecard ({type(e).__name__}: {str(e)[:100]})"
+        ) from None
     print(report(base, new, tests, alpha), end="")
     return 1 if any(t.flagged for t in tests) else 0

@@ -100,18 +100,36 @@ def measure(plan: BenchPlan, repeats: int | None = None) -> dict[str, Any]:
         )
         where[t.label] = ref
     times: dict[tuple[str, str], list[int]] = {(ref, lab): [] for ref, js in jobs.items() for lab, _ in js}
-    for js in jobs.values():  # a warm-up episode each (first-call costs: imports, caches), not timed
-        for _, ep in js:
-            ep()
-    for _ in range(n):  # interleaved: a burst of load slows the LQR and the targets alike
-        for ref, js in jobs.items():
-            for label, ep in js:
-                times[(ref, label)] += ep()
+    failed: dict[str, str] = {}  # label -> why its episode could not be timed
+
+    def timed(ref: str, label: str, ep: Callable[[], list[int]], keep: bool) -> None:
+        if label in failed:
+            return
+        try:
+            got = ep()
+        except (Exception, SystemExit) as e:  # noqa: BLE001 - a target that breaks is not timed; the rest are
+            failed[label] = f"{type(e).__name__}: {' '.join(str(e).split())[:200]}"
+            return
+        if keep:
+            times[(ref, label)] += got
+
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # as the runs (one BLAS thread)
+        for rep in range(n + 1):  # a warm-up episode first (first-call costs: imports, caches), not kept;
+            for ref, js in jobs.items():  # interleaved: a burst of load slows the LQR and the targets alike
+                for label, ep in js:
+                    timed(ref, label, ep, keep=rep > 0)
     targets: dict[str, Any] = {}
     for t in plan.targets:
         ref_ = where.get(t.label)
         if ref_ is None:
             targets[t.label] = {"supported": False}
+            continue
+        if t.label in failed or "\0lqr" in failed or not times[(ref_, t.label)]:
+            why = failed.get(t.label) or failed.get("\0lqr", "no controller step was timed")
+            task, _, cell_label = ref_.partition(".")
+            targets[t.label] = {"supported": True, "error": why, "task": task, "cell": cell_label}
             continue
         lqr = _stats(times[(ref_, "\0lqr")])
         s: dict[str, Any] = dict(_stats(times[(ref_, t.label)]))

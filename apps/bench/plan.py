@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from quadpend.apps.bench.suite import LoadedSuite
-from quadpend.apps.bench.targets import Target
+from quadpend.apps.bench.targets import Target, code_digest
 from quadpend.apps.cells import jitter_draw, jittered_x0
 from quadpend.apps.sweep import MAX_SWEEP_RUNS, Run, _hash
 from quadpend.sim.scenario import ScenarioError, scenario_from_dict
@@ -58,7 +58,9 @@ def make_plan(suite: LoadedSuite, targets: list[Target], quick: bool = False, se
         )
     plan = BenchPlan(suite, targets, quick, seed_offset)
     seen: set[str] = set()
+    _check_compute_cells(suite, build)
     for target in targets:
+        code = code_digest(target)
         for task, cells in suite.cells.items():
             task_runs: list[Run] = []
             task_members: dict[CellKey, list[tuple[int, str]]] = {}
@@ -88,10 +90,10 @@ def make_plan(suite: LoadedSuite, targets: list[Target], quick: bool = False, se
                         why = f"cell {cell.label}: {e.field + ': ' if e.field else ''}{e.message}"
                         break
                     resolved = scn.model_dump(mode="json")
-                    ident: dict[str, Any] = {"scenario": resolved}
+                    ident: dict[str, Any] = {"scenario": resolved, "code": code}
                     if target.kind == "policy":
                         ident |= {"policy": target.policy, "actions": target.actions}
-                    rid = _hash(ident if target.kind == "policy" else resolved)
+                    rid = _hash(ident)
                     members.append((seed, rid))
                     task_runs.append(
                         Run(
@@ -113,6 +115,21 @@ def make_plan(suite: LoadedSuite, targets: list[Target], quick: bool = False, se
                     seen.add(r.run_id)
                     plan.runs.append(r)
     return plan
+
+
+def _check_compute_cells(suite: LoadedSuite, build) -> None:
+    """Every compute cell must take the LQR (the baseline the compute task is a ratio to): a suite
+    error, found before anything runs."""
+    by_ref = {f"{c.task}.{c.label}": c for cs in suite.cells.values() for c in cs}
+    for i, ref in enumerate(suite.suite.compute.cells):
+        c = by_ref[ref]
+        d = dict(c.scenario, seed=c.seeds[0], controller=dict(c.designs.get("lqr") or {"type": "lqr"}))
+        try:
+            build(scenario_from_dict(d, suite.source), suite.source)
+        except ScenarioError as e:
+            raise suite.fail(
+                ("compute", "cells", i), f"{ref}: the LQR baseline cannot run there ({e.field}: {e.message})"
+            ) from None
 
 
 def _check_supported(scn, target: Target, build) -> None:

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from quadpend.apps.bench.plan import BenchPlan, CellKey
-from quadpend.apps.cells import FAILURE_MODES, failure_mode, median, rate_heatmap_png, wilson_interval
+from quadpend.apps.cells import FAILURE_MODES, failure_mode, median_worst, rate_heatmap_png, wilson_interval
 
 SCHEMA = "quadpend.bench.scorecard/1"
 
@@ -115,7 +115,8 @@ def build(plan: BenchPlan, rows: list[dict]) -> dict[str, Any]:
                         "controller": plan.controllers.get(key),
                         **_pooled(n, k),
                         "failures": modes,
-                        "medians": {m: median(r.get(m) for r in ok_rows) for m in task.metrics},
+                        "medians": {m: median_worst((r.get(m) for r in ok_rows), d) for m, d in task.metrics.items()},
+                        "undefined": {m: sum(_num(r.get(m)) is None for r in ok_rows) for m in task.metrics},
                         "runs": runs,
                     }
                 )
@@ -196,6 +197,8 @@ def _compute_cells(doc: dict, label: str) -> tuple[str, str]:
     c = doc.get("timing", {}).get("compute", {}).get("targets", {}).get(label)
     if not c or c.get("supported") is False:
         return "–", "–"
+    if c.get("error"):
+        return "not timed", "not timed"
     return (
         f"{c['median_ms']:.3f} ({c['ratio_median']:.2g}×)"
         if c.get("ratio_median") is not None
@@ -205,7 +208,20 @@ def _compute_cells(doc: dict, label: str) -> tuple[str, str]:
 
 
 def _md_escape(s: str) -> str:
-    return str(s).replace("|", "\\|").replace("\n", " ")
+    """Text from a suite or a target as Markdown table text: no column breaks, no raw HTML."""
+    return str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|").replace("\n", " ")
+
+
+def _md_row(cells: list) -> str:
+    return "| " + " | ".join(_md_escape(c) for c in cells) + " |"
+
+
+def _median_text(c: dict, m: str) -> str:
+    """A cell's median of metric ``m`` (``never`` when the undefined runs make it the worst), with the
+    count of runs that had no value (a settling time that never came) where there are any."""
+    v, und = c["medians"][m], c.get("undefined", {}).get(m, 0)
+    text = "never" if v is None and und else _g(v)
+    return f"{text} ({und} without)" if und else text
 
 
 def markdown(doc: dict[str, Any]) -> str:
@@ -241,15 +257,24 @@ def markdown(doc: dict[str, Any]) -> str:
     for task in doc["tasks"]:
         lines += ["", f"## {task['name']}", ""]
         if task["description"]:
-            lines += [task["description"], ""]
+            lines += [_md_escape(task["description"]), ""]
         metrics = list(task["metrics"])
+        n_runs = sum(len(c["seeds"]) for c in task["cells"])
         lines += [
-            f"Success: {_criteria(task['success'])}; met at ≥ {100 * task['pass_rate']:.0f} % over "
-            f"{len(task['cells'])} cell(s) × {len(task['cells'][0]['seeds'])} seeds.",
+            f"Success: {_md_escape(_criteria(task['success']))}; met at ≥ {100 * task['pass_rate']:.0f} % of "
+            f"{n_runs} runs in {len(task['cells'])} cell(s) ("
+            + "; ".join(
+                f"{_md_escape(c['label'])}: {len(c['seeds'])} seeds{', ' + _md_escape(c['description']) if c['description'] else ''}"
+                for c in task["cells"]
+            )
+            + ").",
             "",
-            "| target | cell | success [95 % CI] | failures | "
-            + " | ".join(f"{m} ({'↓' if d == 'lower' else '↑'})" for m, d in task["metrics"].items())
-            + (" |" if metrics else "|"),
+            "| "
+            + " | ".join(
+                ["target", "cell", "success [95 % CI]", "failures"]
+                + [f"{m} ({'↓' if d == 'lower' else '↑'})" for m, d in task["metrics"].items()]
+            )
+            + " |",
             "|---|---|---|---|" + "---|" * len(metrics),
         ]
         for t in doc["targets"]:
@@ -285,7 +310,7 @@ def heatmap(doc: dict[str, Any]) -> bytes:
         [t["label"] for t in doc["targets"]],
         groups,
         rate,
-        f"bench {s['name']} v{s['version']}{' (quick)' if s['quick'] else ''}: success rate in % per cell",
+        f"bench suite {s['name']} (version {s['version']}){', --quick' if s['quick'] else ''}: success rate in % per cell",
     )
 
 
@@ -328,6 +353,14 @@ def html_page(doc: dict[str, Any], heatmap_png: bytes | None) -> str:
         out.append(f"<h2>{e(task['name'])}</h2><p>{e(task['description'])}</p>")
         out.append(f"<p>Success: {e(_criteria(task['success']))}; met at ≥ {100 * task['pass_rate']:.0f} %.</p>")
         out.append(
+            "<ul>"
+            + "".join(
+                f"<li>{e(c['label'])} ({len(c['seeds'])} seeds){': ' + e(c['description']) if c['description'] else ''}</li>"
+                for c in task["cells"]
+            )
+            + "</ul>"
+        )
+        out.append(
             "<table><tr><th>target</th><th>cell</th><th>success [95 % CI]</th><th>failures</th>"
             + "".join(f"<th>{e(m)} ({'↓' if d == 'lower' else '↑'})</th>" for m, d in task["metrics"].items())
             + "</tr>"
@@ -344,7 +377,7 @@ def html_page(doc: dict[str, Any], heatmap_png: bytes | None) -> str:
                 out.append(
                     f"<tr><td>{e(t['label'])}</td><td>{e(c['cell'])}</td><td>{e(_rate(c))}</td>"
                     f"<td>{e(_failures(c['failures']))}</td>"
-                    + "".join(f"<td>{e(_g(c['medians'][m]))}</td>" for m in metrics)
+                    + "".join(f"<td>{e(_median_text(c, m))}</td>" for m in metrics)
                     + "</tr>"
                 )
             out.append(

@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, NonNegativeInt, PositiveInt, field_validator, model_validator
 
 from quadpend.apps.sweep import FOLDER_NAME, MAX_SWEEP_RUNS, FolderName, load_base
+from quadpend.controllers import registry
 from quadpend.core.layout import STATES
 from quadpend.core.paths import bench_dir
 from quadpend.core.schema import Strict
@@ -54,10 +55,11 @@ def _run_ok() -> dict[str, ExpectValue]:
     return {"status": "ok"}
 
 
-def _labels(d: dict) -> dict:
+def _labels(d: dict, dots: bool = True) -> dict:
     for k in d:
-        if not FOLDER_NAME.fullmatch(k):
-            raise ValueError(f"label {k!r}: 1 to 100 letters, digits, _ . - starting with a letter or digit")
+        if not FOLDER_NAME.fullmatch(k) or (not dots and "." in k):
+            allowed = "_ . -" if dots else "_ -"
+            raise ValueError(f"label {k!r}: 1 to 100 letters, digits, {allowed} starting with a letter or digit")
     return d
 
 
@@ -195,7 +197,7 @@ class ComputeSpec(Strict):
 class Suite(Strict):
     """A versioned bench suite (``bench/v1.yaml``)."""
 
-    name: FolderName
+    name: Annotated[FolderName, Field(min_length=1)]
     """the suite's name (the folder under --out); scorecards of one name and digest are comparable"""
     version: PositiveInt
     """bumped whenever a task changes what it measures"""
@@ -211,7 +213,7 @@ class Suite(Strict):
     @field_validator("tasks")
     @classmethod
     def _tasks(cls, d):
-        return _labels(_nonempty(d, MAX_TASKS))
+        return _labels(_nonempty(d, MAX_TASKS), dots=False)  # (compute names a cell as task.cell)
 
     @field_validator("designs")
     @classmethod
@@ -290,9 +292,16 @@ def load_suite(path: str | Path, quick: bool = False, seed_offset: int = 0) -> L
         return copy.deepcopy(base_cache[key])
 
     def design_of(v: dict, where: tuple) -> dict:
-        if "scenario" in v:
-            return dict(base_of(v["scenario"], where)["controller"])
-        return dict(v)
+        d = dict(base_of(v["scenario"], where)["controller"]) if "scenario" in v else dict(v)
+        name = where[-1]
+        if d.get("type") != name:
+            fail(where, f"the design of {name!r} has type {d.get('type')!r}: a design is of its own controller")
+        if name in registry.available():  # (one of a controller not installed here is kept unchecked)
+            try:
+                registry.validate(d)
+            except (ValueError, registry.UnknownControllerError) as e:
+                fail(where, " ".join(str(e).strip("'\"").split()))
+        return d
 
     designs = {k: design_of(v, ("designs", k)) for k, v in suite.designs.items()}
     cells: dict[str, list[Cell]] = {}

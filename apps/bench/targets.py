@@ -100,7 +100,11 @@ def parse_target(arg: str, actions: str = "scaled") -> Target:
     p = Path(spec)
     if p.suffix in (".yaml", ".yml"):
         from quadpend.pipeline import load_scenario
+        from quadpend.sim.scenario import read_yaml
 
+        data, _ = read_yaml(p)
+        if not isinstance(data, dict) or "controller" not in data:
+            raise TargetError(f"target {spec}: the scenario has no controller: section (what would be scored)")
         scn = load_scenario(p)  # a ScenarioError names the file, line and field
         return Target(label or _safe_label(p.stem), spec, "scenario", scn.model_dump(mode="json")["controller"])
     if ":" in spec:
@@ -117,8 +121,12 @@ def parse_target(arg: str, actions: str = "scaled") -> Target:
                 ) from None
             if actions not in ("scaled", "newtons"):
                 raise TargetError(f"--actions: scaled or newtons, got {actions!r}") from None
-            return Target(label or spec, spec, "policy", policy=spec, actions=actions)
-        return Target(label or spec, spec, "controller", {"type": entry.name})
+            return Target(
+                label or spec, spec, "policy", policy=spec, actions=actions, extra={"module": spec.partition(":")[0]}
+            )
+        # the reference as given: a worker process imports its module from it (a short registered name
+        # would be unknown there)
+        return Target(label or spec, spec, "controller", {"type": spec}, extra={"module": entry.factory.__module__})
     try:
         registry.get(spec)
     except registry.UnknownControllerError:
@@ -128,6 +136,34 @@ def parse_target(arg: str, actions: str = "scaled") -> Target:
             f"{did_you_mean(spec, names)}; registered: {', '.join(names)}"
         ) from None
     return Target(label or spec, spec, "shipped")
+
+
+def code_digest(target: Target) -> str:
+    """What a run's results depend on beyond its scenario: the quadpend version and the source of the
+    module that defines the target's controller or policy (a plug-in edited since the last bench runs
+    again instead of being served its old results)."""
+    import hashlib
+    import sys
+
+    from quadpend.apps.bench.scorecard import quadpend_version
+
+    h = hashlib.sha256(quadpend_version().encode())
+    module = target.extra.get("module")
+    if module is None and target.controller is not None:
+        try:
+            module = registry.get(str(target.controller.get("type"))).factory.__module__
+        except registry.UnknownControllerError:
+            module = None
+    if module is None and target.kind == "shipped":
+        module = registry.get(target.spec).factory.__module__
+    mod = sys.modules.get(module) if module else None
+    path = getattr(mod, "__file__", None)
+    if path:
+        try:
+            h.update(Path(path).read_bytes())
+        except OSError:
+            pass
+    return h.hexdigest()[:16]
 
 
 def _safe_label(stem: str) -> str:

@@ -33,6 +33,19 @@ tasks:
     seeds: 2
     cells:
       lab: {}
+  circle:
+    description: the real rig's fast small circle at 50 Hz, 2 s (where BLAS threading once showed)
+    base: circle_physical_rig
+    set:
+      timing.duration_s: 2.0
+      references.circle: {radius_m: 0.1, omega_radps: 4.17, altitude_m: 1.0, start_on_circle: true}
+    seeds: 2
+    cells:
+      rig: {}
+    success:
+      rms_tracking_error_m: {max: 0.5}
+    metrics:
+      rms_tracking_error_m: lower
 compute:
   cells: [regulation.paper]
   repeats: 1
