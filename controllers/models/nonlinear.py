@@ -13,7 +13,8 @@ State vectors use :data:`quadpend.core.layout.STATES`; ``s = -dy`` (see the layo
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -144,28 +145,36 @@ _UNPACK = tuple(_I[n] for n in ("alpha", "beta", "gamma", "gammadot", "betadot",
 _ACC = tuple(_I[n] for n in ("rdot", "sdot", "xdot", "ydot", "zdot", "gammadot", "betadot", "alphadot"))
 
 
-def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) -> np.ndarray:
-    """:func:`derivative` (no external torque) of one state in scalar ``math``: the same equations,
-    ~8x faster (a controller integrates them every control step); equal to :func:`derivative` to
-    round-off (tests/test_nonlinear_prediction.py).
+def derivative_terms(
+    ops: Any, params: QuadParams, xs: Sequence, thrust: Sequence, force_W: Sequence | None = None
+) -> list:
+    """The equations of :func:`derivative` (no external torque), written once for any math namespace:
+    ``ops`` provides ``cos``, ``sin`` and ``sqrt`` (the ``math`` module for floats, ``casadi`` for
+    symbols: :mod:`quadpend.controllers.nmpc.model` generates the NMPC's model from this function), and
+    the arguments are sequences of scalars (floats, or CasADi ``SX`` elements) supporting + - * /.
 
     Args:
-        x: (16,) world state; thrust_N: (4,) absolute rotor thrusts, N; force_W: (3,) external
-            force on the vehicle at its centre of mass, world frame, N (None: none).
+        xs: 16 scalars, the world state in :data:`~quadpend.core.layout.STATES` order.
+        thrust: 4 absolute rotor thrusts, N.
+        force_W: 3 scalars, the external force on the vehicle at its centre of mass, world frame, N
+            (None: none).
+
+    Returns:
+        The 16 scalars of the state's time derivative, in ``STATES`` order.
     """
+    cos, sin, sqrt = ops.cos, ops.sin, ops.sqrt
     g, L = params.g_mps2, params.pendulum_length_m
     M, mp = params.vehicle_mass_kg, params.pendulum_mass_kg
     Ixx, Iyy, Izz = params.vehicle_inertia_kgm2
     l, kap = params.arm_length_m, params.yaw_coefficient_m
-    xs = x.tolist() if isinstance(x, np.ndarray) else list(x)
     alpha, beta, gamma, gd, bd, ad, r, s, rd, sd = (xs[i] for i in _UNPACK)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    cb, sb, cg, sg = math.cos(beta), math.sin(beta), math.cos(gamma), math.sin(gamma)
-    t1, t2, t3, t4 = (float(t) for t in thrust_N)
+    ca, sa = cos(alpha), sin(alpha)
+    cb, sb, cg, sg = cos(beta), sin(beta), cos(gamma), sin(gamma)
+    t1, t2, t3, t4 = thrust
     total = t1 + t2 + t3 + t4
     Fx, Fy, Fz = (ca * sb * cg + sa * sg) * total, (sa * sb * cg - ca * sg) * total, cb * cg * total  # R_WB e_z T
     if force_W is not None:
-        Fx, Fy, Fz = Fx + float(force_W[0]), Fy + float(force_W[1]), Fz + float(force_W[2])
+        Fx, Fy, Fz = Fx + force_W[0], Fy + force_W[1], Fz + force_W[2]
     # body rates omega_B = E (gammadot, betadot, alphadot); (tau_B - omega x I omega) / I - E_dot rates
     w0, w1, w2 = gd - sb * ad, cg * bd + sg * cb * ad, -sg * bd + cg * cb * ad
     d0 = (l * (t4 - t3) - (w1 * Izz * w2 - w2 * Iyy * w1)) / Ixx + cb * bd * ad
@@ -178,7 +187,7 @@ def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) 
     # the rod tension, the base acceleration, Hehn's 2x2 system by Cramer's rule
     dy, dyd = -s, -sd
     zeta2 = L * L - r * r - dy * dy
-    zeta = math.sqrt(zeta2)
+    zeta = sqrt(zeta2)
     zd = -(r * rd + dy * dyd) / zeta
     v2 = rd * rd + dyd * dyd + zd * zd
     lam = ((r * Fx + dy * Fy + zeta * Fz) / M - v2) / (L * L * (1.0 + mp / M))
@@ -188,16 +197,36 @@ def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) 
     b0, b1 = -ax + r * c, -ay + dy * c
     det = m00 * m11 - m01 * m01
     rdd, dydd = (m11 * b0 - m01 * b1) / det, (m00 * b1 - m01 * b0) / det
-    out = [0.0] * STATES.size
+    out: list = [0.0] * STATES.size
     for pos, vel in _KIN:
         out[pos] = xs[vel]
     for i, v in zip(_ACC, (rdd, -dydd, ax, ay, az, gdd, bdd, add)):
         out[i] = v
-    return np.array(out)
+    return out
+
+
+def derivative_point(params: QuadParams, x: np.ndarray, thrust_N, force_W=None) -> np.ndarray:
+    """:func:`derivative` (no external torque) of one state in scalar ``math``: the same equations
+    (:func:`derivative_terms`), ~8x faster (a controller integrates them every control step); equal to
+    :func:`derivative` to round-off (tests/test_nonlinear_prediction.py).
+
+    Args:
+        x: (16,) world state; thrust_N: (4,) absolute rotor thrusts, N; force_W: (3,) external
+            force on the vehicle at its centre of mass, world frame, N (None: none).
+    """
+    xs = x.tolist() if isinstance(x, np.ndarray) else list(x)
+    thrust = [float(t) for t in thrust_N]
+    force = None if force_W is None else [float(force_W[0]), float(force_W[1]), float(force_W[2])]
+    return np.array(derivative_terms(math, params, xs, thrust, force))
 
 
 #: Longest RK4 substep of :func:`advance`, s (the pendulum's 4.2 rad/s: (omega h)^5 / 120 ~ 1e-10).
 MAX_SUBSTEP_S = 0.01
+
+
+def substeps(dt_s: float, max_substep_s: float = MAX_SUBSTEP_S) -> int:
+    """RK4 substeps for a period of ``dt_s``: the fewest of at most ``max_substep_s`` each."""
+    return max(1, math.ceil(dt_s / max_substep_s - 1e-9))
 
 
 def advance(
@@ -209,7 +238,7 @@ def advance(
     force_W: np.ndarray | Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The world state after holding one command for ``dt_s``: RK4 on :func:`derivative_point` in
-    substeps of at most :data:`MAX_SUBSTEP_S`.
+    substeps of at most :data:`MAX_SUBSTEP_S` (:func:`hold_rk4`).
 
     Args:
         x: (16,) world state; u_N: (4,) the command held, thrust deviations from hover, N.
@@ -222,30 +251,45 @@ def advance(
     Returns:
         (x (16,), f_N (4,) or None) after ``dt_s``.
     """
-    n_sub = max(1, math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
+    u = np.asarray(u_N, float)
+    f = None if f_N is None else np.asarray(f_N, float)
+    return hold_rk4(lambda x, T: derivative_point(params, x, T, force_W), params, x, f, u, dt_s, substeps(dt_s))
+
+
+def hold_rk4(derivative_fn: Callable, params: QuadParams, x, f, u, dt_s: float, n_sub: int):
+    """RK4 in ``n_sub`` equal substeps over ``dt_s`` with the command ``u`` held, written once for
+    arrays that support + - * (numpy arrays for :func:`advance`, CasADi symbols for the NMPC's model).
+
+    ``derivative_fn(x, thrust)`` is the state derivative at absolute thrusts ``thrust`` (hover + the
+    motors' deviations). Without motor lag (``f`` None) the thrust is ``hover + u``; with it the lag
+    ``f' = (u - f) / tau`` is integrated exactly, ``f(t) = u + (f0 - u) e^(-t/tau)``, and the RK4
+    stages see the thrust of their instant (so the 15 ms lag does not limit the substep).
+
+    Returns:
+        (x, f) after ``dt_s`` (f None without motor lag).
+    """
     h = dt_s / n_sub
     hover = params.hover_thrust_N
-    u = np.asarray(u_N, float)
-    if f_N is None:
+    if f is None:
         thrust = hover + u
         for _ in range(n_sub):
-            k1 = derivative_point(params, x, thrust, force_W)
-            k2 = derivative_point(params, x + h / 2 * k1, thrust, force_W)
-            k3 = derivative_point(params, x + h / 2 * k2, thrust, force_W)
-            k4 = derivative_point(params, x + h * k3, thrust, force_W)
+            k1 = derivative_fn(x, thrust)
+            k2 = derivative_fn(x + h / 2 * k1, thrust)
+            k3 = derivative_fn(x + h / 2 * k2, thrust)
+            k4 = derivative_fn(x + h * k3, thrust)
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x, None
     tau = params.motor_tau_s
     if not tau > 0:
         raise ValueError(f"motor thrusts f_N given, but params.motor_tau_s = {tau!r} (no motor lag: pass f_N=None)")
-    lag0 = np.asarray(f_N, float) - u  # f(t) - u = lag0 e^(-t/tau)
+    lag0 = f - u  # f(t) - u = lag0 e^(-t/tau)
     for j in range(n_sub):
         t0 = j * h
         T0, Th, T1 = (hover + u + lag0 * math.exp(-t / tau) for t in (t0, t0 + h / 2, t0 + h))
-        k1 = derivative_point(params, x, T0, force_W)
-        k2 = derivative_point(params, x + h / 2 * k1, Th, force_W)
-        k3 = derivative_point(params, x + h / 2 * k2, Th, force_W)
-        k4 = derivative_point(params, x + h * k3, T1, force_W)
+        k1 = derivative_fn(x, T0)
+        k2 = derivative_fn(x + h / 2 * k1, Th)
+        k3 = derivative_fn(x + h / 2 * k2, Th)
+        k4 = derivative_fn(x + h * k3, T1)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x, u + lag0 * math.exp(-dt_s / tau)
 
