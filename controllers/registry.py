@@ -48,6 +48,7 @@ BUILTIN_MODULES = (
     "quadpend.controllers.mpc",
     "quadpend.controllers.output_mpc",
     "quadpend.controllers.adaptive_mpc",
+    "quadpend.controllers.nmpc",
     "quadpend.controllers.external",
 )
 _DOTTED = re.compile(r"^[A-Za-z]\w*(\.[A-Za-z]\w*)*$")  # no part may start with "_"

@@ -31,6 +31,7 @@ CONTROLLER_FLOORS = {
     "qp": 0,
     "sets": 1,
     "estimation": 1,
+    "nlp": 1,
     "config": 1,
     "registry": 2,
     "design": 2,
@@ -39,6 +40,7 @@ CONTROLLER_FLOORS = {
     "mpc": 3,
     "output_mpc": 3,
     "adaptive_mpc": 3,
+    "nmpc": 3,
     "external": 3,
     "__init__": 0,
 }
@@ -116,7 +118,7 @@ def test_controllers_are_grouped_and_their_imports_point_down():
     controller at its top; across units, imports go to lower floors only."""
     top = sorted(p.stem for p in (REPO / "controllers").glob("*.py"))
     assert top == sorted(
-        ["__init__", "adaptive_mpc", "config", "external", "feedback", "lqr", "mpc", "output_mpc", "registry"]
+        ["__init__", "adaptive_mpc", "config", "external", "feedback", "lqr", "mpc", "nmpc", "output_mpc", "registry"]
     )
     packages = sorted(p.name for p in (REPO / "controllers").iterdir() if (p / "__init__.py").is_file())
     assert set(packages) | set(top) <= set(CONTROLLER_FLOORS) | {"__init__"}, packages
@@ -223,6 +225,7 @@ def test_shipped_controllers_declare_their_diagnostics():
     for mod, cls in (
         ("quadpend.controllers.mpc", "RegulationMPC"),
         ("quadpend.controllers.adaptive_mpc", "AdaptiveCircleMPC"),
+        ("quadpend.controllers.nmpc", "NonlinearMPC"),
     ):
         decl = getattr(importlib.import_module(mod), cls).diagnostics
         assert decl and all(isinstance(d, Diagnostic) for d in decl.values())

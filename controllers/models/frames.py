@@ -62,6 +62,17 @@ def rotate_pairs(v: np.ndarray, psi: float, pairs: list[tuple[int, int, int]] = 
     return np.array(_rotated(np.asarray(v, dtype=float).tolist(), psi, pairs))
 
 
+def rotate_pairs_rows(V: np.ndarray, psi: float, pairs: list[tuple[int, int, int]] = STATE_PAIRS) -> np.ndarray:
+    """:func:`rotate_pairs` of every row of ``V`` (k, n) (a trajectory), vectorised."""
+    out = np.array(V, dtype=float)
+    c, s = math.cos(psi), math.sin(psi)
+    for i, j, sign in pairs:
+        a, b = out[:, i].copy(), out[:, j].copy()
+        out[:, i] = c * a + sign * s * b
+        out[:, j] = -sign * s * a + c * b
+    return out
+
+
 def _rotated(vals: list[float], psi: float, pairs: list[tuple[int, int, int]]) -> list[float]:
     """:func:`rotate_pairs` on plain floats (this runs every control step)."""
     c, s = math.cos(psi), math.sin(psi)
@@ -88,3 +99,12 @@ def clip_yaw(e_alpha: float, max_yaw_error_rad: float) -> float:
     yaw rate. The hover model (and the yaw frame) assume the heading changes slowly; turning by
     2-3 rad at full authority while translating made aggressive tunings fall."""
     return max(-max_yaw_error_rad, min(max_yaw_error_rad, e_alpha))
+
+
+def reference_heading_frame(e: np.ndarray) -> np.ndarray:
+    """The yaw-frame error ``e`` (of :func:`yaw_error`, 16 or more entries) re-expressed in the frame of
+    the reference heading: the planar pairs turned by ``+e[alpha]``. In that frame the vehicle's heading
+    is ``e[alpha]`` itself (as limited by :func:`clip_yaw`: the frame follows the vehicle beyond the
+    limit), which a model with the heading in its dynamics (the nonlinear model) needs; the hover model
+    ignores the difference (first order in the yaw error)."""
+    return rotate_pairs(e, -float(e[ALPHA]))

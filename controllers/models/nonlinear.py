@@ -150,7 +150,7 @@ def derivative_terms(
 ) -> list:
     """The equations of :func:`derivative` (no external torque), written once for any math namespace:
     ``ops`` provides ``cos``, ``sin`` and ``sqrt`` (the ``math`` module for floats, ``casadi`` for
-    symbols: :mod:`quadpend.controllers.nmpc.model` generates the NMPC's model from this function), and
+    symbols: :mod:`quadpend.controllers.models.symbolic` generates the NMPC's model from this function), and
     the arguments are sequences of scalars (floats, or CasADi ``SX`` elements) supporting + - * /.
 
     Args:
