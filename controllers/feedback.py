@@ -64,8 +64,8 @@ class NonlinearFeedback(HoverFeedback):
     :func:`~quadpend.controllers.models.frames.reference_heading_frame`), where the vehicle's heading
     is the yaw error itself, and predicted through the commands in flight with ``step(x, u) -> x+``
     (the controller's own discrete model: (n,), (4,) -> (n,)). After :meth:`error`, ``heading_rad``
-    is that frame's heading in the world (rad) and ``x_ref`` the setpoint (16,), world frame: what a
-    controller needs to carry a plan from one step's frame into the next.
+    is that frame's heading in the world (rad): what a controller needs to carry a plan from one
+    step's frame into the next.
     """
 
     def __init__(
@@ -78,14 +78,12 @@ class NonlinearFeedback(HoverFeedback):
         super().__init__(estimator, pipeline, max_yaw_error_rad)
         self.step = step
         self.heading_rad = 0.0
-        self.x_ref = np.zeros(16)
         self._e_alpha = 0.0
 
     def error(self, meas: Measurement, ref: ReferenceSample) -> tuple[np.ndarray, np.ndarray]:
         """(x_hat (16,) world frame, error (n,) in the frame of the reference heading, predicted)."""
         x_hat, e = super().error(meas, ref)
         self.heading_rad = float(x_hat[ALPHA]) - self._e_alpha
-        self.x_ref = np.asarray(ref.x_ref, float)
         return x_hat, e
 
     def predict(self, e: np.ndarray) -> np.ndarray:

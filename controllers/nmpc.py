@@ -37,7 +37,7 @@ from pydantic import Field, PositiveFloat, PositiveInt, field_validator
 from quadpend.controllers.config import PredictiveDesign
 from quadpend.controllers.design.context import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import NonlinearFeedback
-from quadpend.controllers.models.frames import ALPHA, rotate_pairs, rotate_pairs_rows
+from quadpend.controllers.models.frames import ALPHA, rotate_pairs_rows
 from quadpend.controllers.registry import register
 from quadpend.core.interface import Command, Diagnostic, Measurement, PassThroughEstimator, ReferenceSample
 from quadpend.core.layout import STATES
@@ -140,29 +140,27 @@ class NonlinearMPC:
         self.front.reset()
         self.solver.forget()
         self._plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (X, V, eps) of the last plan
-        self._frame: tuple[float, np.ndarray] | None = None  # (heading_rad, x_ref) it is expressed in
+        self._heading_rad = 0.0  # the heading of the frame it is expressed in
 
     # ---- guesses ---------------------------------------------------------------------------------
     def _lqr_input(self, x: np.ndarray) -> np.ndarray:
         return np.clip(-self.K @ x, self.ocp.u_lower, self.ocp.u_upper)
 
     def _shifted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """The last plan one step on, in this step's frame (heading and setpoint), its tail the LQR's."""
-        if self._plan is None or self._frame is None:
+        """The last plan one step on, its tail the LQR's, in this step's frame: turned by the change of
+        the frame's heading (the linearisation depends on the heading within the frame). A moved
+        setpoint needs nothing: the model is invariant under translations, so the QP is the same
+        whether the guess moves with the setpoint or not."""
+        if self._plan is None:
             return None
         X, V, eps = self._plan
         v_tail = self._lqr_input(X[-1])
         x_tail = self.step_fn(X[-1], v_tail)
         Xs, Vs = np.vstack([X[1:], x_tail]), np.vstack([V[1:], v_tail])
-        psi_old, ref_old = self._frame
-        psi, ref = self.front.heading_rad, self.front.x_ref
-        dpsi = wrap_angle(psi - psi_old)
-        if dpsi or not np.array_equal(ref, ref_old):
+        dpsi = wrap_angle(self.front.heading_rad - self._heading_rad)
+        if dpsi:
             Xs = rotate_pairs_rows(Xs, dpsi)  # the planar pairs into the new frame
             Xs[:, ALPHA] -= dpsi  # the heading is relative to the frame's
-            moved = np.asarray(ref, float) - ref_old
-            moved[ALPHA] = 0.0  # (the reference heading is the frame's)
-            Xs[:, :NX] -= rotate_pairs(moved, psi)
         if not np.all(np.isfinite(Xs)):
             return None
         return Xs, Vs, eps
@@ -192,7 +190,7 @@ class NonlinearMPC:
             else:
                 u, fallback = self._lqr_input(x0), 2
                 self._plan = None
-        self._frame = (self.front.heading_rad, self.front.x_ref.copy())
+        self._heading_rad = self.front.heading_rad
         u = np.clip(u, self.band[0], self.band[1])
         solve_s = time.perf_counter() - t0
         slack = float(np.max(plan.eps)) if plan.ok and plan.eps.size else 0.0

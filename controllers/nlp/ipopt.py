@@ -6,6 +6,7 @@ shifted one stage (primal only)."""
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -23,7 +24,7 @@ class IpoptSolver:
 
     def __init__(self, model: SymbolicModel, ocp: OCP, tol: float = 1e-8, max_iter: int = 200):
         self.tr = Transcription(model, ocp)
-        opts = {
+        opts: dict[str, Any] = {
             "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter},
             "print_time": False,
             "error_on_fail": False,

@@ -35,6 +35,7 @@ raised: the controller falls back.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -60,7 +61,7 @@ class DaqpWorkspace:
         self._daqp = daqp
         self.src = np.asarray(src, int)
         self.settings = dict(settings or {})
-        self._model = None
+        self._model: Any = None  # daqp.Model, set up on the first solve
         self._lam: np.ndarray | None = None
         self.status, self.iterations = 0, 0
 
