@@ -39,7 +39,13 @@ ABS = {
 
 
 #: Bounds that state a limit rather than a measurement (the thrust band, "never"): kept as written.
-FIXED = {"max_abs_input_N", "max_constraint_violation", "controller.qp_failed.sum", "controller.ots_infeasible.sum"}
+FIXED = {
+    "max_abs_input_N",
+    "max_constraint_violation",
+    "controller.qp_failed.sum",
+    "controller.ots_infeasible.sum",
+    "controller.solve_failed.sum",
+}
 
 
 def _abs(path: str) -> float:

@@ -16,7 +16,7 @@ import pytest
 from helpers import REPO
 
 #: shorter timed runs where a benchmark has them (the numbers are not checked here)
-EXTRA = {"bench_env.py": ["--steps", "10"]}
+EXTRA = {"bench_env.py": ["--steps", "10"], "bench_nmpc.py": ["--steps", "30"]}
 
 DATA = REPO / "docs" / "data"
 
@@ -24,6 +24,7 @@ DATA = REPO / "docs" / "data"
 SAVED = {
     "bench_closed_loop.py": ["closed_loop"],
     "bench_mpc.py": ["mpc"],
+    "bench_nmpc.py": ["nmpc", "nmpc_qp"],
     "bench_qp.py": ["qp", "qp_accuracy"],
     "bench_adaptive.py": ["adaptive", "adaptive_error", "adaptive_closed_loop"],
     "bench_sets.py": ["sets"],
@@ -96,6 +97,10 @@ def test_the_benchmarks_page_renders_every_committed_table():
             ],
         ),
         ("bench_mpc.py", ["daqp, condensed (default)", "osqp, sparse, hard first", "20 s regulation-MPC episode"]),
+        (
+            "bench_nmpc.py",
+            ["linear MPC, DAQP (baseline)", "NMPC, SQP-RTI (default)", "NMPC, IPOPT (reference)", "ratios: ", "HPIPM"],
+        ),
     ],
 )
 def test_a_quick_benchmark_runs_and_prints_its_rows(script, rows, tmp_path):
@@ -126,7 +131,7 @@ def test_a_quick_benchmark_runs_and_prints_its_rows(script, rows, tmp_path):
     for name in saves:
         doc = json.loads((tmp_path / f"bench_{name}.json").read_text())
         check_table(doc, name)
-        assert doc["command"].endswith("--repeats 1 --save")
+        assert "--repeats 1 " in doc["command"] and doc["command"].endswith(" --save")
         for r in doc["rows"]:  # the rows it printed
             assert any(line.startswith(r[0]) for line in lines), (r[0], out.stdout)
     assert {p: p.read_bytes() for p in DATA.glob("bench_*.json")} == committed, "a test overwrote the committed data"

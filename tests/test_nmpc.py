@@ -370,3 +370,71 @@ def test_the_nmpc_takes_part_in_a_robustness_scorecard(tmp_path):
     assert len(rows) == 2 and all(r["n"] == 2 and r["success_rate"] == 1.0 for r in rows), rows
     md = (tmp_path / "out" / "nmpc_small" / "scorecard.md").read_text()
     assert "nmpc" in md
+
+
+# ---- where it matters: the shipped scenarios against the linear MPC ------------------------------
+def _shipped(name: str) -> dict:
+    import yaml
+
+    return yaml.safe_load((REPO / "scenarios" / "nmpc" / f"{name}.yaml").read_text())
+
+
+def _as_linear_mpc(scn: dict) -> dict:
+    """The same scenario with the linear MPC and the NMPC's weights, horizon and yaw limit."""
+    keep = {k: v for k, v in scn["controller"].items() if k in ("horizon", "Q", "R", "max_yaw_error_rad")}
+    return {**scn, "controller": {"type": "mpc", **keep}, "expect": {}}
+
+
+def test_the_aggressive_turn_fells_the_linear_mpc_and_not_the_nmpc():
+    scn = _shipped("aggressive_turn")
+    nmpc, mpc = simulate(scn), simulate(_as_linear_mpc(scn))
+    assert nmpc.ok and nmpc.metrics["final_abs_error"]["x"] < 0.01
+    assert mpc.status in ("fell", "diverged"), mpc.status
+
+
+def test_from_a_large_pitch_the_nmpc_swings_the_pendulum_less_and_settles():
+    scn = _shipped("large_pitch")
+    nmpc, mpc = simulate(scn), simulate(_as_linear_mpc(scn))
+    assert nmpc.ok and mpc.status == "ok"
+    assert nmpc.metrics["peak_pendulum_angle_deg"] < 0.5 * mpc.metrics["peak_pendulum_angle_deg"]
+    assert nmpc.metrics["settling_time_s"]["x"] is not None and mpc.metrics["settling_time_s"]["x"] is None
+
+
+MOCAP_NOISE = dict.fromkeys(("r", "s", "x", "y", "z"), 2e-4) | dict.fromkeys(("alpha", "beta", "gamma"), 4e-4)
+
+
+@pytest.mark.parametrize(
+    "variant",
+    [
+        {"seed": 1, "sensors": {"noise_std": MOCAP_NOISE}},
+        {"timing": {"duration_s": 10.0, "latency_steps": 1}},
+        {"model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}}},
+        "heading",
+    ],
+    ids=["noise", "latency", "motor lag", "heading"],
+)
+def test_the_aggressive_turn_balances_across_its_envelope(variant):
+    scn = _shipped("aggressive_turn")
+    if variant == "heading":  # the whole run turned by 1 rad about the vertical
+        psi = 1.0
+        sp = scn["references"]["setpoints"][0]
+        scn = {
+            **scn,
+            "x0": {"alpha": psi},
+            "references": {
+                "setpoints": [
+                    {"at_s": 0.0, "alpha": psi},
+                    {
+                        "at_s": sp["at_s"],
+                        "x": sp["x"] * math.cos(psi),
+                        "y": sp["x"] * math.sin(psi),
+                        "alpha": sp["alpha"] + psi,
+                    },
+                ]
+            },
+        }
+    else:
+        scn = {**scn, **variant}
+    res = simulate({**scn, "expect": {}})
+    assert res.status == "ok", (variant, res.trajectory.message)
+    assert res.metrics["peak_pendulum_angle_deg"] < 40 and res.metrics["final_abs_error"]["x"] < 0.01

@@ -13,8 +13,8 @@ Per iteration, about the guess ``(xi_bar, v_bar)``:
    The cost is quadratic, so its Gauss-Newton Hessian is the cost's exact one. The products are
    batched per stage (small matrices): on a busy 2-core machine one large product through
    multi-threaded BLAS cost 10x more.
-3. **Solve** the dense QP with DAQP's workspace (set up once, the new matrices ``update``d each step,
-   the active set warm-started from the previous step's, shifted one stage). First without the state
+3. **Solve** the dense QP with DAQP (:class:`DaqpSolver`: the active set warm-started from the previous
+   step's, shifted one stage). First without the state
    rows (``4 N`` variables, the input rows): when its solution meets every state bound, it is the
    solution of the whole problem (the slacks are then zero), exactly; otherwise the whole problem
    (``4 N + n_c`` variables, input and state rows) is solved. ``docs/explanation/nmpc.md`` has the
@@ -35,7 +35,6 @@ raised: the controller falls back.
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -50,10 +49,12 @@ _ACTIVE, _LOWER = 1, 2  # DAQP's sense bits
 STATE_ROW_TOL = 1e-6
 
 
-class DaqpWorkspace:
-    """One DAQP workspace for dense QPs of fixed size ``min 1/2 z'Hz + f'z s.t. bl <= [z; A z] <= bu``,
-    every matrix new at each solve (``update``); the active set warm-started from the previous solve's
-    shifted by ``src`` (for each bound, the index of the bound one stage later; -1: none)."""
+class DaqpSolver:
+    """DAQP on dense QPs ``min 1/2 z'Hz + f'z s.t. bl <= [z; A z] <= bu`` whose matrices are all new at
+    every solve, its active set warm-started from the previous solve's shifted by ``src`` (for each
+    bound, the index of the bound one stage later; -1: none). ``daqp.solve`` per call: with new ``H``
+    and ``A`` every step, a persistent ``daqp.Model``'s ``update`` measured 3-4x slower (0.19 against
+    0.05 ms median on the paper's loop), as it refreshes the workspace it would otherwise reuse."""
 
     def __init__(self, src: np.ndarray, settings: dict | None = None):
         import daqp
@@ -61,7 +62,6 @@ class DaqpWorkspace:
         self._daqp = daqp
         self.src = np.asarray(src, int)
         self.settings = dict(settings or {})
-        self._model: Any = None  # daqp.Model, set up on the first solve
         self._lam: np.ndarray | None = None
         self.status, self.iterations = 0, 0
 
@@ -84,23 +84,12 @@ class DaqpWorkspace:
 
     def solve(self, H, f, A, bu, bl, shift: bool) -> np.ndarray | None:
         """The solution ``z``, or None (then :attr:`status` says why: DAQP's exit flag, -100 a crash)."""
-        sense = self._sense(shift)
         try:
-            if self._model is None:
-                self._model = self._daqp.Model()
-                flag = self._model.setup(H, f, A, bu, bl, sense)
-                if self.settings:
-                    self._model.settings = self.settings
-            else:
-                flag = self._model.update(H=H, f=f, A=A, bupper=bu, blower=bl, sense=sense)
-            flag = flag[0] if isinstance(flag, tuple) else flag
-            if flag < 0:
-                self.status, self.iterations = int(flag), 0
-                self.forget()
-                return None
-            z, _, flag, info = self._model.solve()
+            z, _, flag, info = self._daqp.solve(H, f, A, bu, bl, self._sense(shift), **self.settings)
+            if flag == -6 and self._lam is not None:  # an overdetermined warm start: cold
+                z, _, flag, info = self._daqp.solve(H, f, A, bu, bl, np.zeros(self.src.size, np.int32), **self.settings)
         except Exception:  # noqa: BLE001 - a solver crash must not end the control loop
-            self.status, self.iterations, self._model = -100, 0, None
+            self.status, self.iterations = -100, 0
             self.forget()
             return None
         self.status, self.iterations = int(flag), int(info.get("iterations", 0))
@@ -148,11 +137,11 @@ class RealTimeIteration:
         self._lo, self._hi = np.tile(ocp.u_lower, N), np.tile(ocp.u_upper, N)
         # the reduced QP (inputs only): [w (nw); input rows (nw)]
         w_src = np.concatenate([np.arange(nu, nw), np.full(nu, -1)])
-        self._inputs = DaqpWorkspace(np.concatenate([w_src, *_stage_sources(N, (nu,), nw)]), daqp_settings)
+        self._inputs = DaqpSolver(np.concatenate([w_src, *_stage_sources(N, (nu,), nw)]), daqp_settings)
         # the whole QP: [w (nw); eps (nc); input rows (nw); upper state rows (N nc); lower state rows (N nc)]
         nz = nw + nc
         full_src = [w_src, np.arange(nw, nz), *_stage_sources(N, (nu, nc, nc), nz)]
-        self._full = DaqpWorkspace(np.concatenate(full_src), daqp_settings)
+        self._full = DaqpSolver(np.concatenate(full_src), daqp_settings)
         self.rollout = feedback_rollout(model, self.K, ocp.u_lower, ocp.u_upper, N)
         self.last_qp: tuple | None = None  # (H, f, A, bu, bl) of the last QP solved (tests, benchmarks)
         self.reduced_hits = 0  # steps whose reduced QP was the answer (for the benchmark)
