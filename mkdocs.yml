@@ -73,6 +73,7 @@ nav:
       - Where the paper and the physics differ: explanation/paper-vs-physics.md
       - The paper's claims: explanation/claims.md
       - The operating envelope: explanation/envelope.md
+      - The nonlinear MPC: explanation/nmpc.md
       - Benchmarks: explanation/benchmarks.md
       - The vector env and batched runs: explanation/vector-env.md
       - Security and limits: explanation/security.md

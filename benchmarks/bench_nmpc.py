@@ -145,56 +145,60 @@ SPARSE_STEPS = {
 
 
 def qp_alternatives(limit: int = STEPS) -> list[list]:
+    """Every solver on the same QPs, interleaved step by step (a busy machine slows them all alike):
+    the NMPC's own condensed QP replayed through its code (condensing and DAQP, warm-started as in
+    the loop), quadprog on the same condensed QP (condensing timed too), and the CasADi solvers on
+    the sparse form (the solver call timed; the slow ones on the first steps only)."""
     import casadi as ca
 
     rti, steps = captured_linearisations(limit)
-    rows = []
-    ms0 = np.array([s[5] for s in steps]) * 1e3
-    rows.append(
-        ["condensed + DAQP (the NMPC's)", sig(np.median(ms0), 3), sig(np.percentile(ms0, 99), 3), 0.0, len(steps)]
-    )
-    cond = []
-    for x0, A, B, d, _, _ in steps:
-        t0 = time.perf_counter()
-        _condensed(rti, x0, A, B, d)
-        cond.append(time.perf_counter() - t0)
-    rows.append(["(of which condensing, numpy)", *_stats(cond, [0.0])[:2], None, len(steps)])
-    # quadprog on the same condensed (reduced) QP: the dense peer
+    names = ["condensed + DAQP (the NMPC's)", "(of which condensing, numpy)", "condensed + quadprog", *SPARSE]
+    times: dict[str, list] = {n: [] for n in names}
+    gaps: dict[str, list] = {n: [] for n in names}
+    failed = dict.fromkeys(names, 0)
+    solvers: dict = {}
     try:
         import quadprog
-
-        times, gaps = [], []
-        for x0, A, B, d, u_ref, _ in steps:
-            t0 = time.perf_counter()  # (condensing included, as in the NMPC's own row)
-            H, f, Uf, bu, bl = _condensed(rti, x0, A, B, d)
-            C = np.vstack([-Uf, Uf]).T
-            b = np.concatenate([-bu, bl])
-            w = quadprog.solve_qp(H, -f, C, b)[0]
-            times.append(time.perf_counter() - t0)
-            gaps.append(np.abs(_first_input(rti, x0, A, B, d, w) - u_ref).max())
-        rows.append(["condensed + quadprog", *_stats(times, gaps)])
     except ImportError:
-        pass
-    for name, (plugin, opts) in SPARSE.items():
-        n = SPARSE_STEPS.get(name, len(steps))
-        times, gaps, failed = [], [], 0
-        solver = None
-        for x0, A, B, d, u_ref, _ in steps[:n]:
+        quadprog = None
+    zero_X, zero_V = np.zeros((rti.N + 1, rti.nx)), np.zeros((rti.N, rti.nu))
+    rti.forget()
+    for i, (x0, A, B, d, u_ref, _) in enumerate(steps):
+        t0 = time.perf_counter()
+        res = rti._qp(x0, zero_X, zero_V, d, A, B, i > 0)  # (with X, V = 0 the gaps are d itself)
+        times[names[0]].append(time.perf_counter() - t0)
+        gaps[names[0]].append(0.0 if res is None else float(np.abs(res[1][0] - u_ref).max()))
+        t0 = time.perf_counter()
+        H, f, Uf, bu, bl = _condensed(rti, x0, A, B, d)
+        times[names[1]].append(time.perf_counter() - t0)
+        if quadprog is not None:
+            t0 = time.perf_counter()
+            H, f, Uf, bu, bl = _condensed(rti, x0, A, B, d)
+            w = quadprog.solve_qp(H, -f, np.vstack([-Uf, Uf]).T, np.concatenate([-bu, bl]))[0]
+            times[names[2]].append(time.perf_counter() - t0)
+            gaps[names[2]].append(float(np.abs(_first_input(rti, x0, A, B, d, w) - u_ref).max()))
+        for name, (plugin, opts) in SPARSE.items():
+            if i >= SPARSE_STEPS.get(name, len(steps)):
+                continue
             H, g, Asp, lba, uba, lbx, ubx, sizes = sparse_qp(rti, x0, A, B, d)
-            if solver is None:
-                solver = ca.conic(
+            if name not in solvers:
+                solvers[name] = ca.conic(
                     "alt", plugin, {"h": H.sparsity(), "a": Asp.sparsity()}, {**opts(sizes), "error_on_fail": False}
                 )
             t0 = time.perf_counter()
-            sol = solver(h=H, g=g, a=Asp, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
-            times.append(time.perf_counter() - t0)
-            z = np.asarray(sol["x"]).ravel()
-            nx = sizes[1]
-            u0 = z[nx : nx + 4]
-            ok = bool(solver.stats().get("success", False)) and np.all(np.isfinite(u0))
-            failed += not ok
-            gaps.append(np.abs(u0 - u_ref).max() if np.all(np.isfinite(u0)) else np.inf)
-        rows.append([name + (f", {failed} of {n} not converged" if failed else ""), *_stats(times, gaps)])
+            sol = solvers[name](h=H, g=g, a=Asp, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+            times[name].append(time.perf_counter() - t0)
+            u0 = np.asarray(sol["x"]).ravel()[sizes[1] : sizes[1] + 4]
+            failed[name] += not (bool(solvers[name].stats().get("success", False)) and np.all(np.isfinite(u0)))
+            gaps[name].append(float(np.abs(u0 - u_ref).max()) if np.all(np.isfinite(u0)) else np.inf)
+    rows = []
+    for name in names:
+        if not times[name]:
+            continue
+        n = len(times[name])
+        label = name + (f", {failed[name]} of {n} not converged" if failed[name] else "")
+        st = _stats(times[name], gaps[name] or [0.0])
+        rows.append([label, st[0], st[1], None if name == names[1] else st[2], n])
     return rows
 
 

@@ -438,3 +438,35 @@ def test_the_aggressive_turn_balances_across_its_envelope(variant):
     res = simulate({**scn, "expect": {}})
     assert res.status == "ok", (variant, res.trajectory.message)
     assert res.metrics["peak_pendulum_angle_deg"] < 40 and res.metrics["final_abs_error"]["x"] < 0.01
+
+
+@pytest.mark.slow
+def test_the_nmpc_study_the_docs_quote_is_what_the_runs_give_now():
+    """docs/data/nmpc.json (the NMPC page's tables) regenerated and compared, timings aside: the runs
+    are seeded and the solvers deterministic, so a difference is a change in behaviour or stale data
+    (python scripts/nmpc_study.py)."""
+    p = subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "nmpc_study.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr[-2000:]
+
+
+def test_the_nmpc_page_quotes_only_the_data():
+    """Every table and number of docs/explanation/nmpc.md renders from docs/data (a missing key fails)."""
+    from quadpend.apps import docgen
+
+    page = (REPO / "docs" / "explanation" / "nmpc.md").read_text()
+    out = docgen.render(page, where="nmpc.md")
+    for key in (
+        "side_by_side",
+        "rti_vs_ipopt",
+        "basin",
+        "substeps.one_step",
+        "substeps.lag_latency",
+        "first_input.scaling",
+    ):
+        assert f"{{{{ table: nmpc.{key} }}}}" in page, key
+    assert "{{" not in out and "| aggressive_turn | linear MPC |" in out
