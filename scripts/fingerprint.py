@@ -72,7 +72,7 @@ def fingerprint(case: tuple[str, object]) -> tuple[str, dict]:
         a = np.ascontiguousarray(getattr(tr, name))
         digest[name] = hashlib.sha256(str(a.shape).encode() + a.tobytes()).hexdigest()[:16]
     for key, a in sorted(tr.info.items()):
-        if key not in ("solve_ms", "relin_ms"):  # (timings)
+        if key not in ("solve_ms", "relin_ms", "model_ms", "qp_ms"):  # (timings)
             a = np.ascontiguousarray(a)
             digest[f"info:{key}"] = hashlib.sha256(str(a.shape).encode() + a.tobytes()).hexdigest()[:16]
     digest["status"] = f"{tr.status}: {tr.message}"
