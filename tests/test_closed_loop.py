@@ -74,7 +74,7 @@ def test_weights_by_name_and_scale():
 
 
 def test_unknown_controller_lists_the_registry():
-    with pytest.raises(KeyError, match="available: adaptive_mpc, external, lqr, mpc, output_mpc, saturated_lqr"):
+    with pytest.raises(KeyError, match="available: adaptive_mpc, external, lqr, mpc, nmpc, output_mpc, saturated_lqr"):
         registry.get("pid")
 
 

@@ -60,7 +60,7 @@ BASE = {"x0": {"r": 0.01}, "timing": {"duration_s": 1.0}}
             {"controller": {"type": "mpcc"}},
             "controller",
             # plug-ins other tests registered in this process may sit between the built-ins
-            ("available: adaptive_mpc,", " external,", " lqr,", " mpc,", " output_mpc,", " saturated_lqr"),
+            ("available: adaptive_mpc,", " external,", " lqr,", " mpc,", " nmpc,", " output_mpc,", " saturated_lqr"),
         ),
         ({"x0": {"rr": 0.1}}, "x0", "unknown state 'rr'"),
         ({"model": {"preset": "lab"}}, "model.preset", "available: paper, physical"),
