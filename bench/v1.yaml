@@ -16,6 +16,8 @@ designs:
   # output feedback tuned for everyday motion capture (0.2 mm, 0.4 mrad), as the everyday sensors below
   output_mpc: {scenario: paper/fig11_output_mpc_realistic_noise}
   adaptive_mpc: {scenario: paper/fig14_adaptive_circle}
+  # the nonlinear MPC (the [nmpc] extra): the linear MPC's weights and horizon, SQP-RTI
+  nmpc: {type: nmpc, horizon: 20, Q: 10.0, R: 0.1}
 
 tasks:
   regulation:
