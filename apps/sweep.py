@@ -390,8 +390,7 @@ def _policy_simulate(item: dict):
     """``simulate(scenario)`` for a policy run: the policy through :func:`quadpend.envs.evaluate`."""
 
     def simulate(scn):
-        from quadpend.apps.bench.targets import load_policy
-        from quadpend.envs import evaluate
+        from quadpend.envs import evaluate, load_policy
 
         return evaluate(load_policy(item["policy"]), scn, actions=item.get("actions", "scaled"))
 

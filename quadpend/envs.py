@@ -41,7 +41,7 @@ import numpy as np
 from quadpend.controllers.design.context import weight_matrix
 from quadpend.core.interface import Command, Controller, Measurement, ReferenceSample
 from quadpend.core.layout import INPUTS, STATES
-from quadpend.pipeline import Result, _load, metrics_document
+from quadpend.pipeline import Result, ScenarioError, _load, metrics_document
 from quadpend.sim.metrics import state_error
 from quadpend.sim.runner import Episode, unpack_command
 from quadpend.sim.score import score
@@ -427,6 +427,21 @@ def evaluate(
 #: the rgb_array frame's floor, this far below the vehicle's start altitude, m (drawn only: the model
 #: has no floor, so nothing collides with it and the physics is unchanged)
 FLOOR_BELOW_START_M = 1.0
+
+
+def load_policy(ref: str) -> Callable[[np.ndarray, dict], Any]:
+    """The policy function ``package.module:function`` names, imported under the controller
+    registry's rules (no standard library, nothing found only in the current folder, none with
+    ``QUADPEND_IMPORT_CONTROLLERS=0``); a :class:`~quadpend.pipeline.ScenarioError` says why not."""
+    from quadpend.controllers import registry
+
+    try:
+        _, obj = registry.import_object(ref, "policy")
+    except registry.UnknownControllerError as e:
+        raise ScenarioError("", "policy", str(e).strip("'\"")) from None
+    if not callable(obj):
+        raise ScenarioError("", "policy", f"{ref!r} is not callable")
+    return obj
 
 
 def _add_floor(scene, z_m: float, half_size_m: float = 20.0) -> None:

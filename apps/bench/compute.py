@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from quadpend.apps.bench.plan import BenchPlan
-from quadpend.apps.bench.targets import Target, load_policy
+from quadpend.apps.bench.targets import Target
 
 
 class _Timed:
@@ -54,7 +54,7 @@ def _controller_episode(scenario: dict) -> list[int]:
 
 
 def _policy_episode(scenario: dict, ref: str, actions: str) -> list[int]:
-    from quadpend.envs import evaluate
+    from quadpend.envs import evaluate, load_policy
 
     fn = load_policy(ref)
     times: list[int] = []

@@ -24,19 +24,10 @@ from pathlib import Path
 from typing import Any
 
 from quadpend.apps.bench.plan import BenchPlan, CellKey
+from quadpend.apps.bench.targets import quadpend_version
 from quadpend.apps.cells import FAILURE_MODES, failure_mode, median_worst, rate_heatmap_png, wilson_interval
 
 SCHEMA = "quadpend.bench.scorecard/1"
-
-
-def quadpend_version() -> str:
-    """The installed distribution's version (``0+unknown`` for an uninstalled checkout)."""
-    from importlib import metadata
-
-    try:
-        return metadata.version("quadpend")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
 
 
 def _num(v: Any) -> float | None:

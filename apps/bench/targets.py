@@ -23,7 +23,6 @@ from typing import Any, Literal
 
 from quadpend.controllers import registry
 from quadpend.core.suggest import did_you_mean
-from quadpend.sim.scenario import ScenarioError
 
 #: a target's label: letters, digits and _ . - : (as in a module reference), at most 100
 _LABEL = re.compile(r"[A-Za-z0-9][\w.:\-]{0,99}")
@@ -145,8 +144,6 @@ def code_digest(target: Target) -> str:
     import hashlib
     import sys
 
-    from quadpend.apps.bench.scorecard import quadpend_version
-
     h = hashlib.sha256(quadpend_version().encode())
     module = target.extra.get("module")
     if module is None and target.controller is not None:
@@ -171,12 +168,11 @@ def _safe_label(stem: str) -> str:
     return s if _LABEL.fullmatch(s) else "s" + s[:99]
 
 
-def load_policy(ref: str):
-    """The policy function a ``policy`` target names (in a worker process too)."""
+def quadpend_version() -> str:
+    """The installed distribution's version (``0+unknown`` for an uninstalled checkout)."""
+    from importlib import metadata
+
     try:
-        _, obj = registry.import_object(ref, "policy")
-    except registry.UnknownControllerError as e:
-        raise ScenarioError("", "policy", str(e).strip("'\"")) from None
-    if not callable(obj):
-        raise ScenarioError("", "policy", f"{ref!r} is not callable")
-    return obj
+        return metadata.version("quadpend")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
