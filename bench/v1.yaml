@@ -4,8 +4,8 @@ version: 1
 description: >
   quadpend's first bench suite: the paper's situations (regulation inside and outside X_f, output
   feedback under wind, the adaptive circle) and what a real rig adds (the physical preset's rotor
-  range, a combined translation and turn, the rig's fast small circle with lag and latency, model
-  errors, a weak rotor, turbulence), each on seeded cells with a success criterion; and the
+  range, a combined translation and turn, large tilts, the rig's fast small circle with lag and
+  latency, model errors, a weak rotor, turbulence), each on seeded cells with a success criterion; and the
   controller's own step time against the LQR's.
 # the reference tuning of each shipped controller (tasks and cells may override): the paper's
 # weights Q = 10 I, R = 0.1 I and horizon N = 20
@@ -114,6 +114,26 @@ tasks:
       steps.0.settling_time_s.x: lower
       steps.0.settling_time_s.alpha: lower
       peak_pendulum_angle_deg: lower
+
+  large_tilt:
+    description: >
+      Where linearisation costs: starts tilted by about 1 rad (57 deg) on the physical preset (its
+      rotors' whole 0.2-3.8 N range), exact measurements; balanced with the pendulum within 20 deg
+      and back at the hover point. A model that knows that a tilted rotor plane lifts less, and
+      that the pendulum feels g + z'', keeps the swing small.
+    base: nmpc/large_pitch
+    seeds: 10
+    x0_jitter: {beta: 0.1, gamma: 0.1}
+    cells:
+      pitch: {description: "pitched by 1 rad"}
+      pitch_and_roll: {description: "pitched and rolled by 0.8 rad", set: {x0: {beta: 0.8, gamma: 0.8}}}
+    success:
+      peak_pendulum_angle_deg: {max: 20.0}
+      final_abs_error.x: {max: 0.05}
+      final_abs_error.y: {max: 0.05}
+    metrics:
+      peak_pendulum_angle_deg: lower
+      settling_time_s.x: lower
 
   circles:
     description: >

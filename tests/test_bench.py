@@ -161,7 +161,7 @@ def test_the_shipped_suite_loads_with_every_task_the_issue_names():
 
     s = load_suite(resolve_suite("v1"))
     assert set(s.suite.tasks) == {
-        "regulation", "outside_xf", "output_feedback", "combined_command", "circles", "robustness",
+        "regulation", "outside_xf", "output_feedback", "combined_command", "large_tilt", "circles", "robustness",
     }  # fmt: skip
     assert s.digest.startswith("sha256:") and len(s.digest) == 71
     assert load_suite(resolve_suite("v1")).digest == s.digest  # canonical: the same file, the same digest
@@ -516,7 +516,7 @@ def test_the_report_writes_the_leaderboard_the_docs_show(tmp_path):
         assert (tmp_path / f"leaderboard.{ext}").stat().st_size > 100
     assert t["columns"][:2] == ["target", "tasks met"] and t["columns"][-1] == "step time (× LQR)"
     rows = {r[0]: r for r in t["rows"]}
-    assert rows["adaptive_mpc"][1] == "1 of 6"  # the circles only
+    assert rows["adaptive_mpc"][1] == "1 of 7"  # the circles only
     assert rows["adaptive_mpc"][t["columns"].index("regulation [%]")] == "–"
     assert rows["lqr"][t["columns"].index("output_feedback [%]")] == "–"
     assert table(t).count("\n") >= 3
