@@ -121,7 +121,8 @@ tasks:
       rotors' whole 0.2-3.8 N range), exact measurements; balanced with the pendulum within 20 deg
       and back at the hover point. A model that knows that a tilted rotor plane lifts less, and
       that the pendulum feels g + z'', keeps the swing small.
-    base: nmpc/large_pitch
+    base: paper/fig4_mpc_outside_xf   # as scenarios/nmpc/large_pitch (whose own controller needs casadi)
+    set: {model.preset: physical, x0: {beta: 1.0}, timing.duration_s: 10.0}
     seeds: 10
     x0_jitter: {beta: 0.1, gamma: 0.1}
     cells:

@@ -47,6 +47,12 @@ InputWeight = Annotated[Weight, AfterValidator(lambda w: check_weight(w, INPUTS)
 AugmentedWeight = Annotated[Weight, AfterValidator(lambda w: check_weight(w, AUGMENTED))]
 
 
+class MissingExtraError(ValueError):
+    """A controller whose optional dependency is not installed (its message names the extra): raised
+    by its config's validation, so that a scenario naming it is a one-line error, and a bench suite
+    that designs it keeps the design unchecked (the task is then not supported here)."""
+
+
 class ControllerConfig(BaseModel):
     """Base of every controller config. ``type`` names the controller: a registered name
     (``lqr``), ``package.module:Class``, or the name of a ``quadpend.controllers`` entry point."""

@@ -34,7 +34,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, PositiveFloat, PositiveInt, field_validator
 
-from quadpend.controllers.config import PredictiveDesign
+from quadpend.controllers.config import MissingExtraError, PredictiveDesign
 from quadpend.controllers.design.context import DesignContext, cost_design, horizon_steps, hover_design_model
 from quadpend.controllers.feedback import NonlinearFeedback
 from quadpend.controllers.models.frames import ALPHA, rotate_pairs_rows
@@ -54,7 +54,7 @@ def require_casadi() -> Any:
     try:
         return importlib.import_module("casadi")
     except ImportError:
-        raise ValueError(
+        raise MissingExtraError(
             f"type: nmpc needs CasADi, which is not installed: pip install 'quadpend[{EXTRA}]' (or pip install casadi)"
         ) from None
 
@@ -119,7 +119,10 @@ class NonlinearMPC:
         "iterations": Diagnostic(description="Gauss-Newton QPs (sqp_rti) or IPOPT iterations this step"),
         "qp_iterations": Diagnostic(description="DAQP's active-set iterations this step (sqp_rti)"),
         "solve_failed": Diagnostic(description="1: the QP or IPOPT failed; the fallback input was sent"),
-        "fallback": Diagnostic(description="0: the plan's input; 1: the previous plan's next input; 2: saturated LQR"),
+        "fallback": Diagnostic(
+            description="0: the plan's input; 1: the previous plan's next input; 2: saturated LQR; 3: hover "
+            "(the predicted state left the model's domain)"
+        ),
         "sqp_step_N": Diagnostic("N", description="largest input change the last Gauss-Newton step made"),
         "cost": Diagnostic(description="the plan's cost (x'Qx + u'Ru + terminal + slack penalty)"),
         "slack_max": Diagnostic("state units", description="largest state-constraint slack of the plan"),
@@ -190,6 +193,9 @@ class NonlinearMPC:
             else:
                 u, fallback = self._lqr_input(x0), 2
                 self._plan = None
+        if not np.all(np.isfinite(u)):  # the prediction through the commands in flight left the model's
+            u, fallback = np.zeros(len(self.band[0])), 3  # domain (x0 not finite): hover thrust, no plan kept
+            self._plan = None
         self._heading_rad = self.front.heading_rad
         u = np.clip(u, self.band[0], self.band[1])
         solve_s = time.perf_counter() - t0

@@ -336,6 +336,48 @@ def test_without_casadi_the_package_works_and_nmpc_is_one_line_naming_the_extra(
     assert f"{path}:5: controller.type" in err and "pip install 'quadpend[nmpc]'" in err, err
 
 
+def test_without_casadi_the_shipped_bench_suite_runs_and_the_nmpc_is_not_supported(tmp_path):
+    """bench/v1 designs the nmpc: without CasADi that design is kept unchecked, every other target is
+    scored, and the nmpc is "not supported" with the extra named (found by the NMPC audit: the suite
+    once refused to load)."""
+    r = _without_casadi(
+        """
+        import sys
+        from quadpend.apps.cli import main
+        sys.exit(main(["bench", "lqr", "nmpc", "--quick", "--workers", "0", "--quiet", "--out", sys.argv[1]]))
+        """,
+        str(tmp_path),
+    )
+    assert r.returncode == 0, r.stderr
+    import json
+
+    doc = json.loads((tmp_path / "v1" / "scorecard_quick.json").read_text())
+    nmpc = [x for x in doc["results"] if x["target"] == "nmpc"]
+    assert nmpc and all(not x["supported"] and "quadpend[nmpc]" in x["reason"] for x in nmpc)
+    assert any(x["supported"] for x in doc["results"] if x["target"] == "lqr")
+
+
+def test_a_prediction_that_leaves_the_models_domain_hovers_instead_of_a_nan_command():
+    """Two periods of latency and the motor lag from a 0.3 rad pitch (the NMPC audit's case): the
+    commands in flight, predicted on the nonlinear model, leave the pendulum's domain; the NMPC sends
+    hover (fallback 3) and the run ends as the physics decides (it falls), not with status error."""
+    import quadpend
+
+    res = quadpend.simulate(
+        {
+            "model": {"preset": "physical", "overrides": {"motor_tau_s": 0.015}},
+            "timing": {"duration_s": 3.0, "latency_steps": 2},
+            "x0": {"beta": 0.3},
+            "constraints": {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0},
+            "controller": {"type": "nmpc", "horizon": 20, "Q": 10.0, "R": 0.1},
+        }
+    )
+    assert res.status in ("ok", "fell", "diverged"), res.trajectory.message  # (was: error at t = 1.90 s)
+    assert res.trajectory.info["fallback"].max() == 3.0
+    u = res.trajectory.u_cmd_N
+    assert len(u) > 5 and np.all(np.isfinite(u))
+
+
 def test_the_blocker_really_hides_casadi():
     r = _without_casadi("import casadi")
     assert r.returncode != 0 and "hidden by the test" in r.stderr

@@ -15,10 +15,11 @@ import json
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, NonNegativeInt, PositiveInt, field_validator, model_validator
+from pydantic import Field, NonNegativeInt, PositiveInt, ValidationError, field_validator, model_validator
 
 from quadpend.apps.sweep import FOLDER_NAME, MAX_SWEEP_RUNS, FolderName, load_base
 from quadpend.controllers import registry
+from quadpend.controllers.config import MissingExtraError
 from quadpend.core.layout import STATES
 from quadpend.core.paths import bench_dir
 from quadpend.core.schema import Strict
@@ -296,9 +297,16 @@ def load_suite(path: str | Path, quick: bool = False, seed_offset: int = 0) -> L
         name = where[-1]
         if d.get("type") != name:
             fail(where, f"the design of {name!r} has type {d.get('type')!r}: a design is of its own controller")
-        if name in registry.available():  # (one of a controller not installed here is kept unchecked)
+        if name in registry.available():  # (one of a controller not registered here is kept unchecked)
             try:
                 registry.validate(d)
+            except ValidationError as e:
+                errs = e.errors()
+                if any(isinstance((x.get("ctx") or {}).get("error"), MissingExtraError) for x in errs):
+                    return d  # its optional dependency is not installed: not supported here, not an error
+                x = errs[0]
+                loc = ".".join(str(p) for p in x["loc"])
+                fail(where, f"{loc + ': ' if loc else ''}{x['msg'].removeprefix('Value error, ')}")
             except (ValueError, registry.UnknownControllerError) as e:
                 fail(where, " ".join(str(e).strip("'\"").split()))
         return d
