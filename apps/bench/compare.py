@@ -110,6 +110,8 @@ def _problem(doc: dict) -> str | None:
         if not r["supported"]:
             continue
         n, k, miss = r.get("n"), r.get("successes"), r.get("missing", 0)
+        if not (isinstance(n, int) and isinstance(k, int) and isinstance(miss, int)):
+            return f"results.{key[0]}/{key[1]}: n, successes, missing must be counts"
         if not (_int(n) and _int(k) and _int(miss) and 0 <= k <= n and miss >= 0):
             return f"results.{key[0]}/{key[1]}: n, successes, missing must be counts with successes <= n"
         if not isinstance(r.get("cells"), list):
