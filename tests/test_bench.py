@@ -120,6 +120,22 @@ def bad_array(obs, info):
 """
 
 
+@pytest.fixture(autouse=True)
+def _registry_as_before():
+    """The plug-ins these tests import register themselves in this process: forget them afterwards
+    (registry entries and modules), so that another test's list of controllers is the shipped one."""
+    import sys
+
+    from quadpend.controllers import registry
+
+    before = dict(registry.REGISTRY)
+    yield
+    registry.REGISTRY.clear()
+    registry.REGISTRY.update(before)
+    for name in [m for m in sys.modules if m.split(".")[0] in ("benchlab", "benchlab2", "late_lqr")]:
+        del sys.modules[name]
+
+
 @pytest.fixture(scope="module")
 def userpkg(tmp_path_factory):
     root = tmp_path_factory.mktemp("site")

@@ -595,6 +595,9 @@ def test_ctrl_c_keeps_what_was_recorded(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # Ctrl-C's default even where this test runs in the background (a shell without job control
+        # starts background jobs with SIGINT ignored, and a child would inherit that)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     _wait_for_cpu(p.pid, 6.0)  # past start-up (imports, model compile): the run loop is going
     p.send_signal(signal.SIGINT)

@@ -185,11 +185,18 @@ def test_late_lqr_answers_one_period_late(monkeypatch):
     LQR's of the instant before, the first is hover; fed the same measurements."""
     monkeypatch.syspath_prepend(str(EXAMPLES))
     import quadpend
+    from quadpend.controllers import registry
     from quadpend.core.interface import Measurement, ReferenceSample
     from quadpend.core.layout import STATES
 
-    importlib.import_module("late_lqr")
-    late = quadpend.make_controller("late_lqr:LateLQR", "paper/fig5_mpc_inside_xf")
+    before = dict(registry.REGISTRY)
+    try:
+        importlib.import_module("late_lqr")
+        late = quadpend.make_controller("late_lqr:LateLQR", "paper/fig5_mpc_inside_xf")
+    finally:  # (another test lists the registered controllers: the shipped ones)
+        registry.REGISTRY.clear()
+        registry.REGISTRY.update(before)
+        sys.modules.pop("late_lqr", None)
     lqr = quadpend.make_controller({"type": "lqr", "Q": 10.0, "R": 0.1}, "paper/fig5_mpc_inside_xf")
     late.reset()
     lqr.reset()
