@@ -23,7 +23,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "docs" / "data" / "nmpc.json"
-SCENARIOS = ("paper_start", "large_pitch", "aggressive_turn")
+SCENARIOS = ("paper_start", "large_pitch", "aggressive_turn", "one_period_late")
 BOUNDS = {"r": 0.25, "s": 0.25, "beta": 0.5, "gamma": 0.5, "xdot": 4.0, "ydot": 4.0, "zdot": 4.0}
 PAPER_X0 = {"beta": 0.1, "s": 0.05, "y": 0.12, "z": 0.1, "alpha": 0.12, "r": 0.01, "x": 0.2}
 FIG5_X0 = {"r": 0.01, "x": 0.2}
@@ -353,6 +353,141 @@ def basin() -> dict:
     }
 
 
+#: the envelope map: the paper's start turned to these headings (rad), on the paper's band at 10 Hz
+ENVELOPE_HEADINGS = tuple(-math.pi + k * math.pi / 6 for k in range(12))
+#: everyday motion-capture noise (the envelope test's): 0.2 mm, 0.4 mrad
+ENVELOPE_NOISE = dict.fromkeys(("r", "s", "x", "y", "z"), 2e-4) | dict.fromkeys(("alpha", "beta", "gamma"), 4e-4)
+SETTLED_X_M, UPRIGHT_DEG = 0.05, 30.0  # the envelope test's bounds: final |x error|, peak pendulum angle
+
+
+def envelope_run(args: tuple) -> dict:
+    """One run of the envelope map: (controller, heading rad, latency steps, motor lag s); the
+    controller a type or a controller section."""
+    import quadpend
+
+    ctrl, heading, latency, tau = args
+    ctrl = {"type": ctrl} if isinstance(ctrl, str) else ctrl
+    res = quadpend.simulate(
+        {
+            "name": "envelope",
+            "seed": 434,
+            "model": {"preset": "paper", "overrides": {"motor_tau_s": tau}},
+            "timing": {"duration_s": 6.0, "ctrl_dt_s": 0.1, "latency_steps": latency},
+            "x0": {**PAPER_X0, "alpha": heading + PAPER_X0["alpha"]},
+            "references": {"setpoints": [{"at_s": 0.0, "alpha": heading}]},
+            "sensors": {"noise_std": ENVELOPE_NOISE},
+            "constraints": BOUNDS,
+            "controller": ctrl,
+        }
+    )
+    m = res.metrics
+    fb = res.trajectory.info.get("fallback")
+    return {
+        "status": res.status,
+        "x_m": m["final_abs_error"]["x"],
+        "peak_deg": m["peak_pendulum_angle_deg"],
+        "fallbacks": 0 if fb is None else int(np.count_nonzero(np.asarray(fb) > 0)),
+        "z_m": m["final_abs_error"]["z"],
+    }
+
+
+def _settled(r: dict) -> bool:
+    return r["status"] == "ok" and r["x_m"] < SETTLED_X_M and r["peak_deg"] < UPRIGHT_DEG
+
+
+def _rounded(r: dict) -> dict:
+    return {k: _r(v) if isinstance(v, float) else v for k, v in r.items()}
+
+
+def envelope() -> dict:
+    """The paper's start at 12 headings on the paper's band at 10 Hz (the envelope test's hardest
+    corner), with and without one period of latency and the motor lag: the linear MPC and the NMPC
+    (SQP-RTI) side by side, seed 434, 6 s (two processes)."""
+    from multiprocessing import get_context
+
+    corners = [(lat, tau) for lat in (0, 1) for tau in (0.0, 0.015)]
+    jobs = [(c, h, lat, tau) for lat, tau in corners for h in ENVELOPE_HEADINGS for c in ("mpc", "nmpc")]
+    ipopt, three = {"type": "nmpc", "mode": "ipopt"}, {"type": "nmpc", "sqp_iterations": 3}
+    with get_context("spawn").Pool(2) as pool:
+        got = dict(zip(jobs, pool.map(envelope_run, jobs), strict=True))
+        # the NMPC's misses re-run: one period late and unsettled, by IPOPT (the problem or the RTI?);
+        # swinging further than the linear MPC, by IPOPT and by 3 Gauss-Newton steps per period
+        unsettled = [
+            (h, lat, tau)
+            for h in ENVELOPE_HEADINGS
+            for lat, tau in corners[2:3]
+            if got[("nmpc", h, lat, tau)]["status"] == "ok" and not _settled(got[("nmpc", h, lat, tau)])
+        ]
+        further = [
+            (h, lat, tau)
+            for lat, tau in corners
+            for h in ENVELOPE_HEADINGS
+            if got[("mpc", h, lat, tau)]["status"] == "ok"
+            and got[("nmpc", h, lat, tau)]["peak_deg"] > got[("mpc", h, lat, tau)]["peak_deg"] + 1.0
+        ]
+        again = [(ipopt, *c) for c in unsettled] + [(c_, *c) for c in further for c_ in (ipopt, three)]
+        redo = dict(zip([(str(a[0]), *a[1:]) for a in again], pool.map(envelope_run, again), strict=True))
+    rows, cases = [], []
+    for lat, tau in corners:
+        row = [f"{lat} period{'s' if lat != 1 else ''}", "15 ms" if tau else "none"]
+        for c in ("mpc", "nmpc"):
+            runs = [got[(c, h, lat, tau)] for h in ENVELOPE_HEADINGS]
+            up = sum(r["status"] == "ok" for r in runs)
+            settled = sum(_settled(r) for r in runs)
+            row += [f"{up}/{len(runs)}", f"{settled}/{len(runs)}"]
+        n_further = sum(
+            got[("mpc", h, lat, tau)]["status"] == "ok"
+            and got[("nmpc", h, lat, tau)]["peak_deg"] > got[("mpc", h, lat, tau)]["peak_deg"] + 1.0
+            for h in ENVELOPE_HEADINGS
+        )
+        rows.append([*row, str(n_further)])
+        for h in ENVELOPE_HEADINGS:
+            m, n = got[("mpc", h, lat, tau)], got[("nmpc", h, lat, tau)]
+            cases.append(
+                {
+                    "latency_steps": lat,
+                    "motor_tau_s": tau,
+                    "heading_rad": _r(h),
+                    "mpc": _rounded(m),
+                    "nmpc": _rounded(n),
+                }
+            )
+    cols = [
+        "latency",
+        "motor lag",
+        "linear MPC: up",
+        "linear MPC: settled",
+        "NMPC: up",
+        "NMPC: settled",
+        "NMPC swings >1 deg further",
+    ]
+    one_late = [got[("mpc", h, 1, 0.0)] for h in ENVELOPE_HEADINGS]
+    notes = {
+        "mpc_fell_one_late": sum(r["status"] == "fell" for r in one_late),
+        "unsettled": [
+            {
+                "heading_rad": _r(h),
+                "nmpc": _rounded(got[("nmpc", h, lat, tau)]),
+                "ipopt": _rounded(redo[(str(ipopt), h, lat, tau)]),
+            }
+            for h, lat, tau in unsettled
+        ],
+        "further": [
+            {
+                "heading_rad": _r(h),
+                "latency_steps": lat,
+                "motor_tau_s": tau,
+                "mpc": _rounded(got[("mpc", h, lat, tau)]),
+                "nmpc": _rounded(got[("nmpc", h, lat, tau)]),
+                "ipopt": _rounded(redo[(str(ipopt), h, lat, tau)]),
+                "sqp_iterations_3": _rounded(redo[(str(three), h, lat, tau)]),
+            }
+            for h, lat, tau in further
+        ],
+    }
+    return {"columns": cols, "rows": rows, "cases": cases, **notes}
+
+
 def scorecard() -> dict:
     """The shipped ``robustness/nmpc.yaml`` scorecard with ``--quick`` (its first 3 seeds)."""
     import tempfile
@@ -391,6 +526,7 @@ def study() -> dict:
         "rti_vs_ipopt": rti_vs_ipopt(),
         "substeps": substeps(),
         "basin": basin(),
+        "envelope": envelope(),
         "scorecard_quick": scorecard(),
         "timing": timing,
     }

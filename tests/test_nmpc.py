@@ -6,6 +6,7 @@ takes part in the robustness scorecard."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -194,6 +195,30 @@ def test_the_motor_lag_is_in_the_model_and_its_substeps():
     assert plain.controller.solver.rti.nx == 16 and plain.controller.solver.rti.model.n_sub == 3
 
 
+MOCAP_NOISE = dict.fromkeys(("r", "s", "x", "y", "z"), 2e-4) | dict.fromkeys(("alpha", "beta", "gamma"), 4e-4)
+
+
+def _turned_start(heading: float, seed: int, preset: str, rate_hz: int, latency: int, lag: bool) -> dict:
+    """The paper's start turned to ``heading`` (rad), everyday motion-capture noise under ``seed``."""
+    return _scenario(
+        {"type": "nmpc"},  # N = 20 at both rates (0.4 s at 50 Hz: the DARE terminal weight does the rest)
+        seed=seed,
+        model={"preset": preset, "overrides": {"motor_tau_s": 0.015 if lag else 0.0}},
+        timing={"duration_s": 6.0, "ctrl_dt_s": 1.0 / rate_hz, "latency_steps": latency},
+        x0={**PAPER_X0, "alpha": heading + PAPER_X0["alpha"]},
+        references={"setpoints": [{"at_s": 0.0, "alpha": heading}]},
+        sensors={"noise_std": MOCAP_NOISE},
+    )
+
+
+def _settles(res) -> bool:
+    return (
+        res.status == "ok"
+        and res.metrics["final_abs_error"]["x"] < 0.05
+        and res.metrics["peak_pendulum_angle_deg"] < 30
+    )
+
+
 @settings(
     max_examples=6,
     deadline=None,
@@ -203,33 +228,66 @@ def test_the_motor_lag_is_in_the_model_and_its_substeps():
 @given(
     heading=st.floats(-math.pi, math.pi),
     latency=st.integers(0, 1),
-    preset=st.sampled_from(["paper", "physical"]),
-    rate_hz=st.sampled_from([10, 50]),
+    corner=st.sampled_from([("physical", 10), ("physical", 50), ("paper", 50)]),
     lag=st.booleans(),
     seed=st.integers(0, 1000),
 )
-def test_the_envelope_balances(heading, latency, preset, rate_hz, lag, seed):
-    """The paper's start at any heading, 0-1 periods of latency, either preset, 10 or 50 Hz, with or
-    without the motor lag, sensor noise of everyday motion capture under another seed: the NMPC
-    balances (at 10 Hz on the paper's band one period of latency fells the linear MPC; two fell both),
-    and wherever the linear MPC balances, it does not swing the pendulum further."""
-    noise = dict.fromkeys(("r", "s", "x", "y", "z"), 2e-4) | dict.fromkeys(("alpha", "beta", "gamma"), 4e-4)
-    dt = 1.0 / rate_hz
-    scn = _scenario(
-        {"type": "nmpc"},  # N = 20 at both rates (0.4 s at 50 Hz: the DARE terminal weight does the rest)
-        seed=seed,
-        model={"preset": preset, "overrides": {"motor_tau_s": 0.015 if lag else 0.0}},
-        timing={"duration_s": 6.0, "ctrl_dt_s": dt, "latency_steps": latency},
-        x0={**PAPER_X0, "alpha": heading + PAPER_X0["alpha"]},
-        references={"setpoints": [{"at_s": 0.0, "alpha": heading}]},
-        sensors={"noise_std": noise},
-    )
+def test_the_envelope_balances(heading, latency, corner, lag, seed):
+    """The paper's start at any heading, 0-1 periods of latency, with or without the motor lag, sensor
+    noise of everyday motion capture under another seed, on the physical preset at 10 or 50 Hz or on
+    the paper's band at 50 Hz: the NMPC balances and settles, and wherever the linear MPC balances,
+    it does not swing the pendulum further. (The paper's band at 10 Hz, the hardest corner, is
+    measured at 12 headings in ``docs/data/nmpc.json``'s ``envelope`` and tested below.)"""
+    (preset, rate_hz) = corner
+    scn = _turned_start(heading, seed, preset, rate_hz, latency, lag)
     res, mpc = simulate(scn), simulate({**scn, "controller": {"type": "mpc"}})
-    assert res.status == "ok", (res.status, res.trajectory.message)
-    peak = res.metrics["peak_pendulum_angle_deg"]
-    assert res.metrics["final_abs_error"]["x"] < 0.05 and peak < 30
+    assert _settles(res), (res.status, res.trajectory.message, res.metrics["final_abs_error"]["x"])
     if mpc.status == "ok":
-        assert peak <= mpc.metrics["peak_pendulum_angle_deg"] + 1.0
+        assert res.metrics["peak_pendulum_angle_deg"] <= mpc.metrics["peak_pendulum_angle_deg"] + 1.0
+
+
+@settings(
+    max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], phases=[Phase.explicit, Phase.generate]
+)
+@given(heading=st.floats(-math.pi, math.pi), lag=st.booleans(), seed=st.integers(0, 1000))
+def test_the_paper_band_at_10_hz_without_latency_settles(heading, lag, seed):
+    """On the paper's band at its 10 Hz without latency the NMPC balances and settles from the turned
+    start at any heading, with or without the motor lag. (Not claimed here: that it never swings
+    further than the linear MPC. With the lag, at 2.09 rad under seed 434, the single Gauss-Newton
+    step lags the optimum during the first 0.2 s and the pendulum peaks at 21.7 deg against the linear
+    MPC's 13.6 and IPOPT's 12.6; ``sqp_iterations: 3`` gives 12.8: the study's ``envelope`` table.)"""
+    res = simulate(_turned_start(heading, seed, "paper", 10, 0, lag))
+    assert _settles(res), (res.status, res.trajectory.message, res.metrics["final_abs_error"]["x"])
+
+
+@pytest.mark.parametrize("heading", [math.pi / 3, 5 * math.pi / 6])
+def test_one_period_late_on_the_paper_band_the_nmpc_stays_up_where_the_linear_mpc_falls(heading):
+    """The paper's band at 10 Hz with one period of latency (0.1 s of dead time on +-0.1 N) is the
+    edge of the envelope (docs/data/nmpc.json, ``envelope``: at seed 434 the linear MPC stays up at 8
+    of 12 headings, the NMPC at 12, and settles at 10). At these headings the linear MPC falls and the
+    NMPC balances and settles."""
+    scn = _turned_start(heading, 434, "paper", 10, 1, False)
+    res, mpc = simulate(scn), simulate({**scn, "controller": {"type": "mpc"}})
+    assert mpc.status == "fell"
+    assert _settles(res), (res.status, res.metrics["final_abs_error"]["x"], res.metrics["peak_pendulum_angle_deg"])
+
+
+def test_the_envelope_table_is_what_the_runs_give():
+    """Two cells of the study's envelope table, run again at the study's own headings (-pi + k pi/6):
+    1.57 rad one period late (both stay up; the NMPC ends 0.2 m off: not settled) and 2.09 rad (the
+    linear MPC falls; the NMPC stays up, 4.6 m off). The second is at the edge, where the outcome is
+    chaotic: 2 pi/3, which differs from -pi + 10 pi/6 in its last bit (4e-16 rad), ends 1.4 m off."""
+    doc = json.loads((REPO / "docs" / "data" / "nmpc.json").read_text())
+    cases = {(c["latency_steps"], c["motor_tau_s"], c["heading_rad"]): c for c in doc["envelope"]["cases"]}
+    for k in (9, 10):
+        heading = -math.pi + k * math.pi / 6
+        want = cases[(1, 0.0, float(f"{heading:.4g}"))]
+        scn = _turned_start(heading, 434, "paper", 10, 1, False)
+        for ctype in ("mpc", "nmpc"):
+            res = simulate({**scn, "controller": {"type": ctype}})
+            assert res.status == want[ctype]["status"]
+            assert res.metrics["final_abs_error"]["x"] == pytest.approx(want[ctype]["x_m"], rel=1e-3)
+        assert not _settles(res)
 
 
 # ---- limits ---------------------------------------------------------------------------------------
@@ -442,7 +500,12 @@ def test_from_a_large_pitch_the_nmpc_swings_the_pendulum_less_and_settles():
     assert nmpc.metrics["settling_time_s"]["x"] is not None and mpc.metrics["settling_time_s"]["x"] is None
 
 
-MOCAP_NOISE = dict.fromkeys(("r", "s", "x", "y", "z"), 2e-4) | dict.fromkeys(("alpha", "beta", "gamma"), 4e-4)
+def test_one_period_late_on_the_paper_band_the_linear_mpc_falls_and_the_nmpc_settles():
+    scn = _shipped("one_period_late")
+    nmpc, mpc = simulate(scn), simulate(_as_linear_mpc(scn))
+    assert mpc.status == "fell"
+    assert nmpc.ok and nmpc.metrics["settling_time_s"]["x"] is not None
+    assert nmpc.metrics["final_abs_error"]["x"] < 0.01
 
 
 @pytest.mark.parametrize(
@@ -506,6 +569,7 @@ def test_the_nmpc_page_quotes_only_the_data():
         "side_by_side",
         "rti_vs_ipopt",
         "basin",
+        "envelope",
         "substeps.one_step",
         "substeps.lag_latency",
         "first_input.scaling",
