@@ -35,8 +35,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PositiveInt, field_validator, model_validator
+from pydantic import AfterValidator, ConfigDict, Field, PositiveInt, field_validator, model_validator
 
+from quadpend.core.schema import RefuseBool
 from quadpend.pipeline import resolve_scenario
 from quadpend.sim.batch import default_threads
 from quadpend.sim.overrides import apply_overrides, path_problem
@@ -56,7 +57,7 @@ if TYPE_CHECKING:
     from distributed import Future
 
 
-class RandomAxis(BaseModel):
+class RandomAxis(RefuseBool):
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
     uniform: tuple[float, float] | None = None
     """[low, high]: uniform samples"""
@@ -81,7 +82,7 @@ class RandomAxis(BaseModel):
         return self
 
 
-class RandomSpec(BaseModel):
+class RandomSpec(RefuseBool):
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
     n: Annotated[int, Field(strict=True, ge=1)]
     """number of samples"""
@@ -114,7 +115,7 @@ FolderName = Annotated[str, AfterValidator(folder_name)]
 MAX_SWEEP_RUNS = 20_000
 
 
-class SweepSpec(BaseModel):
+class SweepSpec(RefuseBool):
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True)
     name: FolderName = ""
     """the folder under --out for its results; default: the file's name"""
@@ -185,7 +186,7 @@ class SweepSpec(BaseModel):
         return z
 
 
-class Run(BaseModel):
+class Run(RefuseBool):
     """One resolved run: its axis values, its scenario (as data) and its hash. With ``policy``
     (``package.module:function``), the policy drives the scenario through
     :func:`quadpend.envs.evaluate` (``actions``: its convention) in place of the scenario's controller."""

@@ -11,7 +11,7 @@ from typing import Annotated, Literal
 
 from pydantic import (
     AfterValidator,
-    BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     PositiveFloat,
@@ -21,6 +21,7 @@ from pydantic import (
 )
 
 from quadpend.core.layout import INPUTS, STATES, Layout
+from quadpend.core.schema import RefuseBool
 
 #: A diagonal weight: a scalar (times identity), or {name: value} with an optional ``scale`` entry
 #: for the unnamed diagonal (see :func:`quadpend.controllers.design.context.weight_matrix`).
@@ -42,9 +43,22 @@ def check_weight(w: Weight, layout: Layout) -> Weight:
     return w
 
 
-StateWeight = Annotated[Weight, AfterValidator(lambda w: check_weight(w, STATES))]
-InputWeight = Annotated[Weight, AfterValidator(lambda w: check_weight(w, INPUTS))]
-AugmentedWeight = Annotated[Weight, AfterValidator(lambda w: check_weight(w, AUGMENTED))]
+def no_bool_weight(w):
+    """The raw weight, unless it (or an entry of it) is a boolean, which pydantic's lax mode would take
+    as 1 or 0."""
+    entries = w.items() if isinstance(w, dict) else [(None, w)]
+    for k, v in entries:
+        if isinstance(v, bool):
+            what = "weight" if k is None else f"weight {k!r}"
+            raise ValueError(f"{what} must be a number, not the boolean {str(v).lower()}")
+    return w
+
+
+StateWeight = Annotated[Weight, BeforeValidator(no_bool_weight), AfterValidator(lambda w: check_weight(w, STATES))]
+InputWeight = Annotated[Weight, BeforeValidator(no_bool_weight), AfterValidator(lambda w: check_weight(w, INPUTS))]
+AugmentedWeight = Annotated[
+    Weight, BeforeValidator(no_bool_weight), AfterValidator(lambda w: check_weight(w, AUGMENTED))
+]
 
 
 class MissingExtraError(ValueError):
@@ -53,7 +67,7 @@ class MissingExtraError(ValueError):
     that designs it keeps the design unchecked (the task is then not supported here)."""
 
 
-class ControllerConfig(BaseModel):
+class ControllerConfig(RefuseBool):
     """Base of every controller config. ``type`` names the controller: a registered name
     (``lqr``), ``package.module:Class``, or the name of a ``quadpend.controllers`` entry point."""
 

@@ -7,10 +7,12 @@ import itertools
 from typing import Protocol, overload
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import ConfigDict, model_validator
+
+from quadpend.core.schema import RefuseBool
 
 
-class Ramp(BaseModel):
+class Ramp(RefuseBool):
     """Linear from ``start`` at ``t0_s`` to ``end`` at ``t1_s``, constant outside."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
@@ -30,13 +32,13 @@ class Ramp(BaseModel):
         return self
 
 
-class RampSchedule(BaseModel):
+class RampSchedule(RefuseBool):
     model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
     ramp: Ramp
     """a linear ramp from start to end between t0_s and t1_s"""
 
 
-class StepsSchedule(BaseModel):
+class StepsSchedule(RefuseBool):
     """Piecewise constant: ``steps: [[t_s, value], ...]``; before the first time, the first value."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)

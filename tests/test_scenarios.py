@@ -72,6 +72,16 @@ BASE = {"x0": {"r": 0.01}, "timing": {"duration_s": 1.0}}
         ),
         ({"expect": {"settle_time.x": {"max": 1}}}, "expect", "unknown metric"),
         ({"sensors": {"channels": ["x", "y"]}}, "controller", "needs every state measured"),
+        # a boolean where a number goes (YAML's yes/no too) was taken as 1 or 0 (an audit: horizon: true ran N = 1)
+        ({"controller": {"type": "mpc", "horizon": True}}, "controller.horizon", "not the boolean true"),
+        ({"controller": {"type": "lqr", "Q": {"x": 2.0, "scale": False}}}, "controller.Q", ""),
+        ({"timing": {"duration_s": True}}, "timing.duration_s", "not the boolean true"),
+        ({"seed": False}, "seed", "not the boolean false"),
+        (
+            {"disturbances": [{"type": "wind", "force_N": {"x": True}, "windows": [[1, 2]]}]},
+            "disturbances[0].force_N.x",
+            "boolean",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, change, field, words):
@@ -120,3 +130,46 @@ def test_a_duration_that_is_not_a_whole_number_of_control_periods_is_an_error(tm
         build(load_scenario(p), str(p))
     assert e.value.field == "timing.duration_s" and e.value.line == 3 and "use 1 or 1.1" in str(e.value)
     assert build(scenario_from_dict({"timing": {"duration_s": 7.5, "ctrl_dt_s": 0.02}})).n_ctrl == 375
+
+
+def _models(base):
+    """``base`` and every model class derived from it (the registry imported: every controller config)."""
+    import quadpend.controllers.registry  # noqa: F401 - registers the shipped controllers' configs
+
+    out, todo = [], [base]
+    while todo:
+        c = todo.pop()
+        out.append(c)
+        todo.extend(c.__subclasses__())
+    return out
+
+
+def test_no_model_takes_a_boolean_for_a_number():
+    """Every scenario section, controller config, schedule and sweep model a stranger's file is validated
+    into refuses ``true``/``false`` in every field that takes no boolean (naming the field), and still
+    takes them where a field does (a planted bug: the refusal dropped from one base turns this red)."""
+    from pydantic import ValidationError
+
+    from quadpend.core.schema import RefuseBool, admits_bool
+
+    models = _models(RefuseBool)
+    assert len(models) > 30
+    refused = taken = 0
+    for cls in models:
+        for name, field in cls.model_fields.items():
+            if admits_bool(field.annotation):
+                continue
+            with pytest.raises(ValidationError) as e:
+                cls.model_validate({name: True})
+            assert [(err["loc"], err["type"]) for err in e.value.errors()] == [((name,), "bool_for_number")], (
+                cls,
+                name,
+            )
+            refused += 1
+    assert refused > 100
+    from quadpend.controllers.config import HoverDesign
+
+    assert admits_bool(HoverDesign.model_fields["model_motor_lag"].annotation)
+    scenario_from_dict({**BASE, "controller": {"type": "mpc", "model_motor_lag": True, "compensate_latency": False}})
+    taken += 1
+    assert taken
