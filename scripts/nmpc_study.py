@@ -361,16 +361,16 @@ SETTLED_X_M, UPRIGHT_DEG = 0.05, 30.0  # the envelope test's bounds: final |x er
 
 
 def envelope_run(args: tuple) -> dict:
-    """One run of the envelope map: (controller, heading rad, latency steps, motor lag s); the
-    controller a type or a controller section."""
+    """One run of the envelope map: (controller, heading rad, latency steps, motor lag s[, seed]); the
+    controller a type or a controller section; the seed 434 unless given."""
     import quadpend
 
-    ctrl, heading, latency, tau = args
+    ctrl, heading, latency, tau, *seed = args
     ctrl = {"type": ctrl} if isinstance(ctrl, str) else ctrl
     res = quadpend.simulate(
         {
             "name": "envelope",
-            "seed": 434,
+            "seed": seed[0] if seed else 434,
             "model": {"preset": "paper", "overrides": {"motor_tau_s": tau}},
             "timing": {"duration_s": 6.0, "ctrl_dt_s": 0.1, "latency_steps": latency},
             "x0": {**PAPER_X0, "alpha": heading + PAPER_X0["alpha"]},
@@ -485,7 +485,38 @@ def envelope() -> dict:
             for h, lat, tau in further
         ],
     }
-    return {"columns": cols, "rows": rows, "cases": cases, **notes}
+    return {"columns": cols, "rows": rows, "cases": cases, **notes, "seeds": envelope_seeds()}
+
+
+#: the seed sweep of the envelope's hardest corner: this heading (rad), one period late, no lag
+SEEDS_HEADING, SEEDS = 0.5, tuple(range(10))
+
+
+def envelope_seeds() -> dict:
+    """The one-period-late corner under 10 noise seeds at :data:`SEEDS_HEADING` (the shipped
+    ``nmpc/one_period_late``'s heading): the linear MPC, the NMPC (SQP-RTI) and IPOPT (two processes)."""
+    from multiprocessing import get_context
+
+    ctrls = {"linear MPC": "mpc", "NMPC, SQP-RTI": "nmpc", "NMPC, IPOPT": {"type": "nmpc", "mode": "ipopt"}}
+    jobs = [(c, SEEDS_HEADING, 1, 0.0, seed) for c in ctrls.values() for seed in SEEDS]
+    with get_context("spawn").Pool(2) as pool:
+        got = pool.map(envelope_run, jobs)
+    rows = []
+    for j, label in enumerate(ctrls):
+        runs = got[j * len(SEEDS) : (j + 1) * len(SEEDS)]
+        rows.append(
+            [
+                label,
+                f"{sum(r['status'] == 'ok' for r in runs)}/{len(runs)}",
+                f"{sum(_settled(r) for r in runs)}/{len(runs)}",
+                ", ".join(str(s) for s, r in zip(SEEDS, runs, strict=True) if r["status"] != "ok") or "none",
+            ]
+        )
+    return {
+        "heading_rad": SEEDS_HEADING,
+        "columns": ["controller", "up", "settled", "seeds that fell"],
+        "rows": rows,
+    }
 
 
 def scorecard() -> dict:

@@ -3,8 +3,9 @@ description: >
   Where the NMPC matters: the paper's band (+-0.1 N) at its 10 Hz with one period (0.1 s) of latency,
   from the paper's start turned to a heading of 0.5 rad (the vehicle's initial tilt is a body angle, so
   it now works against the pendulum's offset). The linear MPC, with the same weights, horizon and
-  latency predictor, falls; the NMPC balances and settles (the edge of this corner is mapped over 12
-  headings in docs/explanation/nmpc.md).
+  latency predictor, falls; the NMPC balances and settles. This is one draw at the edge: with sensor
+  noise, 1 in 10 seeds fells the NMPC here too (IPOPT holds them all), mapped over headings and seeds
+  in docs/explanation/nmpc.md.
 seed: 0
 model: {preset: paper}
 timing: {duration_s: 10.0, ctrl_dt_s: 0.1, latency_steps: 1}
