@@ -134,6 +134,9 @@ def test_a_duration_that_is_not_a_whole_number_of_control_periods_is_an_error(tm
 
 def _models(base):
     """``base`` and every model class derived from it (the registry imported: every controller config)."""
+    import quadpend.apps.bench.suite  # (the bench suite's models)
+    import quadpend.apps.robustness  # (the scorecard specs)
+    import quadpend.apps.sweep  # (the sweep specs)
     import quadpend.controllers.registry  # noqa: F401 - registers the shipped controllers' configs
 
     out, todo = [], [base]
@@ -145,15 +148,16 @@ def _models(base):
 
 
 def test_no_model_takes_a_boolean_for_a_number():
-    """Every scenario section, controller config, schedule and sweep model a stranger's file is validated
-    into refuses ``true``/``false`` in every field that takes no boolean (naming the field), and still
+    """Every scenario section, controller config, schedule, sweep, scorecard and bench-suite model a
+    stranger's file is validated into refuses ``true``/``false`` in every field that takes no boolean (naming the field), and still
     takes them where a field does (a planted bug: the refusal dropped from one base turns this red)."""
     from pydantic import ValidationError
 
     from quadpend.core.schema import RefuseBool, admits_bool
 
     models = _models(RefuseBool)
-    assert len(models) > 30
+    names = {c.__name__ for c in models}
+    assert {"Scenario", "NMPCConfig", "SweepSpec", "RampSchedule", "RobustnessSpec", "Suite"} <= names
     refused = taken = 0
     for cls in models:
         for name, field in cls.model_fields.items():
