@@ -204,24 +204,8 @@ def qp_alternatives(limit: int = STEPS) -> list[list]:
 
 def _condensed(rti, x0, A, B, d):
     """The NMPC's reduced condensed QP at a linearisation (its own code path, without solving)."""
-    N, nx, nu, nw = rti.N, rti.nx, rti.nu, rti.nw
-    K, ocp = rti.K, rti.ocp
-    Phi = A - B @ K
-    G = np.zeros((N + 1, nx, nw))
-    e = np.zeros((N + 1, nx))
-    e[0] = x0
-    for k in range(N):
-        c = k * nu
-        if c:
-            G[k + 1, :, :c] = Phi[k] @ G[k, :, :c]
-        G[k + 1, :, c : c + nu] = B[k]
-        e[k + 1] = Phi[k] @ e[k] + d[k]
-    U = rti._E - K @ G[:N]
-    u0 = -e[:N] @ K.T
-    QG, RU, PG = ocp.Q @ G[1:N], ocp.R @ U, ocp.P @ G[N]
-    H = 2.0 * ((G[1:N].transpose(0, 2, 1) @ QG).sum(0) + (U.transpose(0, 2, 1) @ RU).sum(0) + G[N].T @ PG)
-    f = 2.0 * (np.einsum("kia,ki->a", QG, e[1:N]) + np.einsum("kia,ki->a", RU, u0) + PG.T @ e[N])
-    return 0.5 * (H + H.T), f, U.reshape(-1, nw), rti._hi - u0.ravel(), rti._lo - u0.ravel()
+    _G, _e, U, u0, H, f = rti.condense(x0, A, B, d)
+    return H, f, U.reshape(-1, rti.nw), rti._hi - u0.ravel(), rti._lo - u0.ravel()
 
 
 def _first_input(rti, x0, A, B, d, w):

@@ -236,11 +236,12 @@ class RealTimeIteration:
             X, V = X_new, V_new
         return Plan(X, V, eps, True, "optimal", iterations, lin_s, qp_s, its, step)
 
-    def _qp(self, x0, Xb, Vb, Fk, A, B, shift: bool):
-        """The condensed, pre-stabilised QP at the linearisation; its solution (X, V, eps) or None."""
-        N, nx, nu, nc, nw = self.N, self.nx, self.nu, self.nc, self.nw
+    def condense(self, x0, A, B, d):
+        """The condensed, pre-stabilised QP's pieces at a linearisation (A (N, nx, nx), B (N, nx, nu),
+        gaps d (N, nx)) from ``x0``: (G, e) with ``xi_k = G_k w + e_k``, (U, u0) with
+        ``v_k = U_k w + u0_k``, and the cost's Hessian Hw and gradient fw in ``w``."""
+        N, nx, nu, nw = self.N, self.nx, self.nu, self.nw
         ocp, K = self.ocp, self.K
-        d = Fk - np.einsum("kij,kj->ki", A, Xb[:-1]) - np.einsum("kij,kj->ki", B, Vb)
         Phi = A - B @ K  # (N, nx, nx), the pre-stabilised stages
         G = np.zeros((N + 1, nx, nw))  # xi_k = G_k w + e_k
         e = np.zeros((N + 1, nx))
@@ -260,6 +261,14 @@ class RealTimeIteration:
         Hw = 2.0 * ((Gt @ QG).sum(axis=0) + (Ut @ RU).sum(axis=0) + G[N].T @ PG)
         Hw = 0.5 * (Hw + Hw.T)
         fw = 2.0 * (np.einsum("kia,ki->a", QG, e[1:N]) + np.einsum("kia,ki->a", RU, u0) + PG.T @ e[N])
+        return G, e, U, u0, Hw, fw
+
+    def _qp(self, x0, Xb, Vb, Fk, A, B, shift: bool):
+        """The condensed, pre-stabilised QP at the linearisation; its solution (X, V, eps) or None."""
+        N, nc, nw = self.N, self.nc, self.nw
+        ocp = self.ocp
+        d = Fk - np.einsum("kij,kj->ki", A, Xb[:-1]) - np.einsum("kij,kj->ki", B, Vb)
+        G, e, U, u0, Hw, fw = self.condense(x0, A, B, d)
         Uf = U.reshape(-1, nw)
         lo_u, hi_u = self._lo - u0.ravel(), self._hi - u0.ravel()
         # the reduced QP: the inputs' rows only
